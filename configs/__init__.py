@@ -1,0 +1,1 @@
+"""Shipped deployment profiles (YAML), installed as ``hilctl.configs``."""

@@ -1,0 +1,1 @@
+"""Controllers, observers, filters and the nominal model."""

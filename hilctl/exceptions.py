@@ -1,0 +1,64 @@
+"""The one error tree of hilctl.
+
+::
+
+    HilError
+    +-- ProfileError (ValueError)          a profile failed validation; names field path and file
+    +-- DriverError
+    |   +-- DriverNotAvailableError (ImportError)   a bus/driver backend cannot be imported
+    |   +-- DriverStateError                        a lifecycle method called in the wrong state
+    |   +-- CommLossError (ConnectionError)         feedback timeout / sequence gap beyond limit
+    |   +-- DriveFaultError                         a drive reported an EMCY fault
+    +-- FrameError (ValueError)                     a CAN frame failed decoding (CRC, length, id, seq)
+    +-- WatchdogTrip                                a host watchdog with policy ``trip`` fired
+    +-- RecorderError                               the recorder process failed or a log is unreadable
+    +-- DeploymentError                             start/stop/status of background deployments
+
+Bad arguments to a function stay plain ``ValueError``/``TypeError``.
+"""
+
+from __future__ import annotations
+
+
+class HilError(Exception):
+    """Root of every error hilctl raises on purpose."""
+
+
+class ProfileError(HilError, ValueError):
+    """A profile is invalid; the message names the field path and the file."""
+
+
+class DriverError(HilError):
+    """A driver or bus failed."""
+
+
+class DriverNotAvailableError(DriverError, ImportError):
+    """A driver or bus backend is not installed or cannot be imported."""
+
+
+class DriverStateError(DriverError):
+    """A lifecycle method was called in a state that does not allow it."""
+
+
+class CommLossError(DriverError, ConnectionError):
+    """Feedback from a drive stopped or its sequence echo lags beyond the limit."""
+
+
+class DriveFaultError(DriverError):
+    """A drive reported a fault (EMCY)."""
+
+
+class FrameError(HilError, ValueError):
+    """A CAN frame was rejected: bad CRC, wrong length, unknown id or stale sequence."""
+
+
+class WatchdogTrip(HilError):
+    """A host watchdog whose policy is ``trip`` fired."""
+
+
+class RecorderError(HilError):
+    """The recorder failed, or an MCAP log cannot be read."""
+
+
+class DeploymentError(HilError):
+    """Starting, stopping or querying a background deployment failed."""
