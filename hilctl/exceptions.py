@@ -13,6 +13,7 @@
     +-- WatchdogTrip                                a host watchdog with policy ``trip`` fired
     +-- RecorderError                               the recorder process failed or a log is unreadable
     +-- DeploymentError                             start/stop/status of background deployments
+    +-- ControllerStateError                        a controller method called out of order
 
 Bad arguments to a function stay plain ``ValueError``/``TypeError``.
 """
@@ -62,3 +63,7 @@ class RecorderError(HilError):
 
 class DeploymentError(HilError):
     """Starting, stopping or querying a background deployment failed."""
+
+
+class ControllerStateError(HilError):
+    """A controller method was called out of order (e.g. ``advance`` before ``compute``)."""
