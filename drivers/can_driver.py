@@ -1,0 +1,216 @@
+"""``CanArmDriver``: the joint protocol over any python-can bus (socketcan, socketcand, virtual, zenoh).
+
+One ``read()`` is one SYNC: pending frames are drained (late feedback, EMCY, STATUS, HEARTBEAT),
+SYNC goes out, then one FEEDBACK per joint is collected. ``write(tau)`` sends one COMMAND per joint;
+the drives latch it on the next SYNC, so a command acts one period after it is computed.
+
+The driver does not know what is behind the bus. ``after_sync`` is the lock-step hook: it is called
+right after SYNC is sent so an in-process virtual arm on the same ``virtual`` bus can answer
+synchronously, and collection then only drains what is already there. Without it (realtime),
+``read()`` waits for the feedback up to ``feedback_timeout_s``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import can
+import numpy as np
+from numpy.typing import NDArray
+
+from hilctl.drivers.base import ArmDriver, DriveState, JointInfo, JointSample
+from hilctl.drivers.codec import Command, Decoder, Emcy, Estop, Feedback, Heartbeat, Status, Sync
+from hilctl.drivers.supervision import LinkSupervisor
+from hilctl.exceptions import CommLossError, DriveFaultError
+
+_NOT_ENABLED_RECOVERABLE = (DriveState.FAULT, DriveState.TORQUE_OFF, DriveState.SAFE_HOLD)
+
+
+class CanArmDriver(ArmDriver):
+    """An arm of CAN joint drives, one node id per joint (see ``docs/protocol.md``)."""
+
+    def __init__(
+        self,
+        bus: can.BusABC,
+        joints: tuple[JointInfo, ...],
+        *,
+        after_sync: Callable[[], None] | None = None,
+        feedback_timeout_s: float = 0.002,
+        clock_ns: Callable[[], int] = time.monotonic_ns,
+        enable_timeout_s: float = 1.0,
+        missing_limit: int = 3,
+        seq_lag_limit: int = 2,
+        heartbeat_timeout_s: float = 0.35,
+        own_bus: bool = False,
+    ) -> None:
+        super().__init__(joints)
+        nodes = tuple(j.node_id for j in joints)
+        if len(set(nodes)) != len(nodes):
+            raise ValueError(f"joint node ids must be distinct, got {nodes}")
+        if not feedback_timeout_s > 0 or not enable_timeout_s > 0:
+            raise ValueError("feedback_timeout_s and enable_timeout_s must be > 0")
+        self._bus = bus
+        self._after_sync = after_sync
+        self._timeout_s = feedback_timeout_s
+        self._clock_ns = clock_ns
+        self._enable_timeout_s = enable_timeout_s
+        self._own_bus = own_bus
+        self._nodes = nodes
+        self._index = {n: i for i, n in enumerate(nodes)}
+        self._limits = np.array([j.torque_limit_nm for j in joints], dtype=np.float64)
+        self._decoder = Decoder(nodes)
+        self._supervisor = LinkSupervisor(nodes, missing_limit=missing_limit, seq_lag_limit=seq_lag_limit,
+                                          heartbeat_timeout_s=heartbeat_timeout_s)
+        n = len(joints)
+        self._q = np.zeros(n)
+        self._qd = np.zeros(n)
+        self._tau = np.zeros(n)
+        self._states = [DriveState.DISABLED] * n
+        self._echo = [0] * n
+        self._fresh = [False] * n
+        self._collecting = False
+        self._sync_counter = 0
+        self._seq = 0
+        self._last_seq: int | None = None
+        self._all_enable = [True] * n
+        self.status: list[Status | None] = [None] * n
+        self.late_feedback = 0
+        self.clamped_commands = 0
+
+    @property
+    def decoder(self) -> Decoder:
+        """The host decoder; ``decoder.rejected`` counts refused frames per reason."""
+        return self._decoder
+
+    # ------------------------------------------------------------------ frames in
+
+    def _handle(self, msg: can.Message, t_ns: int) -> None:
+        frame = self._decoder.decode(msg.arbitration_id, msg.data, extended=msg.is_extended_id)
+        if frame is None:
+            return
+        if isinstance(frame, Feedback):
+            i = self._index[frame.node]
+            if not self._collecting or self._fresh[i]:
+                self.late_feedback += 1  # answer to an earlier SYNC: stale, not this cycle's sample
+                return
+            self._fresh[i] = True
+            self._q[i] = frame.position_rad
+            self._qd[i] = frame.velocity_rad_s
+            self._tau[i] = frame.torque_nm
+            self._states[i] = frame.state
+            self._echo[i] = frame.seq_echo
+        elif isinstance(frame, Emcy):
+            self._states[self._index[frame.node]] = frame.state
+            self._supervisor.emcy(frame, t_ns)
+        elif isinstance(frame, Heartbeat):
+            self._supervisor.heartbeat(self._index[frame.node], t_ns)
+        elif isinstance(frame, Status):
+            self.status[self._index[frame.node]] = frame
+
+    def _drain(self, t_ns: int) -> None:
+        recv = self._bus.recv
+        while (msg := recv(0.0)) is not None:
+            self._handle(msg, t_ns)
+
+    # ------------------------------------------------------------------ hooks
+
+    def _open(self) -> None:
+        self._drain(self._clock_ns())
+
+    def _read(self) -> JointSample:
+        t_ns = self._clock_ns()
+        self._drain(t_ns)
+        fresh = self._fresh
+        for i in range(len(fresh)):
+            fresh[i] = False
+        self._collecting = True
+        self._sync_counter = (self._sync_counter + 1) & 0xFF
+        self._send(Sync(self._sync_counter))
+        try:
+            if self._after_sync is not None:
+                self._after_sync()
+                self._drain(t_ns)
+            else:
+                self._collect(t_ns)
+        finally:
+            self._collecting = False
+        events = self._supervisor.end_cycle(fresh, self._echo, self._last_seq, t_ns)
+        return JointSample(
+            t_ns=t_ns, seq=self._sync_counter, q_rad=self._q.copy(), qdot_rad_s=self._qd.copy(),
+            tau_nm=self._tau.copy(), states=tuple(self._states), fresh=np.array(fresh, dtype=bool),
+            events=list(events),
+        )
+
+    def _collect(self, t_ns: int) -> None:
+        deadline = time.monotonic() + self._timeout_s
+        recv = self._bus.recv
+        fresh = self._fresh
+        while not all(fresh):
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                break
+            msg = recv(remaining)
+            if msg is None:
+                break
+            self._handle(msg, t_ns)
+
+    def _write(self, tau_nm: NDArray[np.float64]) -> None:
+        self._send_commands(self._clamp(tau_nm), enable=self._all_enable)
+
+    def _clamp(self, tau_nm: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Last line of defence: |tau| <= each joint's limit, non-finite -> 0 (counted)."""
+        tau = np.asarray(tau_nm, dtype=np.float64)
+        if tau.shape != self._limits.shape:
+            raise ValueError(f"tau_nm must have shape {self._limits.shape}, got {tau.shape}")
+        safe = np.where(np.isfinite(tau), tau, 0.0)
+        out = np.clip(safe, -self._limits, self._limits)
+        if not np.array_equal(out, tau):
+            self.clamped_commands += 1
+        return out
+
+    def _send_commands(self, tau: NDArray[np.float64], enable: list[bool],
+                       fault_reset: list[bool] | None = None) -> None:
+        self._seq = (self._seq + 1) & 0xFF
+        reset = fault_reset or [False] * len(self._nodes)
+        for i, node in enumerate(self._nodes):
+            self._send(Command(node, float(tau[i]), enable[i], reset[i], self._seq))
+        self._last_seq = self._seq & 0x0F
+
+    def _send(self, frame: Command | Sync | Estop) -> None:
+        self._bus.send(can.Message(arbitration_id=frame.arbitration_id, data=frame.encode(),
+                                   is_extended_id=False))
+
+    def _enable(self) -> None:
+        """Fault-reset what needs it, then enable, until every drive reports ENABLED."""
+        deadline = time.monotonic() + self._enable_timeout_s
+        zero = np.zeros(len(self._nodes))
+        sample = self._read()
+        while True:
+            if all(sample.fresh) and all(s is DriveState.ENABLED for s in sample.states):
+                return
+            if time.monotonic() > deadline:
+                if not any(sample.fresh):
+                    raise CommLossError(f"no feedback from drives {self._nodes} while enabling")
+                raise DriveFaultError(f"drives did not enable: states {[s.name for s in sample.states]}")
+            reset = [s in _NOT_ENABLED_RECOVERABLE for s in sample.states]
+            self._send_commands(zero, enable=[not r for r in reset], fault_reset=reset)
+            sample = self._read()
+            if self._after_sync is None:
+                time.sleep(self._timeout_s)
+
+    def _disable(self) -> None:
+        n = len(self._nodes)
+        for _ in range(3):
+            self._send_commands(np.zeros(n), enable=[False] * n)
+            sample = self._read()
+            if all(s is not DriveState.ENABLED for s in sample.states):
+                return
+
+    def _estop(self, reason: int) -> None:
+        self._send(Estop(reason))
+
+    def _close(self) -> None:
+        if self._own_bus:
+            self._bus.shutdown()
+

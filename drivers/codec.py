@@ -1,0 +1,337 @@
+"""Hot-path codec of the joint protocol: precompiled ``struct`` layouts, typed frames, a counting decoder.
+
+``protocol.dbc`` is the source of truth; ``tests/drivers/test_codec.py`` round-trips random frames
+through this codec and cantools reading the DBC, field by field. Values are physical units in the
+frames (rad, rad/s, Nm) and quantised on encode to the protocol's resolution.
+
+A frame the decoder rejects (bad CRC, stale command seq, wrong length, unknown id, bad field value)
+is counted per reason and returned as ``None``: it is never applied.
+"""
+
+from __future__ import annotations
+
+import enum
+import struct
+from collections import Counter
+from collections.abc import Iterable
+from dataclasses import dataclass
+from typing import Union
+
+from hilctl.drivers.base import DriveState
+
+NODE_IDS = range(1, 8)
+ESTOP_ID = 0x001
+SYNC_ID = 0x080
+EMCY_BASE = 0x080
+FEEDBACK_BASE = 0x180
+COMMAND_BASE = 0x200
+STATUS_BASE = 0x280
+HEARTBEAT_BASE = 0x700
+ESTOP_MAGIC = 0xE5
+
+POSITION_RAD_PER_LSB = 1e-6
+VELOCITY_RAD_S_PER_LSB = 1e-3
+TORQUE_NM_PER_LSB = 0.01
+DAMPING_NMS_PER_LSB = 1e-3
+VOLTAGE_V_PER_LSB = 0.01
+TEMP_OFFSET_C = -40
+
+FLAG_ENABLE = 0x01
+FLAG_FAULT_RESET = 0x02
+
+_I24_MAX = (1 << 23) - 1
+_I16_MAX = (1 << 15) - 1
+
+_ESTOP = struct.Struct("<BB")
+_SYNC = struct.Struct("<B")
+_EMCY = struct.Struct("<HBBHH")
+_FEEDBACK = struct.Struct("<ihh")  # bytes 0-3 as one i32: low byte state|seq, high 24 bits position
+_COMMAND = struct.Struct("<hBHBBB")
+_STATUS = struct.Struct("<HHBBH")
+_HEARTBEAT = struct.Struct("<B")
+
+
+class EmcyCode(enum.IntEnum):
+    """EMCY error codes (CANopen-style) a drive reports."""
+
+    CLEARED = 0x0000
+    OVERCURRENT = 0x2310
+    OVERTEMP = 0x4210
+    WATCHDOG = 0x8130
+
+
+class RejectReason(enum.Enum):
+    """Why the decoder refused a frame; each has its own counter."""
+
+    BAD_CRC = "bad_crc"
+    STALE_SEQ = "stale_seq"
+    WRONG_LENGTH = "wrong_length"
+    UNKNOWN_ID = "unknown_id"
+    BAD_VALUE = "bad_value"
+
+
+def _crc8_table() -> tuple[int, ...]:
+    table = []
+    for byte in range(256):
+        crc = byte
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+        table.append(crc)
+    return tuple(table)
+
+
+_CRC_TABLE = _crc8_table()
+
+
+def crc8_j1850(data: bytes | bytearray) -> int:
+    """CRC-8 SAE J1850: poly 0x1D, init 0xFF, final xor 0xFF, not reflected (check "123456789" = 0x4B)."""
+    crc = 0xFF
+    table = _CRC_TABLE
+    for b in data:
+        crc = table[crc ^ b]
+    return crc ^ 0xFF
+
+
+def command_crc(arbitration_id: int, body: bytes | bytearray) -> int:
+    """The COMMAND CRC: over the 11-bit id as 2 little-endian bytes, then bytes 0-6."""
+    return crc8_j1850(bytes((arbitration_id & 0xFF, arbitration_id >> 8)) + bytes(body[:7]))
+
+
+def _q(value: float, lsb: float, limit: int) -> int:
+    """Quantise to the nearest count, saturating at the field's range (never wraps)."""
+    n = round(value / lsb)
+    return limit if n > limit else (-limit - 1 if n < -limit - 1 else n)
+
+
+def _u(value: float, lsb: float, limit: int) -> int:
+    n = round(value / lsb)
+    return limit if n > limit else (0 if n < 0 else n)
+
+
+@dataclass(frozen=True, slots=True)
+class Estop:
+    reason: int
+
+    @property
+    def arbitration_id(self) -> int:
+        return ESTOP_ID
+
+    def encode(self) -> bytes:
+        return _ESTOP.pack(ESTOP_MAGIC, self.reason & 0xFF)
+
+
+@dataclass(frozen=True, slots=True)
+class Sync:
+    counter: int
+
+    @property
+    def arbitration_id(self) -> int:
+        return SYNC_ID
+
+    def encode(self) -> bytes:
+        return _SYNC.pack(self.counter & 0xFF)
+
+
+@dataclass(frozen=True, slots=True)
+class Emcy:
+    node: int
+    code: int
+    error_register: int
+    state: DriveState
+    fault_bits: int
+    stamp_ms: int
+
+    @property
+    def arbitration_id(self) -> int:
+        return EMCY_BASE + self.node
+
+    def encode(self) -> bytes:
+        return _EMCY.pack(self.code, self.error_register, int(self.state), self.fault_bits,
+                          self.stamp_ms & 0xFFFF)
+
+
+@dataclass(frozen=True, slots=True)
+class Feedback:
+    node: int
+    state: DriveState
+    seq_echo: int
+    position_rad: float
+    velocity_rad_s: float
+    torque_nm: float
+
+    @property
+    def arbitration_id(self) -> int:
+        return FEEDBACK_BASE + self.node
+
+    def encode(self) -> bytes:
+        pos = _q(self.position_rad, POSITION_RAD_PER_LSB, _I24_MAX)
+        head = (pos << 8) | ((self.seq_echo & 0x0F) << 4) | (int(self.state) & 0x0F)
+        return _FEEDBACK.pack(head, _q(self.velocity_rad_s, VELOCITY_RAD_S_PER_LSB, _I16_MAX),
+                              _q(self.torque_nm, TORQUE_NM_PER_LSB, _I16_MAX))
+
+
+@dataclass(frozen=True, slots=True)
+class Command:
+    node: int
+    torque_nm: float
+    enable: bool
+    fault_reset: bool
+    seq: int
+    damping_nms: float = 0.0
+    mode: int = 0
+
+    @property
+    def arbitration_id(self) -> int:
+        return COMMAND_BASE + self.node
+
+    def encode(self) -> bytes:
+        flags = (FLAG_ENABLE if self.enable else 0) | (FLAG_FAULT_RESET if self.fault_reset else 0)
+        flags |= (self.mode & 0x03) << 2
+        body = _COMMAND.pack(_q(self.torque_nm, TORQUE_NM_PER_LSB, _I16_MAX), flags,
+                             _u(self.damping_nms, DAMPING_NMS_PER_LSB, 0xFFFF), self.seq & 0xFF, 0, 0)
+        return body[:7] + bytes((command_crc(COMMAND_BASE + self.node, body),))
+
+
+@dataclass(frozen=True, slots=True)
+class Status:
+    node: int
+    fault_bits: int
+    warning_bits: int
+    temp_motor_c: int
+    temp_drive_c: int
+    bus_voltage_v: float
+
+    @property
+    def arbitration_id(self) -> int:
+        return STATUS_BASE + self.node
+
+    def encode(self) -> bytes:
+        return _STATUS.pack(self.fault_bits, self.warning_bits,
+                            min(max(self.temp_motor_c - TEMP_OFFSET_C, 0), 255),
+                            min(max(self.temp_drive_c - TEMP_OFFSET_C, 0), 255),
+                            _u(self.bus_voltage_v, VOLTAGE_V_PER_LSB, 0xFFFF))
+
+
+@dataclass(frozen=True, slots=True)
+class Heartbeat:
+    node: int
+    state: DriveState
+
+    @property
+    def arbitration_id(self) -> int:
+        return HEARTBEAT_BASE + self.node
+
+    def encode(self) -> bytes:
+        return _HEARTBEAT.pack(int(self.state))
+
+
+Frame = Union[Estop, Sync, Emcy, Feedback, Command, Status, Heartbeat]
+
+_STATES: tuple[DriveState | None, ...] = tuple(
+    DriveState(v) if v in DriveState._value2member_map_ else None for v in range(256))
+
+
+class _Kind(enum.Enum):
+    ESTOP = enum.auto()
+    SYNC = enum.auto()
+    EMCY = enum.auto()
+    FEEDBACK = enum.auto()
+    COMMAND = enum.auto()
+    STATUS = enum.auto()
+    HEARTBEAT = enum.auto()
+
+
+_LENGTH = {
+    _Kind.ESTOP: _ESTOP.size, _Kind.SYNC: _SYNC.size, _Kind.EMCY: _EMCY.size,
+    _Kind.FEEDBACK: _FEEDBACK.size, _Kind.COMMAND: _COMMAND.size, _Kind.STATUS: _STATUS.size,
+    _Kind.HEARTBEAT: _HEARTBEAT.size,
+}
+
+
+class Decoder:
+    """Decodes the frames of the given nodes; rejects and counts anything it must not apply.
+
+    Tracks the last accepted COMMAND seq per node: a command is new when its seq is 1..127 ahead
+    (mod 256) of the last accepted one; a repeat or an older seq is ``STALE_SEQ``.
+    """
+
+    def __init__(self, nodes: Iterable[int] = NODE_IDS) -> None:
+        self._table: dict[int, tuple[_Kind, int]] = {ESTOP_ID: (_Kind.ESTOP, 0), SYNC_ID: (_Kind.SYNC, 0)}
+        for n in nodes:
+            if n not in NODE_IDS:
+                raise ValueError(f"node id must be 1..7, got {n}")
+            self._table[EMCY_BASE + n] = (_Kind.EMCY, n)
+            self._table[FEEDBACK_BASE + n] = (_Kind.FEEDBACK, n)
+            self._table[COMMAND_BASE + n] = (_Kind.COMMAND, n)
+            self._table[STATUS_BASE + n] = (_Kind.STATUS, n)
+            self._table[HEARTBEAT_BASE + n] = (_Kind.HEARTBEAT, n)
+        self._last_seq: dict[int, int] = {}
+        self.rejected: Counter[RejectReason] = Counter()
+        self.accepted = 0
+
+    def reset_seq(self, node: int) -> None:
+        """Forget a node's last command seq (a drive re-arming after a reset accepts any seq)."""
+        self._last_seq.pop(node, None)
+
+    def _reject(self, reason: RejectReason) -> None:
+        self.rejected[reason] += 1
+
+    def decode(self, arbitration_id: int, data: bytes | bytearray, *, extended: bool = False) -> Frame | None:
+        entry = None if extended else self._table.get(arbitration_id)
+        if entry is None:
+            self._reject(RejectReason.UNKNOWN_ID)
+            return None
+        kind, node = entry
+        if len(data) != _LENGTH[kind]:
+            self._reject(RejectReason.WRONG_LENGTH)
+            return None
+        frame = self._decode(kind, node, arbitration_id, bytes(data))
+        if frame is not None:
+            self.accepted += 1
+        return frame
+
+    def _decode(self, kind: _Kind, node: int, arbitration_id: int, data: bytes) -> Frame | None:
+        if kind is _Kind.FEEDBACK:
+            head, vel, tau = _FEEDBACK.unpack(data)
+            state = _STATES[head & 0x0F]
+            if state is None:
+                self._reject(RejectReason.BAD_VALUE)
+                return None
+            return Feedback(node, state, (head >> 4) & 0x0F, (head >> 8) * POSITION_RAD_PER_LSB,
+                            vel * VELOCITY_RAD_S_PER_LSB, tau * TORQUE_NM_PER_LSB)
+        if kind is _Kind.COMMAND:
+            if command_crc(arbitration_id, data) != data[7]:
+                self._reject(RejectReason.BAD_CRC)
+                return None
+            tau, flags, damping, seq, _res, _crc = _COMMAND.unpack(data)
+            last = self._last_seq.get(node)
+            if last is not None and not 0 < ((seq - last) & 0xFF) < 128:
+                self._reject(RejectReason.STALE_SEQ)
+                return None
+            self._last_seq[node] = seq
+            return Command(node, tau * TORQUE_NM_PER_LSB, bool(flags & FLAG_ENABLE),
+                           bool(flags & FLAG_FAULT_RESET), seq, damping * DAMPING_NMS_PER_LSB,
+                           (flags >> 2) & 0x03)
+        if kind is _Kind.SYNC:
+            return Sync(data[0])
+        if kind is _Kind.ESTOP:
+            magic, reason = _ESTOP.unpack(data)
+            if magic != ESTOP_MAGIC:
+                self._reject(RejectReason.BAD_VALUE)
+                return None
+            return Estop(reason)
+        if kind is _Kind.EMCY:
+            code, reg, st, bits, stamp = _EMCY.unpack(data)
+            state = _STATES[st]
+            if state is None:
+                self._reject(RejectReason.BAD_VALUE)
+                return None
+            return Emcy(node, code, reg, state, bits, stamp)
+        if kind is _Kind.STATUS:
+            fb, wb, tm, td, v = _STATUS.unpack(data)
+            return Status(node, fb, wb, tm + TEMP_OFFSET_C, td + TEMP_OFFSET_C, v * VOLTAGE_V_PER_LSB)
+        state = _STATES[data[0]]
+        if state is None:
+            self._reject(RejectReason.BAD_VALUE)
+            return None
+        return Heartbeat(node, state)

@@ -1,0 +1,261 @@
+"""The virtual arm: the MuJoCo plant plus one emulated joint drive per joint, on a python-can bus.
+
+It is a drive emulator, not a driver shortcut: the host reaches it only through CAN frames.
+
+- Lock-step (``service()``, in-process ``virtual`` bus, simulated time): drain pending frames
+  (commands are stored, SYNC latches them and answers with FEEDBACK of the current state), then
+  step physics by one host period. The driver's ``after_sync`` hook calls it.
+- Realtime (``run_realtime(stop)``, e.g. its own process on the Zenoh bus): physics at its
+  timestep paced by absolute deadlines on the monotonic clock; frames handled as they arrive.
+
+The paper's torque disturbance (Gaussian, from a start time) is added after the drives'
+saturation: tau_plant = sat(tau) + w.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+import can
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from hilctl.control.model import TwoLinkParams
+from hilctl.drivers.base import DriveState, JointInfo
+from hilctl.drivers.codec import COMMAND_BASE, Command, Decoder, Estop, Sync
+from hilctl.sim.drive import DriveConfig, JointDrive
+from hilctl.sim.faults import FaultConfig, FaultInjector
+from hilctl.sim.plant import MujocoArm
+from hilctl.sim.truth import ArmTruth, TruthRecorder
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class PlantConfig(_Model):
+    """The true plant (the controller may believe other values: the mismatch cases)."""
+
+    # link tip masses and lengths (paper section 6)
+    m1_kg: float = Field(1.7, gt=0)
+    m2_kg: float = Field(2.0, gt=0)
+    l1_m: float = Field(0.41, gt=0)
+    l2_m: float = Field(0.41, gt=0)
+    # the paper's non-ideal case scales every mass and length by 1.5
+    mass_scale: float = Field(1.0, gt=0)
+    length_scale: float = Field(1.0, gt=0)
+    # viscous joint friction F = viscous * qdot
+    viscous_nms: float = Field(0.5, ge=0)
+    # gravity (the paper uses 9.8)
+    g_m_s2: float = Field(9.8, ge=0)
+
+    def params(self) -> TwoLinkParams:
+        return TwoLinkParams(self.m1_kg, self.m2_kg, self.l1_m, self.l2_m, self.g_m_s2,
+                             self.viscous_nms).scaled(self.mass_scale, self.length_scale)
+
+
+class DisturbanceConfig(_Model):
+    """The paper's torque noise: i.i.d. Gaussian per physics step and joint, from ``start_s`` on."""
+
+    # mean of the added torque (paper: 5 Nm)
+    mean_nm: float = 0.0
+    # its variance (paper: 5 Nm^2); 0 with mean 0 means no disturbance
+    variance_nm2: float = Field(0.0, ge=0)
+    # when it starts (paper: 15 s)
+    start_s: float = Field(0.0, ge=0)
+
+    @property
+    def active(self) -> bool:
+        return self.mean_nm != 0.0 or self.variance_nm2 > 0.0
+
+
+class VirtualArmConfig(_Model):
+    """Everything the virtual arm needs; the profile's plant section."""
+
+    # true plant parameters
+    plant: PlantConfig = PlantConfig()
+    # initial joint positions (rad), one per joint
+    q0_rad: tuple[float, ...] = (0.0, 0.0)
+    # host period: lock-step ``service()`` advances this much simulated time
+    period_s: float = Field(1e-3, gt=0)
+    # physics timestep (RK4); the period must be a whole number of steps
+    timestep_s: float = Field(1e-3, gt=0, le=0.01)
+    # CAN node id of each joint's drive
+    node_ids: tuple[int, ...] = (1, 2)
+    # firmware of the drives (torque limit, watchdog, encoder noise, ...)
+    drive: DriveConfig = DriveConfig()
+    # the paper's torque disturbance
+    disturbance: DisturbanceConfig = DisturbanceConfig()
+    # seed of every random draw (noise, disturbance, faults): lock-step runs are reproducible
+    seed: int = 0
+    # faults to inject
+    faults: FaultConfig = FaultConfig()
+    # where to save the ground truth (.npz) on ``close()``; None: do not record
+    record_path: str | None = None
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "VirtualArmConfig":
+        if len(self.node_ids) != 2:
+            raise ValueError(f"node_ids: the plant has 2 joints, got {len(self.node_ids)} ids")
+        if len(set(self.node_ids)) != len(self.node_ids) or not all(1 <= n <= 7 for n in self.node_ids):
+            raise ValueError(f"node_ids must be distinct and in 1..7, got {self.node_ids}")
+        if len(self.q0_rad) != len(self.node_ids):
+            raise ValueError(f"q0_rad needs {len(self.node_ids)} values, got {len(self.q0_rad)}")
+        steps = self.period_s / self.timestep_s
+        if abs(steps - round(steps)) > 1e-9 or round(steps) < 1:
+            raise ValueError(f"period_s {self.period_s} must be a whole multiple of timestep_s {self.timestep_s}")
+        return self
+
+    @property
+    def steps_per_period(self) -> int:
+        return round(self.period_s / self.timestep_s)
+
+    def joint_infos(self) -> tuple[JointInfo, ...]:
+        """What a host driver should be told about this arm's joints."""
+        return tuple(JointInfo(f"joint{i + 1}", n, self.drive.torque_limit_nm, -math.pi, math.pi)
+                     for i, n in enumerate(self.node_ids))
+
+
+class VirtualArm:
+    """MuJoCo arm + drives on ``bus``. The caller owns the bus."""
+
+    def __init__(self, config: VirtualArmConfig, bus: can.BusABC) -> None:
+        self.config = config
+        self._bus = bus
+        self.arm = MujocoArm(config.plant.params(), config.timestep_s)
+        self.arm.reset(np.array(config.q0_rad, dtype=np.float64))
+        seeds = np.random.SeedSequence(config.seed).spawn(len(config.node_ids) + 2)
+        self.drives = [JointDrive(n, config.drive, np.random.default_rng(s))
+                       for n, s in zip(config.node_ids, seeds)]
+        self._by_node = {d.node: d for d in self.drives}
+        self._dist_rng = np.random.default_rng(seeds[-2])
+        self.faults = FaultInjector(config.faults, int(seeds[-1].generate_state(1)[0]))
+        self.decoder = Decoder(config.node_ids)
+        self._tau_drive = np.zeros(len(self.drives))
+        self._tau_dist = np.zeros(len(self.drives))
+        self._recorder = TruthRecorder() if config.record_path else None
+        self.syncs = 0
+        self.overruns = 0
+
+    # ------------------------------------------------------------------ time and truth
+
+    def time_ns(self) -> int:
+        """Simulated time in ns: the lock-step clock a host driver can use."""
+        return round(self.arm.time_s * 1e9)
+
+    def truth(self) -> ArmTruth:
+        return ArmTruth(self.arm.time_s, self.arm.q, self.arm.qdot, self._tau_drive.copy(),
+                        self._tau_dist.copy(), tuple(d.state for d in self.drives))
+
+    @property
+    def states(self) -> tuple[DriveState, ...]:
+        return tuple(d.state for d in self.drives)
+
+    # ------------------------------------------------------------------ frames
+
+    def _send(self, frame: object, node: int | None, t_s: float) -> None:
+        if node is not None and self.faults.silent(node, t_s):
+            return
+        msg = can.Message(arbitration_id=frame.arbitration_id, data=frame.encode(),  # type: ignore[attr-defined]
+                          is_extended_id=False)
+        out = self.faults.filter(msg, "tx", t_s)
+        if out is not None:
+            self._bus.send(out)
+
+    def _on_message(self, msg: can.Message, t_s: float) -> None:
+        passed = self.faults.filter(msg, "rx", t_s)
+        if passed is not None:
+            self._on_frame(passed, t_s)
+
+    def _on_frame(self, msg: can.Message, t_s: float) -> None:
+        drive = self._by_node.get(msg.arbitration_id - COMMAND_BASE)
+        if drive is not None and drive.state is not DriveState.ENABLED:
+            self.decoder.reset_seq(drive.node)  # a re-arming drive accepts a restarted host's seq
+        frame = self.decoder.decode(msg.arbitration_id, msg.data, extended=msg.is_extended_id)
+        if isinstance(frame, Command):
+            self._by_node[frame.node].on_command(frame, t_s)
+        elif isinstance(frame, Sync):
+            self._on_sync(t_s)
+        elif isinstance(frame, Estop):
+            for d in self.drives:
+                d.on_estop(t_s)
+
+    def _on_sync(self, t_s: float) -> None:
+        self.syncs += 1
+        q = self.arm.data.qpos
+        qd = self.arm.data.qvel
+        for i, d in enumerate(self.drives):
+            fb = d.on_sync(t_s, self.faults.position(d.node, t_s, float(q[i])), float(qd[i]))
+            self._send(fb, d.node, t_s)
+        self._flush(t_s)
+
+    def _flush(self, t_s: float) -> None:
+        for d in self.drives:
+            for frame in d.outbox:
+                self._send(frame, d.node, t_s)
+            d.outbox.clear()
+        for msg in self.faults.due("tx", t_s):
+            self._bus.send(msg)
+
+    def _drain(self, t_s: float) -> None:
+        for msg in self.faults.due("rx", t_s):
+            self._on_frame(msg, t_s)
+        recv = self._bus.recv
+        while (msg := recv(0.0)) is not None:
+            self._on_message(msg, t_s)
+
+    # ------------------------------------------------------------------ physics
+
+    def _step(self) -> None:
+        t = self.arm.time_s
+        for node, code in self.faults.drive_faults_due(t):
+            self._by_node[node].inject_fault(code, t)
+        qd = self.arm.data.qvel
+        for i, d in enumerate(self.drives):
+            self._tau_drive[i] = d.torque(t, float(qd[i]))
+        dist = self.config.disturbance
+        if dist.active and t >= dist.start_s:
+            self._tau_dist[:] = self._dist_rng.normal(dist.mean_nm, math.sqrt(dist.variance_nm2),
+                                                     len(self.drives))
+        self.arm.step(self._tau_drive + self._tau_dist)
+        if self._recorder is not None:
+            self._recorder.append(self.truth())
+        self._flush(t)
+
+    # ------------------------------------------------------------------ clocks
+
+    def service(self) -> None:
+        """Lock-step: handle every pending frame, then advance one host period."""
+        self._drain(self.arm.time_s)
+        for _ in range(self.config.steps_per_period):
+            self._step()
+
+    def run_realtime(self, stop: threading.Event) -> None:
+        """Own clock: one physics step per timestep on absolute deadlines; frames as they arrive.
+
+        If the process falls more than 50 ms behind (e.g. suspended), the deadline grid restarts
+        from now instead of bursting to catch up (counted in ``overruns``).
+        """
+        dt = self.config.timestep_s
+        recv = self._bus.recv
+        deadline = time.monotonic()
+        while not stop.is_set():
+            deadline += dt
+            while (remaining := deadline - time.monotonic()) > 0:
+                msg = recv(remaining)
+                if msg is None:
+                    break
+                self._on_message(msg, self.arm.time_s)
+            for msg in self.faults.due("rx", self.arm.time_s):
+                self._on_frame(msg, self.arm.time_s)
+            self._step()
+            if time.monotonic() - deadline > 0.05:
+                self.overruns += 1
+                deadline = time.monotonic()
+
+    def close(self) -> None:
+        """Save the ground truth if asked (idempotent); the bus stays the caller's."""
+        if self._recorder is not None and self.config.record_path:
+            self._recorder.save(self.config.record_path)

@@ -1,0 +1,160 @@
+"""The hand-written codec agrees with the DBC (cantools), field by field, and rejects bad frames."""
+
+from __future__ import annotations
+
+from importlib import resources
+
+import cantools
+import numpy as np
+import pytest
+
+from hilctl.drivers import codec
+from hilctl.drivers.base import DriveState
+from hilctl.drivers.codec import (Command, Decoder, Emcy, Estop, Feedback, Heartbeat, RejectReason,
+                                  Status, Sync)
+
+N = 300
+
+
+@pytest.fixture(scope="module")
+def db() -> cantools.database.Database:
+    return cantools.database.load_file(str(resources.files("hilctl.drivers") / "protocol.dbc"))
+
+
+def _state(rng: np.random.Generator) -> DriveState:
+    return DriveState(int(rng.integers(len(DriveState))))
+
+
+def _random_frames(rng: np.random.Generator) -> list[codec.Frame]:
+    """Random frames on the protocol's grid (values exactly representable)."""
+    frames: list[codec.Frame] = []
+    for _ in range(N):
+        n = int(rng.integers(1, 8))
+        frames += [
+            Estop(int(rng.integers(256))),
+            Sync(int(rng.integers(256))),
+            Emcy(n, int(rng.integers(65536)), int(rng.integers(256)), _state(rng), int(rng.integers(65536)),
+                 int(rng.integers(65536))),
+            Feedback(n, _state(rng), int(rng.integers(16)), int(rng.integers(-2**23, 2**23)) * 1e-6,
+                     int(rng.integers(-2**15, 2**15)) * 1e-3, int(rng.integers(-2**15, 2**15)) * 0.01),
+            Command(n, int(rng.integers(-2**15, 2**15)) * 0.01, bool(rng.integers(2)), bool(rng.integers(2)),
+                    int(rng.integers(256)), int(rng.integers(65536)) * 1e-3, int(rng.integers(4))),
+            Status(n, int(rng.integers(65536)), int(rng.integers(65536)), int(rng.integers(-40, 216)),
+                   int(rng.integers(-40, 216)), int(rng.integers(65536)) * 0.01),
+            Heartbeat(n, _state(rng)),
+        ]
+    return frames
+
+
+# codec field -> DBC signal, per frame type
+SIGNALS = {
+    Estop: {"reason": "reason"},
+    Sync: {"counter": "counter"},
+    Emcy: {"code": "code", "error_register": "error_register", "state": "state", "fault_bits": "fault_bits",
+           "stamp_ms": "stamp_ms"},
+    Feedback: {"state": "state", "seq_echo": "seq_echo", "position_rad": "position",
+               "velocity_rad_s": "velocity", "torque_nm": "torque"},
+    Command: {"torque_nm": "torque", "enable": "enable", "fault_reset": "fault_reset", "seq": "seq",
+              "damping_nms": "damping", "mode": "mode"},
+    Status: {"fault_bits": "fault_bits", "warning_bits": "warning_bits", "temp_motor_c": "temp_motor",
+             "temp_drive_c": "temp_drive", "bus_voltage_v": "bus_voltage"},
+    Heartbeat: {"state": "state"},
+}
+
+
+def _close(a: object, b: object) -> bool:
+    return bool(np.isclose(float(a), float(b), rtol=0, atol=1e-9))  # type: ignore[arg-type]
+
+
+def test_crc8_sae_j1850_check_value() -> None:
+    assert codec.crc8_j1850(b"123456789") == 0x4B
+
+
+def test_codec_matches_dbc_both_ways(db: cantools.database.Database) -> None:
+    decoder = Decoder()
+    for frame in _random_frames(np.random.default_rng(1)):
+        fid = frame.arbitration_id
+        msg = db.get_message_by_frame_id(fid)
+        data = frame.encode()
+        assert len(data) == msg.length
+        signals = msg.decode(data, decode_choices=False)
+        for field, sig in SIGNALS[type(frame)].items():
+            assert _close(getattr(frame, field), signals[sig]), (frame, field, signals)
+        if isinstance(frame, Estop):
+            assert signals["magic"] == codec.ESTOP_MAGIC
+        if isinstance(frame, Command):
+            assert signals["crc"] == codec.command_crc(fid, data)
+        # the other way: cantools encodes, the codec decodes
+        fresh = Decoder()
+        back = fresh.decode(fid, msg.encode(signals))
+        assert back is not None and type(back) is type(frame)
+        for field in SIGNALS[type(frame)]:
+            assert _close(getattr(back, field), getattr(frame, field)), (frame, back, field)
+        assert decoder.decode(fid, data) is not None or isinstance(frame, Command)
+    assert not decoder.rejected.get(RejectReason.BAD_CRC)
+
+
+def test_codec_ids_and_lengths_are_the_dbcs(db: cantools.database.Database) -> None:
+    ids = {m.frame_id: m.length for m in db.messages}
+    assert len(ids) == 2 + 5 * 7
+    for n in codec.NODE_IDS:
+        for frame in (Emcy(n, 0, 0, DriveState.DISABLED, 0, 0), Feedback(n, DriveState.DISABLED, 0, 0, 0, 0),
+                      Command(n, 0, False, False, 0), Status(n, 0, 0, 0, 0, 0), Heartbeat(n, DriveState.DISABLED)):
+            assert ids[frame.arbitration_id] == len(frame.encode())
+
+
+def test_encode_saturates_instead_of_wrapping() -> None:
+    d = Decoder()
+    fb = d.decode(0x181, Feedback(1, DriveState.ENABLED, 0, 100.0, -100.0, 1e6).encode())
+    assert isinstance(fb, Feedback)
+    assert fb.position_rad == pytest.approx((2**23 - 1) * 1e-6)
+    assert fb.velocity_rad_s == pytest.approx(-2**15 * 1e-3)
+    assert fb.torque_nm == pytest.approx((2**15 - 1) * 0.01)
+
+
+def _cmd(seq: int, tau: float = 1.0) -> bytes:
+    return Command(1, tau, True, False, seq).encode()
+
+
+@pytest.mark.parametrize(("fid", "data", "reason"), [
+    (0x201, _cmd(1)[:7] + bytes([_cmd(1)[7] ^ 0x01]), RejectReason.BAD_CRC),
+    (0x201, bytes([_cmd(1)[0] ^ 0x80]) + _cmd(1)[1:], RejectReason.BAD_CRC),
+    (0x202, _cmd(1), RejectReason.BAD_CRC),  # CRC covers the id: node 1's frame replayed on node 2
+    (0x201, _cmd(1)[:6], RejectReason.WRONG_LENGTH),
+    (0x181, bytes(7), RejectReason.WRONG_LENGTH),
+    (0x080, bytes(2), RejectReason.WRONG_LENGTH),
+    (0x123, bytes(8), RejectReason.UNKNOWN_ID),
+    (0x188, bytes(8), RejectReason.UNKNOWN_ID),  # node 8 does not exist
+    (0x181, bytes([0x0F]) + bytes(7), RejectReason.BAD_VALUE),  # state 15 is not a drive state
+    (0x001, bytes([0x00, 0x01]), RejectReason.BAD_VALUE),  # ESTOP without its magic
+])
+def test_bad_frames_are_rejected_and_counted(fid: int, data: bytes, reason: RejectReason) -> None:
+    d = Decoder()
+    assert d.decode(fid, data) is None
+    assert d.rejected == {reason: 1}
+    assert d.accepted == 0
+
+
+def test_stale_and_repeated_command_seq_rejected() -> None:
+    d = Decoder()
+    assert d.decode(0x201, _cmd(10)) is not None
+    assert d.decode(0x201, _cmd(10, tau=5.0)) is None  # repeat
+    assert d.decode(0x201, _cmd(9)) is None  # older
+    assert d.decode(0x201, _cmd(11)) is not None
+    assert d.decode(0x201, _cmd(255)) is None  # 244 behind, not ahead
+    assert d.rejected == {RejectReason.STALE_SEQ: 3}
+    d.reset_seq(1)
+    assert d.decode(0x201, _cmd(3)) is not None
+    for seq in range(4, 300):  # wraps mod 256
+        assert d.decode(0x201, _cmd(seq & 0xFF)) is not None
+
+
+def test_extended_id_is_unknown() -> None:
+    d = Decoder()
+    assert d.decode(0x201, _cmd(1), extended=True) is None
+    assert d.rejected == {RejectReason.UNKNOWN_ID: 1}
+
+
+def test_decoder_nodes_validated() -> None:
+    with pytest.raises(ValueError, match="node id"):
+        Decoder([0])

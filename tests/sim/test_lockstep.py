@@ -1,0 +1,201 @@
+"""In-process lock-step: the host driver runs the virtual arm through CAN frames only."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import can
+import numpy as np
+import pytest
+
+from hilctl.control.model import TwoLinkModel
+from hilctl.drivers.base import DriverState, DriveState
+from hilctl.drivers.codec import Command
+from hilctl.drivers.supervision import CommLoss, DriveFault, HeartbeatLost
+from hilctl.exceptions import DriverStateError
+
+RigFactory = Callable[..., Any]
+
+
+def _gravity_plus_wave(model: TwoLinkModel, q: np.ndarray, t: float) -> np.ndarray:
+    return model.G(q) + 3.0 * np.array([math.sin(2 * math.pi * t), math.cos(3 * math.pi * t)])
+
+
+def test_stream_torque_2s_feedback_matches_mujoco_within_resolution(lockstep: RigFactory) -> None:
+    rig = lockstep(q0_rad=(0.3, -0.2))
+    drv, arm = rig.driver, rig.arm
+    model = TwoLinkModel()
+    drv.open()
+    drv.enable()
+    assert drv.state is DriverState.ACTIVE and arm.states == (DriveState.ENABLED,) * 2
+    rig.truth_at_sync.clear()
+    q_fb, q_true, qd_fb, qd_true, tau_fb, tau_true = [], [], [], [], [], []
+    for k in range(2000):
+        s = drv.read()
+        truth = rig.truth_at_sync[-1]
+        assert s.fresh.all() and s.events == [] and s.states == (DriveState.ENABLED,) * 2
+        q_fb.append(s.q_rad), q_true.append(truth.q_rad)
+        qd_fb.append(s.qdot_rad_s), qd_true.append(truth.qdot_rad_s)
+        tau_fb.append(s.tau_nm), tau_true.append(truth.tau_applied_nm)
+        drv.write(_gravity_plus_wave(model, s.q_rad, k * 1e-3))
+    assert arm.arm.time_s == pytest.approx(2.0 + 0.002, abs=1e-9)  # + the two enable cycles
+    q_true_a = np.array(q_true)
+    assert np.ptp(q_true_a, axis=0).min() > 0.05  # the arm really moved
+    assert np.abs(np.array(q_fb) - q_true_a).max() <= 0.5e-6 + 1e-12
+    assert np.abs(np.array(qd_fb) - np.array(qd_true)).max() <= 0.5e-3 + 1e-12
+    assert np.abs(np.array(tau_fb) - np.array(tau_true)).max() <= 0.005 + 1e-12
+    assert not drv.decoder.rejected and not arm.decoder.rejected
+
+
+def test_command_acts_one_period_after_write(lockstep: RigFactory) -> None:
+    rig = lockstep()
+    drv, arm = rig.driver, rig.arm
+    drv.open()
+    drv.enable()
+    drv.read()
+    drv.write(np.array([1.25, -2.5]))
+    assert np.all(arm.truth().tau_applied_nm == 0.0)  # not yet latched
+    drv.read()  # SYNC latches it; the arm steps with it
+    assert arm.truth().tau_applied_nm == pytest.approx([1.25, -2.5])
+
+
+def test_torque_never_exceeds_limit(lockstep: RigFactory) -> None:
+    rig = lockstep(drive={"torque_limit_nm": 10.0})
+    drv, arm = rig.driver, rig.arm
+    drv.open()
+    drv.enable()
+    for tau in ([1e3, -1e3], [np.inf, np.nan], [-55.0, 9.99]):
+        drv.read()
+        drv.write(np.array(tau))
+        drv.read()
+        assert np.all(np.abs(arm.truth().tau_applied_nm) <= 10.0)
+    assert drv.clamped_commands == 3
+    # the drive's own limit holds against a host that does not clamp: a raw frame of 300 Nm
+    rig.host_bus.send(can.Message(arbitration_id=0x201, data=Command(1, 300.0, True, False, 200).encode(),
+                                  is_extended_id=False))
+    drv.read()
+    assert abs(arm.truth().tau_applied_nm[0]) == pytest.approx(10.0)
+
+
+def test_bad_frames_to_the_arm_are_counted_and_never_applied(lockstep: RigFactory) -> None:
+    rig = lockstep()
+    drv, arm = rig.driver, rig.arm
+    drv.open()
+    drv.enable()
+    drv.read()
+    drv.write(np.array([2.0, 2.0]))
+    drv.read()
+    seq = drv._seq  # the last seq the host sent
+    good = Command(1, 30.0, True, False, (seq + 1) & 0xFF).encode()
+    bad = [
+        (0x201, good[:7] + bytes([good[7] ^ 0xFF])),  # bad CRC
+        (0x201, Command(1, 30.0, True, False, seq).encode()),  # stale seq (already used)
+        (0x201, good[:5]),  # wrong length
+        (0x20A, good),  # unknown id
+    ]
+    for fid, data in bad:
+        rig.host_bus.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+    drv.read()
+    assert arm.truth().tau_applied_nm[0] == pytest.approx(2.0)
+    assert {r.value: c for r, c in arm.decoder.rejected.items()} == {
+        "bad_crc": 1, "stale_seq": 1, "wrong_length": 1, "unknown_id": 1}
+
+
+def test_lifecycle_guards(lockstep: RigFactory) -> None:
+    drv = lockstep().driver
+    with pytest.raises(DriverStateError):
+        drv.write(np.zeros(2))
+    drv.open()
+    with pytest.raises(DriverStateError):
+        drv.write(np.zeros(2))
+    with pytest.raises(ValueError, match="shape"):
+        drv.enable()
+        drv.write(np.zeros(3))
+    drv.close()
+    drv.close()
+    assert drv.state is DriverState.CLOSED
+
+
+def test_host_stops_sending_watchdog_safe_hold_torque_off_then_recover(lockstep: RigFactory) -> None:
+    rig = lockstep(q0_rad=(0.4, 0.1), drive={"watchdog_timeout_s": 0.02, "safe_hold_time_s": 0.2,
+                                             "safe_hold_torque_cap_nm": 4.0})
+    drv, arm = rig.driver, rig.arm
+    model = TwoLinkModel()
+    drv.open()
+    drv.enable()
+    for _ in range(100):
+        s = drv.read()
+        drv.write(model.G(s.q_rad))
+    t_last_cmd = arm.arm.time_s  # the last command arrives with the next SYNC, at this time
+    trip_t = None
+    faults: list[DriveFault] = []
+    hold_tau = []
+    for _ in range(400):  # host keeps reading (SYNC) but sends no command
+        s = drv.read()
+        faults += [e for e in s.events if isinstance(e, DriveFault)]
+        if trip_t is None and DriveState.SAFE_HOLD in arm.states:
+            trip_t = arm.arm.time_s
+        if DriveState.SAFE_HOLD in arm.states:
+            hold_tau.append(arm.truth().tau_applied_nm)
+    assert trip_t is not None
+    assert trip_t - t_last_cmd <= 0.02 + 1e-3 + 1e-9
+    assert trip_t - t_last_cmd > 0.02
+    assert {(f.node, f.name) for f in faults} == {(1, "watchdog"), (2, "watchdog")}
+    assert np.abs(np.array(hold_tau)).max() <= 4.0 and np.abs(np.array(hold_tau)).max() > 0
+    assert arm.states == (DriveState.TORQUE_OFF,) * 2 and s.states == (DriveState.TORQUE_OFF,) * 2
+    assert np.all(arm.truth().tau_applied_nm == 0.0)
+    # no auto-resume: commands alone do nothing
+    for _ in range(5):
+        drv.write(np.ones(2))
+        drv.read()
+    assert arm.states == (DriveState.TORQUE_OFF,) * 2
+    # fault reset + enable recovers
+    drv.disable()
+    drv.enable()
+    assert arm.states == (DriveState.ENABLED,) * 2
+    drv.read()
+    drv.write(np.array([1.0, 1.0]))
+    drv.read()
+    assert arm.truth().tau_applied_nm == pytest.approx([1.0, 1.0])
+
+
+def test_silent_drive_detected_within_3_cycles(lockstep: RigFactory) -> None:
+    rig = lockstep(faults={"silent": [{"node": 2, "start_s": 0.1}]})
+    drv, arm = rig.driver, rig.arm
+    drv.open()
+    drv.enable()
+    first_missing = None
+    loss: list[tuple[int, CommLoss]] = []
+    hb_lost: list[HeartbeatLost] = []
+    for k in range(600):
+        s = drv.read()
+        drv.write(np.zeros(2))
+        if first_missing is None and not s.fresh[1]:
+            first_missing = k
+        assert s.fresh[0]
+        loss += [(k, e) for e in s.events if isinstance(e, CommLoss)]
+        hb_lost += [e for e in s.events if isinstance(e, HeartbeatLost)]
+    assert first_missing is not None
+    assert len(loss) == 1
+    k, event = loss[0]
+    assert event.node == 2 and event.missed_cycles == 3
+    assert k - first_missing + 1 <= 3
+    assert [e.node for e in hb_lost] == [2]
+
+
+def test_estop_ends_in_torque_off(lockstep: RigFactory) -> None:
+    rig = lockstep(drive={"safe_hold_time_s": 0.05})
+    drv, arm = rig.driver, rig.arm
+    drv.open()
+    drv.enable()
+    drv.read()
+    drv.write(np.array([3.0, 3.0]))
+    drv.estop(7)
+    assert drv.state is DriverState.FAULT
+    with pytest.raises(DriverStateError):
+        drv.write(np.zeros(2))
+    for _ in range(60):
+        drv.read()
+    assert arm.states == (DriveState.TORQUE_OFF,) * 2
