@@ -1,0 +1,1 @@
+"""Deployment profiles: the pydantic model tree, YAML loading with ``--set`` overrides, validation."""

@@ -1,0 +1,173 @@
+"""Load a profile by shipped name or path, apply ``--set key.path=value`` overrides, report errors.
+
+Every problem becomes one line ``FILE: field.path: reason`` in a ``ProfileError`` (no traceback
+text), so ``hilctl validate`` and ``hilctl run`` can print it as is and exit 1.
+"""
+
+from __future__ import annotations
+
+import copy
+import importlib.resources
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+from pydantic import ValidationError
+
+from hilctl.config.profile import Profile
+from hilctl.exceptions import ProfileError
+
+_SHIPPED_PACKAGE = "hilctl.configs"
+
+
+@dataclass(frozen=True)
+class LoadedProfile:
+    """A validated profile and where it came from (for messages and the log's metadata)."""
+
+    profile: Profile
+    source_path: Path
+    name: str
+    overrides: tuple[str, ...] = field(default=())
+
+
+def _shipped_dir() -> Path:
+    return Path(str(importlib.resources.files(_SHIPPED_PACKAGE)))
+
+
+def shipped_names() -> list[str]:
+    """Names of the profiles in ``configs/``, sorted."""
+    return sorted(p.stem for p in _shipped_dir().glob("*.yaml"))
+
+
+def resolve(name_or_path: str) -> tuple[Path, str]:
+    """(file, profile name): a shipped name without suffix, else a path to a YAML file."""
+    shipped = _shipped_dir() / f"{name_or_path}.yaml"
+    if "/" not in name_or_path and not name_or_path.endswith((".yaml", ".yml")) and shipped.is_file():
+        return shipped, name_or_path
+    path = Path(name_or_path)
+    if path.is_file():
+        return path, path.stem
+    raise ProfileError(f"{name_or_path}: no such profile file or shipped profile "
+                       f"(shipped: {', '.join(shipped_names())})")
+
+
+def _read_yaml(path: Path) -> dict[str, Any]:
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except OSError as e:
+        raise ProfileError(f"{path}: cannot read: {e.strerror}") from None
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        where = f"line {mark.line + 1} column {mark.column + 1}: " if mark is not None else ""
+        reason = getattr(e, "problem", None) or str(e)
+        raise ProfileError(f"{path}: {where}invalid YAML: {reason}") from None
+    if not isinstance(data, dict):
+        raise ProfileError(f"{path}: a profile is a mapping of sections, got {type(data).__name__}")
+    return data
+
+
+def apply_override(data: dict[str, Any], override: str) -> None:
+    """Set ``key.path=value`` in ``data`` in place; value is a YAML scalar or list; ints index lists."""
+    path, sep, raw = override.partition("=")
+    keys = path.strip().split(".")
+    if not sep or not path.strip() or any(not k for k in keys):
+        raise ValueError("expected key.path=value, e.g. deployment.rate_hz=500")
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else ""
+    except yaml.YAMLError as e:
+        raise ValueError(f"value {raw!r} is not a YAML scalar or list: {e}") from None
+    node: Any = data
+    for depth, key in enumerate(keys):
+        last = depth == len(keys) - 1
+        where = ".".join(keys[:depth]) or "the profile"
+        if isinstance(node, list):
+            if not key.lstrip("-").isdigit():
+                raise ValueError(f"{where} is a list; {key!r} is not an index")
+            index = int(key)
+            if not -len(node) <= index < len(node):
+                raise ValueError(f"{where} has {len(node)} entries; index {index} is out of range")
+            if last:
+                node[index] = value
+            else:
+                node = node[index]
+        elif isinstance(node, dict):
+            if last:
+                node[key] = value
+            else:
+                if node.get(key) is None:  # an absent or null section: create it
+                    node[key] = {}
+                node = node[key]
+        else:
+            raise ValueError(f"{where} is a value ({node!r}), it has no field {key!r}")
+
+
+def _user_path(loc: tuple[int | str, ...], data: Any) -> str:
+    """pydantic's loc as the user's dotted path, without the union tags it inserts (e.g. 'eso-rbf')."""
+    parts: list[str] = []
+    node = data
+    for item in loc:
+        if isinstance(node, dict) and item not in node and node.get("kind") == item:
+            continue  # discriminated-union tag, not a key of the file
+        parts.append(str(item))
+        if isinstance(node, dict):
+            node = node.get(item)
+        elif isinstance(node, list) and isinstance(item, int) and 0 <= item < len(node):
+            node = node[item]
+        else:
+            node = None
+    return ".".join(parts)
+
+
+def error_lines(exc: ValidationError, data: dict[str, Any], source: str) -> list[str]:
+    """One ``FILE: field.path: reason`` line per pydantic error."""
+    lines: list[str] = []
+    for err in exc.errors(include_url=False):
+        path = _user_path(tuple(err["loc"]), data)
+        msg = err["msg"].removeprefix("Value error, ")
+        if err["type"] == "extra_forbidden":
+            msg = "unknown field"
+        elif err["type"] not in ("missing", "value_error", "assertion_error") and "input" in err:
+            shown = repr(err["input"])
+            msg = f"{msg} (got {shown if len(shown) <= 60 else shown[:57] + '...'})"
+        if path:
+            lines.extend(f"{source}: {path}: {m}" for m in msg.split("\n"))
+        else:  # a whole-profile check: its message lines start with the field path
+            lines.extend(f"{source}: {m}" for m in msg.split("\n"))
+    return lines
+
+
+def load_profile(name_or_path: str, overrides: Sequence[str] = ()) -> LoadedProfile:
+    """Read, override and validate a profile; any problem raises ``ProfileError`` listing all of them."""
+    path, name = resolve(name_or_path)
+    raw = _read_yaml(path)
+    data = copy.deepcopy(raw)
+    problems = []
+    for o in overrides:
+        try:
+            apply_override(data, o)
+        except ValueError as e:
+            problems.append(f"{path}: --set {o}: {e}")
+    if problems:
+        raise ProfileError("\n".join(problems))
+    try:
+        profile = Profile.model_validate(data)
+    except ValidationError as e:
+        raise ProfileError("\n".join(error_lines(e, data, str(path)))) from None
+    return LoadedProfile(profile, path, name, tuple(overrides))
+
+
+def list_profiles() -> list[tuple[str, str]]:
+    """(name, description) of every shipped profile."""
+    out = []
+    for name in shipped_names():
+        data = _read_yaml(_shipped_dir() / f"{name}.yaml")
+        out.append((name, str(data.get("description", "")).strip()))
+    return out
+
+
+def profile_yaml(profile: Profile) -> str:
+    """The resolved profile (every default filled in) as YAML that loads back to an equal profile."""
+    text: str = yaml.safe_dump(profile.model_dump(mode="json"), sort_keys=False, default_flow_style=None)
+    return text

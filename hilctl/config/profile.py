@@ -1,0 +1,460 @@
+"""The profile tree: one frozen pydantic model per section, unknown keys rejected everywhere.
+
+A profile says everything a deployment needs: the loop (``deployment``), the arm and its nominal
+model, the desired trajectory, the CAN driver and bus, the controller and Kalman filter (models
+owned by ``hilctl.control.params``), the host watchdogs, the recorder (``hilctl.recorder.options``),
+realtime settings and, for simulations, the virtual arm (``sim``). Schema rules live here; the
+paper's conditions, feasibility and bus load are checked by ``hilctl.config.validate``.
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import re
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, NonNegativeFloat, field_validator, model_validator
+
+from hilctl.control.model import TwoLinkParams
+from hilctl.control.params import ControllerParams, EsoRbfParams, KalmanParams, PidParams, RobustAdaptiveParams
+from hilctl.control.trajectory import Sinusoid
+from hilctl.recorder.options import RecorderOptions
+
+Policy = Literal["off", "warn", "clamp", "trip"]
+"""off: not checked; warn: flag only; clamp: flag and limit the torque; trip: flag, latch, safe state."""
+FlagPolicy = Literal["off", "warn", "trip"]
+"""For checks where limiting the torque means nothing (tracking error, link, overruns, drive faults)."""
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class DeploymentConfig(_Section):
+    """The loop: how fast, on which clock, for how long."""
+
+    # names the run in logs and in ``hilctl status``
+    name: str = Field(pattern=r"^[A-Za-z0-9_.-]+$", min_length=1, max_length=64)
+    # control rate; every cycle reads, computes, checks and writes once
+    rate_hz: float = Field(gt=0, le=10_000)
+    # realtime: wall-clock deadlines; lockstep: simulated time, virtual arm stepped in-process
+    clock: Literal["realtime", "lockstep"] = "realtime"
+    # run length; the CLI's --duration overrides it
+    duration_s: float = Field(gt=0, le=7 * 24 * 3600)
+
+    @property
+    def period_s(self) -> float:
+        return 1.0 / self.rate_hz
+
+
+class JointConfig(_Section):
+    """One joint: its drive's node id and the limits the host watchdogs enforce."""
+
+    # label in logs and plots
+    name: str = Field(min_length=1, max_length=32)
+    # CAN node id of the joint's drive (the protocol has 1..7)
+    node_id: int = Field(ge=1, le=7)
+    # tau_N: no torque above this ever reaches the bus (final saturation)
+    torque_limit_nm: float = Field(gt=0, le=1000)
+    # joint_limit check: lower position bound
+    position_min_rad: float = Field(ge=-100, le=100)
+    # joint_limit check: upper position bound
+    position_max_rad: float = Field(ge=-100, le=100)
+    # velocity_limit check: bound on the estimated joint speed
+    velocity_limit_rad_s: float = Field(gt=0, le=1000)
+
+    @model_validator(mode="after")
+    def _ordered(self) -> "JointConfig":
+        if not self.position_min_rad < self.position_max_rad:
+            raise ValueError(f"position_min_rad ({self.position_min_rad}) must be < position_max_rad "
+                             f"({self.position_max_rad})")
+        return self
+
+
+class TwoLinkModelConfig(_Section):
+    """The paper's 2-link rigid-body model (section 6), as ``hilctl.control.model.TwoLinkParams``."""
+
+    # discriminator for future arm models
+    kind: Literal["two-link"] = "two-link"
+    # tip mass of link 1
+    m1_kg: float = Field(1.7, gt=0, le=1000)
+    # tip mass of link 2
+    m2_kg: float = Field(2.0, gt=0, le=1000)
+    # length of link 1
+    l1_m: float = Field(0.41, gt=0, le=10)
+    # length of link 2
+    l2_m: float = Field(0.41, gt=0, le=10)
+    # viscous friction F = viscous * qdot
+    viscous_nms: float = Field(0.5, ge=0, le=1000)
+    # gravity; 0 when the drives compensate gravity in firmware (the host then models none)
+    g_m_s2: float = Field(9.8, ge=0, le=100)
+
+    @property
+    def n_joints(self) -> int:
+        return 2
+
+    def params(self) -> TwoLinkParams:
+        return TwoLinkParams(self.m1_kg, self.m2_kg, self.l1_m, self.l2_m, self.g_m_s2, self.viscous_nms)
+
+
+class ArmConfig(_Section):
+    """The arm: its joints (in bus order) and the nominal model the controller uses."""
+
+    # one entry per joint, in the order of every per-joint list in the profile
+    joints: tuple[JointConfig, ...] = Field(min_length=1, max_length=7)
+    # nominal model (M, C, F, G); the controller's h-hat and validate's feasibility use it
+    model: TwoLinkModelConfig = TwoLinkModelConfig()
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "ArmConfig":
+        problems = []
+        for attr in ("name", "node_id"):
+            values = [getattr(j, attr) for j in self.joints]
+            if len(set(values)) != len(values):
+                problems.append(f"joints: {attr} must be unique, got {values}")
+        if self.model.n_joints != len(self.joints):
+            problems.append(f"model: a {self.model.kind} model has {self.model.n_joints} joints, "
+                            f"arm.joints lists {len(self.joints)}")
+        if problems:
+            raise ValueError("; ".join(problems))
+        return self
+
+    @property
+    def torque_limits_nm(self) -> tuple[float, ...]:
+        return tuple(j.torque_limit_nm for j in self.joints)
+
+
+class TrajectoryConfig(_Section):
+    """q_d,i(t) = offset_i + amplitude_i sin(omega_i t + phase_i), one entry per joint."""
+
+    # discriminator for future trajectory kinds
+    kind: Literal["sinusoid"] = "sinusoid"
+    # sine amplitude per joint
+    amplitude_rad: tuple[float, ...] = Field(min_length=1, max_length=7)
+    # angular frequency per joint
+    omega_rad_s: tuple[NonNegativeFloat, ...] = Field(min_length=1, max_length=7)
+    # phase per joint (pi/2 turns the sine into the paper's cosine)
+    phase_rad: tuple[float, ...] = Field(min_length=1, max_length=7)
+    # constant offset per joint
+    offset_rad: tuple[float, ...] = Field(min_length=1, max_length=7)
+
+    @model_validator(mode="after")
+    def _same_length(self) -> "TrajectoryConfig":
+        lengths = {len(self.amplitude_rad), len(self.omega_rad_s), len(self.phase_rad), len(self.offset_rad)}
+        if len(lengths) != 1:
+            raise ValueError("amplitude_rad, omega_rad_s, phase_rad and offset_rad need one entry per joint")
+        return self
+
+    @property
+    def n_joints(self) -> int:
+        return len(self.amplitude_rad)
+
+    def sinusoid(self) -> Sinusoid:
+        return Sinusoid(self.amplitude_rad, self.omega_rad_s, self.phase_rad, self.offset_rad)
+
+
+_ENDPOINT = re.compile(r"^(tcp|udp|tls|quic)/(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):(\d{1,5})$")
+
+
+def check_endpoint(endpoint: str) -> str:
+    """A Zenoh endpoint ``proto/host:port``; wildcard and multicast addresses are refused."""
+    m = _ENDPOINT.match(endpoint)
+    if m is None:
+        raise ValueError(f"{endpoint!r} is not a Zenoh endpoint like 'tcp/127.0.0.1:7447'")
+    host, port = m.group(2).strip("[]"), int(m.group(3))
+    if not 1 <= port <= 65535:
+        raise ValueError(f"{endpoint!r}: port must be in 1..65535")
+    try:
+        addr = ipaddress.ip_address(host)
+    except ValueError:
+        return endpoint  # a host name: resolved by Zenoh
+    if addr.is_unspecified:
+        raise ValueError(f"{endpoint!r} binds every interface; name an explicit address (127.0.0.1 by default)")
+    if addr.is_multicast:
+        raise ValueError(f"{endpoint!r} is a multicast address; hilctl never enables Zenoh multicast")
+    return endpoint
+
+
+Endpoint = Annotated[str, Field(min_length=1)]
+
+
+class ZenohConfig(_Section):
+    """Where the Zenoh CAN bus session listens and connects (multicast scouting is always off)."""
+
+    # endpoints this side listens on (the virtual arm usually listens, the daemon connects)
+    listen: tuple[Endpoint, ...] = ()
+    # endpoints this side connects to; loopback by default
+    connect: tuple[Endpoint, ...] = ("tcp/127.0.0.1:7447",)
+
+    @field_validator("listen", "connect")
+    @classmethod
+    def _endpoints(cls, v: tuple[str, ...]) -> tuple[str, ...]:
+        return tuple(check_endpoint(e) for e in v)
+
+
+class BusConfig(_Section):
+    """The python-can bus the driver opens."""
+
+    # python-can interface: virtual (in-process), zenoh (across processes), socketcan (a real arm)
+    interface: Literal["virtual", "zenoh", "socketcan", "socketcand"]
+    # bus/channel name: "can0" for socketcan, any shared name for virtual and zenoh
+    channel: str = Field("hil0", min_length=1, max_length=64)
+    # nominal (arbitration) bit rate; classic CAN tops out at 1 Mbit/s
+    bitrate: int = Field(1_000_000, ge=10_000, le=1_000_000)
+    # CAN FD frames (one broadcast command frame for up to 7 joints)
+    fd: bool = False
+    # Zenoh session endpoints (interface zenoh only)
+    zenoh: ZenohConfig = ZenohConfig()
+    # socketcand daemon address (interface socketcand only)
+    host: str = "127.0.0.1"
+    # socketcand daemon port
+    port: int = Field(29536, ge=1, le=65535)
+
+
+class DriverConfig(_Section):
+    """The CAN arm driver and its link supervision."""
+
+    # driver kind; only the joint protocol over CAN exists
+    kind: Literal["can"] = "can"
+    # the bus under the driver
+    bus: BusConfig
+    # comm loss after this many SYNCs in a row without a joint's feedback
+    feedback_timeout_cycles: int = Field(3, ge=1, le=100)
+    # a seq echo lagging the last command by more than this is a sequence gap
+    max_seq_lag: int = Field(2, ge=0, le=7)
+    # a drive whose HEARTBEAT is silent this long is reported lost
+    heartbeat_timeout_s: float = Field(0.35, gt=0, le=60)
+
+
+class TorqueBoundCheck(_Section):
+    """|tau_i| > tau_N (the final saturation to tau_N happens whatever the policy)."""
+
+    # what a commanded torque above the joint's limit does
+    policy: Policy = "clamp"
+
+
+class TorqueSlewCheck(_Section):
+    """|tau_i(k) - tau_i(k-1)| / T above a slew rate; clamp rate-limits the command."""
+
+    # what a too-fast torque change does
+    policy: Policy = "warn"
+    # largest torque change per second
+    torque_slew_nm_per_s: float = Field(20_000.0, gt=0)
+
+
+class JointLimitCheck(_Section):
+    """Measured q outside [position_min_rad - margin, position_max_rad + margin]; clamp drops outward torque."""
+
+    # what a joint beyond its position limits does
+    policy: Policy = "trip"
+    # tolerance beyond the joint's limits before the check fires
+    margin_rad: float = Field(0.0, ge=0, le=10)
+
+
+class VelocityLimitCheck(_Section):
+    """|qdot_est_i| > the joint's velocity_limit_rad_s; clamp drops torque along the motion."""
+
+    # what an over-speed joint does
+    policy: Policy = "warn"
+
+
+class TrackingErrorCheck(_Section):
+    """|e_i| = |q_i - q_d,i| above a bound: the controller has lost the reference."""
+
+    # what a large tracking error does
+    policy: FlagPolicy = "trip"
+    # largest tolerated tracking error per joint
+    tracking_error_rad: float = Field(1.0, gt=0, le=100)
+
+
+class LinkLossCheck(_Section):
+    """Comm loss, sequence gap or silent heartbeat reported by the driver's link supervision."""
+
+    # what a link event does
+    policy: FlagPolicy = "trip"
+
+
+class OverrunCheck(_Section):
+    """k loop overruns (deadline already passed) in a row."""
+
+    # what k overruns in a row do
+    policy: FlagPolicy = "warn"
+    # how many consecutive overruns fire the check
+    overrun_k_in_a_row: int = Field(5, ge=1, le=100_000)
+
+
+class NonFiniteCheck(_Section):
+    """NaN or inf in the state or the torque: always zero torque and trip."""
+
+    # fixed: nothing sane can be sent after a NaN
+    policy: Literal["trip"] = "trip"
+
+
+class DriveFaultCheck(_Section):
+    """A drive reported a fault (EMCY) or left the enabled state."""
+
+    # what a drive fault does
+    policy: FlagPolicy = "trip"
+
+
+class WatchdogsConfig(_Section):
+    """One entry per ``hilctl.checks.Check`` (field name = ``Check.key``)."""
+
+    torque_bound: TorqueBoundCheck = TorqueBoundCheck()
+    torque_slew: TorqueSlewCheck = TorqueSlewCheck()
+    joint_limit: JointLimitCheck = JointLimitCheck()
+    velocity_limit: VelocityLimitCheck = VelocityLimitCheck()
+    tracking_error: TrackingErrorCheck = TrackingErrorCheck()
+    link_loss: LinkLossCheck = LinkLossCheck()
+    overrun: OverrunCheck = OverrunCheck()
+    non_finite: NonFiniteCheck = NonFiniteCheck()
+    drive_fault: DriveFaultCheck = DriveFaultCheck()
+
+
+class RealtimeConfig(_Section):
+    """Best-effort OS settings of the control process (warned about, not fatal, when refused)."""
+
+    # run the loop under SCHED_FIFO (needs CAP_SYS_NICE)
+    sched_fifo: bool = False
+    # SCHED_FIFO priority
+    priority: int = Field(80, ge=1, le=99)
+    # lock all pages so page faults stay out of the loop (needs CAP_IPC_LOCK or a memlock limit)
+    mlockall: bool = False
+    # CPUs to pin the control process to; None leaves it to the OS
+    cpu_affinity: tuple[Annotated[int, Field(ge=0, le=1023)], ...] | None = None
+
+    @field_validator("cpu_affinity")
+    @classmethod
+    def _unique(cls, v: tuple[int, ...] | None) -> tuple[int, ...] | None:
+        if v is not None and (not v or len(set(v)) != len(v)):
+            raise ValueError("cpu_affinity needs distinct CPU numbers (or null for no pinning)")
+        return v
+
+
+class GaussianTorqueNoise(_Section):
+    """tau_plant = sat(tau) + w, w ~ N(mean, variance) i.i.d. per physics step and joint (SPEC 3.16)."""
+
+    # discriminator for future disturbance kinds
+    kind: Literal["gaussian"] = "gaussian"
+    # mean of w
+    mean_nm: float = Field(ge=-1000, le=1000)
+    # variance of w (the paper's 5 means a std of sqrt(5))
+    variance_nm2: float = Field(ge=0, le=1e6)
+    # w is zero before this time
+    start_s: float = Field(0.0, ge=0)
+
+
+class SensorNoise(_Section):
+    """Noise the virtual drives add to what they report."""
+
+    # std of white noise on the reported positions (the encoder's jitter)
+    position_std_rad: float = Field(0.0, ge=0, le=1)
+    # std of white noise on the reported velocities
+    velocity_std_rad_s: float = Field(0.0, ge=0, le=100)
+
+
+class SimConfig(_Section):
+    """The virtual arm: the true plant behind the bus, its disturbances, sensor noise and faults."""
+
+    # own-process: the arm runs beside the daemon on the Zenoh bus; in-process: stepped in lockstep
+    process: Literal["own-process", "in-process"] = "own-process"
+    # true plant = (true_model or arm.model) with every mass times this
+    mass_scale: float = Field(1.0, gt=0, le=100)
+    # true plant = (true_model or arm.model) with every length times this
+    length_scale: float = Field(1.0, gt=0, le=100)
+    # explicit true parameters; None = the nominal model
+    true_model: TwoLinkModelConfig | None = None
+    # initial joint positions of the plant; None = q_d(0)
+    q0_rad: tuple[float, ...] | None = None
+    # torque disturbance added after the drives' saturation
+    disturbance: GaussianTorqueNoise | None = None
+    # noise on what the drives report
+    sensor_noise: SensorNoise = SensorNoise()
+    # seed of every random draw of the virtual arm
+    seed: int = Field(0, ge=0)
+    # Zenoh endpoints the arm listens on; None = the driver's connect endpoints
+    zenoh_listen: tuple[Endpoint, ...] | None = None
+
+    @field_validator("zenoh_listen")
+    @classmethod
+    def _endpoints(cls, v: tuple[str, ...] | None) -> tuple[str, ...] | None:
+        return None if v is None else tuple(check_endpoint(e) for e in v)
+
+
+class Profile(_Section):
+    """A whole deployment."""
+
+    # one line for ``hilctl profiles``
+    description: str = Field(min_length=1, max_length=300)
+    deployment: DeploymentConfig
+    arm: ArmConfig
+    trajectory: TrajectoryConfig
+    driver: DriverConfig
+    controller: ControllerParams
+    filter: KalmanParams = KalmanParams()
+    watchdogs: WatchdogsConfig = WatchdogsConfig()
+    recorder: RecorderOptions = RecorderOptions()
+    realtime: RealtimeConfig = RealtimeConfig()
+    # present for simulations: the virtual arm behind the bus
+    sim: SimConfig | None = None
+
+    @model_validator(mode="after")
+    def _cross_checks(self) -> "Profile":
+        n = len(self.arm.joints)
+        problems: list[str] = []
+        if self.trajectory.n_joints != n:
+            problems.append(f"trajectory: has {self.trajectory.n_joints} entries per list, "
+                            f"arm.joints lists {n}")
+        for field, values in _per_joint_gains(self.controller):
+            if len(values) != n:
+                problems.append(f"controller.{field}: has {len(values)} entries, arm.joints lists {n}")
+        if self.sim is not None and self.sim.q0_rad is not None and len(self.sim.q0_rad) != n:
+            problems.append(f"sim.q0_rad: has {len(self.sim.q0_rad)} entries, arm.joints lists {n}")
+        if self.deployment.clock == "lockstep":
+            if self.sim is None:
+                problems.append("deployment.clock: lockstep needs a sim section (it steps the virtual arm)")
+            elif self.sim.process != "in-process":
+                problems.append("sim.process: lockstep steps the virtual arm in-process; set "
+                                "sim.process=in-process (the CLI's --lockstep does)")
+        if self.sim is not None and self.sim.process == "in-process" and self.driver.bus.interface != "virtual":
+            problems.append("driver.bus.interface: an in-process virtual arm needs the 'virtual' bus")
+        if self.sim is not None and self.sim.process == "own-process" and self.driver.bus.interface != "zenoh":
+            problems.append("driver.bus.interface: a virtual arm in its own process is reached over 'zenoh'")
+        if problems:
+            raise ValueError("\n".join(problems))
+        return self
+
+    @property
+    def n_joints(self) -> int:
+        return len(self.arm.joints)
+
+    def nominal_params(self) -> TwoLinkParams:
+        """The controller's model."""
+        return self.arm.model.params()
+
+    def true_params(self) -> TwoLinkParams:
+        """The virtual arm's plant: (sim.true_model or arm.model) scaled by the sim's factors."""
+        if self.sim is None:
+            return self.nominal_params()
+        base = (self.sim.true_model or self.arm.model).params()
+        return base.scaled(self.sim.mass_scale, self.sim.length_scale)
+
+    def sim_zenoh_listen(self) -> tuple[str, ...]:
+        """Endpoints the virtual arm listens on (defaults to where the driver connects)."""
+        if self.sim is None or self.sim.zenoh_listen is None:
+            return self.driver.bus.zenoh.connect
+        return self.sim.zenoh_listen
+
+
+LOCKSTEP_OVERRIDES: tuple[str, ...] = (
+    "deployment.clock=lockstep", "sim.process=in-process", "driver.bus.interface=virtual",
+)
+"""``--set`` overrides that turn a sim profile into its lockstep twin (the CLI's ``--lockstep``)."""
+
+
+def _per_joint_gains(params: EsoRbfParams | PidParams | RobustAdaptiveParams) -> list[tuple[str, tuple[float, ...]]]:
+    """The controller's per-joint tuples (their lengths must match the arm)."""
+    return [(name, value) for name, value in params if isinstance(value, tuple) and name in _PER_JOINT]
+
+
+_PER_JOINT = frozenset({"K1", "K2", "iota"})

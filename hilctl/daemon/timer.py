@@ -1,0 +1,157 @@
+"""One timer object paces the control loop: absolute deadlines on a monotonic clock, overruns counted.
+
+``LoopTimer`` (realtime) keeps deadlines on the grid ``start + k * period`` in integer nanoseconds,
+so rounding never accumulates and the loop never drifts: ``wait()`` sleeps until shortly before the
+next deadline, spins the rest on ``perf_counter_ns`` and returns how late it woke. A deadline that
+has already passed is an overrun; when the loop falls a whole period or more behind, the missed
+deadlines are skipped (counted in ``missed``) instead of being run back to back, so the command
+rate seen by the drives never exceeds the profile's rate. ``LockstepTimer`` has the same interface
+over simulated time and never sleeps (tests, sweeps: deterministic and faster than real time).
+"""
+
+from __future__ import annotations
+
+import time
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+
+_NS = 1_000_000_000
+
+
+class CycleTimer(ABC):
+    """Common bookkeeping of both clocks: cycle index, ideal cycle time, overrun counters."""
+
+    def __init__(self, period_s: float) -> None:
+        if not period_s > 0:
+            raise ValueError(f"period_s must be > 0, got {period_s}")
+        self.period_ns = round(period_s * _NS)
+        if self.period_ns < 1:
+            raise ValueError(f"period_s {period_s} is below one nanosecond")
+        self.cycle = 0  # grid index of the cycle about to run: t = cycle * period
+        self.waits = 0  # completed waits (= cycle minus the skipped deadlines)
+        self.overruns = 0  # waits whose deadline had already passed
+        self.overruns_in_a_row = 0  # consecutive overruns up to the last wait
+        self.missed = 0  # whole deadlines skipped because the loop fell behind by >= one period
+        self.lateness_s = 0.0  # lateness of the last wait
+
+    @property
+    def period_s(self) -> float:
+        return self.period_ns / _NS
+
+    @property
+    def t_s(self) -> float:
+        """Ideal (grid) time of the current cycle since start, in seconds: the controller's t."""
+        return self.t_ns / _NS
+
+    @property
+    def t_ns(self) -> int:
+        """Ideal (grid) time of the current cycle since start, in nanoseconds."""
+        return self.cycle * self.period_ns
+
+    @abstractmethod
+    def busy_s(self) -> float:
+        """Seconds since the last wake-up: the compute time of the cycle so far."""
+
+    @abstractmethod
+    def start(self) -> None:
+        """Anchor cycle 0 at now; the first ``wait()`` returns at ``start + period`` (it starts if needed)."""
+
+    @abstractmethod
+    def wait(self) -> float:
+        """Block until the next deadline; return the lateness in seconds (>= 0)."""
+
+
+class LoopTimer(CycleTimer):
+    """Realtime pacing: sleep until ``spin_s`` before the deadline, then spin on the clock."""
+
+    def __init__(self, period_s: float, *, spin_s: float = 200e-6,
+                 clock_ns: Callable[[], int] = time.perf_counter_ns,
+                 sleep: Callable[[float], None] = time.sleep) -> None:
+        super().__init__(period_s)
+        if not 0 <= spin_s < period_s:
+            raise ValueError(f"spin_s must be in [0, period_s), got {spin_s}")
+        self._spin_ns = round(spin_s * _NS)
+        self._clock_ns = clock_ns
+        self._sleep = sleep
+        self._start_ns: int | None = None
+        self._deadline_ns = 0
+        self._woke_ns = 0
+
+    @property
+    def started(self) -> bool:
+        return self._start_ns is not None
+
+    @property
+    def start_ns(self) -> int | None:
+        """Clock reading of cycle 0 (None before ``start()``)."""
+        return self._start_ns
+
+    @property
+    def next_deadline_ns(self) -> int:
+        """Clock value the next ``wait()`` aims at: always ``start_ns + k * period_ns``."""
+        return self._deadline_ns
+
+    def start(self) -> None:
+        self._start_ns = self._clock_ns()
+        self._deadline_ns = self._start_ns + self.period_ns
+        self._woke_ns = self._start_ns
+        self.cycle = 0
+        self.waits = 0
+
+    def busy_s(self) -> float:
+        return (self._clock_ns() - self._woke_ns) / _NS
+
+    def wait(self) -> float:
+        if self._start_ns is None:
+            self.start()
+        deadline = self._deadline_ns
+        now = self._clock_ns()
+        if now >= deadline:
+            self.overruns += 1
+            self.overruns_in_a_row += 1
+        else:
+            self.overruns_in_a_row = 0
+            coarse = deadline - self._spin_ns - now
+            if coarse > 0:
+                self._sleep(coarse / _NS)
+            now = self._clock_ns()
+            while now < deadline:
+                now = self._clock_ns()
+        late_ns = now - deadline
+        # a wake-up one or more whole periods late skips those deadlines, keeping the grid
+        skipped = late_ns // self.period_ns
+        self.missed += skipped
+        self.cycle += 1 + skipped
+        self.waits += 1
+        self._deadline_ns = deadline + (1 + skipped) * self.period_ns
+        self._woke_ns = now
+        self.lateness_s = late_ns / _NS
+        return self.lateness_s
+
+
+class LockstepTimer(CycleTimer):
+    """Simulated time: ``wait()`` advances one period at once; never late, never sleeps."""
+
+    def start(self) -> None:
+        self.cycle = 0
+        self.waits = 0
+
+    def busy_s(self) -> float:
+        """Always 0: compute time is not part of simulated time."""
+        return 0.0
+
+    def wait(self) -> float:
+        self.cycle += 1
+        self.waits += 1
+        self.overruns_in_a_row = 0
+        self.lateness_s = 0.0
+        return 0.0
+
+
+def make_timer(clock: str, period_s: float, *, spin_s: float = 200e-6) -> CycleTimer:
+    """The timer for a profile's ``deployment.clock`` ("realtime" or "lockstep")."""
+    if clock == "realtime":
+        return LoopTimer(period_s, spin_s=spin_s)
+    if clock == "lockstep":
+        return LockstepTimer(period_s)
+    raise ValueError(f"unknown clock {clock!r}; expected 'realtime' or 'lockstep'")

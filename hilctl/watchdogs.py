@@ -1,0 +1,236 @@
+"""Host watchdogs: one call per control cycle between the controller and ``ArmDriver.write``.
+
+Each check has a policy: ``off`` (not evaluated), ``warn`` (its ``Check`` bit is set), ``clamp``
+(bit set and the torque limited: slew-rate limit, no torque pushing further past a position limit
+or along an over-speed motion) or ``trip`` (bit set, the watchdog latches, every later torque is
+zero until ``reset()``; the first cause is kept). Whatever the policies, the torque returned is
+finite and within each joint's ``torque_limit_nm``: the final saturation is unconditional. Non-finite
+state or torque always trips and sends zero. The hot path allocates only a few small arrays.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from hilctl.checks import Check
+from hilctl.drivers.base import DriveState
+from hilctl.drivers.supervision import CommLoss, CommRestored, DriveFault, FaultCleared, HeartbeatLost, SeqGap
+
+if TYPE_CHECKING:
+    from hilctl.config.profile import JointConfig, Profile, WatchdogsConfig
+
+Vec = NDArray[np.float64]
+_BAD_STATES = frozenset({DriveState.FAULT, DriveState.SAFE_HOLD, DriveState.TORQUE_OFF})
+
+
+@dataclass(frozen=True)
+class TripInfo:
+    """Why the watchdog tripped: the first check with policy ``trip`` that fired."""
+
+    check: Check
+    cycle: int
+    joint: int | None  # index into the arm's joints, None for whole-arm causes
+    value: float
+    bound: float
+    detail: str
+
+    @property
+    def message(self) -> str:
+        where = f" joint {self.joint}" if self.joint is not None else ""
+        return f"{self.check.key}{where}: {self.detail} (value {self.value:.6g}, bound {self.bound:.6g})"
+
+    def to_dict(self) -> dict[str, object]:
+        """JSON-ready form for ``/hil/events`` and the run summary's ``faults``."""
+        return {"check": self.check.key, "cycle": self.cycle, "joint": self.joint,
+                "value": self.value, "bound": self.bound, "detail": self.detail}
+
+
+class Verdict(NamedTuple):
+    """One cycle's outcome: the torque to send, the checks that fired, the latched trip if any."""
+
+    tau_nm: Vec
+    flags: Check
+    trip: TripInfo | None
+
+
+class Watchdogs:
+    """The host-side checks of one arm, configured by the profile's ``watchdogs`` section."""
+
+    def __init__(self, cfg: WatchdogsConfig, joints: Sequence[JointConfig], period_s: float) -> None:
+        if not joints:
+            raise ValueError("watchdogs need at least one joint")
+        if not period_s > 0:
+            raise ValueError(f"period_s must be > 0, got {period_s}")
+        self.cfg = cfg
+        self.n = len(joints)
+        self._limit = [float(j.torque_limit_nm) for j in joints]
+        margin = cfg.joint_limit.margin_rad
+        self._qmin = [j.position_min_rad - margin for j in joints]
+        self._qmax = [j.position_max_rad + margin for j in joints]
+        self._vmax = [float(j.velocity_limit_rad_s) for j in joints]
+        self._period_s = period_s
+        self._slew_step = cfg.torque_slew.torque_slew_nm_per_s * period_s
+        self._nodes = {j.node_id: i for i, j in enumerate(joints)}
+        self.reset()
+
+    @classmethod
+    def from_profile(cls, profile: Profile) -> "Watchdogs":
+        return cls(profile.watchdogs, profile.arm.joints, profile.deployment.period_s)
+
+    @property
+    def tripped(self) -> bool:
+        return self._trip is not None
+
+    @property
+    def trip(self) -> TripInfo | None:
+        """The first trip since the last reset (latched)."""
+        return self._trip
+
+    @property
+    def last_tau_nm(self) -> Vec:
+        """The torque returned by the previous ``check`` (the slew check's reference)."""
+        return np.array(self._prev)
+
+    def reset(self, tau_nm: Vec | None = None) -> None:
+        """Clear the latch and counters; ``tau_nm`` is the torque the drives hold now (default 0)."""
+        self._trip: TripInfo | None = None
+        self._cycle = 0
+        self._overruns_in_a_row = 0
+        self._lost_nodes: set[int] = set()
+        self._faulted_nodes: set[int] = set()
+        prev = [0.0] * self.n if tau_nm is None else _floats(tau_nm)
+        if len(prev) != self.n or not all(math.isfinite(v) for v in prev):
+            raise ValueError(f"reset torque needs {self.n} finite values")
+        self._prev: list[float] = prev
+
+    def _fired(self, check: Check, policy: str, joint: int | None, value: float, bound: float,
+               detail: str) -> Check:
+        if policy == "trip" and self._trip is None:
+            self._trip = TripInfo(check, self._cycle, joint, float(value), float(bound), detail)
+        return check
+
+    def check(self, q: Vec, qdot: Vec, e: Vec, tau: Vec, *, events: Sequence[object] = (),
+              states: Sequence[DriveState] | None = None, overrun: bool = False) -> Verdict:
+        """Check one cycle: measured ``q``, velocity estimate ``qdot``, tracking error ``e``,
+        commanded ``tau``, the driver sample's link ``events`` and drive ``states``, the timer's
+        ``overrun``; return what may be sent.
+
+        Works on Python floats: for 2..7 joints that is several times faster than numpy calls.
+        """
+        cfg = self.cfg
+        n = self.n
+        qs, vs, es, out = _floats(q), _floats(qdot), _floats(e), _floats(tau)
+        if not len(qs) == len(vs) == len(es) == len(out) == n or not math.isfinite(
+                sum(qs) + sum(vs) + sum(es) + sum(out)):
+            return self._finish([0.0] * n, self._non_finite(q, qdot, e, tau))
+
+        flags = Check(0)
+        if events or states is not None or self._lost_nodes or self._faulted_nodes:
+            flags |= self._link_and_drive(events, states)
+
+        self._overruns_in_a_row = self._overruns_in_a_row + 1 if overrun else 0
+        k = cfg.overrun.overrun_k_in_a_row
+        if self._overruns_in_a_row >= k and cfg.overrun.policy != "off":
+            flags |= self._fired(Check.OVERRUN, cfg.overrun.policy, None, self._overruns_in_a_row, k,
+                                 "loop overruns in a row")
+
+        p_track, bound_e = cfg.tracking_error.policy, cfg.tracking_error.tracking_error_rad
+        p_slew, p_joint = cfg.torque_slew.policy, cfg.joint_limit.policy
+        p_vel, p_bound = cfg.velocity_limit.policy, cfg.torque_bound.policy
+        step, prev = self._slew_step, self._prev
+        for i in range(n):
+            if p_track != "off" and abs(es[i]) > bound_e:
+                flags |= self._fired(Check.TRACKING_ERROR, p_track, i, es[i], bound_e,
+                                     "tracking error beyond bound")
+            t = out[i]
+            if p_slew != "off" and abs(t - prev[i]) > step:
+                flags |= self._fired(Check.TORQUE_SLEW, p_slew, i, (t - prev[i]) / self._period_s,
+                                     cfg.torque_slew.torque_slew_nm_per_s, "torque slew beyond rate")
+                if p_slew == "clamp":
+                    t = min(max(t, prev[i] - step), prev[i] + step)
+            if p_joint != "off":
+                qi = qs[i]
+                if qi > self._qmax[i] or qi < self._qmin[i]:
+                    high = qi > self._qmax[i]
+                    flags |= self._fired(Check.JOINT_LIMIT, p_joint, i, qi,
+                                         self._qmax[i] if high else self._qmin[i], "joint beyond position limit")
+                    if p_joint == "clamp" and (t > 0 if high else t < 0):
+                        t = 0.0
+            if p_vel != "off" and abs(vs[i]) > self._vmax[i]:
+                flags |= self._fired(Check.VELOCITY_LIMIT, p_vel, i, vs[i], self._vmax[i],
+                                     "velocity estimate beyond limit")
+                if p_vel == "clamp" and t * vs[i] > 0:
+                    t = 0.0
+            lim = self._limit[i]
+            if abs(t) > lim:
+                if p_bound != "off":
+                    flags |= self._fired(Check.TORQUE_BOUND, p_bound, i, t, lim, "commanded torque beyond tau_N")
+                t = lim if t > 0 else -lim  # unconditional
+            out[i] = t
+        return self._finish(out, flags)
+
+    def _non_finite(self, q: Vec, qdot: Vec, e: Vec, tau: Vec) -> Check:
+        for name, arr in (("q", q), ("velocity estimate", qdot), ("tracking error", e), ("torque", tau)):
+            a = np.asarray(arr, dtype=float)
+            if a.shape != (self.n,):
+                return self._fired(Check.NON_FINITE, "trip", None, float(a.size), self.n,
+                                   f"{name} has {a.size} values for {self.n} joints")
+            bad = ~np.isfinite(a)
+            if bad.any():
+                i = int(np.argmax(bad))
+                return self._fired(Check.NON_FINITE, "trip", i, a[i], math.inf, f"{name} is not finite")
+        # every value finite but their sum overflowed: values near the float range are not sane
+        return self._fired(Check.NON_FINITE, "trip", None, math.inf, math.inf, "values overflow")
+
+    def _link_and_drive(self, events: Sequence[object], states: Sequence[DriveState] | None) -> Check:
+        cfg = self.cfg
+        flags = Check(0)
+        link_now: str | None = None
+        fault_now: str | None = None
+        for ev in events:
+            if isinstance(ev, CommLoss):
+                self._lost_nodes.add(ev.node)
+            elif isinstance(ev, CommRestored):
+                self._lost_nodes.discard(ev.node)
+            elif isinstance(ev, SeqGap):
+                link_now = f"node {ev.node} seq echo lags by {ev.lag}"
+            elif isinstance(ev, HeartbeatLost):
+                link_now = f"node {ev.node} heartbeat silent for {ev.silent_s:.3g} s"
+            elif isinstance(ev, DriveFault):
+                self._faulted_nodes.add(ev.node)
+                fault_now = f"node {ev.node} reported {ev.name}"
+            elif isinstance(ev, FaultCleared):
+                self._faulted_nodes.discard(ev.node)
+        if cfg.link_loss.policy != "off" and (self._lost_nodes or link_now):
+            node = min(self._lost_nodes) if self._lost_nodes else None
+            detail = link_now or f"node {node} feedback lost"
+            flags |= self._fired(Check.LINK_LOSS, cfg.link_loss.policy, self._nodes.get(node) if node is not None else None,
+                                 len(self._lost_nodes), 0, detail)
+        bad_state = states is not None and any(s in _BAD_STATES for s in states)
+        if cfg.drive_fault.policy != "off" and (self._faulted_nodes or fault_now or bad_state):
+            joint = None
+            if states is not None and bad_state:
+                joint = next(i for i, s in enumerate(states) if s in _BAD_STATES)
+                fault_now = fault_now or f"drive left the enabled state ({DriveState(states[joint]).name.lower()})"
+            detail = fault_now or f"nodes {sorted(self._faulted_nodes)} in fault"
+            flags |= self._fired(Check.DRIVE_FAULT, cfg.drive_fault.policy, joint,
+                                 len(self._faulted_nodes), 0, detail)
+        return flags
+
+    def _finish(self, out: list[float], flags: Check) -> Verdict:
+        if self._trip is not None:
+            out = [0.0] * self.n
+        self._prev = out
+        self._cycle += 1
+        return Verdict(np.array(out), flags, self._trip)
+
+
+def _floats(x: Vec | Sequence[float]) -> list[float]:
+    """The values as Python floats (cheap for small numpy arrays)."""
+    return x.tolist() if isinstance(x, np.ndarray) else [float(v) for v in x]
