@@ -15,12 +15,13 @@ solved once here with scipy. Scalar arithmetic: the hot path runs it 4 times per
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 from scipy.linalg import solve_continuous_lyapunov
 
 from hilctl.control.base import Vec
-from hilctl.control.model import ArmModel
+from hilctl.control.model import ArmModel, model_terms
 from hilctl.control.params import _EsoFields
 
 
@@ -77,45 +78,54 @@ class FalEso:
         self._a = (a[0, 0], a[0, 1], a[0, 2], a[1, 1], a[1, 2], a[2, 2])
         self.S2 = self.S**2
         self.project = params.eso_projection
+        self.deriv1 = self._make_deriv1()
 
     def deriv(
         self, x1: list[float], x2: list[float], x3: list[float], y: list[float], u: list[float]
     ) -> tuple[list[float], list[float], list[float]]:
         """(x1', x2', x3') per joint, projected onto the ellipsoid's tangent when pushing outward."""
-        th1, th2, th3 = self.th
         d1, d2, d3 = [0.0] * self.n, [0.0] * self.n, [0.0] * self.n
         for i in range(self.n):
-            nu = self.l2 * (y[i] - x1[i])
+            d1[i], d2[i], d3[i] = self.deriv1(x1[i], x2[i], x3[i], y[i], u[i])
+        return d1, d2, d3
+
+    def _make_deriv1(self) -> Callable[[float, float, float, float, float], tuple[float, float, float]]:
+        """One joint's (x1', x2', x3') given its measurement y and known input u.
+
+        A closure over the constants (the hot path calls it 4 n times per RK4 step).
+        """
+        l2, c1, c2, c3, b_f = self.l2, self.c1, self.c2, self.c3, self.b_f
+        th1, th2, th3 = self.th
+        a00, a01, a02, a11, a12, a22 = self._a
+        S2, project = self.S2, self.project
+        # |x|^2 below this is inside the ellipsoid whatever the direction (x^T A x <= lam_max |x|^2)
+        r2_inside = S2 / float(np.linalg.eigvalsh(self.A).max())
+        copysign = math.copysign
+
+        def deriv1(x: float, y: float, z: float, meas: float, u: float) -> tuple[float, float, float]:
+            nu = l2 * (meas - x)
             if -1.0 <= nu <= 1.0:
                 g1 = g2 = g3 = nu
             else:
-                m = abs(nu)
-                g1 = math.copysign(m**th1, nu)
-                g2 = math.copysign(m**th2, nu)
-                g3 = math.copysign(m**th3, nu)
-            a = x2[i] + self.c1 * g1
-            b = self.b_f * x3[i] + u[i] + self.c2 * g2
-            c = self.c3 * g3
-            if self.project:
-                a, b, c = self._project(x1[i], x2[i], x3[i], a, b, c)
-            d1[i], d2[i], d3[i] = a, b, c
-        return d1, d2, d3
+                m = -nu if nu < 0.0 else nu
+                g1, g2, g3 = copysign(m**th1, nu), copysign(m**th2, nu), copysign(m**th3, nu)
+            a = y + c1 * g1
+            b = b_f * z + u + c2 * g2
+            c = c3 * g3
+            if not project or x * x + y * y + z * z < r2_inside:
+                return a, b, c
+            n0 = a00 * x + a01 * y + a02 * z
+            n1 = a01 * x + a11 * y + a12 * z
+            n2 = a02 * x + a12 * y + a22 * z
+            if x * n0 + y * n1 + z * n2 < S2:
+                return a, b, c
+            dn = a * n0 + b * n1 + c * n2
+            if dn <= 0.0:
+                return a, b, c
+            k = dn / (n0 * n0 + n1 * n1 + n2 * n2)
+            return a - k * n0, b - k * n1, c - k * n2
 
-    def _project(
-        self, x: float, y: float, z: float, a: float, b: float, c: float
-    ) -> tuple[float, float, float]:
-        """Eq. (16): drop the component of (a, b, c) along n = A x when outside and moving out."""
-        a00, a01, a02, a11, a12, a22 = self._a
-        n0 = a00 * x + a01 * y + a02 * z
-        n1 = a01 * x + a11 * y + a12 * z
-        n2 = a02 * x + a12 * y + a22 * z
-        if x * n0 + y * n1 + z * n2 < self.S2:
-            return a, b, c
-        dn = a * n0 + b * n1 + c * n2
-        if dn <= 0.0:
-            return a, b, c
-        k = dn / (n0 * n0 + n1 * n1 + n2 * n2)
-        return a - k * n0, b - k * n1, c - k * n2
+        return deriv1
 
     def level(self, x: float, y: float, z: float) -> float:
         """sqrt(x^T A x) of one joint's observer state."""
@@ -147,7 +157,6 @@ def solve_small(M: list[list[float]], b: list[float]) -> list[float]:
 
 def observer_input(model: ArmModel, q: list[float], tau_applied: Vec) -> list[float]:
     """u = Mo(q)^-1 (tau_a - Go(q)), the known part of the ESO's x2' (held over the sample)."""
-    qa = np.array(q)
     ta = tau_applied.tolist() if isinstance(tau_applied, np.ndarray) else [float(x) for x in tau_applied]
-    G = model.G(qa).tolist()
-    return solve_small(model.M(qa).tolist(), [t - g for t, g in zip(ta, G)])
+    M, _, _, G = model_terms(model, q, [0.0] * len(q))
+    return solve_small(M, [t - g for t, g in zip(ta, G)])

@@ -24,17 +24,13 @@ import numpy as np
 from hilctl.control.base import ControlTelemetry, Controller, Vec
 from hilctl.control.eso import FalEso, fal, observer_input, substeps_for
 from hilctl.control.kalman import KalmanFrontEnd
-from hilctl.control.model import ArmModel
+from hilctl.control.model import ArmModel, model_terms
 from hilctl.control.params import EsoRbfParams, KalmanParams
 from hilctl.control.trajectory import Sinusoid
 from hilctl.exceptions import ControllerStateError
 
 _C = (0.0, 0.5, 0.5, 1.0)
 _B = (1 / 6, 1 / 3, 1 / 3, 1 / 6)
-
-
-def matvec(M: list[list[float]], v: list[float]) -> list[float]:
-    return [sum(m * x for m, x in zip(row, v)) for row in M]
 
 
 class EsoRbfController(Controller):
@@ -74,8 +70,10 @@ class EsoRbfController(Controller):
         self.centres = np.linspace(lo, hi, N) if N > 1 else np.array([0.5 * (lo + hi)])
         self._den = 2 * params.p if params.rbf_width == "variance" else 2 * params.p**2
         self._dimz = 1 + 5 * n
-        self._A0 = -self._dimz * self.centres**2 / self._den
-        self._buf = np.empty(N)
+        A0 = -self._dimz * self.centres**2 / self._den
+        # sigma_j = exp([sum z, |z|^2, 1] @ zmat[:, j]) with |z - c_j 1|^2 expanded (module doc)
+        self._zmat = np.vstack([2.0 * self.centres / self._den, np.full(N, -1.0 / self._den), A0])
+        self._buf = np.empty((4, N))
         self._sig = np.empty((4, N))
         self._tmp = np.empty((N, n))
         self.W = np.zeros((N, n))
@@ -105,23 +103,17 @@ class EsoRbfController(Controller):
         self._last: dict[str, list[float]] = {}
         self._pending = False
 
-    def _sigma(self, x1: list[float], x2: list[float], out: np.ndarray) -> None:
-        """RBF activations of z = [1, x1, x2, q_d, qdot_d, qddot_d] into ``out``."""
-        ref = self._ref_sum
-        s1 = ref[0] + sum(x1) + sum(x2)
-        z2 = ref[1] + sum(v * v for v in x1) + sum(v * v for v in x2)
-        buf = self._buf
-        np.multiply(self.centres, 2.0 * s1 / self._den, out=buf)
-        buf += self._A0
-        buf -= z2 / self._den
+    def _sigma_rows(self, rows: list[list[float]], out: np.ndarray) -> None:
+        """RBF activations for rows [sum z, |z|^2, 1] of z = [1, x1, x2, q_d, qdot_d, qddot_d]."""
+        buf = self._buf[: len(rows)]
+        np.matmul(np.array(rows), self._zmat, out=buf)
         np.exp(buf, out=out)
 
     def compute(self, t: float, q: Vec) -> Vec:
         qf, _ = self.kf.filter(q)
-        qd_a, vd_a, ad_a = self.trajectory(t)
-        qd, vd, ad = qd_a.tolist(), vd_a.tolist(), ad_a.tolist()
+        qd, vd, ad = self.trajectory.sample(t)
         p, n, a, alpha = self.params, self._n, self.a, self.params.alpha
-        x1, x2, chi = self.x1, self.x2, self.chi
+        x1, x2, chi, K2 = self.x1, self.x2, self.chi, self.K2
         e = [qf[i] - qd[i] for i in range(n)]
         th = [math.tanh(v) for v in e]
         if p.velocity_error == "x2":
@@ -130,92 +122,97 @@ class EsoRbfController(Controller):
             l2, c1, th1 = self.eso.l2, self.eso.c1, self.eso.th[0]
             ed = [x2[i] + c1 * fal(l2 * (qf[i] - x1[i]), th1) - vd[i] for i in range(n)]
         r = [ed[i] + a * th[i] + alpha * chi[i] for i in range(n)]
-        vm = [
-            a * (1.0 - th[i] * th[i]) * ed[i] - alpha * self.K2[i] * chi[i] + alpha * alpha * th[i] - ad[i]
-            for i in range(n)
-        ]
+        vm = [a * (1.0 - th[i] * th[i]) * ed[i] - alpha * K2[i] * chi[i] + alpha * alpha * th[i] - ad[i]
+              for i in range(n)]
         vc = [-vd[i] + a * th[i] + alpha * chi[i] for i in range(n)]
-        Mo = self.model.M(qd_a).tolist()
-        Co = self.model.C(qd_a, vd_a).tolist()
-        FG = (self.model.F(vd_a) + self.model.G(qd_a)).tolist()
-        hm, hc = matvec(Mo, vm), matvec(Co, vc)
-        h = [hm[i] + hc[i] - FG[i] for i in range(n)]
-        self._ref_sum = (
-            1.0 + sum(qd) + sum(vd) + sum(ad),
-            1.0 + sum(v * v for v in qd) + sum(v * v for v in vd) + sum(v * v for v in ad),
-        )
-        self._sigma(x1, x2, self._sig[0])
-        nn = (self._sig[0] @ self.W).tolist()
+        Mo, Co, Fo, Go = model_terms(self.model, qd, vd)
+        # z = [1, x1, x2, q_d, qdot_d, qddot_d]: the reference part of sum(z) and |z|^2 is held
+        ref = self._ref_sum = (1.0 + sum(qd) + sum(vd) + sum(ad),
+                               1.0 + sum(v * v for v in qd) + sum(v * v for v in vd) + sum(v * v for v in ad))
+        sig0 = self._sig[:1]
+        self._sigma_rows([[ref[0] + sum(x1) + sum(x2), ref[1] + sum(v * v for v in x1) + sum(v * v for v in x2),
+                           1.0]], sig0)
+        nn = (sig0[0] @ self.W).tolist()
         if p.nn_clip:
             nn = [max(-b, min(b, v)) for v, b in zip(nn, self.nn_bound)]
-        tau = [self.K1[i] * chi[i] - h[i] - nn[i] for i in range(n)]
-        self._t = t
+        tau = [0.0] * n
+        for i in range(n):
+            Mi, Ci = Mo[i], Co[i]
+            h = sum(Mi[j] * vm[j] + Ci[j] * vc[j] for j in range(n)) - Fo[i] - Go[i]
+            tau[i] = self.K1[i] * chi[i] - h - nn[i]
         self._last = {"qf": qf, "qd": qd, "vd": vd, "e": e, "th": th, "r": r, "nn": nn,
                       "x1": list(x1), "x2": list(x2), "x3": list(self.x3), "chi": list(chi)}
         self._pending = True
         return np.array(tau)
-
-    def _stage(
-        self, x1: list[float], x2: list[float], x3: list[float], chi: list[float], u: list[float]
-    ) -> tuple[list[float], list[float], list[float], list[float], list[float]]:
-        """Derivatives of (x1, x2, x3, chi) and the stage's r, inputs held."""
-        last, n, a, alpha = self._last, self._n, self.a, self.params.alpha
-        qf, vd, th = last["qf"], last["vd"], last["th"]
-        d1, d2, d3 = self.eso.deriv(x1, x2, x3, qf, u)
-        if self.params.velocity_error == "x2":
-            ed = [x2[i] - vd[i] for i in range(n)]
-        else:
-            l2, c1, th1 = self.eso.l2, self.eso.c1, self.eso.th[0]
-            ed = [x2[i] + c1 * fal(l2 * (qf[i] - x1[i]), th1) - vd[i] for i in range(n)]
-        r = [ed[i] + a * th[i] + alpha * chi[i] for i in range(n)]
-        dchi = [-self.K1[i] * r[i] - self.K2[i] * chi[i] + alpha * th[i] for i in range(n)]
-        return d1, d2, d3, dchi, r
 
     def advance(self, tau_applied: Vec, dt: float) -> None:
         if not self._pending:
             raise ControllerStateError("advance() needs a compute() of this sample first")
         if dt != self._dt_cached:
             self._setup_step(dt, self._chi_rate)
-        n, last = self._n, self._last
+        last = self._last
         u = observer_input(self.model, last["qf"], tau_applied)
         h = dt / self._nsub
-        sig = self._sig
-        for sub in range(self._nsub):
-            y0 = (self.x1, self.x2, self.x3, self.chi)
-            acc = [list(v) for v in y0]
-            R: list[list[float]] = []
-            k = None
-            for s in range(4):
-                if s == 0:
-                    ys = y0
-                else:
-                    hc = h * _C[s]
-                    ys = tuple([y0[j][i] + hc * k[j][i] for i in range(n)] for j in range(4))
-                if s > 0 or sub > 0:
-                    self._sigma(ys[0], ys[1], sig[s])
-                *k, r = self._stage(*ys, u)
-                R.append(r)
-                hb = h * _B[s]
-                for j in range(4):
-                    aj, kj = acc[j], k[j]
-                    for i in range(n):
-                        aj[i] += hb * kj[i]
+        for _ in range(self._nsub):
+            R, rows = self._rk4_observer(h, u, last["qf"], last["vd"], last["th"])
+            self._sigma_rows(rows, self._sig)
             self._update_weights(R)
-            self.x1, self.x2, self.x3, self.chi = acc
         if self.params.eso_rescale:
             self.eso.rescale(self.x1, self.x2, self.x3)
         self.kf.advance(dt)
         self._pending = False
 
+    def _rk4_observer(
+        self, h: float, u: list[float], qf: list[float], vd: list[float], th: list[float]
+    ) -> tuple[list[list[float]], list[list[float]]]:
+        """One RK4 step of (x-hat, chi) in place; returns each stage's r and its sigma rows.
+
+        With tau, q and the reference held, the joints' observers and chi are decoupled, so each
+        joint runs its four stages in scalars; only sigma's z sums collect across joints.
+        """
+        n, a, alpha = self._n, self.a, self.params.alpha
+        deriv1 = self.eso.deriv1
+        x1e = self.params.velocity_error == "x1dot"
+        l2, c1, th1 = self.eso.l2, self.eso.c1, self.eso.th[0]
+        x1, x2, x3, chi = self.x1, self.x2, self.x3, self.chi
+        ref_s, ref_z = self._ref_sum
+        S1, Z2 = [ref_s] * 4, [ref_z] * 4
+        R = [[0.0] * n for _ in range(4)]
+        hcs = (0.0, 0.5 * h, 0.5 * h, h)
+        for i in range(n):
+            x0, y0, z0, c0 = x1[i], x2[i], x3[i], chi[i]
+            mi, ui, off = qf[i], u[i], a * th[i] - vd[i]
+            k1i, k2i, cti = self.K1[i], self.K2[i], alpha * th[i]
+            kx = ky = kz = kc = 0.0
+            ax = ay = az = ac = 0.0
+            for s in range(4):
+                hc = hcs[s]
+                x, y, z, c = x0 + hc * kx, y0 + hc * ky, z0 + hc * kz, c0 + hc * kc
+                S1[s] += x + y
+                Z2[s] += x * x + y * y
+                kx, ky, kz = deriv1(x, y, z, mi, ui)
+                r = (y + c1 * fal(l2 * (mi - x), th1) if x1e else y) + off + alpha * c
+                kc = cti - k1i * r - k2i * c
+                R[s][i] = r
+                w = _B[s]
+                ax += w * kx
+                ay += w * ky
+                az += w * kz
+                ac += w * kc
+            x1[i], x2[i], x3[i], chi[i] = x0 + h * ax, y0 + h * ay, z0 + h * az, c0 + h * ac
+        return R, [[S1[s], Z2[s], 1.0] for s in range(4)]
+
     def _update_weights(self, R: list[list[float]]) -> None:
-        """W <- e^{-gamma rho h} W + sum_s b_s gamma h sigma_s r_s^T, projected per stage and column."""
+        """W <- e^{-gamma rho h} W + sum_s b_s gamma h sigma_s r_s^T, projected per stage and column.
+
+        With Gamma = gamma I and grad g_i = +-sigma, the projected eq. (31) replaces the stage's
+        forcing r_i by rho y_i / |sigma|^2 (y_i = sigma^T W_i) while the leakage stays.
+        """
         sig, W, rho, bnd = self._sig, self.W, self.params.rho, self.nn_bound
         Y = (sig @ W).tolist()
         Rw = []
         for s in range(4):
-            row = R[s]
-            ys = Y[s]
-            bw = self._bw[s]
+            row, ys, bw = R[s], Y[s], self._bw[s]
             out = [0.0] * self._n
             ss = -1.0
             for i in range(self._n):

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from collections.abc import Sequence
 from typing import Protocol
 
 import numpy as np
@@ -100,6 +101,32 @@ class TwoLinkModel:
         c12 = math.cos(q[0] + q[1])
         return np.array([self._g1 * math.cos(q[0]) + self._g2 * c12, self._g2 * c12])
 
+    def terms(
+        self, q: Sequence[float], qd: Sequence[float]
+    ) -> tuple[list[list[float]], list[list[float]], list[float], list[float]]:
+        """M, C, F, G in Python floats: the same numbers, cheaper on a per-cycle hot path."""
+        c2, b = math.cos(q[1]), self._b * math.sin(q[1])
+        c12 = math.cos(q[0] + q[1])
+        m12 = self._c + self._b * c2
+        v = self.params.viscous_nms
+        return (
+            [[self._a + 2 * self._b * c2, m12], [m12, self._c]],
+            [[-b * qd[1], -b * (qd[0] + qd[1])], [b * qd[0], 0.0]],
+            [v * qd[0], v * qd[1]],
+            [self._g1 * math.cos(q[0]) + self._g2 * c12, self._g2 * c12],
+        )
+
     def inverse_dynamics(self, q: Vec, qd: Vec, qdd: Vec) -> Vec:
         """tau = M qdd + C qd + F + G."""
         return self.M(q) @ qdd + self.C(q, qd) @ qd + self.F(qd) + self.G(q)
+
+
+def model_terms(
+    model: ArmModel, q: Sequence[float], qd: Sequence[float]
+) -> tuple[list[list[float]], list[list[float]], list[float], list[float]]:
+    """(M, C, F, G) as Python lists, through the model's ``terms`` fast path when it has one."""
+    fast = getattr(model, "terms", None)
+    if fast is not None:
+        return fast(q, qd)  # type: ignore[no-any-return]
+    qa, va = np.asarray(q, dtype=float), np.asarray(qd, dtype=float)
+    return model.M(qa).tolist(), model.C(qa, va).tolist(), model.F(va).tolist(), model.G(qa).tolist()

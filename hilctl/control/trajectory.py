@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -39,6 +41,17 @@ class Sinusoid:
         arg = w * t + np.asarray(self.phase_rad)
         s, c = np.sin(arg), np.cos(arg)
         return np.asarray(self.offset_rad) + a * s, a * w * c, -a * w * w * s
+
+    def sample(self, t: float) -> tuple[list[float], list[float], list[float]]:
+        """Same as ``__call__`` in Python floats (cheaper on a per-cycle hot path)."""
+        q, v, a = [], [], []
+        for amp, w, ph, off in zip(self.amplitude_rad, self.omega_rad_s, self.phase_rad, self.offset_rad):
+            arg = w * t + ph
+            s, c = math.sin(arg), math.cos(arg)
+            q.append(off + amp * s)
+            v.append(amp * w * c)
+            a.append(-amp * w * w * s)
+        return q, v, a
 
     def bounds(self) -> tuple[Vec, Vec]:
         """Per-joint velocity and acceleration bounds (the paper's B_v, B_a)."""
