@@ -1,0 +1,7 @@
+"""``python -m hilctl`` is ``hilctl``."""
+
+import sys
+
+from hilctl.cli import main
+
+sys.exit(main())

@@ -1,0 +1,274 @@
+"""``hilctl``: the command line (a contract: see README "CLI").
+
+Each command loads what it needs, calls one plain function and cleans up in ``finally``.
+Exit codes: 0 clean run / valid profile; 1 bad input (profile, arguments, unreadable log);
+3 a fault ended the run (watchdog trip, drive fault, comm loss); 4 an error outside the loop
+(bus cannot be opened, recorder failed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from hilctl.exceptions import DeploymentError, HilError, ProfileError, RecorderError
+
+EXIT_OK = 0
+EXIT_INPUT = 1
+EXIT_FAULT = 3
+EXIT_ERROR = 4
+DEFAULT_PROFILE = "sim-nominal"
+
+
+def _print_json(obj: Any) -> None:
+    sys.stdout.write(json.dumps(obj, indent=2, allow_nan=False) + "\n")
+
+
+def _err(message: str) -> None:
+    sys.stderr.write(f"hilctl: {message}\n")
+
+
+def _add_run_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--duration", type=float, metavar="S", help="run length in seconds (overrides the profile)")
+    p.add_argument("--lockstep", action="store_true", help="simulated time, virtual arm in-process")
+    p.add_argument("--out", type=Path, metavar="DIR", help="folder for the MCAP log (default: the profile's, logs/)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE",
+                   help="override one profile field; repeatable")
+    p.add_argument("--json", action="store_true", help="print only the summary as one JSON object")
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="hilctl", description=__doc__.splitlines()[0] if __doc__ else None)
+    parser.add_argument("--version", action="version", version=f"hilctl {_version()}")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("run", help="run a deployment in the foreground and print its summary")
+    p.add_argument("profile", nargs="?", default=DEFAULT_PROFILE, help="shipped profile name or YAML path")
+    _add_run_options(p)
+    p.add_argument("--id", help=argparse.SUPPRESS)
+
+    p = sub.add_parser("start", help="start a deployment in the background; prints its id")
+    p.add_argument("profile")
+    _add_run_options(p)
+
+    p = sub.add_parser("status", help="list deployments (or one)")
+    p.add_argument("id", nargs="?")
+    p.add_argument("--json", action="store_true")
+
+    p = sub.add_parser("stop", help="stop a background deployment cleanly and finalise its log")
+    p.add_argument("id", nargs="?")
+    p.add_argument("--all", action="store_true")
+    p.add_argument("--timeout", type=float, default=30.0, help=argparse.SUPPRESS)
+
+    p = sub.add_parser("validate", help="check profiles: schema, paper gain conditions, torque and bus budgets")
+    p.add_argument("profiles", nargs="+")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE")
+    p.add_argument("--json", action="store_true")
+
+    p = sub.add_parser("analyze", help="summarise an MCAP log (and plot it)")
+    p.add_argument("log", type=Path)
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--plots", type=Path, metavar="DIR")
+    p.add_argument("--settle", type=float, default=2.0, metavar="S")
+
+    sub.add_parser("profiles", help="list shipped profiles")
+
+    p = sub.add_parser("sim-arm", help="run the virtual arm as its own process on the Zenoh bus")
+    p.add_argument("args", nargs=argparse.REMAINDER)
+
+    p = sub.add_parser("gateway", help="bridge a local python-can bus to the Zenoh bus")
+    p.add_argument("args", nargs=argparse.REMAINDER)
+    return parser
+
+
+def _version() -> str:
+    from hilctl import __version__
+
+    return __version__
+
+
+def _overrides(a: argparse.Namespace) -> list[str]:
+    """The run options as ``--set`` overrides, so the log's resolved profile says what really ran."""
+    from hilctl.config.profile import LOCKSTEP_OVERRIDES
+
+    extra: list[str] = list(LOCKSTEP_OVERRIDES) if a.lockstep else []
+    if a.duration is not None:
+        extra.append(f"deployment.duration_s={a.duration!r}")
+    if a.out is not None:
+        extra.append(f"recorder.out_dir={a.out}")
+    return [*a.overrides, *extra]
+
+
+def cmd_run(a: argparse.Namespace) -> int:
+    from hilctl.config.loader import load_profile
+    from hilctl.daemon.console import Console
+    from hilctl.daemon.deployment import RunOptions, run_deployment
+
+    loaded = load_profile(a.profile, _overrides(a))
+    console = Console(quiet=a.json)
+    outcome = run_deployment(loaded, RunOptions(deployment_id=a.id), progress=console.progress)
+    if a.json:
+        _print_json(outcome.summary)
+    else:
+        console.summary(outcome.summary)
+    return outcome.exit_code
+
+
+def cmd_start(a: argparse.Namespace) -> int:
+    from hilctl.config.loader import load_profile
+    from hilctl.daemon import registry
+
+    overrides = _overrides(a)
+    loaded = load_profile(a.profile, overrides)  # a bad profile fails here, in the foreground
+    dep_id = registry.new_deployment_id(loaded.name)
+    argv = [sys.executable, "-m", "hilctl", "run", str(loaded.source_path), "--id", dep_id, "--json"]
+    for override in overrides:
+        argv += ["--set", override]
+    folder = registry.state_dir()
+    folder.mkdir(parents=True, exist_ok=True)
+    with open(folder / f"{dep_id}.out", "wb") as out:
+        proc = subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                start_new_session=True)
+    registry.write_status(registry.DeploymentStatus(id=dep_id, profile=loaded.name, state="starting",
+                                                    pid=proc.pid, log=""))
+    print(dep_id)
+    return EXIT_OK
+
+
+def cmd_status(a: argparse.Namespace) -> int:
+    from dataclasses import asdict
+
+    from hilctl.daemon import registry
+
+    statuses = [registry.read_status(a.id)] if a.id else registry.list_statuses()
+    if a.json:
+        _print_json([asdict(s) for s in statuses] if not a.id else asdict(statuses[0]))
+        return EXIT_OK
+    if not statuses:
+        print("no deployments")
+    for s in statuses:
+        print(f"{s.id}  {s.state:<9} pid {s.pid:<7} cycles {s.cycles:<8} {s.log}")
+    return EXIT_OK
+
+
+def cmd_stop(a: argparse.Namespace) -> int:
+    from hilctl.daemon import registry
+
+    if a.all == bool(a.id):
+        raise DeploymentError("give one deployment id or --all")
+    targets = [s for s in registry.list_statuses() if s.alive()] if a.all else [registry.read_status(a.id)]
+    for s in targets:
+        if not s.alive():
+            print(f"{s.id} is not running ({s.state})")
+            continue
+        os.kill(s.pid, signal.SIGTERM)
+    deadline = time.monotonic() + a.timeout
+    for s in targets:
+        while registry.read_status(s.id).alive() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        final = registry.read_status(s.id)
+        if final.alive():
+            raise DeploymentError(f"{s.id} did not stop within {a.timeout:g} s (pid {s.pid})")
+        print(f"{s.id} {final.state} ({final.cycles} cycles, log {final.log})")
+    return EXIT_OK
+
+
+def cmd_validate(a: argparse.Namespace) -> int:
+    from hilctl.config.loader import load_profile
+    from hilctl.config.validate import validate
+
+    results: list[dict[str, Any]] = []
+    status = EXIT_OK
+    for name in a.profiles:
+        try:
+            report = validate(load_profile(name, a.overrides))
+        except ProfileError as exc:
+            results.append({"profile": name, "valid": False, "errors": str(exc).splitlines()})
+            if not a.json:
+                _err(str(exc))
+            status = EXIT_INPUT
+            continue
+        results.append({"profile": name, **report.to_dict()})
+        if report.errors:
+            status = EXIT_INPUT
+        if not a.json:
+            print(report.format())
+    if a.json:
+        _print_json(results if len(results) > 1 else results[0])
+    return status
+
+
+def cmd_analyze(a: argparse.Namespace) -> int:
+    from hilctl.analysis.summary import summarize
+    from hilctl.daemon.console import Console
+    from hilctl.recorder.reader import read_log
+
+    log = read_log(a.log)
+    summary = summarize(log, settle_s=a.settle)
+    if a.plots is not None:
+        from hilctl.analysis.plots import write_plots
+
+        summary["plots"] = [str(p) for p in write_plots(log, a.plots)]
+    if a.json:
+        _print_json(summary)
+    else:
+        Console().summary(summary)
+    return EXIT_OK
+
+
+def cmd_profiles(a: argparse.Namespace) -> int:
+    from hilctl.config.loader import list_profiles
+
+    for name, description in list_profiles():
+        print(f"{name:<22} {description}")
+    return EXIT_OK
+
+
+def cmd_sim_arm(a: argparse.Namespace) -> int:
+    from hilctl.sim import arm_process
+
+    return int(arm_process.main(a.args) or 0)
+
+
+def cmd_gateway(a: argparse.Namespace) -> int:
+    from hilctl.drivers import gateway
+
+    return int(gateway.main(a.args) or 0)
+
+
+COMMANDS = {
+    "run": cmd_run, "start": cmd_start, "status": cmd_status, "stop": cmd_stop, "validate": cmd_validate,
+    "analyze": cmd_analyze, "profiles": cmd_profiles, "sim-arm": cmd_sim_arm, "gateway": cmd_gateway,
+}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    a = _parser().parse_args(argv)
+    try:
+        return COMMANDS[a.command](a)
+    except ProfileError as exc:
+        _err(str(exc))
+        return EXIT_INPUT
+    except (RecorderError, FileNotFoundError, IsADirectoryError) as exc:
+        _err(str(exc))
+        return EXIT_INPUT if a.command == "analyze" else EXIT_ERROR
+    except DeploymentError as exc:
+        _err(str(exc))
+        return EXIT_INPUT
+    except HilError as exc:
+        _err(f"{type(exc).__name__}: {exc}")
+        return EXIT_ERROR
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,149 @@
+"""The control loop: read, compute, check, write, record, wait; one fixed-size record per cycle.
+
+The hot path allocates nothing of note: the cycle record is one reusable numpy buffer whose field
+views are bound once, and the recorder takes it without blocking (a full ring drops and counts).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from hilctl.checks import Check
+from hilctl.control.base import Controller
+from hilctl.drivers.base import ArmDriver, DriveState, JointSample
+from hilctl.recorder.process import Recorder
+from hilctl.watchdogs import Verdict, Watchdogs
+from hilctl.daemon.timer import CycleTimer
+
+Truth = Callable[[], tuple[np.ndarray, np.ndarray]]
+Progress = Callable[[int, float], None]
+
+
+@dataclass
+class LoopResult:
+    """How the loop ended: ``reason`` is "completed", "stopped" or the first trip's cause."""
+
+    cycles: int
+    reason: str
+    fault: bool
+
+
+class CycleRecord:
+    """The reusable record buffer with every field view bound once (no lookups per cycle)."""
+
+    def __init__(self, recorder: Recorder) -> None:
+        self.buf = recorder.record_buffer()
+        self.view = {name: self.buf[name] for name in self.buf.dtype.names or ()}
+        self.view["q_true"][...] = math.nan
+        self.view["qdot_true"][...] = math.nan
+
+
+def run_loop(
+    driver: ArmDriver,
+    controller: Controller,
+    watchdogs: Watchdogs,
+    recorder: Recorder,
+    timer: CycleTimer,
+    n_cycles: int,
+    stop: threading.Event,
+    *,
+    truth: Truth | None = None,
+    progress: Progress | None = None,
+) -> LoopResult:
+    """Run up to ``n_cycles``; return at once on a trip, leaving the safe state to the caller."""
+    rec = CycleRecord(recorder)
+    v = rec.view
+    clock = recorder.clock
+    period = timer.period_s
+    state_of = np.array
+    cycle = 0
+    timer.start()
+    first = True
+    reason, fault = "completed", False
+    while cycle < n_cycles:
+        if stop.is_set():
+            reason = "stopped"
+            break
+        woke_ns = time.perf_counter_ns()
+        sample: JointSample = driver.read()
+        t = timer.t_s
+        q = sample.q_rad
+        if first:
+            controller.reset(t, q)
+            first = False
+        tau_cmd = controller.compute(t, q)
+        tel = controller.telemetry()
+        verdict = watchdogs.check(
+            q=q, tau_cmd=tau_cmd, qdot_est=tel.xhat[:, 1], error=tel.e, sample=sample,
+            overruns_in_a_row=timer.overruns_in_a_row,
+        )
+        driver.write(verdict.tau_nm)
+        controller.advance(verdict.tau_nm, period)
+        compute_s = (time.perf_counter_ns() - woke_ns) * 1e-9
+
+        buf = rec.buf
+        buf["t_ns"] = clock.now_ns()
+        buf["cycle"] = cycle
+        buf["t_s"] = t
+        v["q"][...] = q
+        v["q_filt"][...] = tel.q_filt
+        v["xhat"][...] = tel.xhat.ravel()
+        v["q_d"][...] = tel.q_d
+        v["qdot_d"][...] = tel.qdot_d
+        v["e"][...] = tel.e
+        v["r"][...] = tel.r
+        v["chi"][...] = tel.chi
+        v["tau_cmd"][...] = tau_cmd
+        v["tau_applied"][...] = verdict.tau_nm
+        v["tau_meas"][...] = sample.tau_nm
+        if truth is not None:
+            q_true, qdot_true = truth()
+            v["q_true"][...] = q_true
+            v["qdot_true"][...] = qdot_true
+        buf["nn_norm"] = tel.nn_norm
+        buf["lateness_s"] = timer.lateness_s
+        buf["compute_s"] = compute_s
+        buf["overrun"] = 1 if timer.overruns_in_a_row else 0
+        buf["watchdog_flags"] = int(verdict.flags)
+        v["drive_state"][...] = state_of(sample.states, dtype=np.uint8)
+        recorder.record(buf)
+        if verdict.flags:
+            _report(recorder, watchdogs, verdict, t, cycle)
+        cycle += 1
+        if progress is not None:
+            progress(cycle, t)
+        if verdict.tripped:
+            reason, fault = f"fault: {verdict.cause}", True
+            break
+        timer.wait()
+    return LoopResult(cycle, reason, fault)
+
+
+def _report(recorder: Recorder, watchdogs: Watchdogs, verdict: Verdict, t: float, cycle: int) -> None:
+    """One event per check the first time it fires, and one for the trip."""
+    for check in Check:
+        if check in verdict.flags and watchdogs.first_time(check):
+            recorder.event("watchdog", cycle=cycle, check=check.key, t_s=t,
+                           policy=watchdogs.policy(check), message=verdict.messages.get(check, ""))
+    if verdict.trip is not None:
+        recorder.event("fault", cycle=cycle, t_s=t, cause=verdict.cause, **verdict.trip.to_dict())
+
+
+def hold_safe(driver: ArmDriver, recorder: Recorder, rec_cycles: int, period_s: float, lockstep: bool,
+              reason: int) -> list[DriveState]:
+    """ESTOP, then keep listening for ``rec_cycles`` periods so the log shows the safe state reached."""
+    driver.estop(reason)
+    states: tuple[DriveState, ...] = ()
+    for _ in range(rec_cycles):
+        sample = driver.read()
+        states = sample.states
+        if not lockstep:
+            time.sleep(period_s)
+    recorder.event("state", state="safe", drive_states=[s.name.lower() for s in states])
+    return list(states)
