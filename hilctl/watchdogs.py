@@ -11,15 +11,16 @@ state or torque always trips and sends zero. The hot path allocates only a few s
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from types import MappingProxyType
 from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
 from hilctl.checks import Check
-from hilctl.drivers.base import DriveState
+from hilctl.drivers.base import DriveState, JointSample
 from hilctl.drivers.supervision import CommLoss, CommRestored, DriveFault, FaultCleared, HeartbeatLost, SeqGap
 
 if TYPE_CHECKING:
@@ -51,12 +52,26 @@ class TripInfo:
                 "value": self.value, "bound": self.bound, "detail": self.detail}
 
 
+_NO_MESSAGES: Mapping[Check, str] = MappingProxyType({})
+
+
 class Verdict(NamedTuple):
     """One cycle's outcome: the torque to send, the checks that fired, the latched trip if any."""
 
     tau_nm: Vec
     flags: Check
     trip: TripInfo | None
+    # what each fired check saw this cycle (empty, and not allocated, on a quiet cycle)
+    messages: Mapping[Check, str] = _NO_MESSAGES
+
+    @property
+    def tripped(self) -> bool:
+        return self.trip is not None
+
+    @property
+    def cause(self) -> str:
+        """The latched trip's message ("" when not tripped)."""
+        return self.trip.message if self.trip is not None else ""
 
 
 class Watchdogs:
@@ -97,11 +112,21 @@ class Watchdogs:
         """The torque returned by the previous ``check`` (the slew check's reference)."""
         return np.array(self._prev)
 
+    def policy(self, check: Check) -> str:
+        """The configured policy of ``check``."""
+        policy: str = getattr(self.cfg, check.key).policy
+        return policy
+
+    def first_time(self, check: Check) -> bool:
+        """True in the first cycle (since reset) in which ``check`` fired: log it once."""
+        return self.counts[check] == 1
+
     def reset(self, tau_nm: Vec | None = None) -> None:
         """Clear the latch and counters; ``tau_nm`` is the torque the drives hold now (default 0)."""
         self._trip: TripInfo | None = None
         self._cycle = 0
-        self._overruns_in_a_row = 0
+        self._messages: dict[Check, str] | None = None
+        self.counts: dict[Check, int] = dict.fromkeys(Check, 0)  # cycles in which each check fired
         self._lost_nodes: set[int] = set()
         self._faulted_nodes: set[int] = set()
         prev = [0.0] * self.n if tau_nm is None else _floats(tau_nm)
@@ -113,31 +138,38 @@ class Watchdogs:
                detail: str) -> Check:
         if policy == "trip" and self._trip is None:
             self._trip = TripInfo(check, self._cycle, joint, float(value), float(bound), detail)
+        if self._messages is None:
+            self._messages = {}
+        if check not in self._messages:
+            where = f"joint {joint}: " if joint is not None else ""
+            self._messages[check] = f"{where}{detail} (value {value:.6g}, bound {bound:.6g})"
         return check
 
-    def check(self, q: Vec, qdot: Vec, e: Vec, tau: Vec, *, events: Sequence[object] = (),
-              states: Sequence[DriveState] | None = None, overrun: bool = False) -> Verdict:
-        """Check one cycle: measured ``q``, velocity estimate ``qdot``, tracking error ``e``,
-        commanded ``tau``, the driver sample's link ``events`` and drive ``states``, the timer's
-        ``overrun``; return what may be sent.
+    def check(self, q: Vec, tau_cmd: Vec, qdot_est: Vec, error: Vec, *, sample: JointSample | None = None,
+              overruns_in_a_row: int = 0) -> Verdict:
+        """Check one cycle and return what may be sent.
 
+        ``q``: measured positions; ``tau_cmd``: the controller's torque; ``qdot_est``: the velocity
+        estimate; ``error``: q - q_d; ``sample``: the driver's sample of this cycle (its link
+        ``events`` and drive ``states``); ``overruns_in_a_row``: the loop timer's count.
         Works on Python floats: for 2..7 joints that is several times faster than numpy calls.
         """
         cfg = self.cfg
         n = self.n
-        qs, vs, es, out = _floats(q), _floats(qdot), _floats(e), _floats(tau)
+        self._messages = None
+        qs, vs, es, out = _floats(q), _floats(qdot_est), _floats(error), _floats(tau_cmd)
         if not len(qs) == len(vs) == len(es) == len(out) == n or not math.isfinite(
                 sum(qs) + sum(vs) + sum(es) + sum(out)):
-            return self._finish([0.0] * n, self._non_finite(q, qdot, e, tau))
+            return self._finish([0.0] * n, self._non_finite(q, qdot_est, error, tau_cmd))
 
         flags = Check(0)
-        if events or states is not None or self._lost_nodes or self._faulted_nodes:
-            flags |= self._link_and_drive(events, states)
+        if sample is not None and (sample.events or self._lost_nodes or self._faulted_nodes
+                                   or any(s in _BAD_STATES for s in sample.states)):
+            flags |= self._link_and_drive(sample.events, sample.states)
 
-        self._overruns_in_a_row = self._overruns_in_a_row + 1 if overrun else 0
         k = cfg.overrun.overrun_k_in_a_row
-        if self._overruns_in_a_row >= k and cfg.overrun.policy != "off":
-            flags |= self._fired(Check.OVERRUN, cfg.overrun.policy, None, self._overruns_in_a_row, k,
+        if overruns_in_a_row >= k and cfg.overrun.policy != "off":
+            flags |= self._fired(Check.OVERRUN, cfg.overrun.policy, None, overruns_in_a_row, k,
                                  "loop overruns in a row")
 
         p_track, bound_e = cfg.tracking_error.policy, cfg.tracking_error.tracking_error_rad
@@ -188,7 +220,7 @@ class Watchdogs:
         # every value finite but their sum overflowed: values near the float range are not sane
         return self._fired(Check.NON_FINITE, "trip", None, math.inf, math.inf, "values overflow")
 
-    def _link_and_drive(self, events: Sequence[object], states: Sequence[DriveState] | None) -> Check:
+    def _link_and_drive(self, events: Sequence[object], states: Sequence[DriveState]) -> Check:
         cfg = self.cfg
         flags = Check(0)
         link_now: str | None = None
@@ -212,10 +244,10 @@ class Watchdogs:
             detail = link_now or f"node {node} feedback lost"
             flags |= self._fired(Check.LINK_LOSS, cfg.link_loss.policy, self._nodes.get(node) if node is not None else None,
                                  len(self._lost_nodes), 0, detail)
-        bad_state = states is not None and any(s in _BAD_STATES for s in states)
+        bad_state = any(s in _BAD_STATES for s in states)
         if cfg.drive_fault.policy != "off" and (self._faulted_nodes or fault_now or bad_state):
             joint = None
-            if states is not None and bad_state:
+            if bad_state:
                 joint = next(i for i, s in enumerate(states) if s in _BAD_STATES)
                 fault_now = fault_now or f"drive left the enabled state ({DriveState(states[joint]).name.lower()})"
             detail = fault_now or f"nodes {sorted(self._faulted_nodes)} in fault"
@@ -228,7 +260,11 @@ class Watchdogs:
             out = [0.0] * self.n
         self._prev = out
         self._cycle += 1
-        return Verdict(np.array(out), flags, self._trip)
+        if not flags:
+            return Verdict(np.array(out), flags, self._trip)
+        for check in flags:
+            self.counts[check] += 1
+        return Verdict(np.array(out), flags, self._trip, self._messages or _NO_MESSAGES)
 
 
 def _floats(x: Vec | Sequence[float]) -> list[float]:

@@ -19,6 +19,7 @@ from hilctl.control.model import TwoLinkParams
 from hilctl.control.params import ControllerParams, EsoRbfParams, KalmanParams, PidParams, RobustAdaptiveParams
 from hilctl.control.trajectory import Sinusoid
 from hilctl.recorder.options import RecorderOptions
+from hilctl.sim.faults import FaultConfig
 
 Policy = Literal["off", "warn", "clamp", "trip"]
 """off: not checked; warn: flag only; clamp: flag and limit the torque; trip: flag, latch, safe state."""
@@ -372,6 +373,8 @@ class SimConfig(_Section):
     sensor_noise: SensorNoise = SensorNoise()
     # seed of every random draw of the virtual arm
     seed: int = Field(0, ge=0)
+    # faults to inject into the link and the drives (``hilctl.sim.faults``)
+    faults: FaultConfig = FaultConfig()
     # Zenoh endpoints the arm listens on; None = the driver's connect endpoints
     zenoh_listen: tuple[Endpoint, ...] | None = None
 
@@ -416,6 +419,16 @@ class Profile(_Section):
             elif self.sim.process != "in-process":
                 problems.append("sim.process: lockstep steps the virtual arm in-process; set "
                                 "sim.process=in-process (the CLI's --lockstep does)")
+        if self.sim is not None:
+            nodes = {j.node_id for j in self.arm.joints}
+            f = self.sim.faults
+            for kind, items in (("frames", f.frames), ("silent", f.silent), ("stuck_encoder", f.stuck_encoder),
+                                ("drive_faults", f.drive_faults), ("outliers", f.outliers)):
+                for i, item in enumerate(items):
+                    node = getattr(item, "node", None)
+                    if node is not None and node not in nodes:
+                        problems.append(f"sim.faults.{kind}.{i}.node: node {node} is not one of the arm's "
+                                        f"node ids {sorted(nodes)}")
         if self.sim is not None and self.sim.process == "in-process" and self.driver.bus.interface != "virtual":
             problems.append("driver.bus.interface: an in-process virtual arm needs the 'virtual' bus")
         if self.sim is not None and self.sim.process == "own-process" and self.driver.bus.interface != "zenoh":

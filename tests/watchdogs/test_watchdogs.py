@@ -13,9 +13,9 @@ from hypothesis import strategies as st
 
 from hilctl.checks import Check
 from hilctl.config.profile import JointConfig, WatchdogsConfig
-from hilctl.drivers.base import DriveState
+from hilctl.drivers.base import DriveState, JointSample
 from hilctl.drivers.supervision import CommLoss, CommRestored, DriveFault, FaultCleared, SeqGap
-from hilctl.watchdogs import Watchdogs
+from hilctl.watchdogs import Verdict, Watchdogs
 
 PERIOD = 0.001
 JOINTS = (
@@ -34,9 +34,16 @@ def dogs(**sections: dict[str, Any]) -> Watchdogs:
     return Watchdogs(WatchdogsConfig.model_validate(off), JOINTS, PERIOD)
 
 
-def run(w: Watchdogs, q: Any = Z, qdot: Any = Z, e: Any = Z, tau: Any = Z, **kw: Any):  # type: ignore[no-untyped-def]
-    return w.check(np.asarray(q, float), np.asarray(qdot, float), np.asarray(e, float),
-                   np.asarray(tau, float), **kw)
+def sample(events: tuple[object, ...] = (), states: tuple[DriveState, ...] = (DriveState.ENABLED,) * 2,
+           ) -> JointSample:
+    return JointSample(t_ns=0, seq=0, q_rad=Z, qdot_rad_s=Z, tau_nm=Z, states=states,
+                       fresh=np.ones(2, dtype=bool), events=list(events))
+
+
+def run(w: Watchdogs, q: Any = Z, qdot: Any = Z, e: Any = Z, tau: Any = Z, events: tuple[object, ...] = (),
+        states: tuple[DriveState, ...] = (DriveState.ENABLED,) * 2, overruns: int = 0) -> Verdict:
+    return w.check(q=np.asarray(q, float), tau_cmd=np.asarray(tau, float), qdot_est=np.asarray(qdot, float),
+                   error=np.asarray(e, float), sample=sample(events, states), overruns_in_a_row=overruns)
 
 
 def test_config_has_one_entry_per_check() -> None:
@@ -114,30 +121,26 @@ def test_clamp_is_refused_where_it_means_nothing() -> None:
 @pytest.mark.parametrize("policy", ["off", "warn", "trip"])
 def test_link_loss_from_driver_events(policy: str) -> None:
     w = dogs(link_loss={"policy": policy})
-    v = run(w, tau=[1.0, 1.0], events=[CommLoss(node=2, missed_cycles=3, t_ns=0)])
+    v = run(w, tau=[1.0, 1.0], events=(CommLoss(node=2, missed_cycles=3, t_ns=0),))
     assert bool(v.flags & Check.LINK_LOSS) == (policy != "off")
     if policy == "warn":  # stays flagged while lost, clears on CommRestored
         assert run(w).flags & Check.LINK_LOSS
-        assert not run(w, events=[CommRestored(node=2, t_ns=1)]).flags & Check.LINK_LOSS
+        assert not run(w, events=(CommRestored(node=2, t_ns=1),)).flags & Check.LINK_LOSS
     if policy == "trip":
         assert v.trip is not None and v.trip.joint == 1 and "node 2" in v.trip.message
 
 
 def test_sequence_gap_fires_link_loss() -> None:
     w = dogs(link_loss={"policy": "trip"})
-    v = run(w, events=[SeqGap(node=1, lag=3, t_ns=0)])
+    v = run(w, events=(SeqGap(node=1, lag=3, t_ns=0),))
     assert v.trip is not None and v.trip.check is Check.LINK_LOSS and "lags by 3" in v.trip.detail
 
 
 @pytest.mark.parametrize("policy", ["off", "warn", "trip"])
 def test_overrun_k_in_a_row(policy: str) -> None:
     w = dogs(overrun={"policy": policy, "overrun_k_in_a_row": 3})
-    assert not run(w, overrun=True).flags & Check.OVERRUN
-    assert not run(w, overrun=True).flags & Check.OVERRUN
-    assert not run(w, overrun=False).flags  # the run is broken
-    for _ in range(2):
-        run(w, overrun=True)
-    v = run(w, overrun=True)
+    assert not run(w, overruns=2).flags & Check.OVERRUN
+    v = run(w, overruns=3)
     assert bool(v.flags & Check.OVERRUN) == (policy != "off")
     assert (v.trip is not None) == (policy == "trip")
 
@@ -146,10 +149,10 @@ def test_overrun_k_in_a_row(policy: str) -> None:
 def test_drive_fault_from_emcy_and_states(policy: str) -> None:
     w = dogs(drive_fault={"policy": policy})
     fault = DriveFault(node=1, code=0x2310, name="overcurrent", state=DriveState.FAULT, fault_bits=1, t_ns=0)
-    v = run(w, tau=[1.0, 1.0], events=[fault])
+    v = run(w, tau=[1.0, 1.0], events=(fault,))
     assert bool(v.flags & Check.DRIVE_FAULT) == (policy != "off")
     if policy == "warn":
-        assert run(w, events=[FaultCleared(node=1, t_ns=1)]).flags == Check(0)
+        assert run(w, events=(FaultCleared(node=1, t_ns=1),)).flags == Check(0)
         v = run(w, states=(DriveState.ENABLED, DriveState.SAFE_HOLD))
         assert v.flags & Check.DRIVE_FAULT
 
@@ -177,6 +180,9 @@ def test_trip_latches_first_cause_until_reset() -> None:
     later = run(w, e=[1.0, 0.0], tau=[1.0, 1.0])
     assert later.trip == first and later.tau_nm.tolist() == [0.0, 0.0]
     assert later.flags & Check.TRACKING_ERROR  # later causes are still flagged
+    assert w.first_time(Check.TORQUE_BOUND) and w.counts[Check.TRACKING_ERROR] == 1
+    assert later.messages[Check.TRACKING_ERROR].startswith("joint 0: tracking error")
+    assert later.tripped and later.cause == first.message
     w.reset()
     assert not w.tripped and run(w, tau=[1.0, 1.0]).tau_nm.tolist() == [1.0, 1.0]
     assert first.to_dict()["check"] == "torque_bound"
@@ -185,6 +191,7 @@ def test_trip_latches_first_cause_until_reset() -> None:
 def test_wrong_length_input_trips() -> None:
     w = dogs()
     v = w.check(np.zeros(3), Z, Z, Z)
+    assert v.cause.startswith("non_finite")
     assert v.trip is not None and v.trip.check is Check.NON_FINITE and "3 values" in v.trip.detail
 
 
@@ -205,8 +212,15 @@ def test_output_is_finite_and_within_limits_whatever_comes_in(
              velocity_limit={"policy": vel}, tracking_error={"policy": track})
     limit = np.array([40.0, 10.0])
     for tau in taus:
-        v = run(w, q=q, qdot=qdot, e=e, tau=tau, overrun=overrun)
+        v = run(w, q=q, qdot=qdot, e=e, tau=tau, overruns=10 if overrun else 0)
         assert np.isfinite(v.tau_nm).all()
         assert (np.abs(v.tau_nm) <= limit).all()
         if w.tripped:
             assert (v.tau_nm == 0).all()
+
+
+def test_quiet_cycles_report_no_messages_and_policy_is_readable() -> None:
+    w = Watchdogs(WatchdogsConfig(), JOINTS, PERIOD)
+    v = run(w, tau=[1.0, 1.0])
+    assert not v.messages and not v.tripped and v.cause == ""
+    assert w.policy(Check.TORQUE_BOUND) == "clamp" and w.policy(Check.NON_FINITE) == "trip"
