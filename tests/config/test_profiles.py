@@ -12,6 +12,7 @@ from hilctl.checks import Check
 from hilctl.config import LOCKSTEP_OVERRIDES, check_profile, list_profiles, load_profile, profile_yaml, validate
 from hilctl.config.profile import WatchdogsConfig
 from hilctl.config.validate import bus_load
+from hilctl.control.params import EsoRbfParams, PidParams
 from hilctl.exceptions import ProfileError
 
 SHIPPED = ["kinova-gen2", "sim-nominal", "sim-pid", "sim-pid-100hz", "sim-robust", "sim-uncertain",
@@ -64,11 +65,11 @@ def test_paper_cases_carry_the_papers_numbers() -> None:
     assert m.sim is not None and (m.sim.mass_scale, m.sim.length_scale) == (1.5, 1.0)
     e = load_profile("sim-pid-100hz").profile
     assert e.deployment.rate_hz == 100 and e.trajectory.offset_rad == (1.5, 0.0)
-    assert e.controller.kind == "pid" and (e.controller.kp, e.controller.ki, e.controller.kd) == (3.5, 0.5, 4.1)
+    assert isinstance(e.controller, PidParams) and (e.controller.kp, e.controller.ki, e.controller.kd) == (3.5, 0.5, 4.1)
     assert e.filter.enabled and e.sim is not None and e.sim.sensor_noise.position_std_rad > 0
     k = load_profile("kinova-gen2").profile
     assert k.driver.bus.interface == "socketcan" and k.driver.bus.channel == "can0" and k.sim is None
-    assert k.controller.kind == "eso-rbf"
+    assert isinstance(k.controller, EsoRbfParams)
     assert (k.controller.K1, k.controller.K2, k.controller.alpha, k.controller.beta, k.controller.l) == (
         (2.0, 2.0), (6.0, 6.0), 3, 9, 200)
 
@@ -150,6 +151,7 @@ def test_set_overrides_reach_nested_fields_and_list_items() -> None:
                                           "recorder.can=true"])
     p = loaded.profile
     assert p.deployment.rate_hz == 500 and p.arm.joints[0].torque_limit_nm == 30
+    assert isinstance(p.controller, EsoRbfParams)
     assert p.controller.K1 == (2.0, 2.5) and p.watchdogs.overrun.policy == "trip" and p.recorder.can
     assert p.sim is not None and p.sim.disturbance is not None and p.sim.disturbance.mean_nm == 1.0
     assert loaded.overrides[0] == "deployment.rate_hz=500"
