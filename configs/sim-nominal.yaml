@@ -81,5 +81,5 @@ sim:
   # the paper's q(0); q_d(0) = [0, 1]
   q0_rad: [0.5, 0.5]
   disturbance: null
-  sensor_noise: {position_std_rad: 0.0, velocity_std_rad_s: 0.0}
+  sensor_noise: {position_std_rad: 0.0}
   seed: 0

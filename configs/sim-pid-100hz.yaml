@@ -69,5 +69,5 @@ sim:
   # the experiment's q(0) = q_d(0)
   q0_rad: [1.5, 0.0]
   disturbance: null
-  sensor_noise: {position_std_rad: 0.001, velocity_std_rad_s: 0.0}
+  sensor_noise: {position_std_rad: 0.001}
   seed: 0

@@ -84,5 +84,5 @@ sim:
   q0_rad: [0.5, 0.5]
   # tau_plant = sat(tau) + w, w ~ N(5, 5) per 1 ms step and joint (SPEC 3 item 16)
   disturbance: {kind: gaussian, mean_nm: 5.0, variance_nm2: 5.0, start_s: 15.0}
-  sensor_noise: {position_std_rad: 0.0, velocity_std_rad_s: 0.0}
+  sensor_noise: {position_std_rad: 0.0}
   seed: 0

@@ -350,8 +350,6 @@ class SensorNoise(_Section):
 
     # std of white noise on the reported positions (the encoder's jitter)
     position_std_rad: float = Field(0.0, ge=0, le=1)
-    # std of white noise on the reported velocities
-    velocity_std_rad_s: float = Field(0.0, ge=0, le=100)
 
 
 class SimConfig(_Section):
