@@ -164,7 +164,7 @@ class Watchdogs:
 
         flags = Check(0)
         if sample is not None and (sample.events or self._lost_nodes or self._faulted_nodes
-                                   or any(s in _BAD_STATES for s in sample.states)):
+                                   or not _BAD_STATES.isdisjoint(sample.states)):
             flags |= self._link_and_drive(sample.events, sample.states)
 
         k = cfg.overrun.overrun_k_in_a_row
@@ -244,7 +244,7 @@ class Watchdogs:
             detail = link_now or f"node {node} feedback lost"
             flags |= self._fired(Check.LINK_LOSS, cfg.link_loss.policy, self._nodes.get(node) if node is not None else None,
                                  len(self._lost_nodes), 0, detail)
-        bad_state = any(s in _BAD_STATES for s in states)
+        bad_state = not _BAD_STATES.isdisjoint(states)
         if cfg.drive_fault.policy != "off" and (self._faulted_nodes or fault_now or bad_state):
             joint = None
             if bad_state:
