@@ -18,7 +18,6 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from hilctl.control.base import Controller
 from hilctl.control.model import TwoLinkParams
-from hilctl.control.trajectory import Sinusoid
 from hilctl.sim.plant import MujocoArm
 
 Arr = NDArray[np.float64]
@@ -138,9 +137,11 @@ def run_closed_loop(
     controller: Controller,
     scenario: Scenario,
     nominal: TwoLinkParams | None = None,
-    trajectory: Sinusoid | None = None,
 ) -> ClosedLoopResult:
-    """Run ``controller`` (built for the nominal model) on the scenario's plant; see the module doc."""
+    """Run ``controller`` (built for the nominal model and its reference) on the scenario's plant.
+
+    ``nominal`` is the parameter set the scenario's scales apply to (default: the paper's arm).
+    """
 
 
     plant = MujocoArm(scenario.plant_params(nominal), scenario.physics_dt_s)
