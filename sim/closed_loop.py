@@ -158,7 +158,7 @@ def run_closed_loop(
     dist = scenario.disturbance
     lim = scenario.saturation_nm
     out = {k: np.full((n_samples, n), np.nan) for k in ("q", "q_d", "e", "v", "tc", "ta")}
-    t_arr = np.arange(n_samples) * period
+    t_arr: Arr = np.arange(n_samples, dtype=np.float64) * period
     nn = np.full(n_samples, np.nan)
     diverged_at: float | None = None
     wall0 = time.perf_counter()

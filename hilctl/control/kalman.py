@@ -15,6 +15,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+from numpy.typing import NDArray
 from filterpy.common import Q_discrete_white_noise
 from filterpy.kalman import KalmanFilter
 
@@ -82,7 +83,7 @@ class KalmanFrontEnd:
         self._post_vel = [0.0] * self.n
         self._last_q = None
 
-    def filter(self, q: Sequence[float]) -> tuple[list[float], list[float]]:
+    def filter(self, q: Sequence[float] | NDArray[np.float64]) -> tuple[list[float], list[float]]:
         """Posterior (positions, velocities) given this measurement; the state does not move."""
         if not self.enabled:
             pos = [float(x) for x in q]

@@ -49,7 +49,7 @@ class PidController(Controller):
         qd, vd, _ = self.trajectory(t)
         e = qd - np.array(qf)
         ed = vd - np.array(vf)
-        tau = p.kp * e + p.ki * np.array(self.integral) + p.kd * ed
+        tau: Vec = p.kp * e + p.ki * np.array(self.integral) + p.kd * ed
         if p.gravity_compensation:
             tau = tau + self.model.G(np.array(qf))
         self._e = e.tolist()
