@@ -1,0 +1,1 @@
+"""Cycle recording: fixed-size records -> shared-memory ring -> writer process -> MCAP."""

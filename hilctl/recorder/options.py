@@ -1,0 +1,58 @@
+"""Recorder parameters (the ``recorder`` section of a profile) and the event vocabulary."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+#: kinds of ``/hil/events`` messages (``Recorder.event`` rejects anything else)
+EVENT_KINDS = ("state", "watchdog", "fault", "link", "info")
+
+#: bytes available for one event's JSON text in the event ring
+EVENT_JSON_MAX = 4064
+
+
+class RecorderOptions(BaseModel):
+    """How a run is recorded to MCAP."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    # default folder for logs when the CLI gives no --out
+    out_dir: Path = Path("logs")
+    # also record every raw CAN frame on /hil/can (about 4 frames per cycle for 2 joints)
+    can: bool = False
+    # uncompressed bytes gathered before a zstd chunk is closed (bigger = better ratio)
+    chunk_size_bytes: int = Field(1024 * 1024, ge=4096, le=64 * 1024 * 1024)
+    # a chunk is closed and the file flushed at least this often: a killed run loses at most this
+    flush_interval_s: float = Field(1.0, gt=0.0, le=10.0)
+    # start a new segment file after this much log time (None = no time-based rotation)
+    segment_max_s: float | None = Field(None, gt=0.0)
+    # start a new segment file once the current one reaches this size (None = no size rotation)
+    segment_max_bytes: int | None = Field(None, ge=64 * 1024)
+    # cycle records the shared-memory ring holds while the writer catches up (16 s at 1 kHz)
+    ring_capacity: int = Field(16384, ge=16, le=4_194_304)
+    # events the event ring holds
+    event_capacity: int = Field(1024, ge=16, le=65536)
+    # raw CAN frames the CAN ring holds (only allocated with can: true)
+    can_capacity: int = Field(65536, ge=16, le=4_194_304)
+    # niceness added to the writer process so it yields the CPU to the control loop
+    writer_nice: int = Field(5, ge=0, le=19)
+    # how long start() waits for the writer process to open its file
+    start_timeout_s: float = Field(60.0, gt=0.0)
+    # how long finish() waits for the writer to drain and close before terminating it
+    finish_timeout_s: float = Field(60.0, gt=0.0)
+
+    @model_validator(mode="after")
+    def _flush_before_rotation(self) -> "RecorderOptions":
+        if self.segment_max_s is not None and self.segment_max_s < self.flush_interval_s:
+            raise ValueError(
+                f"segment_max_s ({self.segment_max_s}) must be >= flush_interval_s "
+                f"({self.flush_interval_s})"
+            )
+        return self
+
+    @property
+    def rotating(self) -> bool:
+        """True when the run is split into numbered segment files."""
+        return self.segment_max_s is not None or self.segment_max_bytes is not None

@@ -1,0 +1,179 @@
+"""The fixed-size cycle record and its Foxglove-viewable wire encoding (ros2msg schema + CDR).
+
+The record dtypes are numpy structured dtypes built with ``align=True``: numpy then places every
+field at a multiple of its element size, which is exactly the CDR (XCDR1) rule relative to the start
+of the message body. A record's memory therefore *is* its CDR body; encoding is the 4-byte
+encapsulation header followed by the record's bytes, and decoding many records is one
+``np.frombuffer`` with an offset dtype. No per-field Python work either way.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from numpy.typing import NDArray
+
+#: XCDR1 (plain CDR) little-endian encapsulation header: representation id 0x0001, options 0.
+CDR_LE_HEADER = b"\x00\x01\x00\x00"
+
+_ROS2_TYPES = {
+    np.dtype("<i8"): "int64",
+    np.dtype("<u8"): "uint64",
+    np.dtype("<f8"): "float64",
+    np.dtype("<u4"): "uint32",
+    np.dtype("<u1"): "uint8",
+    np.dtype("<i4"): "int32",
+    np.dtype("<u2"): "uint16",
+}
+
+CYCLE_SCHEMA_NAME = "hilctl_msgs/msg/Cycle"
+CAN_SCHEMA_NAME = "hilctl_msgs/msg/CanFrame"
+#: payload bytes carried per CAN frame record (CAN FD maximum)
+CAN_DATA_MAX = 64
+
+
+@lru_cache(maxsize=16)
+def cycle_dtype(n: int) -> np.dtype:
+    """The per-cycle record for an arm with ``n`` joints (field order is part of the log format)."""
+    if n < 1:
+        raise ValueError(f"n_joints must be >= 1, got {n}")
+    return np.dtype(
+        [
+            ("t_ns", "<i8"),  # log time: Unix-epoch ns from a monotonic clock anchored at start
+            ("cycle", "<u8"),  # cycle index, also the MCAP sequence
+            ("t_s", "<f8"),  # deployment time (s since the run began)
+            ("q", "<f8", (n,)),  # measured joint positions (rad)
+            ("q_filt", "<f8", (n,)),  # Kalman-filtered positions (rad)
+            ("xhat", "<f8", (3 * n,)),  # observer states joint-major: x1, x2, x3 of joint 1, ...
+            ("q_d", "<f8", (n,)),  # desired positions (rad)
+            ("qdot_d", "<f8", (n,)),  # desired velocities (rad/s)
+            ("e", "<f8", (n,)),  # tracking error (rad)
+            ("r", "<f8", (n,)),  # auxiliary signal r
+            ("chi", "<f8", (n,)),  # auxiliary signal chi
+            ("tau_cmd", "<f8", (n,)),  # controller output (Nm)
+            ("tau_applied", "<f8", (n,)),  # after host watchdogs: what went on the bus (Nm)
+            ("tau_meas", "<f8", (n,)),  # drive-reported torque (Nm)
+            ("q_true", "<f8", (n,)),  # simulation ground truth (rad); NaN when unknown
+            ("qdot_true", "<f8", (n,)),  # simulation ground truth (rad/s); NaN when unknown
+            ("nn_norm", "<f8"),  # RBF-NN weight norm
+            ("lateness_s", "<f8"),  # how late the cycle started against its absolute deadline
+            ("compute_s", "<f8"),  # time spent in the cycle's work
+            ("overrun", "<u1"),  # 1 when the cycle missed its deadline
+            ("watchdog_flags", "<u4"),  # bits of hilctl.checks.Check fired in this cycle
+            ("drive_state", "<u1", (n,)),  # DriveState value per joint
+        ],
+        align=True,
+    )
+
+
+@lru_cache(maxsize=1)
+def can_dtype() -> np.dtype:
+    """One raw CAN frame as recorded on ``/hil/can``."""
+    return np.dtype(
+        [
+            ("t_ns", "<i8"),  # log time of the frame (same clock as the cycle records)
+            ("arbitration_id", "<u4"),  # 11- or 29-bit identifier
+            ("is_extended", "<u1"),  # 1 for a 29-bit identifier
+            ("is_fd", "<u1"),  # 1 for a CAN FD frame
+            ("is_rx", "<u1"),  # 1 = received by the host, 0 = sent by the host
+            ("length", "<u1"),  # valid bytes in ``data``
+            ("data", "<u1", (CAN_DATA_MAX,)),  # payload, zero-padded
+        ],
+        align=True,
+    )
+
+
+def ros2msg_schema(dtype: np.dtype) -> str:
+    """The ``ros2msg`` text for an aligned record dtype (fixed-size arrays, e.g. ``float64[2] q``)."""
+    lines = []
+    for name in dtype.names or ():
+        sub = dtype.fields[name][0]  # type: ignore[index]
+        base, shape = (sub.base, sub.shape) if sub.subdtype else (sub, ())
+        ros_type = _ROS2_TYPES.get(base)
+        if ros_type is None:
+            raise ValueError(f"field {name!r}: dtype {base} has no ros2msg equivalent")
+        suffix = f"[{int(np.prod(shape))}]" if shape else ""
+        lines.append(f"{ros_type}{suffix} {name}")
+    return "\n".join(lines) + "\n"
+
+
+@dataclass(frozen=True)
+class WireLayout:
+    """How records of one aligned dtype sit in CDR message payloads."""
+
+    dtype: np.dtype
+    #: the same fields shifted by the 4-byte header; itemsize = one whole payload
+    wire_dtype: np.dtype
+    #: CDR body length (the record without numpy's trailing struct padding)
+    body_size: int
+    schema_name: str
+    schema_text: str
+
+    @property
+    def payload_size(self) -> int:
+        return len(CDR_LE_HEADER) + self.body_size
+
+    def encode(self, rec: np.ndarray | np.void) -> bytes:
+        """One record -> one CDR payload (header + body)."""
+        return CDR_LE_HEADER + rec.tobytes()[: self.body_size]
+
+    def encode_many(self, recs: NDArray[np.void]) -> list[bytes]:
+        """Records -> payloads, one bytes object each, sliced out of one contiguous buffer."""
+        out = np.zeros(len(recs), dtype=self.wire_dtype)
+        out.view(np.uint8).reshape(len(recs), -1)[:, :4] = np.frombuffer(CDR_LE_HEADER, np.uint8)
+        out[...] = recs  # structured assignment by field position: offsets shift by 4
+        blob = out.tobytes()
+        size = self.payload_size
+        return [blob[i : i + size] for i in range(0, len(blob), size)]
+
+    def decode_many(self, payloads: bytes | bytearray | memoryview, count: int) -> NDArray[np.void]:
+        """Concatenated payloads (exactly ``count`` of them) -> structured records of ``dtype``."""
+        wire = np.frombuffer(payloads, dtype=self.wire_dtype, count=count)
+        header = wire.view(np.uint8).reshape(count, -1)[:, :4] if count else None
+        if header is not None and not (header == np.frombuffer(CDR_LE_HEADER, np.uint8)).all():
+            raise ValueError("payload is not XCDR1 little-endian (bad encapsulation header)")
+        out = np.empty(count, dtype=self.dtype)
+        out[...] = wire
+        return out
+
+
+def _layout(dtype: np.dtype, schema_name: str) -> WireLayout:
+    fields = dtype.fields or {}
+    last = max(fields.values(), key=lambda f: f[1])
+    body = int(last[1]) + last[0].itemsize
+    header = len(CDR_LE_HEADER)
+    wire = np.dtype(
+        {
+            "names": list(dtype.names or ()),
+            "formats": [fields[k][0] for k in dtype.names or ()],
+            "offsets": [int(fields[k][1]) + header for k in dtype.names or ()],
+            "itemsize": header + body,
+        }
+    )
+    return WireLayout(dtype, wire, body, schema_name, ros2msg_schema(dtype))
+
+
+@lru_cache(maxsize=16)
+def cycle_layout(n: int) -> WireLayout:
+    """Wire layout of ``cycle_dtype(n)`` on ``/hil/cycle``."""
+    return _layout(cycle_dtype(n), CYCLE_SCHEMA_NAME)
+
+
+@lru_cache(maxsize=1)
+def can_layout() -> WireLayout:
+    """Wire layout of ``can_dtype()`` on ``/hil/can``."""
+    return _layout(can_dtype(), CAN_SCHEMA_NAME)
+
+
+def record_buffer(n: int) -> np.ndarray:
+    """A reusable 0-d cycle record the daemon fills in place (floats NaN, integers 0).
+
+    ``buf["q"] = q`` writes into it without allocating; pass it to ``Recorder.record`` each cycle.
+    """
+    buf = np.zeros((), dtype=cycle_dtype(n))
+    for name in buf.dtype.names or ():
+        if buf[name].dtype.kind == "f":
+            buf[name] = np.nan
+    return buf

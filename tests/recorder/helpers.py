@@ -1,0 +1,40 @@
+"""Synthetic cycle records shared by the recorder and analysis tests."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from hilctl.recorder.record import cycle_dtype
+from hilctl.recorder.ring import ShmRing
+
+
+def random_records(n_joints: int, count: int, seed: int = 0, start_ns: int = 1_700_000_000_000_000_000) -> np.ndarray:
+    """``count`` records with every field random (integers in range, floats incl. NaN in truth)."""
+    rng = np.random.default_rng(seed)
+    dt = cycle_dtype(n_joints)
+    recs = np.zeros(count, dt)
+    for name in dt.names or ():
+        sub = recs[name]
+        if sub.dtype.kind == "f":
+            recs[name] = rng.normal(size=sub.shape)
+        elif sub.dtype.kind in "ui":
+            recs[name] = rng.integers(0, 200, size=sub.shape)
+    recs["cycle"] = np.arange(count)
+    recs["t_ns"] = start_ns + np.arange(count) * 1_000_000
+    recs["t_s"] = np.arange(count) * 1e-3
+    recs["q_true"][::7] = np.nan
+    recs["watchdog_flags"] = rng.integers(0, 1 << 9, size=count)
+    recs["overrun"] = rng.integers(0, 2, size=count)
+    return recs
+
+
+def ring_consumer(name: str, n_expected: int, out: Any) -> None:
+    """Child-process body: attach to a ring and pop until ``n_expected`` records arrived."""
+    ring = ShmRing.attach(name, cycle_dtype(2))
+    got: list[int] = []
+    while len(got) < n_expected:
+        got += ring.pop_many(64)["cycle"].tolist()
+    ring.close()
+    out.put(got)
