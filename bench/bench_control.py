@@ -14,32 +14,43 @@ import numpy as np
 from hilctl.control.factory import build_controller
 from hilctl.control.kalman import KalmanFrontEnd, make_joint_filter
 from hilctl.control.model import TwoLinkModel
-from hilctl.control.params import EsoRbfParams, KalmanParams, PidParams, RobustAdaptiveParams
+from hilctl.control.params import (
+    ControllerParams, EsoRbfParams, KalmanParams, PidParams, RobustAdaptiveParams,
+)
 from hilctl.control.trajectory import Sinusoid
 from hilctl.sim.closed_loop import Scenario, run_closed_loop
 
 
-def _stats(ns: list[int]) -> str:
+def _stats(ns: list[int], cpu_ns: list[int] | None = None) -> str:
     a = np.asarray(ns) / 1e3
-    return f"median {np.median(a):7.1f} us   p99 {np.percentile(a, 99):7.1f} us"
+    out = f"median {np.median(a):7.1f} us   p99 {np.percentile(a, 99):7.1f} us"
+    if cpu_ns:
+        out += f"   (CPU time: median {np.median(np.asarray(cpu_ns)) / 1e3:6.1f} us)"
+    return out
 
 
-def bench_controller(params, kalman: KalmanParams, steps: int, period: float = 1e-3) -> list[int]:
+def bench_controller(
+    params: ControllerParams, kalman: KalmanParams, steps: int, period: float = 1e-3
+) -> tuple[list[int], list[int]]:
+    """Wall (perf_counter) and thread-CPU time per compute+advance; CPU time ignores preemption."""
     ctrl = build_controller(params, TwoLinkModel(), Sinusoid(), period, kalman)
     rng = np.random.default_rng(0)
     q = np.array([0.5, 0.5])
     ctrl.reset(0.0, q)
     traj = Sinusoid()
-    out = []
-    clock = time.perf_counter_ns
+    out, cpu = [], []
+    clock, cpu_clock = time.perf_counter_ns, time.thread_time_ns
     for k in range(steps):
         t = k * period
         qm = traj(t)[0] + 1e-3 * rng.standard_normal(2)
+        c0 = cpu_clock()
         t0 = clock()
         tau = ctrl.compute(t, qm)
         ctrl.advance(np.clip(tau, -40, 40), period)
-        out.append(clock() - t0)
-    return out
+        t1 = clock()
+        cpu.append(cpu_clock() - c0)
+        out.append(t1 - t0)
+    return out, cpu
 
 
 def bench_kalman(steps: int) -> tuple[list[int], list[int]]:
@@ -65,6 +76,20 @@ def bench_kalman(steps: int) -> tuple[list[int], list[int]]:
     return ours, ref
 
 
+def calibration_us(reps: int = 2000) -> float:
+    """Median time of a fixed pure-Python workload (1000 float multiply-adds): divide the figures
+    above by it to compare runs on machines, or moments, of different speed."""
+    clock = time.perf_counter_ns
+    ts = []
+    for _ in range(reps):
+        t0 = clock()
+        acc = 0.0
+        for i in range(1000):
+            acc = acc * 0.999 + 1.0
+        ts.append(clock() - t0)
+    return float(np.median(ts)) / 1e3
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--steps", type=int, default=5000)
@@ -78,9 +103,10 @@ def main() -> None:
         ("robust-adaptive stand-in + KF (1 kHz)", RobustAdaptiveParams(), on, 1e-3),
         ("pid + KF (1 kHz)", PidParams(), on, 1e-3),
     ]
+    print(f"calibration: 1000 Python float multiply-adds take {calibration_us():.1f} us here now")
     print(f"per-step compute+advance, {args.steps} steps:")
     for name, p, k, period in cases:
-        print(f"  {name:44s} {_stats(bench_controller(p, k, args.steps, period))}")
+        print(f"  {name:44s} {_stats(*bench_controller(p, k, args.steps, period))}")
     ours, ref = bench_kalman(args.steps)
     print(f"  {'Kalman front end, 2 joints (filter+advance)':44s} {_stats(ours)}")
     print(f"  {'filterpy KalmanFilter x2 (update+predict)':44s} {_stats(ref)}")

@@ -178,15 +178,14 @@ class EsoRbfController(Controller):
         ref_s, ref_z = self._ref_sum
         S1, Z2 = [ref_s] * 4, [ref_z] * 4
         R = [[0.0] * n for _ in range(4)]
-        hcs = (0.0, 0.5 * h, 0.5 * h, h)
+        stages = ((0, 0.0, _B[0]), (1, 0.5 * h, _B[1]), (2, 0.5 * h, _B[2]), (3, h, _B[3]))
         for i in range(n):
             x0, y0, z0, c0 = x1[i], x2[i], x3[i], chi[i]
             mi, ui, off = qf[i], u[i], a * th[i] - vd[i]
             k1i, k2i, cti = self.K1[i], self.K2[i], alpha * th[i]
             kx = ky = kz = kc = 0.0
             ax = ay = az = ac = 0.0
-            for s in range(4):
-                hc = hcs[s]
+            for s, hc, w in stages:
                 x, y, z, c = x0 + hc * kx, y0 + hc * ky, z0 + hc * kz, c0 + hc * kc
                 S1[s] += x + y
                 Z2[s] += x * x + y * y
@@ -194,7 +193,6 @@ class EsoRbfController(Controller):
                 r = (y + c1 * fal(l2 * (mi - x), th1) if x1e else y) + off + alpha * c
                 kc = cti - k1i * r - k2i * c
                 R[s][i] = r
-                w = _B[s]
                 ax += w * kx
                 ay += w * ky
                 az += w * kz

@@ -85,8 +85,10 @@ class KalmanFrontEnd:
 
     def filter(self, q: Sequence[float] | NDArray[np.float64]) -> tuple[list[float], list[float]]:
         """Posterior (positions, velocities) given this measurement; the state does not move."""
+        # Python floats throughout: numpy scalars would slow every downstream scalar operation
+        q = q.tolist() if isinstance(q, np.ndarray) else [float(x) for x in q]
         if not self.enabled:
-            pos = [float(x) for x in q]
+            pos = q
             last = self._last_q
             vel = [0.0] * self.n if last is None else [(a - b) / self._dt for a, b in zip(pos, last)]
             self._post_pos, self._post_vel = pos, vel
