@@ -108,3 +108,21 @@ def test_proposed_at_100hz_with_l200_stays_finite() -> None:
     m = r.metrics()
     assert not m.diverged and np.isfinite(r.vel_est_error).all()
     assert max(m.rmse_after_settle_rad) < 0.05
+
+
+def test_scenario_rejects_a_rate_that_does_not_fit_the_physics_step() -> None:
+    with pytest.raises(ValueError, match="rate_hz=300"):
+        Scenario(rate_hz=300.0)
+    with pytest.raises(ValueError, match="unknown_key|extra"):
+        Scenario(unknown_key=1)  # type: ignore[call-arg]
+
+
+def test_harness_is_seeded_and_saturates_after_the_controller() -> None:
+    scen = Scenario(duration_s=2.0, rate_hz=100.0, sensor_noise_std_rad=1e-3, saturation_nm=5.0,
+                    disturbance=Disturbance(start_s=1.0), seed=3)
+    a, b = run(PidParams(), scen), run(PidParams(), scen)
+    np.testing.assert_array_equal(a.q, b.q)
+    c = run(PidParams(), scen.model_copy(update={"seed": 4}))
+    assert not np.array_equal(a.q, c.q)
+    assert np.abs(a.tau_applied).max() <= 5.0 < np.abs(a.tau_cmd).max()
+    np.testing.assert_array_equal(a.tau_applied, np.clip(a.tau_cmd, -5.0, 5.0))
