@@ -23,3 +23,13 @@ def open_bus(interface: str, channel: str, **kwargs: Any) -> can.BusABC:
     except (can.CanError, OSError) as e:  # the interface exists but the channel cannot be opened
         raise DriverNotAvailableError(
             f"cannot open CAN interface {interface!r} channel {channel!r}: {e}") from None
+
+
+def send_all(bus: can.BusABC, msgs: list[can.Message]) -> None:
+    """Send one cycle's frames; a bus with ``send_batch`` (the Zenoh bus) gets them in one write."""
+    batch = getattr(bus, "send_batch", None)
+    if batch is not None:
+        batch(msgs)
+    else:
+        for m in msgs:
+            bus.send(m)

@@ -19,12 +19,17 @@ import can
 import numpy as np
 from numpy.typing import NDArray
 
+from hilctl.drivers.bus import send_all
 from hilctl.drivers.base import ArmDriver, DriveState, JointInfo, JointSample
 from hilctl.drivers.codec import Command, Decoder, Emcy, Estop, Feedback, Heartbeat, Status, Sync
 from hilctl.drivers.supervision import LinkSupervisor
 from hilctl.exceptions import CommLossError, DriveFaultError
 
 _NOT_ENABLED_RECOVERABLE = (DriveState.FAULT, DriveState.TORQUE_OFF, DriveState.SAFE_HOLD)
+
+
+def _message(frame: Command | Sync | Estop) -> can.Message:
+    return can.Message(arbitration_id=frame.arbitration_id, data=frame.encode(), is_extended_id=False)
 
 
 class CanArmDriver(ArmDriver):
@@ -173,13 +178,12 @@ class CanArmDriver(ArmDriver):
                        fault_reset: list[bool] | None = None) -> None:
         self._seq = (self._seq + 1) & 0xFF
         reset = fault_reset or [False] * len(self._nodes)
-        for i, node in enumerate(self._nodes):
-            self._send(Command(node, float(tau[i]), enable[i], reset[i], self._seq))
+        send_all(self._bus, [_message(Command(node, float(tau[i]), enable[i], reset[i], self._seq))
+                             for i, node in enumerate(self._nodes)])
         self._last_seq = self._seq & 0x0F
 
-    def _send(self, frame: Command | Sync | Estop) -> None:
-        self._bus.send(can.Message(arbitration_id=frame.arbitration_id, data=frame.encode(),
-                                   is_extended_id=False))
+    def _send(self, frame: Sync | Estop) -> None:
+        self._bus.send(_message(frame))
 
     def _enable(self) -> None:
         """Fault-reset what needs it, then enable, until every drive reports ENABLED."""
@@ -196,8 +200,6 @@ class CanArmDriver(ArmDriver):
             reset = [s in _NOT_ENABLED_RECOVERABLE for s in sample.states]
             self._send_commands(zero, enable=[not r for r in reset], fault_reset=reset)
             sample = self._read()
-            if self._after_sync is None:
-                time.sleep(self._timeout_s)
 
     def _disable(self) -> None:
         n = len(self._nodes)

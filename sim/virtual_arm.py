@@ -24,7 +24,8 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from hilctl.control.model import TwoLinkParams
 from hilctl.drivers.base import DriveState, JointInfo
-from hilctl.drivers.codec import COMMAND_BASE, Command, Decoder, Estop, Sync
+from hilctl.drivers.bus import send_all
+from hilctl.drivers.codec import COMMAND_BASE, Command, Decoder, Estop, Frame, Sync
 from hilctl.sim.drive import DriveConfig, JointDrive
 from hilctl.sim.faults import FaultConfig, FaultInjector
 from hilctl.sim.plant import MujocoArm
@@ -155,14 +156,20 @@ class VirtualArm:
 
     # ------------------------------------------------------------------ frames
 
-    def _send(self, frame: object, node: int | None, t_s: float) -> None:
-        if node is not None and self.faults.silent(node, t_s):
-            return
-        msg = can.Message(arbitration_id=frame.arbitration_id, data=frame.encode(),  # type: ignore[attr-defined]
-                          is_extended_id=False)
-        out = self.faults.filter(msg, "tx", t_s)
-        if out is not None:
-            self._bus.send(out)
+    def _send(self, frames: list[Frame], t_s: float) -> None:
+        """Frames of this instant through the silent-drive and frame faults, as one batch."""
+        out = []
+        for frame in frames:
+            node = getattr(frame, "node", None)
+            if node is not None and self.faults.silent(node, t_s):
+                continue
+            msg = self.faults.filter(can.Message(arbitration_id=frame.arbitration_id, data=frame.encode(),
+                                                 is_extended_id=False), "tx", t_s)
+            if msg is not None:
+                out.append(msg)
+        out += self.faults.due("tx", t_s)
+        if out:
+            send_all(self._bus, out)
 
     def _on_message(self, msg: can.Message, t_s: float) -> None:
         passed = self.faults.filter(msg, "rx", t_s)
@@ -186,18 +193,16 @@ class VirtualArm:
         self.syncs += 1
         q = self.arm.data.qpos
         qd = self.arm.data.qvel
-        for i, d in enumerate(self.drives):
-            fb = d.on_sync(t_s, self.faults.position(d.node, t_s, float(q[i])), float(qd[i]))
-            self._send(fb, d.node, t_s)
-        self._flush(t_s)
+        frames: list[Frame] = [d.on_sync(t_s, self.faults.position(d.node, t_s, float(q[i])), float(qd[i]))
+                               for i, d in enumerate(self.drives)]
+        self._flush(t_s, frames)
 
-    def _flush(self, t_s: float) -> None:
+    def _flush(self, t_s: float, frames: list[Frame] | None = None) -> None:
+        frames = frames or []
         for d in self.drives:
-            for frame in d.outbox:
-                self._send(frame, d.node, t_s)
+            frames += d.outbox
             d.outbox.clear()
-        for msg in self.faults.due("tx", t_s):
-            self._bus.send(msg)
+        self._send(frames, t_s)
 
     def _drain(self, t_s: float) -> None:
         for msg in self.faults.due("rx", t_s):

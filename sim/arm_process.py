@@ -1,0 +1,87 @@
+"""Run the virtual arm as its own process on the Zenoh bus, paced by its own realtime clock.
+
+    python -m hilctl.sim.arm_process --config arm.json --zenoh-listen tcp/127.0.0.1:7447 \\
+        [--zenoh-connect ...] [--channel hil0] [--record truth.npz] [--duration S]
+
+``--config`` is a ``VirtualArmConfig`` as JSON or YAML. Prints ``ready`` on stdout once the
+bus is up; stops cleanly on SIGTERM/SIGINT (or after ``--duration``) and then writes the ground
+truth to ``--record`` (or the config's ``record_path``) so a realtime run can be compared to it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import signal
+import sys
+import threading
+from collections.abc import Sequence
+from pathlib import Path
+from types import FrameType
+
+import can
+import yaml
+from pydantic import ValidationError
+
+from hilctl.drivers.zenoh_bus import ZenohBus
+from hilctl.sim.virtual_arm import VirtualArm, VirtualArmConfig
+
+
+def load_config(path: Path, record: str | None) -> VirtualArmConfig:
+    """Read a JSON/YAML ``VirtualArmConfig``; ``record`` overrides its ``record_path``."""
+    raw = yaml.safe_load(path.read_text()) or {}  # JSON is YAML
+    if record is not None:
+        raw["record_path"] = record
+    return VirtualArmConfig.model_validate(raw)
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m hilctl.sim.arm_process", description=__doc__.split("\n")[0])
+    p.add_argument("--config", type=Path, required=True, help="VirtualArmConfig as JSON or YAML")
+    p.add_argument("--channel", default="hil0", help="Zenoh bus channel")
+    p.add_argument("--zenoh-listen", action="append", default=[], help="endpoint to listen on (repeatable)")
+    p.add_argument("--zenoh-connect", action="append", default=[], help="endpoint to connect to (repeatable)")
+    p.add_argument("--record", default=None, help="write the ground truth (.npz) here at exit")
+    p.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        config = load_config(args.config, args.record)
+    except (OSError, yaml.YAMLError, ValidationError) as e:
+        print(f"arm_process: bad config {args.config}: {e}", file=sys.stderr)
+        return 2
+    stop = threading.Event()
+
+    def _on_signal(_sig: int, _frame: FrameType | None) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGTERM, _on_signal)
+    signal.signal(signal.SIGINT, _on_signal)
+    try:
+        bus = ZenohBus(args.channel, listen=args.zenoh_listen, connect=args.zenoh_connect)
+    except can.CanError as e:
+        print(f"arm_process: {e}", file=sys.stderr)
+        return 1
+    timer = threading.Timer(args.duration, stop.set) if args.duration else None
+    arm = VirtualArm(config, bus)
+    try:
+        gc.freeze()  # the loop allocates little; keep collections of setup garbage out of it
+        print("ready", flush=True)
+        if timer is not None:
+            timer.start()
+        arm.run_realtime(stop)
+    finally:
+        if timer is not None:
+            timer.cancel()
+        arm.close()
+        bus.shutdown()
+    print(f"arm_process: stopped at t={arm.arm.time_s:.3f} s after {arm.syncs} SYNCs, "
+          f"{arm.overruns} overruns", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
