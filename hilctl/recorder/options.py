@@ -28,7 +28,7 @@ class RecorderOptions(BaseModel):
     flush_interval_s: float = Field(1.0, gt=0.0, le=10.0)
     # start a new segment file after this much log time (None = no time-based rotation)
     segment_max_s: float | None = Field(None, gt=0.0)
-    # start a new segment file once the current one reaches this size (None = no size rotation)
+    # start a new segment once the file reaches this size, checked as chunks close (None = off)
     segment_max_bytes: int | None = Field(None, ge=64 * 1024)
     # cycle records the shared-memory ring holds while the writer catches up (16 s at 1 kHz)
     ring_capacity: int = Field(16384, ge=16, le=4_194_304)
@@ -49,6 +49,11 @@ class RecorderOptions(BaseModel):
             raise ValueError(
                 f"segment_max_s ({self.segment_max_s}) must be >= flush_interval_s "
                 f"({self.flush_interval_s})"
+            )
+        if self.segment_max_bytes is not None and self.segment_max_bytes < self.chunk_size_bytes:
+            raise ValueError(
+                f"segment_max_bytes ({self.segment_max_bytes}) must be >= chunk_size_bytes "
+                f"({self.chunk_size_bytes}): a segment is cut between chunks"
             )
         return self
 

@@ -89,6 +89,8 @@ def test_contract_errors(tmp_path: Path) -> None:
         RecorderOptions(bogus=1)  # type: ignore[call-arg]
     with pytest.raises(pydantic.ValidationError, match="segment_max_s"):
         RecorderOptions(segment_max_s=0.5, flush_interval_s=1.0)
+    with pytest.raises(pydantic.ValidationError, match="chunk_size_bytes"):
+        RecorderOptions(segment_max_bytes=100_000, chunk_size_bytes=200_000)
     rec = Recorder(tmp_path, "x", 2, metadata={}, profile_yaml="")
     with pytest.raises(RecorderError, match="before start"):
         rec.record(random_records(2, 1)[0])
