@@ -39,7 +39,7 @@ from hilctl.watchdogs import Watchdogs
 
 EXIT_OK, EXIT_FAULT, EXIT_ERROR = 0, 3, 4
 ESTOP_HOST_FAULT = 1
-SAFE_HOLD_S = 0.3
+SAFE_HOLD_S = 0.6  # listen this long after ESTOP: the drives reach safe-hold, then torque-off (0.5 s)
 
 Progress = Callable[[int, float, float, float], None]
 
@@ -151,10 +151,10 @@ def run_deployment(loaded: LoadedProfile, options: RunOptions = RunOptions(),
             driver.enable()
             recorder.event("state", state="enabled", deployment=dep_id, profile=loaded.name)
 
-            def on_cycle(cycles: int, t_s: float) -> None:
+            def on_cycle(cycles: int, t_s: float, worst_error_rad: float) -> None:
                 publisher.cycles = cycles
                 if progress is not None:
-                    progress(cycles, t_s, dep.duration_s, 0.0)
+                    progress(cycles, t_s, dep.duration_s, worst_error_rad)
 
             with realtime_section(profile.realtime) as warnings:
                 for w in warnings:

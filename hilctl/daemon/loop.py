@@ -22,7 +22,8 @@ from hilctl.watchdogs import Verdict, Watchdogs
 from hilctl.daemon.timer import CycleTimer
 
 Truth = Callable[[], tuple[np.ndarray, np.ndarray]]
-Progress = Callable[[int, float], None]
+Progress = Callable[[int, float, float], None]
+PROGRESS_EVERY = 100  # cycles between progress callbacks (status file, console line)
 
 
 @dataclass
@@ -116,8 +117,8 @@ def run_loop(
         if verdict.flags:
             _report(recorder, watchdogs, verdict, t, cycle)
         cycle += 1
-        if progress is not None:
-            progress(cycle, t)
+        if progress is not None and cycle % PROGRESS_EVERY == 0:
+            progress(cycle, t, float(np.max(np.abs(tel.e))))
         if verdict.tripped:
             reason, fault = f"fault: {verdict.cause}", True
             break
@@ -132,7 +133,8 @@ def _report(recorder: Recorder, watchdogs: Watchdogs, verdict: Verdict, t: float
             recorder.event("watchdog", cycle=cycle, check=check.key, t_s=t,
                            policy=watchdogs.policy(check), message=verdict.messages.get(check, ""))
     if verdict.trip is not None:
-        recorder.event("fault", cycle=cycle, t_s=t, cause=verdict.cause, **verdict.trip.to_dict())
+        recorder.event("fault", cycle=cycle, t_s=t, cause=verdict.cause,
+                       **{k: v for k, v in verdict.trip.to_dict().items() if k != "cycle"})
 
 
 def hold_safe(driver: ArmDriver, recorder: Recorder, rec_cycles: int, period_s: float, lockstep: bool,
