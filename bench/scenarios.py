@@ -40,6 +40,7 @@ def controllers(name: str) -> list[tuple[str, ControllerParams, KalmanParams]]:
     off, on = KalmanParams(enabled=False), KalmanParams()
     if name.startswith("experiment"):
         return [("eso-rbf + KF (exp. gains)", EsoRbfParams(**EXPERIMENT_ESO), on),
+                ("eso-rbf + KF (sim. gains, l=200)", EsoRbfParams(l=200.0), on),
                 ("pid + KF + gravity", PidParams(), on),
                 ("pid + KF, no gravity comp.", PidParams(gravity_compensation=False), on)]
     b_f = 200.0 if "non-ideal" in name or "masses" in name else 50.0

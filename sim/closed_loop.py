@@ -117,7 +117,10 @@ class ClosedLoopResult:
         sel = self.t >= settle_s
         e_s = self.e[sel] if sel.any() else self.e[-1:]
         lim = self.scenario.saturation_nm
-        at = (np.abs(self.tau_cmd) >= lim).mean(axis=0) if lim is not None and len(self.t) else np.zeros(self.e.shape[1])
+        if lim is not None and len(self.t):
+            at = (np.abs(self.tau_cmd) >= lim).mean(axis=0)
+        else:
+            at = np.zeros(self.e.shape[1])
 
         def peak(x: Arr) -> list[float]:
             return np.abs(x).max(axis=0).tolist() if len(x) else [float("nan")] * self.e.shape[1]
@@ -167,7 +170,9 @@ def run_closed_loop(
         for k in range(n_samples):
             t = t_arr[k]
             q_true = plant.q
-            q_meas = q_true + noise_rng.normal(0.0, scenario.sensor_noise_std_rad, n) if scenario.sensor_noise_std_rad else q_true
+            q_meas = q_true
+            if scenario.sensor_noise_std_rad:
+                q_meas = q_true + noise_rng.normal(0.0, scenario.sensor_noise_std_rad, n)
             if k == 0:
                 controller.reset(t, q_meas)
             try:
@@ -193,7 +198,8 @@ def run_closed_loop(
                     plant.step(tau_a + w, 1)
             else:
                 plant.step(tau_a, k_sub)
-            if not (np.all(np.abs(plant.q) < scenario.diverge_rad) and np.all(np.abs(plant.qdot) < scenario.diverge_rad)):
+            state = np.concatenate([plant.q, plant.qdot])
+            if not np.all(np.abs(state) < scenario.diverge_rad):
                 diverged_at = t + period
                 break
     wall = time.perf_counter() - wall0

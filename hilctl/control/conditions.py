@@ -159,7 +159,8 @@ def torque_budget(
     inner = a * S + al * k2n + al * al + (a + al) ** 2
     g1 = [abs(k1) + m * inner for k1 in params.K1]
     zc = bounds.zeta_c
-    g2v = m * ba + (zc + zc * zc / (4 * m)) * bv**2 + (m * a + bounds.zeta_fd) * bv + bounds.zeta_fs + bounds.zeta_g
+    g2v = (m * ba + (zc + zc * zc / (4 * m)) * bv**2 + (m * a + bounds.zeta_fd) * bv
+           + bounds.zeta_fs + bounds.zeta_g)
     g2 = [g2v] * trajectory.n
     per = [
         Margin.check(f"(37) iota_{i + 1} <= 1 - (g1 + g2)/tau_N", params.iota[i], "<=",

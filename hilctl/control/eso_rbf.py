@@ -49,7 +49,8 @@ class EsoRbfController(Controller):
         n = model.n
         for name in ("K1", "K2", "iota"):
             if len(getattr(params, name)) != n:
-                raise ValueError(f"{name} needs {n} entries (one per joint), got {len(getattr(params, name))}")
+                got = len(getattr(params, name))
+                raise ValueError(f"{name} needs {n} entries (one per joint), got {got}")
         if trajectory.n != n:
             raise ValueError(f"trajectory has {trajectory.n} joints, model has {n}")
         self.params, self.model, self.trajectory, self.period_s = params, model, trajectory, period_s
@@ -99,7 +100,6 @@ class EsoRbfController(Controller):
         self.x1 = list(qf) if self.params.observer_init == "first-measurement" else [0.0] * n
         self.x2, self.x3, self.chi = [0.0] * n, [0.0] * n, [0.0] * n
         self.W[:] = 0.0
-        self._t = t
         self._last: dict[str, list[float]] = {}
         self._pending = False
 
@@ -127,11 +127,11 @@ class EsoRbfController(Controller):
         vc = [-vd[i] + a * th[i] + alpha * chi[i] for i in range(n)]
         Mo, Co, Fo, Go = model_terms(self.model, qd, vd)
         # z = [1, x1, x2, q_d, qdot_d, qddot_d]: the reference part of sum(z) and |z|^2 is held
-        ref = self._ref_sum = (1.0 + sum(qd) + sum(vd) + sum(ad),
-                               1.0 + sum(v * v for v in qd) + sum(v * v for v in vd) + sum(v * v for v in ad))
+        ref_sq = sum(v * v for v in qd) + sum(v * v for v in vd) + sum(v * v for v in ad)
+        ref = self._ref_sum = (1.0 + sum(qd) + sum(vd) + sum(ad), 1.0 + ref_sq)
+        x_sq = sum(v * v for v in x1) + sum(v * v for v in x2)
         sig0 = self._sig[:1]
-        self._sigma_rows([[ref[0] + sum(x1) + sum(x2), ref[1] + sum(v * v for v in x1) + sum(v * v for v in x2),
-                           1.0]], sig0)
+        self._sigma_rows([[ref[0] + sum(x1) + sum(x2), ref[1] + x_sq, 1.0]], sig0)
         nn = (sig0[0] @ self.W).tolist()
         if p.nn_clip:
             nn = [max(-b, min(b, v)) for v, b in zip(nn, self.nn_bound)]

@@ -7,13 +7,16 @@ import pytest
 
 from hilctl.control.factory import build_controller
 from hilctl.control.model import TwoLinkModel
-from hilctl.control.params import ControllerParams, EsoRbfParams, KalmanParams, PidParams, RobustAdaptiveParams
+from hilctl.control.params import (
+    ControllerParams, EsoRbfParams, KalmanParams, PidParams, RobustAdaptiveParams,
+)
 from hilctl.control.trajectory import Sinusoid
 from hilctl.sim.closed_loop import ClosedLoopResult, Disturbance, Scenario, run_closed_loop
 
 OFF = KalmanParams(enabled=False)
 PAPER_REF = Sinusoid()
 EXPERIMENT_REF = Sinusoid(phase_rad=(0.0, 0.0), offset_rad=(1.5, 0.0))
+EXPERIMENT = dict(rate_hz=100.0, q0=(1.5, 0.0), sensor_noise_std_rad=1e-3, saturation_nm=40.0)
 NON_IDEAL = dict(saturation_nm=40.0, disturbance=Disturbance(mean_nm=5.0, variance_nm2=5.0, start_s=15.0))
 
 
@@ -88,7 +91,7 @@ def test_masses_only_proposed_tracks_within_40() -> None:
 
 
 def test_pid_with_kalman_at_100hz_under_sensor_noise() -> None:
-    scen = Scenario(duration_s=20.0, rate_hz=100.0, q0=(1.5, 0.0), sensor_noise_std_rad=1e-3, saturation_nm=40.0)
+    scen = Scenario(duration_s=20.0, **EXPERIMENT)
     with_kf = run(PidParams(), scen, EXPERIMENT_REF, KalmanParams())
     raw = run(PidParams(), scen, EXPERIMENT_REF, OFF)
     m = with_kf.metrics()
@@ -103,7 +106,7 @@ def test_pid_with_kalman_at_100hz_under_sensor_noise() -> None:
 def test_proposed_at_100hz_with_l200_stays_finite() -> None:
     """SPEC item 17: with RK4 sub-steps the stiff 100 Hz observer stays bounded."""
     p = EsoRbfParams(l=200.0)
-    scen = Scenario(duration_s=10.0, rate_hz=100.0, q0=(1.5, 0.0), sensor_noise_std_rad=1e-3, saturation_nm=40.0)
+    scen = Scenario(duration_s=10.0, **EXPERIMENT)
     r = run(p, scen, EXPERIMENT_REF, KalmanParams())
     m = r.metrics()
     assert not m.diverged and np.isfinite(r.vel_est_error).all()

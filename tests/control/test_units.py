@@ -197,8 +197,8 @@ def test_params_discriminated_forbid_extra_and_ranges() -> None:
 
 def test_factory_registry_labels_and_errors() -> None:
     m, ref = TwoLinkModel(), Sinusoid()
-    labels = {k: build_controller(TypeAdapter(ControllerParams).validate_python({"kind": k}), m, ref, 1e-3, OFF).label
-              for k in REGISTRY}
+    ta = TypeAdapter(ControllerParams)
+    labels = {k: build_controller(ta.validate_python({"kind": k}), m, ref, 1e-3, OFF).label for k in REGISTRY}
     assert labels["robust-adaptive"] == "robust-adaptive (stand-in for ref. 38)"
     assert labels["eso-rbf"] == "eso-rbf"
     with pytest.raises(ValueError, match="K1 needs 2"):
