@@ -21,6 +21,7 @@ import can
 import numpy as np
 
 from hilctl.config.profile import Profile
+from hilctl.drivers.base import DriveState
 from hilctl.drivers.bus import open_bus
 from hilctl.exceptions import DriverError
 from hilctl.sim.drive import DriveConfig
@@ -36,6 +37,7 @@ class ArmLink:
     bus: can.BusABC
     after_sync: Callable[[], None] | None = None
     truth: Truth | None = None
+    true_states: Callable[[], tuple[DriveState, ...]] | None = None
     arm_pid: int | None = None
 
 
@@ -85,7 +87,7 @@ def open_arm_link(profile: Profile, stack: ExitStack, deployment_id: str, out_di
         def truth() -> tuple[np.ndarray, np.ndarray]:
             return arm.arm.data.qpos, arm.arm.data.qvel
 
-        return ArmLink(host_bus, after_sync=arm.service, truth=truth)
+        return ArmLink(host_bus, after_sync=arm.service, truth=truth, true_states=lambda: arm.states)
     if sim is not None:
         return _spawn_arm_process(profile, stack, deployment_id, out_dir)
     kwargs: dict[str, object] = {"bitrate": bus_cfg.bitrate, "fd": bus_cfg.fd}

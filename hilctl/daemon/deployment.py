@@ -166,7 +166,7 @@ def run_deployment(loaded: LoadedProfile, options: RunOptions = RunOptions(),
             if result.fault:
                 exit_code = EXIT_FAULT
                 hold_safe(driver, recorder, round(SAFE_HOLD_S / dep.period_s), dep.period_s, lockstep,
-                          ESTOP_HOST_FAULT)
+                          ESTOP_HOST_FAULT, link.true_states)
             else:
                 recorder.event("state", state=result.reason)
         except (CommLossError, DriveFaultError) as exc:

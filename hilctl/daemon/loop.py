@@ -137,15 +137,22 @@ def _report(recorder: Recorder, watchdogs: Watchdogs, verdict: Verdict, t: float
                        **{k: v for k, v in verdict.trip.to_dict().items() if k != "cycle"})
 
 
-def hold_safe(driver: ArmDriver, recorder: Recorder, rec_cycles: int, period_s: float, lockstep: bool,
-              reason: int) -> list[DriveState]:
-    """ESTOP, then keep listening for ``rec_cycles`` periods so the log shows the safe state reached."""
+def hold_safe(driver: ArmDriver, recorder: Recorder, listen_cycles: int, period_s: float, lockstep: bool,
+              reason: int, true_states: Callable[[], tuple[DriveState, ...]] | None = None) -> None:
+    """ESTOP, then keep listening for ``listen_cycles`` periods so the log shows the safe state reached.
+
+    A joint whose feedback stopped is reported "unknown" (its last state is stale); an in-process
+    virtual arm also reports what its drives really are.
+    """
     driver.estop(reason)
-    states: tuple[DriveState, ...] = ()
-    for _ in range(rec_cycles):
+    sample: JointSample | None = None
+    for _ in range(listen_cycles):
         sample = driver.read()
-        states = sample.states
         if not lockstep:
             time.sleep(period_s)
-    recorder.event("state", state="safe", drive_states=[s.name.lower() for s in states])
-    return list(states)
+    seen = [] if sample is None else [s.name.lower() if fresh else "unknown"
+                                      for s, fresh in zip(sample.states, sample.fresh)]
+    fields: dict[str, object] = {"drive_states": seen}
+    if true_states is not None:
+        fields["true_drive_states"] = [s.name.lower() for s in true_states()]
+    recorder.event("state", state="safe", **fields)

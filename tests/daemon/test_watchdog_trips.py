@@ -51,5 +51,8 @@ def test_trip_ends_in_the_safe_state(case: str, tmp_path: Path, hil_env: dict[st
     assert np.abs(log.cycles["tau_applied"]).max() <= 40.0
     safe = [e for e in log.events if e.get("kind") == "state" and e.get("state") == "safe"]
     assert safe, [e for e in log.events][:10]
-    assert set(safe[-1]["drive_states"]) <= SAFE, safe[-1]
+    # what the host saw (a silent drive is "unknown") and what the in-process drives really are
+    assert set(safe[-1]["drive_states"]) <= SAFE | {"unknown"}, safe[-1]
+    assert set(safe[-1]["drive_states"]) & SAFE, safe[-1]
+    assert set(safe[-1]["true_drive_states"]) <= SAFE, safe[-1]
     assert json.dumps(s)  # the summary stays valid JSON (no NaN)
