@@ -104,7 +104,8 @@ class WireLayout:
     """How records of one aligned dtype sit in CDR message payloads."""
 
     dtype: np.dtype
-    #: the same fields shifted by the 4-byte header; itemsize = one whole payload
+    #: the same fields shifted by the 4-byte header; itemsize = one whole payload (a view of
+    #: concatenated payloads as records: ``np.frombuffer(blob, wire_dtype)``)
     wire_dtype: np.dtype
     #: CDR body length (the record without numpy's trailing struct padding)
     body_size: int
@@ -120,22 +121,22 @@ class WireLayout:
         return CDR_LE_HEADER + rec.tobytes()[: self.body_size]
 
     def encode_many(self, recs: NDArray[np.void]) -> list[bytes]:
-        """Records -> payloads, one bytes object each, sliced out of one contiguous buffer."""
-        out = np.zeros(len(recs), dtype=self.wire_dtype)
-        out.view(np.uint8).reshape(len(recs), -1)[:, :4] = np.frombuffer(CDR_LE_HEADER, np.uint8)
-        out[...] = recs  # structured assignment by field position: offsets shift by 4
-        blob = out.tobytes()
+        """Records -> payloads, sliced out of one contiguous byte copy (header column + bodies)."""
+        recs = np.ascontiguousarray(recs, dtype=self.dtype)
+        wire = np.empty((len(recs), self.payload_size), np.uint8)
+        wire[:, :4] = np.frombuffer(CDR_LE_HEADER, np.uint8)
+        wire[:, 4:] = recs.view(np.uint8).reshape(len(recs), -1)[:, : self.body_size]
+        blob = wire.tobytes()
         size = self.payload_size
         return [blob[i : i + size] for i in range(0, len(blob), size)]
 
     def decode_many(self, payloads: bytes | bytearray | memoryview, count: int) -> NDArray[np.void]:
         """Concatenated payloads (exactly ``count`` of them) -> structured records of ``dtype``."""
-        wire = np.frombuffer(payloads, dtype=self.wire_dtype, count=count)
-        header = wire.view(np.uint8).reshape(count, -1)[:, :4] if count else None
-        if header is not None and not (header == np.frombuffer(CDR_LE_HEADER, np.uint8)).all():
+        wire = np.frombuffer(payloads, np.uint8, count=count * self.payload_size).reshape(count, -1)
+        if count and not (wire[:, :4] == np.frombuffer(CDR_LE_HEADER, np.uint8)).all():
             raise ValueError("payload is not XCDR1 little-endian (bad encapsulation header)")
-        out = np.empty(count, dtype=self.dtype)
-        out[...] = wire
+        out = np.zeros(count, dtype=self.dtype)
+        out.view(np.uint8).reshape(count, -1)[:, : self.body_size] = wire[:, 4:]
         return out
 
 

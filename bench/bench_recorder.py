@@ -1,0 +1,102 @@
+"""Recorder costs: ring push (the only part on the control loop's hot path), CDR encode, writer
+process throughput, file size, and bulk decode speed. Prints figures; asserts nothing.
+
+Run: python bench/bench_recorder.py [--records N] [--joints N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from hilctl.recorder.options import RecorderOptions
+from hilctl.recorder.process import Recorder
+from hilctl.recorder.reader import read_log
+from hilctl.recorder.record import cycle_layout, record_buffer
+from hilctl.recorder.ring import ShmRing
+
+
+def _ns_stats(samples: np.ndarray) -> str:
+    return f"median {np.median(samples):6.0f} ns   p99 {np.percentile(samples, 99):6.0f} ns"
+
+
+def _realistic(n: int, count: int) -> np.ndarray:
+    """Smooth signals like a tracking run (compresses like a real log, unlike white noise)."""
+    recs = np.zeros(count, cycle_layout(n).dtype)
+    t = np.arange(count) * 1e-3
+    recs["cycle"], recs["t_s"] = np.arange(count), t
+    recs["t_ns"] = 1_700_000_000_000_000_000 + np.arange(count) * 1_000_000
+    rng = np.random.default_rng(0)
+    for name in ("q", "q_filt", "q_d", "qdot_d", "e", "r", "chi", "tau_cmd", "tau_applied",
+                 "tau_meas", "q_true", "qdot_true"):
+        recs[name] = np.sin(t[:, None] * (1 + np.arange(n))) + 1e-4 * rng.normal(size=(count, n))
+    recs["xhat"] = np.repeat(recs["q"], 3, axis=1)
+    recs["nn_norm"] = np.sqrt(t)
+    recs["lateness_s"] = np.abs(rng.normal(2e-5, 1e-5, count))
+    recs["compute_s"] = np.abs(rng.normal(1e-4, 2e-5, count))
+    return recs
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--records", type=int, default=50_000)
+    ap.add_argument("--joints", type=int, default=2)
+    args = ap.parse_args()
+    n, count = args.joints, args.records
+    layout = cycle_layout(n)
+    recs = _realistic(n, count)
+    print(f"record: {n} joints, {layout.dtype.itemsize} bytes in memory, {layout.payload_size} bytes CDR")
+
+    buf = record_buffer(n)
+    with ShmRing.create(layout.dtype, 1 << 16) as ring:
+        samples = np.empty(20_000)
+        for i in range(len(samples)):
+            t0 = time.perf_counter_ns()
+            ring.push(buf)
+            samples[i] = time.perf_counter_ns() - t0
+            if i % 4096 == 4095:
+                ring.pop_many(1 << 16)
+    print(f"ring push          : {_ns_stats(samples)}")
+
+    samples = np.empty(20_000)
+    for i in range(len(samples)):
+        t0 = time.perf_counter_ns()
+        layout.encode(buf)
+        samples[i] = time.perf_counter_ns() - t0
+    print(f"CDR encode (single): {_ns_stats(samples)}")
+    t0 = time.perf_counter_ns()
+    payloads = layout.encode_many(recs)
+    print(f"CDR encode (batch) : {(time.perf_counter_ns() - t0) / count:6.0f} ns/record")
+
+    with tempfile.TemporaryDirectory() as tmp:
+        rec = Recorder(Path(tmp), "bench", n, metadata={}, profile_yaml="", options=RecorderOptions(
+            ring_capacity=count + 16))
+        rec.start()
+        t0 = time.perf_counter()
+        for r in recs:
+            rec.record(r)
+        t_push = time.perf_counter() - t0
+        result = rec.finish()
+        t_total = time.perf_counter() - t0
+        size = result.paths[0].stat().st_size
+        print(f"Recorder.record    : {t_push / count * 1e9:6.0f} ns/record from Python (incl. loop)")
+        print(f"writer throughput  : {count / t_total:8.0f} records/s (push + drain + close, "
+              f"{result.records_dropped} dropped)")
+        print(f"file size          : {size / count * 1e4 / 1024:8.1f} KiB per 10k records "
+              f"(raw CDR {len(payloads[0]) * 1e4 / 1024:.1f} KiB, zstd)")
+        t0 = time.perf_counter()
+        log = read_log(result.paths[0])
+        t_read = time.perf_counter() - t0
+        assert len(log.cycles) == count
+        print(f"read_log (bulk)    : {count / t_read:8.0f} records/s ({t_read * 1e3:.0f} ms for {count})")
+    t0 = time.perf_counter()
+    layout.decode_many(b"".join(payloads), count)
+    print(f"decode_many only   : {count / (time.perf_counter() - t0):8.0f} records/s")
+
+
+if __name__ == "__main__":
+    main()
