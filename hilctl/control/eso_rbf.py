@@ -235,9 +235,13 @@ class EsoRbfController(Controller):
         last = self._last
         if not last:
             return ControlTelemetry.zeros(self._n)
-        xhat = np.column_stack([last["x1"], last["x2"], [self.eso.b_f * v for v in last["x3"]]])
+        n, b_f = self._n, self.eso.b_f
+        # one array for every field (views into it): the daemon calls this every cycle
+        flat = np.array(last["qd"] + last["vd"] + last["e"] + last["qf"] + last["r"] + last["chi"]
+                        + last["x1"] + last["x2"] + [b_f * v for v in last["x3"]])
+        xhat = flat[6 * n:].reshape(3, n).T
         return ControlTelemetry(
-            q_d=np.array(last["qd"]), qdot_d=np.array(last["vd"]), e=np.array(last["e"]),
-            q_filt=np.array(last["qf"]), xhat=xhat, r=np.array(last["r"]), chi=np.array(last["chi"]),
-            nn_norm=float(np.linalg.norm(self.W)),
+            q_d=flat[0:n], qdot_d=flat[n:2 * n], e=flat[2 * n:3 * n], q_filt=flat[3 * n:4 * n],
+            xhat=xhat, r=flat[4 * n:5 * n], chi=flat[5 * n:6 * n],
+            nn_norm=math.sqrt(float(np.einsum("ij,ij->", self.W, self.W))),
         )
