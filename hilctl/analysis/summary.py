@@ -117,7 +117,8 @@ def summarize(log: RunLog, settle_s: float = 2.0) -> dict[str, Any]:
         "controller": run.get("controller"),
         "profile": run.get("profile_name"),
     }
-    return _clean(out)
+    cleaned: dict[str, Any] = _clean(out)
+    return cleaned
 
 
 def _time_at_limit(tau: np.ndarray, limit: Any, period: float | None) -> list[float | None]:

@@ -180,6 +180,7 @@ def _layout_for(content: _FileContent, topic: str, path: Path) -> tuple[int, Wir
             continue
         schema = content.schemas.get(ch.schema_id)
         text = schema.data.decode() if schema is not None else ""
+        layout: WireLayout | None
         if topic == CAN_TOPIC:
             layout = can_layout()
         else:

@@ -141,7 +141,8 @@ class WireLayout:
 
 
 def _layout(dtype: np.dtype, schema_name: str) -> WireLayout:
-    fields = dtype.fields or {}
+    fields = dtype.fields
+    assert fields is not None, "a structured dtype"
     last = max(fields.values(), key=lambda f: f[1])
     body = int(last[1]) + last[0].itemsize
     header = len(CDR_LE_HEADER)

@@ -35,9 +35,11 @@ class ShmRing:
         self._closed = False
         self._unlinked = False
         self.dtype = dtype
-        self._hdr = (ctypes.c_int64 * _HEADER_WORDS).from_buffer(shm.buf)
-        self._head_word = ctypes.c_int64.from_buffer(shm.buf, _W_HEAD * 8)
-        self._tail_word = ctypes.c_int64.from_buffer(shm.buf, _W_TAIL * 8)
+        buf = shm.buf
+        assert buf is not None
+        self._hdr = (ctypes.c_int64 * _HEADER_WORDS).from_buffer(buf)
+        self._head_word = ctypes.c_int64.from_buffer(buf, _W_HEAD * 8)
+        self._tail_word = ctypes.c_int64.from_buffer(buf, _W_TAIL * 8)
         self.capacity = int(self._hdr[_W_CAPACITY])
         self._slots: NDArray[np.void] = np.ndarray(
             (self.capacity,), dtype, buffer=shm.buf, offset=_HEADER_WORDS * 8

@@ -138,7 +138,7 @@ class _SegmentWriter:
             media_type="application/yaml",
             data=self.spec.profile_yaml.encode(),
         )
-        w.flush()
+        w.flush()  # type: ignore[no-untyped-call]
         self.state.segments.append(path)
         return _Segment(path, stream, w, cycle_ch, events_ch, can_ch)
 
@@ -189,12 +189,12 @@ class _SegmentWriter:
         self.state.frames += len(frames)
 
     def flush(self) -> None:
-        self.seg.mcap.flush()
+        self.seg.mcap.flush()  # type: ignore[no-untyped-call]
 
     def _close(self, seg: _Segment, final: dict[str, str] | None) -> None:
         if final is not None:
             seg.mcap.add_metadata(META_RESULT, final)
-        seg.mcap.finish()
+        seg.mcap.finish()  # type: ignore[no-untyped-call]
         seg.stream.flush()
         os.fsync(seg.stream.fileno())
         seg.stream.close()
