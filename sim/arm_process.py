@@ -20,6 +20,7 @@ from pathlib import Path
 from types import FrameType
 
 import can
+import psutil
 import yaml
 from pydantic import ValidationError
 
@@ -43,7 +44,20 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--zenoh-connect", action="append", default=[], help="endpoint to connect to (repeatable)")
     p.add_argument("--record", default=None, help="write the ground truth (.npz) here at exit")
     p.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
+    p.add_argument("--host-pid", type=int, default=None,
+                   help="the daemon's pid: once it is gone, keep running --orphan-linger-s, then stop")
+    p.add_argument("--orphan-linger-s", type=float, default=2.0,
+                   help="time left to the drive watchdogs after the host died (safe-hold, torque-off)")
     return p
+
+
+def _watch_host(pid: int, linger_s: float, stop: threading.Event) -> None:
+    """A killed daemon leaves the arm to its drive watchdogs; stop once they have had their time."""
+    while not stop.wait(0.1):
+        if not psutil.pid_exists(pid) or psutil.Process(pid).status() == psutil.STATUS_ZOMBIE:
+            print(f"arm_process: host pid {pid} is gone; drives left to their watchdogs", file=sys.stderr)
+            stop.wait(linger_s)
+            stop.set()
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -66,6 +80,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"arm_process: {e}", file=sys.stderr)
         return 1
     timer = threading.Timer(args.duration, stop.set) if args.duration else None
+    if args.host_pid is not None:
+        threading.Thread(target=_watch_host, args=(args.host_pid, args.orphan_linger_s, stop),
+                         name="host-watch", daemon=True).start()
     arm = VirtualArm(config, bus)
     try:
         gc.freeze()  # the loop allocates little; keep collections of setup garbage out of it

@@ -240,11 +240,17 @@ class VirtualArm:
     def run_realtime(self, stop: threading.Event) -> None:
         """Own clock: one physics step per timestep on absolute deadlines; frames as they arrive.
 
+        The joints are held at ``q0_rad`` until the first SYNC, so the arm does not fall under
+        gravity while the host is still connecting (a real arm sits on its brakes); the drives'
+        firmware (heartbeats, status) runs all the while.
+
         If the process falls more than 50 ms behind (e.g. suspended), the deadline grid restarts
         from now instead of bursting to catch up (counted in ``overruns``).
         """
         dt = self.config.timestep_s
         recv = self._bus.recv
+        q0 = np.array(self.config.q0_rad, dtype=np.float64)
+        zero = np.zeros_like(q0)
         deadline = time.monotonic()
         while not stop.is_set():
             deadline += dt
@@ -256,6 +262,8 @@ class VirtualArm:
             for msg in self.faults.due("rx", self.arm.time_s):
                 self._on_frame(msg, self.arm.time_s)
             self._step()
+            if not self.syncs:  # brakes on until the host's first SYNC: no fall while it connects
+                self.arm.set_state(q0, zero)
             if time.monotonic() - deadline > 0.05:
                 self.overruns += 1
                 deadline = time.monotonic()

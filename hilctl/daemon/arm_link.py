@@ -112,7 +112,7 @@ def _spawn_arm_process(profile: Profile, stack: ExitStack, deployment_id: str, o
     stack.callback(cfg_file.unlink, missing_ok=True)
     channel = profile.driver.bus.channel
     argv = [sys.executable, "-m", "hilctl.sim.arm_process", "--config", str(cfg_file),
-            "--channel", channel, "--zenoh-listen", endpoint]
+            "--channel", channel, "--zenoh-listen", endpoint, "--host-pid", str(os.getpid())]
     proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                             stderr=None, env={**os.environ, "PYTHONUNBUFFERED": "1"})
     stack.callback(_stop_process, proc)

@@ -148,8 +148,6 @@ def run_deployment(loaded: LoadedProfile, options: RunOptions = RunOptions(),
             watchdogs = Watchdogs.from_profile(profile)
             timer = make_timer(dep.clock, dep.period_s)
             driver.open()
-            driver.enable()
-            recorder.event("state", state="enabled", deployment=dep_id, profile=loaded.name)
 
             def on_cycle(cycles: int, t_s: float, worst_error_rad: float) -> None:
                 publisher.cycles = cycles
@@ -159,6 +157,9 @@ def run_deployment(loaded: LoadedProfile, options: RunOptions = RunOptions(),
             with realtime_section(profile.realtime) as warnings:
                 for w in warnings:
                     recorder.event("info", message=w)
+                # enable last: from here on the drive watchdogs expect a command every cycle
+                driver.enable()
+                recorder.event("state", state="enabled", deployment=dep_id, profile=loaded.name)
                 result = run_loop(driver, controller, watchdogs, recorder, timer, n_cycles, stop,
                                   truth=link.truth, progress=on_cycle)
             publisher.cycles = result.cycles
