@@ -24,6 +24,7 @@ import psutil
 import yaml
 from pydantic import ValidationError
 
+from hilctl.daemon.realtime import LOOP_SWITCH_INTERVAL_S
 from hilctl.drivers.zenoh_bus import ZenohBus
 from hilctl.sim.virtual_arm import VirtualArm, VirtualArmConfig
 
@@ -86,6 +87,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     arm = VirtualArm(config, bus)
     try:
         gc.freeze()  # the loop allocates little; keep collections of setup garbage out of it
+        sys.setswitchinterval(LOOP_SWITCH_INTERVAL_S)  # Zenoh's callback thread gets the GIL quickly
         print("ready", flush=True)
         if timer is not None:
             timer.start()

@@ -39,6 +39,7 @@ from hilctl.watchdogs import Watchdogs
 
 EXIT_OK, EXIT_FAULT, EXIT_ERROR = 0, 3, 4
 ESTOP_HOST_FAULT = 1
+FEEDBACK_WAIT_FRACTION = 0.7  # of the period: the longest read() waits for a joint's feedback
 SAFE_HOLD_S = 0.6  # listen this long after ESTOP: the drives reach safe-hold, then torque-off (0.5 s)
 
 Progress = Callable[[int, float, float, float], None]
@@ -137,7 +138,7 @@ def run_deployment(loaded: LoadedProfile, options: RunOptions = RunOptions(),
             recorder.start()
             link = open_arm_link(profile, stack, dep_id, out_dir)
             driver = CanArmDriver(link.bus, joints, after_sync=link.after_sync,
-                                  feedback_timeout_s=min(0.5 * dep.period_s, 0.002) if not lockstep else 1e-3,
+                                  feedback_timeout_s=FEEDBACK_WAIT_FRACTION * dep.period_s,
                                   missing_limit=profile.driver.feedback_timeout_cycles,
                                   seq_lag_limit=profile.driver.max_seq_lag,
                                   heartbeat_timeout_s=profile.driver.heartbeat_timeout_s)

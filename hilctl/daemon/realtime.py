@@ -12,6 +12,7 @@ import ctypes
 import ctypes.util
 import gc
 import os
+import sys
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from typing import Protocol
@@ -79,6 +80,22 @@ def set_cpu_affinity(cpus: Sequence[int]) -> str | None:
     return None
 
 
+#: GIL switch interval inside the loop: a bus thread (Zenoh callback) waiting for the GIL while the
+#: loop computes or spins gets it within this, not Python's default 5 ms
+LOOP_SWITCH_INTERVAL_S = 100e-6
+
+
+@contextmanager
+def short_gil_switch(interval_s: float = LOOP_SWITCH_INTERVAL_S) -> Iterator[None]:
+    """Shorten the GIL switch interval so frames received on other threads reach the loop in time."""
+    previous = sys.getswitchinterval()
+    sys.setswitchinterval(interval_s)
+    try:
+        yield
+    finally:
+        sys.setswitchinterval(previous)
+
+
 @contextmanager
 def gc_frozen() -> Iterator[None]:
     """Collect once, move every live object to the permanent generation and disable the GC.
@@ -114,7 +131,7 @@ def realtime_section(cfg: RealtimeSettings) -> Iterator[list[str]]:
     locked = cfg.mlockall and applied(lock_memory())
     pinned = cfg.cpu_affinity is not None and applied(set_cpu_affinity(cfg.cpu_affinity))
     try:
-        with gc_frozen():
+        with gc_frozen(), short_gil_switch():
             yield warnings
     finally:
         if fifo and policy is not None and param is not None:
