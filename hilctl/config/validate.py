@@ -36,6 +36,7 @@ from hilctl.control.eso import linear_poles, substeps_for
 from hilctl.control.model import TwoLinkModel
 from hilctl.control.params import EsoRbfParams, RobustAdaptiveParams
 from hilctl.exceptions import ProfileError
+from hilctl.drivers.busload import bus_load
 
 Level = Literal["error", "warning"]
 
@@ -198,32 +199,6 @@ def _eso_integration(c: EsoRbfParams | RobustAdaptiveParams, period_s: float, re
                   f"(l = {c.l:g}); use substeps: auto or more sub-steps")
     report.margin("ESO RK4 sub-steps per cycle", n_sub, "<=", _MAX_SUBSTEPS_BEFORE_WARNING, "warning",
                   "controller.l", "the observer costs many sub-steps per cycle; the loop may overrun")
-
-
-def frame_bits(payload_bytes: int, fd: bool = False) -> int:
-    """Worst-case bits of one 11-bit-id frame on the wire, bit stuffing included."""
-    if not fd:
-        return 44 + 8 * payload_bytes + (34 + 8 * payload_bytes - 1) // 4 + 3  # + interframe space
-    crc = 17 if payload_bytes <= 16 else 21
-    return 29 + 8 * payload_bytes + crc + 1 + (8 * payload_bytes + crc) // 4 + 3 + 1
-
-
-_FD_SIZES = (8, 12, 16, 20, 24, 32, 48, 64)
-
-
-def bus_load(n_joints: int, rate_hz: float, bitrate: int, fd: bool) -> float:
-    """Worst-case bus load (1.0 = 100 %): SYNC, the commands and the feedback every cycle, plus
-    STATUS at 100 Hz and HEARTBEAT at 10 Hz per joint. With FD the commands share one broadcast
-    frame (3 bytes per joint + seq + CRC), sent at the nominal bit rate (no bit-rate switch)."""
-    if fd:
-        need = 3 * n_joints + 2
-        size = next(s for s in _FD_SIZES if s >= need)
-        command = frame_bits(size, fd=True)
-    else:
-        command = n_joints * frame_bits(8)
-    per_cycle = frame_bits(1) + command + n_joints * frame_bits(8)
-    background = n_joints * (100 * frame_bits(8) + 10 * frame_bits(1))
-    return (per_cycle * rate_hz + background) / bitrate
 
 
 def _bus(p: Profile, report: ValidationReport) -> None:

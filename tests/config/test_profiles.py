@@ -11,7 +11,7 @@ import yaml
 from hilctl.checks import Check
 from hilctl.config import LOCKSTEP_OVERRIDES, check_profile, list_profiles, load_profile, profile_yaml, validate
 from hilctl.config.profile import WatchdogsConfig
-from hilctl.config.validate import bus_load
+from hilctl.drivers.busload import bus_load
 from hilctl.control.params import EsoRbfParams, PidParams
 from hilctl.exceptions import ProfileError
 
