@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 from hilctl.drivers.bus import send_all
 from hilctl.drivers.base import ArmDriver, DriveState, JointInfo, JointSample
 from hilctl.drivers.codec import Command, Decoder, Emcy, Estop, Feedback, Heartbeat, Status, Sync
-from hilctl.drivers.supervision import LinkSupervisor
+from hilctl.drivers.supervision import LinkEvent, LinkSupervisor
 from hilctl.exceptions import CommLossError, DriveFaultError
 
 _NOT_ENABLED_RECOVERABLE = (DriveState.FAULT, DriveState.TORQUE_OFF, DriveState.SAFE_HOLD)
@@ -79,6 +79,7 @@ class CanArmDriver(ArmDriver):
         self._seq = 0
         self._last_seq: int | None = None
         self._all_enable = [True] * n
+        self._carried: list[LinkEvent] = []
         self.status: list[Status | None] = [None] * n
         self.late_feedback = 0
         self.clamped_commands = 0
@@ -124,6 +125,18 @@ class CanArmDriver(ArmDriver):
         self._drain(self._clock_ns())
 
     def _read(self) -> JointSample:
+        sample = self._cycle()
+        if self._carried:  # events seen during enable()/disable() are not lost
+            sample.events[:0] = self._carried
+            self._carried = []
+        return sample
+
+    def _internal_cycle(self) -> JointSample:
+        sample = self._cycle()
+        self._carried += sample.events
+        return sample
+
+    def _cycle(self) -> JointSample:
         t_ns = self._clock_ns()
         self._drain(t_ns)
         fresh = self._fresh
@@ -189,7 +202,7 @@ class CanArmDriver(ArmDriver):
         """Fault-reset what needs it, then enable, until every drive reports ENABLED."""
         deadline = time.monotonic() + self._enable_timeout_s
         zero = np.zeros(len(self._nodes))
-        sample = self._read()
+        sample = self._internal_cycle()
         while True:
             if all(sample.fresh) and all(s is DriveState.ENABLED for s in sample.states):
                 return
@@ -199,13 +212,13 @@ class CanArmDriver(ArmDriver):
                 raise DriveFaultError(f"drives did not enable: states {[s.name for s in sample.states]}")
             reset = [s in _NOT_ENABLED_RECOVERABLE for s in sample.states]
             self._send_commands(zero, enable=[not r for r in reset], fault_reset=reset)
-            sample = self._read()
+            sample = self._internal_cycle()
 
     def _disable(self) -> None:
         n = len(self._nodes)
         for _ in range(3):
             self._send_commands(np.zeros(n), enable=[False] * n)
-            sample = self._read()
+            sample = self._internal_cycle()
             if all(s is not DriveState.ENABLED for s in sample.states):
                 return
 

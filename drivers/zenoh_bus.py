@@ -10,14 +10,17 @@ gateway can then live in different processes (or hosts, if a profile says so exp
   gossip off: nothing is discovered or announced behind the caller's back.
 - Own frames are not echoed back (publisher ``allowed_destination=REMOTE``, subscriber
   ``allowed_origin=REMOTE``), like a CAN controller without ``receive_own_messages``.
-- The subscriber callback decodes into a ``queue.SimpleQueue``; ``recv(timeout)`` blocks on it
-  without holding the GIL, so a waiting reader wakes as soon as the frame lands.
+- The subscriber callback decodes into a ``queue.Queue``; ``recv(timeout)`` blocks on it
+  without holding the GIL, so a waiting reader wakes as soon as the frame lands. (Not
+  ``SimpleQueue``: in CPython 3.11 its ``get(timeout)`` can block forever when a signal lands
+  near the deadline, which hung the arm process on SIGTERM.)
 """
 
 from __future__ import annotations
 
 import json
 import queue
+import socket
 import struct
 import time
 from collections.abc import Iterable, Sequence
@@ -38,12 +41,20 @@ def _as_list(endpoints: str | Sequence[str] | None) -> list[str]:
     return [endpoints] if isinstance(endpoints, str) else list(endpoints)
 
 
+def free_loopback_endpoint() -> str:
+    """``tcp/127.0.0.1:PORT`` with a port nobody listens on now (bound to port 0, then released)."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
 def zenoh_config(listen: Sequence[str], connect: Sequence[str]) -> zenoh.Config:
     """Peer config with only these endpoints; multicast scouting and gossip off."""
     return zenoh.Config.from_json5(json.dumps({
         "mode": "peer",
         "listen": {"endpoints": list(listen)},
-        "connect": {"endpoints": list(connect)},
+        # a peer that is not up yet is retried quickly (default backoff starts at 1 s)
+        "connect": {"endpoints": list(connect), "retry": {"period_init_ms": 50, "period_max_ms": 500}},
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
     }))
 
@@ -89,7 +100,7 @@ class ZenohBus(can.BusABC):
             raise can.CanInitializationError("zenoh bus needs listen and/or connect endpoints (tcp/HOST:PORT)")
         self.channel = str(channel)
         self.channel_info = f"zenoh {KEY_PREFIX}/{self.channel} listen={listen_l} connect={connect_l}"
-        self._queue: queue.SimpleQueue[can.Message] = queue.SimpleQueue()
+        self._queue: queue.Queue[can.Message] = queue.Queue()
         self._session: zenoh.Session | None = None
         try:
             self._session = zenoh.open(zenoh_config(listen_l, connect_l))

@@ -1,0 +1,106 @@
+"""The virtual arm in its own process on the Zenoh bus, on its own clock; the driver in the test."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from hilctl.control.model import TwoLinkModel
+from hilctl.drivers.base import DriveState
+from hilctl.drivers.can_driver import CanArmDriver
+from hilctl.drivers.supervision import CommLoss, SeqGap
+from hilctl.drivers.zenoh_bus import ZenohBus, free_loopback_endpoint
+from hilctl.sim.arm_process import main
+from hilctl.sim.truth import load_truth
+from hilctl.sim.virtual_arm import VirtualArmConfig
+
+CYCLES = 3000
+Q_HOLD = np.array([0.4, -0.2])
+
+
+@pytest.fixture
+def arm_process(tmp_path: Path) -> Iterator[tuple[subprocess.Popen[str], str, VirtualArmConfig, Path]]:
+    # a 0.2 s drive watchdog: the shared CI cores may stall the host a few ms, that is not the test
+    cfg = VirtualArmConfig(q0_rad=tuple(Q_HOLD), drive={"watchdog_timeout_s": 0.2})
+    cfg_file = tmp_path / "arm.json"
+    cfg_file.write_text(cfg.model_dump_json())
+    endpoint = free_loopback_endpoint()
+    truth = tmp_path / "truth.npz"
+    proc = subprocess.Popen([sys.executable, "-m", "hilctl.sim.arm_process", "--config", str(cfg_file),
+                             "--zenoh-listen", endpoint, "--record", str(truth)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"
+        yield proc, endpoint, cfg, truth
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+def _linked(bus: ZenohBus, proc: subprocess.Popen[str]) -> None:
+    """Wait (bounded) for the arm's first HEARTBEAT: the Zenoh link is up."""
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline and proc.poll() is None:
+        msg = bus.recv(0.1)
+        if msg is not None and 0x701 <= msg.arbitration_id <= 0x707:
+            return
+    proc.kill()
+    _, err = proc.communicate(timeout=20)
+    raise AssertionError(f"no heartbeat from the arm process (exit {proc.returncode}): {err}")
+
+
+def test_cross_process_1khz_every_cycle_gets_its_feedback(
+        arm_process: tuple[subprocess.Popen[str], str, VirtualArmConfig, Path]) -> None:
+    proc, endpoint, cfg, truth_path = arm_process
+    bus = ZenohBus("hil0", connect=[endpoint])
+    _linked(bus, proc)
+    drv = CanArmDriver(bus, cfg.joint_infos(), feedback_timeout_s=0.1, own_bus=True)
+    model = TwoLinkModel()
+    rtt_us = np.empty(CYCLES)
+    q_fb = np.empty((CYCLES, 2))
+    events: list[object] = []
+    fresh = 0
+    with drv:
+        drv.enable()
+        deadline = time.monotonic()
+        for k in range(CYCLES):
+            deadline += 1e-3
+            if (pause := deadline - time.monotonic()) > 0:
+                time.sleep(pause)
+            t0 = time.perf_counter()
+            s = drv.read()
+            rtt_us[k] = (time.perf_counter() - t0) * 1e6
+            fresh += int(s.fresh.all())
+            q_fb[k] = s.q_rad
+            events += s.events
+            assert s.states == (DriveState.ENABLED,) * 2
+            drv.write(model.G(s.q_rad) + 30.0 * (Q_HOLD - s.q_rad) - 3.0 * s.qdot_rad_s)
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(20) == 0
+    assert proc.stderr is not None and "stopped" in proc.stderr.read()
+    print(f"\nzenoh cross-process SYNC->feedback round trip over {CYCLES} cycles: "
+          f"median {np.median(rtt_us):.0f} us, p99 {np.percentile(rtt_us, 99):.0f} us, max {rtt_us.max():.0f} us")
+    assert fresh == CYCLES
+    assert not [e for e in events if isinstance(e, (CommLoss, SeqGap))]
+    # every reported position is one the arm really had (ground truth), within the protocol's 1 urad
+    truth = load_truth(truth_path)
+    assert len(truth["t_s"]) >= CYCLES
+    dist, _ = cKDTree(truth["q_rad"]).query(q_fb, p=np.inf)
+    assert dist.max() <= 0.5e-6 + 1e-9
+    assert np.all(truth["states"][-1] == int(DriveState.DISABLED))  # close() disabled the drives
+
+
+def test_arm_process_bad_config_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bad = tmp_path / "arm.json"
+    bad.write_text('{"period_s": -1}')
+    assert main(["--config", str(bad), "--zenoh-listen", free_loopback_endpoint()]) == 2
+    assert "period_s" in capsys.readouterr().err

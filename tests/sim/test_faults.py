@@ -1,0 +1,175 @@
+"""Each injected fault has its observable effect, deterministically, in lock-step."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import pytest
+from pydantic import ValidationError
+
+from hilctl.control.model import TwoLinkModel
+from hilctl.drivers.base import DriveState, JointSample
+from hilctl.drivers.codec import RejectReason
+from hilctl.drivers.supervision import DriveFault, FaultCleared, SeqGap
+from hilctl.sim.faults import FaultConfig
+from hilctl.sim.virtual_arm import VirtualArmConfig
+
+RigFactory = Callable[..., Any]
+MODEL = TwoLinkModel()
+
+
+def _hold(s: JointSample) -> np.ndarray:
+    """Gravity compensation plus a soft PD around 0.3 rad: the arm moves but stays in range."""
+    return MODEL.G(s.q_rad) + 20.0 * (0.3 - s.q_rad) - 2.0 * s.qdot_rad_s
+
+
+def _run(rig: Any, cycles: int, *, write: bool = True) -> tuple[list[JointSample], list[Any]]:
+    drv = rig.driver
+    if drv.state.value == "closed":
+        drv.open()
+        drv.enable()
+    rig.truth_at_sync.clear()
+    samples = []
+    for _ in range(cycles):
+        s = drv.read()
+        samples.append(s)
+        if write:
+            drv.write(_hold(s))
+    return samples, list(rig.truth_at_sync)
+
+
+def _events(samples: list[JointSample], kind: type) -> list[Any]:
+    return [e for s in samples for e in s.events if isinstance(e, kind)]
+
+
+def test_dropped_commands_trip_only_that_drives_watchdog(lockstep: RigFactory) -> None:
+    rig = lockstep(faults={"frames": [{"action": "drop", "frame": "command", "node": 1,
+                                       "start_s": 0.1, "duration_s": 0.05}]})
+    samples, _ = _run(rig, 300)
+    assert [(e.node, e.name) for e in _events(samples, DriveFault)] == [(1, "watchdog")]
+    assert rig.arm.states[0] in (DriveState.SAFE_HOLD, DriveState.TORQUE_OFF)
+    assert rig.arm.states[1] is DriveState.ENABLED
+    assert rig.arm.faults.counts["drop"] >= 20
+
+
+def test_dropped_feedback_is_not_fresh(lockstep: RigFactory) -> None:
+    rig = lockstep(faults={"frames": [{"action": "drop", "direction": "tx", "frame": "feedback", "node": 1,
+                                       "rate": 0.3}]})
+    samples, _ = _run(rig, 1000)
+    stale = np.array([not s.fresh[0] for s in samples])
+    assert 0.2 < stale.mean() < 0.4
+    assert all(s.fresh[1] for s in samples)
+
+
+def test_delayed_feedback_arrives_late_and_is_not_used(lockstep: RigFactory) -> None:
+    rig = lockstep(faults={"frames": [{"action": "delay", "direction": "tx", "frame": "feedback", "node": 2,
+                                       "delay_s": 0.0025, "start_s": 0.1, "duration_s": 0.02}]})
+    samples, _ = _run(rig, 200)
+    # the first cycles of the window get nothing; then each SYNC gets the frame of 3 SYNCs ago,
+    # which only its seq echo betrays: one SeqGap (lag 3 > 2), and the stale frames count as late
+    assert sum(not s.fresh[1] for s in samples) >= 2
+    assert [(e.node, e.lag) for e in _events(samples, SeqGap)] == [(2, 3)]
+    assert rig.driver.late_feedback >= 2
+    assert all(s.fresh[0] for s in samples)
+
+
+def test_corrupted_commands_are_rejected_by_crc(lockstep: RigFactory) -> None:
+    rig = lockstep(faults={"frames": [{"action": "corrupt", "frame": "command", "node": 1,
+                                       "start_s": 0.1, "duration_s": 0.1}]})
+    samples, _ = _run(rig, 300)
+    assert rig.arm.decoder.rejected[RejectReason.BAD_CRC] == rig.arm.faults.counts["corrupt"] >= 90
+    assert [(e.node, e.name) for e in _events(samples, DriveFault)] == [(1, "watchdog")]
+
+
+def test_stuck_encoder_reports_a_frozen_position(lockstep: RigFactory) -> None:
+    rig = lockstep(q0_rad=(0.0, 0.0), faults={"stuck_encoder": [{"node": 1, "start_s": 0.1}]})
+    samples, truth = _run(rig, 400)
+    reported = np.array([s.q_rad[0] for s in samples[150:]])
+    real = np.array([t.q_rad[0] for t in truth[150:]])
+    assert np.ptp(reported) == 0.0
+    assert np.ptp(real) > 0.01
+
+
+def test_drive_fault_emcy_reaches_host_then_recovers(lockstep: RigFactory) -> None:
+    rig = lockstep(faults={"drive_faults": [{"node": 2, "at_s": 0.2, "code": "overcurrent"}]})
+    samples, truth = _run(rig, 300)
+    faults = _events(samples, DriveFault)
+    assert [(e.node, e.name, e.state) for e in faults] == [(2, "overcurrent", DriveState.FAULT)]
+    assert samples[-1].states == (DriveState.ENABLED, DriveState.FAULT)
+    assert truth[-1].tau_applied_nm[1] == 0.0
+    rig.driver.disable()
+    rig.driver.enable()
+    assert rig.arm.states == (DriveState.ENABLED, DriveState.ENABLED)
+
+
+def test_sensor_outliers_spike_at_their_rate(lockstep: RigFactory) -> None:
+    rig = lockstep(faults={"outliers": [{"node": 1, "rate": 0.05, "magnitude_rad": 0.1}]})
+    samples, truth = _run(rig, 1000)
+    err = np.abs(np.array([s.q_rad[0] - t.q_rad[0] for s, t in zip(samples, truth)]))
+    spikes = err > 0.05
+    assert np.all(np.abs(err[spikes] - 0.1) < 1e-5)
+    assert 20 < spikes.sum() < 90 and spikes.sum() == rig.arm.faults.counts["outlier"]
+
+
+def test_encoder_noise_has_its_deviation(lockstep: RigFactory) -> None:
+    rig = lockstep(drive={"encoder_noise_rad": 1e-3})
+    samples, truth = _run(rig, 1000)
+    err = np.array([s.q_rad - t.q_rad for s, t in zip(samples, truth)])
+    assert err.std(axis=0) == pytest.approx([1e-3, 1e-3], rel=0.15)
+
+
+def test_paper_disturbance_added_after_saturation(lockstep: RigFactory) -> None:
+    rig = lockstep(drive={"torque_limit_nm": 40.0},
+                   disturbance={"mean_nm": 5.0, "variance_nm2": 5.0, "start_s": 0.5})
+    samples, truth = _run(rig, 1500)
+    w = np.array([t.tau_disturbance_nm for t in truth])
+    t_s = np.array([t.t_s for t in truth])
+    assert np.all(w[t_s <= 0.5] == 0.0)
+    after = w[t_s > 0.51]
+    assert after.mean() == pytest.approx(5.0, abs=0.3)
+    assert after.var() == pytest.approx(5.0, rel=0.2)
+    # the drive's feedback torque is its own output, never more than its limit
+    assert max(np.abs(s.tau_nm).max() for s in samples) <= 40.0
+
+
+def test_lockstep_is_deterministic(lockstep: RigFactory) -> None:
+    cfg: dict[str, Any] = dict(seed=7, drive={"encoder_noise_rad": 1e-4},
+                               faults={"frames": [{"action": "drop", "direction": "tx", "rate": 0.1}]})
+    a, _ = _run(lockstep(**cfg), 300)
+    b, _ = _run(lockstep(**cfg), 300)
+    assert np.array_equal(np.array([s.q_rad for s in a]), np.array([s.q_rad for s in b]))
+    assert [list(s.fresh) for s in a] == [list(s.fresh) for s in b]
+    c, _ = _run(lockstep(**{**cfg, "seed": 8}), 300)
+    assert not np.array_equal(np.array([s.q_rad for s in a]), np.array([s.q_rad for s in c]))
+
+
+def test_fault_reset_clears_with_emcy_zero(lockstep: RigFactory) -> None:
+    rig = lockstep(faults={"drive_faults": [{"node": 1, "at_s": 0.01}]})
+    _run(rig, 50)
+    rig.driver.disable()
+    rig.driver.enable()
+    samples, _ = _run(rig, 2)
+    assert rig.arm.states == (DriveState.ENABLED,) * 2
+    assert rig.arm.drives[0].fault_bits == 0
+    assert [e.node for e in _events(samples, FaultCleared)] == [1]  # seen during enable(), handed on
+
+
+@pytest.mark.parametrize(("cfg", "field"), [
+    ({"period_s": 0.0015}, "period_s"),
+    ({"q0_rad": (0.0,)}, "q0_rad"),
+    ({"node_ids": (1, 1)}, "node_ids"),
+    ({"drive": {"torque_limit_nm": -1}}, "torque_limit_nm"),
+    ({"bogus": 1}, "bogus"),
+])
+def test_bad_arm_config_names_the_field(cfg: dict[str, Any], field: str) -> None:
+    with pytest.raises(ValidationError, match=field):
+        VirtualArmConfig(**cfg)
+
+
+def test_bad_fault_config_names_the_field() -> None:
+    with pytest.raises(ValidationError, match="delay_s"):
+        FaultConfig(frames=[{"action": "delay"}])  # type: ignore[list-item]
+    with pytest.raises(ValidationError, match="node"):
+        FaultConfig(silent=[{"node": 9}])  # type: ignore[list-item]
