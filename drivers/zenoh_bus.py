@@ -56,6 +56,9 @@ def zenoh_config(listen: Sequence[str], connect: Sequence[str]) -> zenoh.Config:
         # a peer that is not up yet is retried quickly (default backoff starts at 1 s)
         "connect": {"endpoints": list(connect), "retry": {"period_init_ms": 50, "period_max_ms": 500}},
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+        # low-latency transport (no QoS priorities, no fragmentation: CAN batches are tiny);
+        # every peer of the bus must use it, which every ZenohBus does
+        "transport": {"unicast": {"lowlatency": True, "qos": {"enabled": False}}},
     }))
 
 
@@ -108,7 +111,8 @@ class ZenohBus(can.BusABC):
             self._pub = self._session.declare_publisher(
                 key, congestion_control=zenoh.CongestionControl.BLOCK, express=True,
                 allowed_destination=zenoh.Locality.REMOTE)
-            self._sub = self._session.declare_subscriber(key, self._on_sample,
+            # direct callback (no extra Python thread hop): it only decodes and enqueues
+            self._sub = self._session.declare_subscriber(key, zenoh.handlers.Callback(self._on_sample, indirect=False),
                                                          allowed_origin=zenoh.Locality.REMOTE)
         except zenoh.ZError as e:
             self._close_session()
