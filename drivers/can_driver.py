@@ -21,7 +21,8 @@ from numpy.typing import NDArray
 
 from hilctl.drivers.bus import send_all
 from hilctl.drivers.base import ArmDriver, DriveState, JointInfo, JointSample
-from hilctl.drivers.codec import Command, Decoder, Emcy, Estop, Feedback, Heartbeat, Status, Sync
+from hilctl.drivers.codec import (TORQUE_NM_PER_LSB, Command, Decoder, Emcy, Estop, Feedback, Heartbeat, Status,
+                                  Sync)
 from hilctl.drivers.supervision import LinkEvent, LinkSupervisor
 from hilctl.exceptions import CommLossError, DriveFaultError
 
@@ -63,7 +64,9 @@ class CanArmDriver(ArmDriver):
         self._own_bus = own_bus
         self._nodes = nodes
         self._index = {n: i for i, n in enumerate(nodes)}
-        self._limits = np.array([j.torque_limit_nm for j in joints], dtype=np.float64)
+        # limits on the codec's 0.01 Nm grid, rounded down: rounding can never encode more than tau_N
+        self._limits = np.floor(np.array([j.torque_limit_nm for j in joints], dtype=np.float64)
+                                / TORQUE_NM_PER_LSB + 1e-9) * TORQUE_NM_PER_LSB
         self._decoder = Decoder(nodes)
         self._supervisor = LinkSupervisor(nodes, missing_limit=missing_limit, seq_lag_limit=seq_lag_limit,
                                           heartbeat_timeout_s=heartbeat_timeout_s)

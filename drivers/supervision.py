@@ -79,7 +79,7 @@ LinkEvent = CommLoss | CommRestored | SeqGap | DriveFault | FaultCleared | Heart
 def fault_name(code: int) -> str:
     """Name of an EMCY code ("watchdog", "overcurrent", ...), hex for codes the protocol lacks."""
     try:
-        return EmcyCode(code).name.lower()
+        return str(EmcyCode(code).name).lower()
     except ValueError:
         return f"0x{code:04x}"
 

@@ -147,11 +147,11 @@ class ZenohBus(can.BusABC):
     def _close_session(self) -> None:
         session, self._session = self._session, None
         if session is not None:
-            session.close()
+            session.close()  # type: ignore[no-untyped-call]
 
     def shutdown(self) -> None:
         if self._session is not None:
-            self._sub.undeclare()
-            self._pub.undeclare()
+            self._sub.undeclare()  # type: ignore[no-untyped-call]
+            self._pub.undeclare()  # type: ignore[no-untyped-call]
             self._close_session()
         super().shutdown()

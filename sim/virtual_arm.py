@@ -144,7 +144,7 @@ class VirtualArm:
 
     def time_ns(self) -> int:
         """Simulated time in ns: the lock-step clock a host driver can use."""
-        return round(self.arm.time_s * 1e9)
+        return int(round(self.arm.time_s * 1e9))
 
     def truth(self) -> ArmTruth:
         return ArmTruth(self.arm.time_s, self.arm.q, self.arm.qdot, self._tau_drive.copy(),

@@ -71,7 +71,6 @@ def test_crc8_sae_j1850_check_value() -> None:
 
 
 def test_codec_matches_dbc_both_ways(db: cantools.database.Database) -> None:
-    decoder = Decoder()
     for frame in _random_frames(np.random.default_rng(1)):
         fid = frame.arbitration_id
         msg = db.get_message_by_frame_id(fid)
@@ -90,8 +89,7 @@ def test_codec_matches_dbc_both_ways(db: cantools.database.Database) -> None:
         assert back is not None and type(back) is type(frame)
         for field in SIGNALS[type(frame)]:
             assert _close(getattr(back, field), getattr(frame, field)), (frame, back, field)
-        assert decoder.decode(fid, data) is not None or isinstance(frame, Command)
-    assert not decoder.rejected.get(RejectReason.BAD_CRC)
+        assert not fresh.rejected
 
 
 def test_codec_ids_and_lengths_are_the_dbcs(db: cantools.database.Database) -> None:

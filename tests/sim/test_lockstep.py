@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from hilctl.control.model import TwoLinkModel
-from hilctl.drivers.base import DriverState, DriveState
+from hilctl.drivers.base import DriverState, DriveState, JointInfo
+from hilctl.drivers.can_driver import CanArmDriver
 from hilctl.drivers.codec import Command
 from hilctl.drivers.supervision import CommLoss, DriveFault, HeartbeatLost
 from hilctl.exceptions import DriverStateError
@@ -199,3 +200,16 @@ def test_estop_ends_in_torque_off(lockstep: RigFactory) -> None:
     for _ in range(60):
         drv.read()
     assert arm.states == (DriveState.TORQUE_OFF,) * 2
+
+
+def test_clamp_limit_is_on_the_codec_grid_so_rounding_never_exceeds_it(lockstep: RigFactory) -> None:
+    rig = lockstep()
+    joints = (JointInfo("a", 1, 0.015, -1, 1), JointInfo("b", 2, 0.015, -1, 1))
+    drv = CanArmDriver(rig.host_bus, joints, after_sync=rig.arm.service)
+    drv.open()
+    drv.enable()
+    drv.write(np.array([1.0, -1.0]))
+    drv.read()
+    assert np.all(np.abs(rig.arm.truth().tau_applied_nm) <= 0.015)
+    assert rig.arm.truth().tau_applied_nm == pytest.approx([0.01, -0.01])
+    drv.close()
