@@ -30,33 +30,52 @@ class ArmTruth:
 
 
 class TruthRecorder:
-    """Appends one ``ArmTruth`` per physics step; ``save()`` writes them as arrays."""
+    """Appends one ``ArmTruth`` per physics step into preallocated chunks (about 80 bytes a row
+    for 2 joints, so an hour at 1 kHz stays under 300 MB); ``save()`` writes them as arrays."""
 
-    def __init__(self) -> None:
-        self._rows: list[ArmTruth] = []
+    CHUNK_ROWS = 10_000
+
+    def __init__(self, n_joints: int) -> None:
+        self._n = n_joints
+        self._chunks: list[dict[str, NDArray[np.generic]]] = []
+        self._rows = 0
 
     def __len__(self) -> int:
-        return len(self._rows)
+        return self._rows
+
+    def _new_chunk(self) -> dict[str, NDArray[np.generic]]:
+        rows, n = self.CHUNK_ROWS, self._n
+        chunk: dict[str, NDArray[np.generic]] = {
+            "t_s": np.empty(rows), "states": np.empty((rows, n), dtype=np.int8)}
+        for name in TRUTH_FIELDS[1:-1]:
+            chunk[name] = np.empty((rows, n))
+        self._chunks.append(chunk)
+        return chunk
 
     def append(self, truth: ArmTruth) -> None:
-        self._rows.append(truth)
+        i = self._rows % self.CHUNK_ROWS
+        chunk = self._new_chunk() if i == 0 else self._chunks[-1]
+        chunk["t_s"][i] = truth.t_s
+        chunk["q_rad"][i] = truth.q_rad
+        chunk["qdot_rad_s"][i] = truth.qdot_rad_s
+        chunk["tau_applied_nm"][i] = truth.tau_applied_nm
+        chunk["tau_disturbance_nm"][i] = truth.tau_disturbance_nm
+        chunk["states"][i] = truth.states
+        self._rows += 1
+
+    def arrays(self) -> dict[str, NDArray[np.generic]]:
+        """Every row so far as ``{field: array}`` (the layout ``load_truth`` returns)."""
+        if not self._chunks:
+            return {k: np.empty((0,) if k == "t_s" else (0, self._n)) for k in TRUTH_FIELDS}
+        return {k: np.concatenate([c[k] for c in self._chunks])[:self._rows] for k in TRUTH_FIELDS}
 
     def save(self, path: str | Path) -> Path:
         """Write ``t_s``, ``q_rad``, ``qdot_rad_s``, ``tau_applied_nm``, ``tau_disturbance_nm``,
         ``states`` (int) to ``path`` (npz); returns the path."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        rows = self._rows
         with path.open("wb") as f:
-            np.savez(
-                f,
-                t_s=np.array([r.t_s for r in rows]),
-                q_rad=np.array([r.q_rad for r in rows]).reshape(len(rows), -1),
-                qdot_rad_s=np.array([r.qdot_rad_s for r in rows]).reshape(len(rows), -1),
-                tau_applied_nm=np.array([r.tau_applied_nm for r in rows]).reshape(len(rows), -1),
-                tau_disturbance_nm=np.array([r.tau_disturbance_nm for r in rows]).reshape(len(rows), -1),
-                states=np.array([[int(s) for s in r.states] for r in rows], dtype=np.int8).reshape(len(rows), -1),
-            )
+            np.savez(f, **self.arrays())  # type: ignore[arg-type]
         return path
 
 

@@ -136,7 +136,7 @@ class VirtualArm:
         self.decoder = Decoder(config.node_ids)
         self._tau_drive = np.zeros(len(self.drives))
         self._tau_dist = np.zeros(len(self.drives))
-        self._recorder = TruthRecorder() if config.record_path else None
+        self._recorder = TruthRecorder(len(self.drives)) if config.record_path else None
         self.syncs = 0
         self.overruns = 0
 

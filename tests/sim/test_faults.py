@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -14,6 +15,7 @@ from hilctl.drivers.base import DriveState, JointSample
 from hilctl.drivers.codec import RejectReason
 from hilctl.drivers.supervision import DriveFault, FaultCleared, SeqGap
 from hilctl.sim.faults import FaultConfig
+from hilctl.sim.truth import TruthRecorder, load_truth
 from hilctl.sim.virtual_arm import VirtualArmConfig
 
 RigFactory = Callable[..., Any]
@@ -173,3 +175,19 @@ def test_bad_fault_config_names_the_field() -> None:
         FaultConfig(frames=[{"action": "delay"}])  # type: ignore[list-item]
     with pytest.raises(ValidationError, match="node"):
         FaultConfig(silent=[{"node": 9}])  # type: ignore[list-item]
+
+
+def test_ground_truth_recorded_per_physics_step(lockstep: RigFactory, tmp_path: Path) -> None:
+    path = tmp_path / "truth.npz"
+    rig = lockstep(period_s=0.002, record_path=str(path))
+    _run(rig, 60)
+    rig.arm.close()
+    z = load_truth(path)
+    assert len(z["t_s"]) == 2 * (60 + 2)  # + the enable cycles
+    assert np.allclose(np.diff(z["t_s"]), 1e-3)
+    assert z["q_rad"].shape == (124, 2) and z["states"][-1].tolist() == [1, 1]
+    rec = TruthRecorder(2)
+    rec.CHUNK_ROWS = 7  # rows across several chunks come back in order
+    for _ in range(20):
+        rec.append(rig.arm.truth())
+    assert len(rec) == 20 and rec.arrays()["q_rad"].shape == (20, 2)
