@@ -103,7 +103,11 @@ class ArmDriver(ABC):
     def enable(self) -> None:
         """Reset faults and enable every drive with zero torque (non-realtime)."""
         self._require(DriverState.INACTIVE)
-        self._enable()
+        try:
+            self._enable()
+        except BaseException:
+            self._state = DriverState.FAULT  # some drives may be enabled: close() must disable them
+            raise
         self._state = DriverState.ACTIVE
 
     def read(self) -> JointSample:

@@ -1,9 +1,7 @@
 """``hilctl``: the command line (a contract: see README "CLI").
 
 Each command loads what it needs, calls one plain function and cleans up in ``finally``.
-Exit codes: 0 clean run / valid profile; 1 bad input (profile, arguments, unreadable log);
-3 a fault ended the run (watchdog trip, drive fault, comm loss); 4 an error outside the loop
-(bus cannot be opened, recorder failed).
+Exit codes: see ``hilctl.exit_codes``.
 """
 
 from __future__ import annotations
@@ -19,12 +17,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from hilctl.exceptions import DeploymentError, HilError, ProfileError, RecorderError
+from hilctl.exceptions import DeploymentError, ProfileError, RecorderError
 
-EXIT_OK = 0
-EXIT_INPUT = 1
-EXIT_FAULT = 3
-EXIT_ERROR = 4
+from hilctl.exit_codes import EXIT_ERROR, EXIT_INPUT, EXIT_OK
 DEFAULT_PROFILE = "sim-nominal"
 
 
@@ -137,8 +132,9 @@ def cmd_start(a: argparse.Namespace) -> int:
     with open(folder / f"{dep_id}.out", "wb") as out:
         proc = subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                 start_new_session=True)
-    registry.write_status(registry.DeploymentStatus(id=dep_id, profile=loaded.name, state="starting",
-                                                    pid=proc.pid, log=""))
+    # the child may already have written "running" (or more): never overwrite it
+    registry.create_status(registry.DeploymentStatus(id=dep_id, profile=loaded.name, state="starting",
+                                                     pid=proc.pid, log=""))
     print(dep_id)
     return EXIT_OK
 
@@ -169,7 +165,10 @@ def cmd_stop(a: argparse.Namespace) -> int:
         if not s.alive():
             print(f"{s.id} is not running ({s.state})")
             continue
-        os.kill(s.pid, signal.SIGTERM)
+        try:
+            os.kill(s.pid, signal.SIGTERM)
+        except ProcessLookupError:
+            pass  # ended between the check and the signal
     deadline = time.monotonic() + a.timeout
     for s in targets:
         while registry.read_status(s.id).alive() and time.monotonic() < deadline:
@@ -262,12 +261,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_INPUT if a.command == "analyze" else EXIT_ERROR
     except DeploymentError as exc:
         _err(str(exc))
-        return EXIT_INPUT
-    except HilError as exc:
-        _err(f"{type(exc).__name__}: {exc}")
         return EXIT_ERROR
     except KeyboardInterrupt:
         return 130
+    except Exception as exc:  # noqa: BLE001 - contract: 4 = an error outside a clean run, never a traceback
+        _err(f"{type(exc).__name__}: {exc}")
+        return EXIT_ERROR
 
 
 if __name__ == "__main__":

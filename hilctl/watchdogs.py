@@ -27,7 +27,9 @@ if TYPE_CHECKING:
     from hilctl.config.profile import JointConfig, Profile, WatchdogsConfig
 
 Vec = NDArray[np.float64]
-_BAD_STATES = frozenset({DriveState.FAULT, DriveState.SAFE_HOLD, DriveState.TORQUE_OFF})
+# inside the loop every drive must be ENABLED: a drive that dropped to DISABLED (reboot, local stop)
+# is a fault too, or the next command's enable flag would re-arm it (the protocol forbids auto-resume)
+_BAD_STATES = frozenset({DriveState.DISABLED, DriveState.FAULT, DriveState.SAFE_HOLD, DriveState.TORQUE_OFF})
 
 
 @dataclass(frozen=True)

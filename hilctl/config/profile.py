@@ -56,7 +56,7 @@ class JointConfig(_Section):
     # CAN node id of the joint's drive (the protocol has 1..7)
     node_id: int = Field(ge=1, le=7)
     # tau_N: no torque above this ever reaches the bus (final saturation)
-    torque_limit_nm: float = Field(gt=0, le=1000)
+    torque_limit_nm: float = Field(gt=0, le=327.67)  # the COMMAND frame carries int16 at 0.01 Nm
     # joint_limit check: lower position bound
     position_min_rad: float = Field(ge=-100, le=100)
     # joint_limit check: upper position bound

@@ -1,43 +1,42 @@
 """One deployment from profile to summary: build, enable, run the loop, always end safe, summarise.
 
 Lifecycle: configure (build objects) -> enable -> run -> stop | fault -> safe state -> summary.
-SIGINT and SIGTERM stop the loop between cycles; whatever happens, the drives are disabled (or
-ESTOPped after a trip), the recorder finishes its file, and the summary is read back from that file.
+SIGINT and SIGTERM stop the loop between cycles and stay caught until the log is finalised; whatever
+happens, the drives are disabled (or ESTOPped after a fault and watched until safe), the recorder
+finishes its file, and the status file says how the run ended.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import signal
 import threading
-import time
 from collections.abc import Callable, Iterator
 from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-import hilctl
 from hilctl.analysis.summary import summarize
 from hilctl.config.loader import LoadedProfile, profile_yaml
 from hilctl.config.profile import Profile
 from hilctl.control.factory import build_controller
 from hilctl.control.model import TwoLinkModel
 from hilctl.daemon import registry
-from hilctl.daemon.arm_link import open_arm_link
+from hilctl.daemon.arm_link import ArmLink, open_arm_link
+from hilctl.daemon.can_tap import RecordingBus
 from hilctl.daemon.loop import hold_safe, run_loop
 from hilctl.daemon.realtime import realtime_section
 from hilctl.daemon.timer import make_timer
-from hilctl.drivers.base import JointInfo
+from hilctl.drivers.base import DriverState, JointInfo
 from hilctl.drivers.can_driver import CanArmDriver
 from hilctl.exceptions import CommLossError, DriveFaultError
+from hilctl.exit_codes import EXIT_ERROR, EXIT_FAULT, EXIT_OK
 from hilctl.recorder.process import Recorder
 from hilctl.recorder.reader import read_log
 from hilctl.watchdogs import Watchdogs
 
-EXIT_OK, EXIT_FAULT, EXIT_ERROR = 0, 3, 4
 ESTOP_HOST_FAULT = 1
 FEEDBACK_WAIT_FRACTION = 0.7  # of the period: the longest read() waits for a joint's feedback
 SAFE_HOLD_S = 0.6  # listen this long after ESTOP: the drives reach safe-hold, then torque-off (0.5 s)
@@ -65,7 +64,7 @@ def joints_of(profile: Profile) -> tuple[JointInfo, ...]:
 
 @contextmanager
 def _stop_on_signals(stop: threading.Event) -> Iterator[None]:
-    """SIGINT/SIGTERM set ``stop``; the loop ends between cycles and cleans up normally."""
+    """SIGINT/SIGTERM set ``stop``: the loop ends between cycles and shutdown runs undisturbed."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -106,6 +105,25 @@ class _StatusPublisher:
         registry.write_status(self.status)
 
 
+def _metadata(loaded: LoadedProfile, joints: tuple[JointInfo, ...]) -> dict[str, str]:
+    """What ``analyze`` needs from a log alone (values are strings; lists and numbers as JSON)."""
+    profile = loaded.profile
+    dep = profile.deployment
+    return {
+        "profile_name": loaded.name, "profile_source": str(loaded.source_path),
+        "overrides": json.dumps(list(loaded.overrides)), "rate_hz": repr(dep.rate_hz),
+        "period_s": repr(dep.period_s), "torque_limit_nm": repr(min(j.torque_limit_nm for j in joints)),
+        "clock": dep.clock, "joints": json.dumps([j.name for j in joints]),
+        "controller": profile.controller.kind, "duration_s": repr(dep.duration_s),
+    }
+
+
+def _end_state(exit_code: int, reason: str) -> str:
+    if exit_code == EXIT_OK:
+        return "stopped" if reason == "stopped" else "finished"
+    return "fault" if exit_code == EXIT_FAULT else "error"
+
+
 def run_deployment(loaded: LoadedProfile, options: RunOptions = RunOptions(),
                    progress: Progress | None = None) -> RunOutcome:
     """Run the profile's deployment to its end (duration, stop signal or fault) and summarise it."""
@@ -114,38 +132,52 @@ def run_deployment(loaded: LoadedProfile, options: RunOptions = RunOptions(),
     dep_id = options.deployment_id or registry.new_deployment_id(loaded.name)
     out_dir = Path(profile.recorder.out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    lockstep = dep.clock == "lockstep"
-    n_cycles = round(dep.duration_s * dep.rate_hz)
     joints = joints_of(profile)
-    limit = min(j.torque_limit_nm for j in joints)
-    metadata = {
-        "profile_name": loaded.name, "profile_source": str(loaded.source_path),
-        "overrides": json.dumps(list(loaded.overrides)), "rate_hz": repr(dep.rate_hz),
-        "period_s": repr(dep.period_s), "torque_limit_nm": repr(limit), "clock": dep.clock,
-        "joints": json.dumps([j.name for j in joints]), "controller": profile.controller.kind,
-        "duration_s": repr(dep.duration_s),
-    }
-    recorder = Recorder(out_dir, dep_id, len(joints), metadata=metadata,
+    recorder = Recorder(out_dir, dep_id, len(joints), metadata=_metadata(loaded, joints),
                         profile_yaml=profile_yaml(profile), options=profile.recorder)
     publisher = _StatusPublisher(registry.DeploymentStatus(
-        id=dep_id, profile=loaded.name, state="running", pid=_pid(), log=str(recorder.log_path)))
+        id=dep_id, profile=loaded.name, state="running", pid=os.getpid(), log=str(recorder.log_path)))
     stop = threading.Event()
-    exit_code, reason = EXIT_OK, "completed"
+    exit_code, reason = EXIT_ERROR, "error: did not start"
     publisher.start()
-    with ExitStack() as stack, _stop_on_signals(stop):
+    try:
+        with _stop_on_signals(stop):
+            exit_code, reason = _run(loaded, dep_id, out_dir, recorder, publisher, stop, progress)
+            final = recorder.finish()
+            summary = summarize(read_log(final.paths if len(final.paths) > 1 else final.paths[0]))
+    except BaseException as exc:
+        exit_code, reason = EXIT_ERROR, f"error: {type(exc).__name__}: {exc}"
+        raise
+    finally:
+        recorder.finish()
+        publisher.finish(_end_state(exit_code, reason), exit_code, reason)
+    summary.update(deployment_id=dep_id, profile=loaded.name, exit_reason=reason, exit_code=exit_code)
+    return RunOutcome(exit_code, summary)
+
+
+def _run(loaded: LoadedProfile, dep_id: str, out_dir: Path, recorder: Recorder, publisher: _StatusPublisher,
+         stop: threading.Event, progress: Progress | None) -> tuple[int, str]:
+    """Build, enable and run; every exit path leaves the drives disabled or ESTOPped and watched."""
+    profile = loaded.profile
+    dep = profile.deployment
+    lockstep = dep.clock == "lockstep"
+    listen_cycles = round(SAFE_HOLD_S / dep.period_s)
+    driver: CanArmDriver | None = None
+    link: ArmLink | None = None
+    with ExitStack() as stack:
         stack.callback(recorder.finish)
         try:
             recorder.start()
             link = open_arm_link(profile, stack, dep_id, out_dir)
-            driver = CanArmDriver(link.bus, joints, after_sync=link.after_sync,
+            bus = RecordingBus(link.bus, recorder) if recorder.can_enabled else link.bus
+            driver = CanArmDriver(bus, joints_of(profile), after_sync=link.after_sync,
                                   feedback_timeout_s=FEEDBACK_WAIT_FRACTION * dep.period_s,
                                   missing_limit=profile.driver.feedback_timeout_cycles,
                                   seq_lag_limit=profile.driver.max_seq_lag,
                                   heartbeat_timeout_s=profile.driver.heartbeat_timeout_s)
             stack.callback(driver.close)
-            model = TwoLinkModel(profile.arm.model.params())
-            controller = build_controller(profile.controller, model, profile.trajectory.sinusoid(),
-                                          dep.period_s, profile.filter)
+            controller = build_controller(profile.controller, TwoLinkModel(profile.arm.model.params()),
+                                          profile.trajectory.sinusoid(), dep.period_s, profile.filter)
             watchdogs = Watchdogs.from_profile(profile)
             timer = make_timer(dep.clock, dep.period_s)
             driver.open()
@@ -161,43 +193,28 @@ def run_deployment(loaded: LoadedProfile, options: RunOptions = RunOptions(),
                 # enable last: from here on the drive watchdogs expect a command every cycle
                 driver.enable()
                 recorder.event("state", state="enabled", deployment=dep_id, profile=loaded.name)
-                result = run_loop(driver, controller, watchdogs, recorder, timer, n_cycles, stop,
-                                  truth=link.truth, progress=on_cycle)
+                result = run_loop(driver, controller, watchdogs, recorder, timer,
+                                  round(dep.duration_s * dep.rate_hz), stop, truth=link.truth,
+                                  progress=on_cycle)
             publisher.cycles = result.cycles
-            reason = result.reason
-            if result.fault:
-                exit_code = EXIT_FAULT
-                hold_safe(driver, recorder, round(SAFE_HOLD_S / dep.period_s), dep.period_s, lockstep,
-                          ESTOP_HOST_FAULT, link.true_states)
-            else:
+            if not result.fault:
                 recorder.event("state", state=result.reason)
+                return EXIT_OK, result.reason
+            hold_safe(driver, recorder, listen_cycles, dep.period_s, lockstep, ESTOP_HOST_FAULT,
+                      link.true_states)
+            return EXIT_FAULT, result.reason
         except (CommLossError, DriveFaultError) as exc:
-            exit_code, reason = EXIT_FAULT, f"fault: {exc}"
-            recorder.event("fault", cause=str(exc))
-            _estop_quietly(locals().get("driver"))
+            recorder.event("fault", cause=str(exc), check="link_loss" if isinstance(exc, CommLossError)
+                           else "drive_fault")
+            if driver is not None and driver.state is not DriverState.CLOSED:
+                hold_safe(driver, recorder, listen_cycles, dep.period_s, lockstep, ESTOP_HOST_FAULT,
+                          link.true_states if link is not None else None)
+            return EXIT_FAULT, f"fault: {exc}"
         except BaseException as exc:
-            exit_code, reason = EXIT_ERROR, f"error: {type(exc).__name__}: {exc}"
-            recorder.event("fault", cause=reason)
-            _estop_quietly(locals().get("driver"))
-            publisher.finish("error", exit_code, reason)
+            recorder.event("fault", cause=f"{type(exc).__name__}: {exc}")
+            if driver is not None:
+                try:
+                    driver.estop(ESTOP_HOST_FAULT)
+                except Exception:  # noqa: BLE001 - the bus may be what failed; close() disables after
+                    pass
             raise
-    final = recorder.finish()
-    summary = summarize(read_log(final.paths if len(final.paths) > 1 else final.paths[0]))
-    summary.update(deployment_id=dep_id, profile=loaded.name, exit_reason=reason, exit_code=exit_code)
-    publisher.finish("stopped" if reason == "stopped" else ("fault" if exit_code else "finished"),
-                     exit_code, reason)
-    return RunOutcome(exit_code, summary)
-
-
-def _estop_quietly(driver: CanArmDriver | None) -> None:
-    if driver is not None:
-        try:
-            driver.estop(ESTOP_HOST_FAULT)
-        except Exception:  # noqa: BLE001 - the bus may be what failed; close() still disables
-            pass
-
-
-def _pid() -> int:
-    import os
-
-    return os.getpid()

@@ -1,4 +1,7 @@
-"""The control loop: read, compute, check, write, record, wait; one fixed-size record per cycle.
+"""The control loop: read, compute, check, write, record, wait, advance; one record per cycle.
+
+The controller's states are integrated after the wait, over the grid time that really passed, with
+the torque the drives held (``Controller.advance``); so a skipped deadline cannot desynchronise them.
 
 The hot path allocates nothing of note: the cycle record is one reusable numpy buffer whose field
 views are bound once, and the recorder takes it without blocking (a full ring drops and counts).
@@ -28,7 +31,8 @@ PROGRESS_EVERY = 100  # cycles between progress callbacks (status file, console 
 
 @dataclass
 class LoopResult:
-    """How the loop ended: ``reason`` is "completed", "stopped" or the first trip's cause."""
+    """How the loop ended: ``reason`` is "completed", "stopped", the first trip's cause or the
+    recorder's death (the loop stops rather than drive an arm unrecorded)."""
 
     cycles: int
     reason: str
@@ -61,7 +65,6 @@ def run_loop(
     rec = CycleRecord(recorder)
     v = rec.view
     clock = recorder.clock
-    period = timer.period_s
     state_of = np.array
     cycle = 0
     timer.start()
@@ -71,8 +74,8 @@ def run_loop(
         if stop.is_set():
             reason = "stopped"
             break
-        woke_ns = time.perf_counter_ns()
         sample: JointSample = driver.read()
+        read_ns = time.perf_counter_ns()
         t = timer.t_s
         q = sample.q_rad
         if first:
@@ -85,8 +88,7 @@ def run_loop(
             overruns_in_a_row=timer.overruns_in_a_row,
         )
         driver.write(verdict.tau_nm)
-        controller.advance(verdict.tau_nm, period)
-        compute_s = (time.perf_counter_ns() - woke_ns) * 1e-9
+        compute_s = (time.perf_counter_ns() - read_ns) * 1e-9
 
         buf = rec.buf
         buf["t_ns"] = clock.now_ns()
@@ -117,12 +119,19 @@ def run_loop(
         if verdict.flags:
             _report(recorder, watchdogs, verdict, t, cycle)
         cycle += 1
-        if progress is not None and cycle % PROGRESS_EVERY == 0:
-            progress(cycle, t, float(np.max(np.abs(tel.e))))
+        if cycle % PROGRESS_EVERY == 0:
+            if not recorder.alive():  # never run an arm unrecorded
+                reason, fault = "fault: recorder writer died", True
+                break
+            if progress is not None:
+                progress(cycle, t, float(np.max(np.abs(tel.e))))
         if verdict.tripped:
             reason, fault = f"fault: {verdict.cause}", True
             break
         timer.wait()
+        # integrate over the grid time that really passed (more than one period when the timer
+        # skipped deadlines after an overrun: the drives held this torque all along)
+        controller.advance(verdict.tau_nm, timer.t_s - t)
     return LoopResult(cycle, reason, fault)
 
 

@@ -19,6 +19,7 @@ import psutil
 from hilctl.exceptions import DeploymentError
 
 LIVE_STATES = ("starting", "running", "stopping")
+PID_REUSE_SLACK_S = 5.0  # a process created this long after the deployment started is another one
 
 
 def state_dir() -> Path:
@@ -48,10 +49,13 @@ class DeploymentStatus:
     reason: str = ""
 
     def alive(self) -> bool:
+        """The deployment's process still runs (not a zombie, not a later process with its pid)."""
         if self.state not in LIVE_STATES:
             return False
         try:
             proc = psutil.Process(self.pid)
+            if proc.create_time() > self.started_unix_s + PID_REUSE_SLACK_S:
+                return False
             return proc.status() != psutil.STATUS_ZOMBIE
         except psutil.NoSuchProcess:
             return False
@@ -68,6 +72,21 @@ def write_status(status: DeploymentStatus) -> None:
     tmp = folder / f".{status.id}.{os.getpid()}.tmp"
     tmp.write_text(json.dumps(asdict(status)))
     os.replace(tmp, _path(status.id))
+
+
+def create_status(status: DeploymentStatus) -> bool:
+    """Write the first status of a deployment unless one exists (the daemon may have been first)."""
+    folder = state_dir()
+    folder.mkdir(parents=True, exist_ok=True)
+    tmp = folder / f".{status.id}.{os.getpid()}.new"
+    tmp.write_text(json.dumps(asdict(status)))
+    try:
+        os.link(tmp, _path(status.id))  # atomic create-if-absent: readers never see half a file
+    except FileExistsError:
+        return False
+    finally:
+        tmp.unlink()
+    return True
 
 
 def read_status(deployment_id: str) -> DeploymentStatus:

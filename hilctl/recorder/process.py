@@ -246,16 +246,24 @@ class Recorder:
 
     # ---- realtime side: never blocks -------------------------------------------------------
     def record(self, rec: np.ndarray | np.void) -> bool:
-        """Hand one cycle record to the writer; False when the ring was full (dropped, counted)."""
+        """Hand one cycle record to the writer; False when the ring was full (dropped, counted)
+        or the recorder has already finished (or failed to start)."""
+        if self._result is not None:
+            return False
         ring = self._cycles
         if ring is None:
             raise RecorderError("Recorder.record() before start()")
         return ring.push(rec)
 
     def event(self, kind: str, *, t_ns: int | None = None, cycle: int | None = None, **fields: Any) -> bool:
-        """Queue one ``/hil/events`` message; ``t_ns``/``cycle`` default to now / the last record."""
+        """Queue one ``/hil/events`` message; ``t_ns``/``cycle`` default to now / the last record.
+
+        False when the ring is full or the recorder has finished: a fault path may always call it.
+        """
         if kind not in EVENT_KINDS:
             raise ValueError(f"event kind {kind!r}: expected one of {', '.join(EVENT_KINDS)}")
+        if self._result is not None:
+            return False
         ring = self._events
         if ring is None or self._cycles is None:
             raise RecorderError("Recorder.event() before start()")
@@ -280,7 +288,7 @@ class Recorder:
     ) -> bool:
         """Queue one raw CAN frame for ``/hil/can``; False when disabled or the ring was full."""
         ring = self._frames
-        if ring is None:
+        if ring is None or self._result is not None:
             return False
         n = len(data)
         if n > CAN_DATA_MAX:
