@@ -52,10 +52,17 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _host_alive(pid: int) -> bool:
+    try:
+        return psutil.Process(pid).status() != psutil.STATUS_ZOMBIE
+    except psutil.NoSuchProcess:  # also when it exits between the lookup and the status
+        return False
+
+
 def _watch_host(pid: int, linger_s: float, stop: threading.Event) -> None:
     """A killed daemon leaves the arm to its drive watchdogs; stop once they have had their time."""
     while not stop.wait(0.1):
-        if not psutil.pid_exists(pid) or psutil.Process(pid).status() == psutil.STATUS_ZOMBIE:
+        if not _host_alive(pid):
             print(f"arm_process: host pid {pid} is gone; drives left to their watchdogs", file=sys.stderr)
             stop.wait(linger_s)
             stop.set()
