@@ -254,8 +254,8 @@ class VirtualArm:
         deadline = time.monotonic()
         while not stop.is_set():
             deadline += dt
-            while (remaining := deadline - time.monotonic()) > 0:
-                msg = recv(remaining)
+            while True:  # a late step still handles every frame that has arrived (recv(0): no wait)
+                msg = recv(max(deadline - time.monotonic(), 0.0))
                 if msg is None:
                     break
                 self._on_message(msg, self.arm.time_s)
