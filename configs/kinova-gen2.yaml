@@ -28,6 +28,7 @@ driver:
   kind: can
   bus: {interface: socketcan, channel: can0, bitrate: 1000000, fd: false}
   feedback_timeout_cycles: 3
+  stale_feedback_cycles: 10
   max_seq_lag: 2
   heartbeat_timeout_s: 0.35
 

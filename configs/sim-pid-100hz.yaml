@@ -31,6 +31,7 @@ driver:
     fd: false
     zenoh: {listen: [], connect: ["tcp/127.0.0.1:7447"]}
   feedback_timeout_cycles: 3
+  stale_feedback_cycles: 10
   max_seq_lag: 2
 
 # the experiment's PID (section 7) on the Kalman-filtered position, plus Go(q) (SPEC 5)

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import enum
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -110,10 +111,14 @@ class ArmDriver(ABC):
             raise
         self._state = DriverState.ACTIVE
 
-    def read(self) -> JointSample:
-        """Trigger one SYNC and collect every joint's feedback (realtime: should be fast)."""
+    def read(self, while_waiting: Callable[[], None] | None = None) -> JointSample:
+        """Trigger one SYNC and collect every joint's feedback (realtime: should be fast).
+
+        ``while_waiting`` runs once the SYNC is out, while the feedback is in flight: the bus round
+        trip is otherwise idle time of the loop (the daemon integrates its controller there).
+        """
         self._require(DriverState.INACTIVE, DriverState.ACTIVE, DriverState.FAULT)
-        return self._read()
+        return self._read(while_waiting)
 
     def write(self, tau_nm: NDArray[np.float64]) -> None:
         """Send one torque command per joint, latched by the drives on the next SYNC (realtime)."""
@@ -157,7 +162,7 @@ class ArmDriver(ABC):
     def _enable(self) -> None: ...
 
     @abstractmethod
-    def _read(self) -> JointSample: ...
+    def _read(self, while_waiting: Callable[[], None] | None) -> JointSample: ...
 
     @abstractmethod
     def _write(self, tau_nm: NDArray[np.float64]) -> None: ...

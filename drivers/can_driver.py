@@ -4,6 +4,13 @@ One ``read()`` is one SYNC: pending frames are drained (late feedback, EMCY, STA
 SYNC goes out, then one FEEDBACK per joint is collected. ``write(tau)`` sends one COMMAND per joint;
 the drives latch it on the next SYNC, so a command acts one period after it is computed.
 
+A feedback is this SYNC's answer when its seq echo is the last command sent (frames keep their
+order on every bus here, so the drive has latched that command by this SYNC). An older echo is
+an answer to an earlier SYNC that arrived late: it is kept only if nothing newer comes before the
+timeout (then the echo lag is real and supervision reports it). A late answer is not a missing
+one: it tells the drive is alive, so it resets the missing-feedback count (``late_feedback``
+counts them), while the sample stays not ``fresh``.
+
 The driver does not know what is behind the bus. ``after_sync`` is the lock-step hook: it is called
 right after SYNC is sent so an in-process virtual arm on the same ``virtual`` bus can answer
 synchronously, and collection then only drains what is already there. Without it (realtime),
@@ -46,6 +53,7 @@ class CanArmDriver(ArmDriver):
         clock_ns: Callable[[], int] = time.monotonic_ns,
         enable_timeout_s: float = 1.0,
         missing_limit: int = 3,
+        stale_limit: int = 10,
         seq_lag_limit: int = 2,
         heartbeat_timeout_s: float = 0.35,
         own_bus: bool = False,
@@ -68,7 +76,8 @@ class CanArmDriver(ArmDriver):
         self._limits = np.floor(np.array([j.torque_limit_nm for j in joints], dtype=np.float64)
                                 / TORQUE_NM_PER_LSB + 1e-9) * TORQUE_NM_PER_LSB
         self._decoder = Decoder(nodes)
-        self._supervisor = LinkSupervisor(nodes, missing_limit=missing_limit, seq_lag_limit=seq_lag_limit,
+        self._supervisor = LinkSupervisor(nodes, missing_limit=missing_limit, stale_limit=stale_limit,
+                                          seq_lag_limit=seq_lag_limit,
                                           heartbeat_timeout_s=heartbeat_timeout_s)
         n = len(joints)
         self._q = np.zeros(n)
@@ -77,6 +86,8 @@ class CanArmDriver(ArmDriver):
         self._states = [DriveState.DISABLED] * n
         self._echo = [0] * n
         self._fresh = [False] * n
+        self._older = [False] * n  # this cycle holds an answer with an older seq echo
+        self._heard = [False] * n  # any answer (fresh or late) since the last SYNC
         self._collecting = False
         self._sync_counter = 0
         self._seq = 0
@@ -100,10 +111,14 @@ class CanArmDriver(ArmDriver):
             return
         if isinstance(frame, Feedback):
             i = self._index[frame.node]
+            self._heard[i] = True
             if not self._collecting or self._fresh[i]:
                 self.late_feedback += 1  # answer to an earlier SYNC: stale, not this cycle's sample
                 return
-            self._fresh[i] = True
+            if self._last_seq is None or frame.seq_echo == self._last_seq:
+                self._fresh[i] = True
+            else:
+                self._older[i] = True
             self._q[i] = frame.position_rad
             self._qd[i] = frame.velocity_rad_s
             self._tau[i] = frame.torque_nm
@@ -127,8 +142,8 @@ class CanArmDriver(ArmDriver):
     def _open(self) -> None:
         self._drain(self._clock_ns())
 
-    def _read(self) -> JointSample:
-        sample = self._cycle()
+    def _read(self, while_waiting: Callable[[], None] | None) -> JointSample:
+        sample = self._cycle(while_waiting)
         if self._carried:  # events seen during enable()/disable() are not lost
             sample.events[:0] = self._carried
             self._carried = []
@@ -139,16 +154,18 @@ class CanArmDriver(ArmDriver):
         self._carried += sample.events
         return sample
 
-    def _cycle(self) -> JointSample:
+    def _cycle(self, while_waiting: Callable[[], None] | None = None) -> JointSample:
         t_ns = self._clock_ns()
         self._drain(t_ns)
-        fresh = self._fresh
+        fresh, older, heard = self._fresh, self._older, self._heard
         for i in range(len(fresh)):
-            fresh[i] = False
+            fresh[i] = older[i] = False
         self._collecting = True
         self._sync_counter = (self._sync_counter + 1) & 0xFF
         self._send(Sync(self._sync_counter))
         try:
+            if while_waiting is not None:
+                while_waiting()
             if self._after_sync is not None:
                 self._after_sync()
                 self._drain(t_ns)
@@ -156,7 +173,11 @@ class CanArmDriver(ArmDriver):
                 self._collect(t_ns)
         finally:
             self._collecting = False
-        events = self._supervisor.end_cycle(fresh, self._echo, self._last_seq, t_ns)
+        for i in range(len(fresh)):
+            fresh[i] = fresh[i] or older[i]  # only an older echo came: a real lag, reported below
+        events = self._supervisor.end_cycle(fresh, heard, self._echo, self._last_seq, t_ns)
+        for i in range(len(heard)):
+            heard[i] = False
         return JointSample(
             t_ns=t_ns, seq=self._sync_counter, q_rad=self._q.copy(), qdot_rad_s=self._qd.copy(),
             tau_nm=self._tau.copy(), states=tuple(self._states), fresh=np.array(fresh, dtype=bool),

@@ -3,7 +3,9 @@
 The driver feeds every SYNC's outcome here; events come back in ``JointSample.events`` (values,
 not log lines) so the daemon's watchdogs decide the policy (warn, clamp, trip).
 
-- ``CommLoss``: a joint's feedback missed ``missing_limit`` SYNCs in a row (default 3).
+- ``CommLoss``: a joint answered none of ``missing_limit`` SYNCs in a row (default 3), or
+  answered only late (an earlier SYNC's feedback, after the timeout) for ``stale_limit`` SYNCs
+  in a row (default 10): a silent drive is lost at once, a slow link only once its data is old.
 - ``SeqGap``: a joint's seq echo lags the last command sent by more than ``seq_lag_limit`` (default 2).
 - ``DriveFault`` / ``FaultCleared``: an EMCY frame, its code decoded into a named fault.
 - ``HeartbeatLost``: no HEARTBEAT from a node for ``heartbeat_timeout_s``.
@@ -20,11 +22,12 @@ from hilctl.drivers.codec import Emcy, EmcyCode
 
 @dataclass(frozen=True, slots=True)
 class CommLoss:
-    """Feedback of ``node`` missing for ``missed_cycles`` consecutive SYNCs."""
+    """No fresh feedback of ``node`` for ``missed_cycles`` consecutive SYNCs (``late``: some came late)."""
 
     node: int
     missed_cycles: int
     t_ns: int
+    late: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -87,12 +90,15 @@ def fault_name(code: int) -> str:
 class LinkSupervisor:
     """Per-joint counters of missed feedback, seq-echo lag and heartbeat age."""
 
-    def __init__(self, nodes: tuple[int, ...], *, missing_limit: int = 3, seq_lag_limit: int = 2,
-                 heartbeat_timeout_s: float = 0.35) -> None:
-        if missing_limit < 1 or seq_lag_limit < 0 or heartbeat_timeout_s <= 0:
-            raise ValueError("missing_limit >= 1, seq_lag_limit >= 0 and heartbeat_timeout_s > 0 are required")
+    def __init__(self, nodes: tuple[int, ...], *, missing_limit: int = 3, stale_limit: int = 10,
+                 seq_lag_limit: int = 2, heartbeat_timeout_s: float = 0.35) -> None:
+        if missing_limit < 1 or stale_limit < missing_limit or seq_lag_limit < 0 or heartbeat_timeout_s <= 0:
+            raise ValueError("missing_limit >= 1, stale_limit >= missing_limit, seq_lag_limit >= 0 and "
+                             "heartbeat_timeout_s > 0 are required")
         self._nodes = nodes
         self._missing_limit = missing_limit
+        self._stale_limit = stale_limit
+        self._silent = [0] * len(nodes)
         self._seq_lag_limit = seq_lag_limit
         self._hb_timeout_ns = int(heartbeat_timeout_s * 1e9)
         self._missed = [0] * len(nodes)
@@ -113,12 +119,13 @@ class LinkSupervisor:
         self._hb_last_ns[index] = t_ns
         self._hb_lost[index] = False
 
-    def end_cycle(self, fresh: list[bool], seq_echo: list[int], last_seq: int | None,
+    def end_cycle(self, fresh: list[bool], heard: list[bool], seq_echo: list[int], last_seq: int | None,
                   t_ns: int) -> list[LinkEvent]:
-        """Account one SYNC; return (and clear) every event since the previous call."""
+        """Account one SYNC (``heard``: any answer, late ones included); return (and clear) every
+        event since the previous call."""
         for i, node in enumerate(self._nodes):
             if fresh[i]:
-                self._missed[i] = 0
+                self._missed[i] = self._silent[i] = 0
                 if self._lost[i]:
                     self._lost[i] = False
                     self.events.append(CommRestored(node, t_ns))
@@ -129,9 +136,11 @@ class LinkSupervisor:
                     self._gap[i] = lag > self._seq_lag_limit
             else:
                 self._missed[i] += 1
-                if self._missed[i] >= self._missing_limit and not self._lost[i]:
+                self._silent[i] = 0 if heard[i] else self._silent[i] + 1
+                silent = self._silent[i] >= self._missing_limit
+                if (silent or self._missed[i] >= self._stale_limit) and not self._lost[i]:
                     self._lost[i] = True
-                    self.events.append(CommLoss(node, self._missed[i], t_ns))
+                    self.events.append(CommLoss(node, self._missed[i], t_ns, late=not silent))
             last = self._hb_last_ns[i]
             if last is None:
                 self._hb_last_ns[i] = t_ns  # heartbeat expected from the first cycle on

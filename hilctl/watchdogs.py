@@ -230,6 +230,7 @@ class Watchdogs:
         for ev in events:
             if isinstance(ev, CommLoss):
                 self._lost_nodes.add(ev.node)
+                link_now = f"node {ev.node} feedback {'only late' if ev.late else 'lost'} for {ev.missed_cycles} cycles"
             elif isinstance(ev, CommRestored):
                 self._lost_nodes.discard(ev.node)
             elif isinstance(ev, SeqGap):

@@ -219,12 +219,21 @@ class DriverConfig(_Section):
     kind: Literal["can"] = "can"
     # the bus under the driver
     bus: BusConfig
-    # comm loss after this many SYNCs in a row without a joint's feedback
+    # comm loss after this many SYNCs in a row that a joint did not answer at all
     feedback_timeout_cycles: int = Field(3, ge=1, le=100)
+    # comm loss after this many SYNCs in a row answered only late (after the feedback wait)
+    stale_feedback_cycles: int = Field(10, ge=1, le=1000)
     # a seq echo lagging the last command by more than this is a sequence gap
     max_seq_lag: int = Field(2, ge=0, le=7)
     # a drive whose HEARTBEAT is silent this long is reported lost
     heartbeat_timeout_s: float = Field(0.35, gt=0, le=60)
+
+    @model_validator(mode="after")
+    def _stale_after_silent(self) -> DriverConfig:
+        if self.stale_feedback_cycles < self.feedback_timeout_cycles:
+            raise ValueError(f"stale_feedback_cycles ({self.stale_feedback_cycles}) must be at least "
+                             f"feedback_timeout_cycles ({self.feedback_timeout_cycles})")
+        return self
 
 
 class TorqueBoundCheck(_Section):

@@ -14,6 +14,7 @@ solved once here with scipy. Scalar arithmetic: the hot path runs it 4 times per
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 
@@ -48,8 +49,16 @@ def ellipsoid(params: _EsoFields) -> tuple[np.ndarray, float]:
 def linear_poles(params: _EsoFields) -> np.ndarray:
     """Roots of s^3 + k1 l s^2 + k2 l^2 s + k3 l^3 (the observer's fastest dynamics)."""
     k1, k2, k3 = params.eso_gains
-    l = params.l
-    return np.roots([1.0, k1 * l, k2 * l * l, k3 * l**3])
+    return _poles(k1, k2, k3, params.l)
+
+
+@functools.lru_cache(maxsize=64)
+def _poles(k1: float, k2: float, k3: float, l: float) -> np.ndarray:
+    # cached: a realtime loop that skips a deadline asks again for the longer sample (np.roots
+    # costs ~100 us); read-only so the cached array cannot be changed by a caller
+    poles = np.roots([1.0, k1 * l, k2 * l * l, k3 * l**3])
+    poles.flags.writeable = False
+    return poles
 
 
 def substeps_for(params: _EsoFields, dt: float, extra_rate: float = 0.0) -> int:

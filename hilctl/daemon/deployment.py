@@ -173,6 +173,7 @@ def _run(loaded: LoadedProfile, dep_id: str, out_dir: Path, recorder: Recorder, 
             driver = CanArmDriver(bus, joints_of(profile), after_sync=link.after_sync,
                                   feedback_timeout_s=FEEDBACK_WAIT_FRACTION * dep.period_s,
                                   missing_limit=profile.driver.feedback_timeout_cycles,
+                                  stale_limit=profile.driver.stale_feedback_cycles,
                                   seq_lag_limit=profile.driver.max_seq_lag,
                                   heartbeat_timeout_s=profile.driver.heartbeat_timeout_s)
             stack.callback(driver.close)

@@ -1,7 +1,9 @@
-"""The control loop: read, compute, check, write, record, wait, advance; one record per cycle.
+"""The control loop: read, compute, check, write, record, wait; one record per cycle.
 
-The controller's states are integrated after the wait, over the grid time that really passed, with
-the torque the drives held (``Controller.advance``); so a skipped deadline cannot desynchronise them.
+The controller's states are integrated (``Controller.advance``) over the grid time that really
+passed, with the torque the drives held, so a skipped deadline cannot desynchronise them. That
+integration runs inside the next ``read()``, once its SYNC is out: the bus round trip is the
+loop's idle time, and compute after the feedback is then only the torque law.
 
 The hot path allocates nothing of note: the cycle record is one reusable numpy buffer whose field
 views are bound once, and the recorder takes it without blocking (a full ring drops and counts).
@@ -27,6 +29,23 @@ from hilctl.daemon.timer import CycleTimer
 Truth = Callable[[], tuple[np.ndarray, np.ndarray]]
 Progress = Callable[[int, float, float], None]
 PROGRESS_EVERY = 100  # cycles between progress callbacks (status file, console line)
+
+
+class PendingAdvance:
+    """The controller's integration of the last sample, for ``ArmDriver.read(while_waiting=...)``."""
+
+    def __init__(self, controller: Controller) -> None:
+        self._controller = controller
+        self._tau: np.ndarray | None = None
+        self._dt = 0.0
+
+    def set(self, tau_nm: np.ndarray, dt_s: float) -> None:
+        self._tau, self._dt = tau_nm, dt_s
+
+    def __call__(self) -> None:
+        if self._tau is not None:
+            tau, self._tau = self._tau, None
+            self._controller.advance(tau, self._dt)
 
 
 @dataclass
@@ -69,14 +88,16 @@ def run_loop(
     cycle = 0
     timer.start()
     first = True
+    pending = PendingAdvance(controller)
     reason, fault = "completed", False
     while cycle < n_cycles:
         if stop.is_set():
             reason = "stopped"
             break
-        sample: JointSample = driver.read()
+        sample: JointSample = driver.read(pending)
         read_ns = time.perf_counter_ns()
-        t = timer.t_s
+        t_ns = timer.t_ns
+        t = t_ns * 1e-9
         q = sample.q_rad
         if first:
             controller.reset(t, q)
@@ -129,9 +150,10 @@ def run_loop(
             reason, fault = f"fault: {verdict.cause}", True
             break
         timer.wait()
-        # integrate over the grid time that really passed (more than one period when the timer
-        # skipped deadlines after an overrun: the drives held this torque all along)
-        controller.advance(verdict.tau_nm, timer.t_s - t)
+        # over the grid time that really passed (more than one period when the timer skipped
+        # deadlines after an overrun: the drives held this torque all along); integer ns, so every
+        # period gives the same dt and the controller's step constants are not recomputed
+        pending.set(verdict.tau_nm, (timer.t_ns - t_ns) * 1e-9)
     return LoopResult(cycle, reason, fault)
 
 

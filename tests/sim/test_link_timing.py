@@ -1,0 +1,98 @@
+"""Feedback that comes late: matched to its SYNC by the seq echo, counted as alive, never as this cycle's.
+
+The rig is the lock-step one, but once the drives are enabled the arm stops answering inside
+``read()``: the test services it itself, before the next SYNC (one cycle late) or while the
+host waits (``read(while_waiting=...)``), so each timing case is exact and repeatable.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import can
+import numpy as np
+import pytest
+
+from hilctl.drivers.base import JointSample
+from hilctl.drivers.can_driver import CanArmDriver
+from hilctl.drivers.supervision import CommLoss, SeqGap
+from hilctl.sim.virtual_arm import VirtualArm, VirtualArmConfig
+
+_channels = itertools.count()
+
+
+@dataclass
+class ManualRig:
+    arm: VirtualArm
+    driver: CanArmDriver
+    auto: bool = True  # the arm answers inside read() (lock-step) while True
+
+
+@pytest.fixture
+def manual() -> Iterator[ManualRig]:
+    channel = f"late-{next(_channels)}"
+    arm_bus = can.Bus(interface="virtual", channel=channel)
+    host_bus = can.Bus(interface="virtual", channel=channel)
+    arm = VirtualArm(VirtualArmConfig(), arm_bus)
+    rig: ManualRig
+
+    def after_sync() -> None:
+        if rig.auto:
+            arm.service()
+
+    driver = CanArmDriver(host_bus, arm.config.joint_infos(), after_sync=after_sync, clock_ns=arm.time_ns,
+                          missing_limit=3, stale_limit=10, seq_lag_limit=0)
+    rig = ManualRig(arm, driver)
+    driver.open()
+    driver.enable()
+    rig.auto = False
+    yield rig
+    driver.close()
+    arm.close()
+    host_bus.shutdown()
+    arm_bus.shutdown()
+
+
+def _events(samples: list[JointSample], kind: type) -> list:
+    return [e for s in samples for e in s.events if isinstance(e, kind)]
+
+
+def test_the_answer_with_the_current_echo_wins_over_a_late_one(manual: ManualRig) -> None:
+    drv, arm = manual.driver, manual.arm
+    missed = drv.read()  # nobody answers this SYNC in time
+    assert not missed.fresh.any()
+    drv.write(np.array([1.0, -1.0]))
+    # the arm catches up while the host waits: it answers the old SYNC, then this one
+    sample = drv.read(while_waiting=arm.service)
+    assert sample.fresh.all()
+    # the old answer echoes an older command; with a seq-lag limit of 0 taking it would be a gap
+    assert _events([missed, sample], SeqGap) == []
+    assert _events([missed, sample], CommLoss) == []
+
+
+def test_an_arm_that_answers_one_cycle_late_is_stale_not_lost(manual: ManualRig) -> None:
+    drv, arm = manual.driver, manual.arm
+    samples = []
+    for _ in range(15):
+        samples.append(drv.read())
+        drv.write(np.zeros(2))
+        arm.service()  # answers after the host stopped waiting: the next read() drains it as late
+    assert not any(s.fresh.any() for s in samples)
+    assert drv.late_feedback >= 2 * 13
+    lost = _events(samples, CommLoss)
+    # silent never 3 SYNCs in a row (each late answer proves the drive alive), but after 10 SYNCs
+    # without a fresh answer the data is too old: comm loss, marked late, once per node
+    assert sorted(e.node for e in lost) == [1, 2]
+    assert all(e.late and e.missed_cycles == 10 for e in lost)
+    assert [i for i, s in enumerate(samples) if s.events] == [9]
+
+
+def test_a_silent_arm_is_lost_after_three_syncs(manual: ManualRig) -> None:
+    drv = manual.driver
+    samples = [drv.read() for _ in range(4)]
+    lost = _events(samples, CommLoss)
+    assert sorted(e.node for e in lost) == [1, 2]
+    assert all(not e.late and e.missed_cycles == 3 for e in lost)
+    assert [i for i, s in enumerate(samples) if s.events] == [2]
