@@ -14,7 +14,7 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from types import MappingProxyType
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -48,7 +48,7 @@ class TripInfo:
         where = f" joint {self.joint}" if self.joint is not None else ""
         return f"{self.check.key}{where}: {self.detail} (value {self.value:.6g}, bound {self.bound:.6g})"
 
-    def to_dict(self) -> dict[str, object]:
+    def to_dict(self) -> dict[str, Any]:
         """JSON-ready form for ``/hil/events`` and the run summary's ``faults``."""
         return {"check": self.check.key, "cycle": self.cycle, "joint": self.joint,
                 "value": self.value, "bound": self.bound, "detail": self.detail}

@@ -54,7 +54,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def _host_alive(pid: int) -> bool:
     try:
-        return psutil.Process(pid).status() != psutil.STATUS_ZOMBIE
+        return bool(psutil.Process(pid).status() != psutil.STATUS_ZOMBIE)
     except psutil.NoSuchProcess:  # also when it exits between the lookup and the status
         return False
 

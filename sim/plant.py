@@ -67,11 +67,11 @@ class MujocoArm:
 
     @property
     def q(self) -> Vec:
-        return self.data.qpos.copy()
+        return np.array(self.data.qpos, dtype=np.float64)
 
     @property
     def qdot(self) -> Vec:
-        return self.data.qvel.copy()
+        return np.array(self.data.qvel, dtype=np.float64)
 
     def reset(self, q0: Vec, qdot0: Vec | None = None) -> None:
         mujoco.mj_resetData(self.model, self.data)
@@ -91,7 +91,7 @@ class MujocoArm:
 
     def bias_forces(self) -> Vec:
         """C(q, qd) qd + G(q) at the current state (excludes the joint damping)."""
-        return self.data.qfrc_bias.copy()
+        return np.array(self.data.qfrc_bias, dtype=np.float64)
 
     def set_state(self, q: Vec, qdot: Vec) -> None:
         """Set the state and recompute derived quantities without stepping."""

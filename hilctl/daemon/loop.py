@@ -16,6 +16,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -183,7 +184,7 @@ def hold_safe(driver: ArmDriver, recorder: Recorder, listen_cycles: int, period_
             time.sleep(period_s)
     seen = [] if sample is None else [s.name.lower() if fresh else "unknown"
                                       for s, fresh in zip(sample.states, sample.fresh)]
-    fields: dict[str, object] = {"drive_states": seen}
+    fields: dict[str, Any] = {"drive_states": seen}
     if true_states is not None:
         fields["true_drive_states"] = [s.name.lower() for s in true_states()]
     recorder.event("state", state="safe", **fields)

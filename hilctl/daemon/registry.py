@@ -56,7 +56,7 @@ class DeploymentStatus:
             proc = psutil.Process(self.pid)
             if proc.create_time() > self.started_unix_s + PID_REUSE_SLACK_S:
                 return False
-            return proc.status() != psutil.STATUS_ZOMBIE
+            return bool(proc.status() != psutil.STATUS_ZOMBIE)
         except psutil.NoSuchProcess:
             return False
 
