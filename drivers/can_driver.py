@@ -4,12 +4,13 @@ One ``read()`` is one SYNC: pending frames are drained (late feedback, EMCY, STA
 SYNC goes out, then one FEEDBACK per joint is collected. ``write(tau)`` sends one COMMAND per joint;
 the drives latch it on the next SYNC, so a command acts one period after it is computed.
 
-A feedback is this SYNC's answer when its seq echo is the last command sent (frames keep their
-order on every bus here, so the drive has latched that command by this SYNC). An older echo is
-an answer to an earlier SYNC that arrived late: it is kept only if nothing newer comes before the
-timeout (then the echo lag is real and supervision reports it). A late answer is not a missing
-one: it tells the drive is alive, so it resets the missing-feedback count (``late_feedback``
-counts them), while the sample stays not ``fresh``.
+A feedback is this SYNC's answer (``fresh``) when its seq echo is the last command sent: frames
+keep their order on every bus here, so the drive has latched that command by this SYNC. An older
+echo is either an earlier SYNC's answer that comes late (after a stall: the echoes still advance
+from frame to frame) or a drive that stopped receiving commands (its echo is stuck: supervision
+reports a sequence gap). Either way its values are the newest the host has, so they fill the
+sample, which stays not ``fresh``. A late answer is not a missing one: it tells that the drive is
+alive, so it resets the silent-drive count; ``late_feedback`` counts them.
 
 The driver does not know what is behind the bus. ``after_sync`` is the lock-step hook: it is called
 right after SYNC is sent so an in-process virtual arm on the same ``virtual`` bus can answer
@@ -119,6 +120,7 @@ class CanArmDriver(ArmDriver):
                 self._fresh[i] = True
             else:
                 self._older[i] = True
+                self.late_feedback += 1
             self._q[i] = frame.position_rad
             self._qd[i] = frame.velocity_rad_s
             self._tau[i] = frame.torque_nm
@@ -173,9 +175,8 @@ class CanArmDriver(ArmDriver):
                 self._collect(t_ns)
         finally:
             self._collecting = False
-        for i in range(len(fresh)):
-            fresh[i] = fresh[i] or older[i]  # only an older echo came: a real lag, reported below
-        events = self._supervisor.end_cycle(fresh, heard, self._echo, self._last_seq, t_ns)
+        answered = [f or o for f, o in zip(fresh, older)]
+        events = self._supervisor.end_cycle(fresh, answered, heard, self._echo, self._last_seq, t_ns)
         for i in range(len(heard)):
             heard[i] = False
         return JointSample(

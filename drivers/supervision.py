@@ -6,9 +6,13 @@ not log lines) so the daemon's watchdogs decide the policy (warn, clamp, trip).
 - ``CommLoss``: a joint answered none of ``missing_limit`` SYNCs in a row (default 3), or
   answered only late (an earlier SYNC's feedback, after the timeout) for ``stale_limit`` SYNCs
   in a row (default 10): a silent drive is lost at once, a slow link only once its data is old.
-- ``SeqGap``: a joint's seq echo lags the last command sent by more than ``seq_lag_limit`` (default 2).
+- ``SeqGap``: a joint answers with a seq echo stuck at an old command, lagging the last command
+  sent by more than ``seq_lag_limit`` (default 2): the drive is not receiving commands. (Late
+  answers after a stall also lag, but their echo advances from frame to frame.)
 - ``DriveFault`` / ``FaultCleared``: an EMCY frame, its code decoded into a named fault.
-- ``HeartbeatLost``: no HEARTBEAT from a node for ``heartbeat_timeout_s``.
+- ``HeartbeatLost``: no HEARTBEAT from a node for ``heartbeat_timeout_s`` while the host was
+  listening: after a pause of the host itself (``end_cycle`` calls further apart than that, e.g.
+  its realtime set-up locking memory), heartbeat ages restart instead of blaming the drives.
 Each event fires once on its transition, and again only after the condition has cleared.
 """
 
@@ -99,6 +103,8 @@ class LinkSupervisor:
         self._missing_limit = missing_limit
         self._stale_limit = stale_limit
         self._silent = [0] * len(nodes)
+        self._prev_echo: list[int | None] = [None] * len(nodes)
+        self._last_cycle_ns: int | None = None
         self._seq_lag_limit = seq_lag_limit
         self._hb_timeout_ns = int(heartbeat_timeout_s * 1e9)
         self._missed = [0] * len(nodes)
@@ -119,21 +125,29 @@ class LinkSupervisor:
         self._hb_last_ns[index] = t_ns
         self._hb_lost[index] = False
 
-    def end_cycle(self, fresh: list[bool], heard: list[bool], seq_echo: list[int], last_seq: int | None,
-                  t_ns: int) -> list[LinkEvent]:
-        """Account one SYNC (``heard``: any answer, late ones included); return (and clear) every
-        event since the previous call."""
+    def end_cycle(self, fresh: list[bool], answered: list[bool], heard: list[bool], seq_echo: list[int],
+                  last_seq: int | None, t_ns: int) -> list[LinkEvent]:
+        """Account one SYNC and return (and clear) every event since the previous call.
+
+        ``fresh``: answered with the current echo; ``answered``: some answer came while the host
+        waited (``seq_echo`` holds its echo); ``heard``: any answer since the last SYNC, late ones too.
+        """
+        host_paused = self._last_cycle_ns is not None and t_ns - self._last_cycle_ns > self._hb_timeout_ns
+        self._last_cycle_ns = t_ns
         for i, node in enumerate(self._nodes):
+            if answered[i] and last_seq is not None:
+                lag = (last_seq - seq_echo[i]) & 0x0F
+                gap = lag > self._seq_lag_limit and seq_echo[i] == self._prev_echo[i]
+                if gap and not self._gap[i]:
+                    self.events.append(SeqGap(node, lag, t_ns))
+                self._gap[i] = gap
+            if answered[i]:
+                self._prev_echo[i] = seq_echo[i]
             if fresh[i]:
                 self._missed[i] = self._silent[i] = 0
                 if self._lost[i]:
                     self._lost[i] = False
                     self.events.append(CommRestored(node, t_ns))
-                if last_seq is not None:
-                    lag = (last_seq - seq_echo[i]) & 0x0F
-                    if lag > self._seq_lag_limit and not self._gap[i]:
-                        self.events.append(SeqGap(node, lag, t_ns))
-                    self._gap[i] = lag > self._seq_lag_limit
             else:
                 self._missed[i] += 1
                 self._silent[i] = 0 if heard[i] else self._silent[i] + 1
@@ -142,8 +156,8 @@ class LinkSupervisor:
                     self._lost[i] = True
                     self.events.append(CommLoss(node, self._missed[i], t_ns, late=not silent))
             last = self._hb_last_ns[i]
-            if last is None:
-                self._hb_last_ns[i] = t_ns  # heartbeat expected from the first cycle on
+            if last is None or host_paused:
+                self._hb_last_ns[i] = t_ns  # heartbeat expected from the first (listening) cycle on
             elif not self._hb_lost[i] and t_ns - last > self._hb_timeout_ns:
                 self._hb_lost[i] = True
                 self.events.append(HeartbeatLost(node, (t_ns - last) / 1e9, t_ns))

@@ -13,7 +13,7 @@ from pydantic import ValidationError
 from hilctl.control.model import TwoLinkModel
 from hilctl.drivers.base import DriveState, JointSample
 from hilctl.drivers.codec import RejectReason
-from hilctl.drivers.supervision import DriveFault, FaultCleared, SeqGap
+from hilctl.drivers.supervision import CommLoss, DriveFault, FaultCleared, SeqGap
 from hilctl.sim.faults import FaultConfig
 from hilctl.sim.truth import TruthRecorder, load_truth
 from hilctl.sim.virtual_arm import VirtualArmConfig
@@ -69,12 +69,25 @@ def test_delayed_feedback_arrives_late_and_is_not_used(lockstep: RigFactory) -> 
     rig = lockstep(faults={"frames": [{"action": "delay", "direction": "tx", "frame": "feedback", "node": 2,
                                        "delay_s": 0.0025, "start_s": 0.1, "duration_s": 0.02}]})
     samples, _ = _run(rig, 200)
-    # the first cycles of the window get nothing; then each SYNC gets the frame of 3 SYNCs ago,
-    # which only its seq echo betrays: one SeqGap (lag 3 > 2), and the stale frames count as late
-    assert sum(not s.fresh[1] for s in samples) >= 2
-    assert [(e.node, e.lag) for e in _events(samples, SeqGap)] == [(2, 3)]
-    assert rig.driver.late_feedback >= 2
+    # the first three SYNCs of the window get nothing (a silent drive: comm loss); then each SYNC
+    # gets the frame of 3 SYNCs ago, which only its seq echo betrays: not fresh (its values are 3
+    # cycles old), late, and not a sequence gap (the echo advances)
+    stale = [i for i, s in enumerate(samples) if not s.fresh[1]]
+    assert 20 <= len(stale) <= 23 and stale == list(range(stale[0], stale[0] + len(stale)))
+    assert _events(samples, SeqGap) == []
+    assert [(e.node, e.late, e.missed_cycles) for e in _events(samples, CommLoss)] == [(2, False, 3)]
+    assert rig.driver.late_feedback >= 17
     assert all(s.fresh[0] for s in samples)
+
+
+def test_lost_commands_show_as_a_stuck_seq_echo(lockstep: RigFactory) -> None:
+    rig = lockstep(faults={"frames": [{"action": "drop", "direction": "rx", "frame": "command", "node": 1,
+                                       "start_s": 0.1, "duration_s": 0.008}]})
+    samples, _ = _run(rig, 200)
+    # the drive answers every SYNC on time, echoing the last command it got: lag 1, 2, 3 > 2 -> a gap
+    assert [(e.node, e.lag) for e in _events(samples, SeqGap)] == [(1, 3)]
+    assert sum(not s.fresh[0] for s in samples) == 8
+    assert _events(samples, CommLoss) == []  # answered every time: not silent, and stale only 8 < 10
 
 
 def test_corrupted_commands_are_rejected_by_crc(lockstep: RigFactory) -> None:
