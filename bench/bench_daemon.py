@@ -5,7 +5,8 @@
 Prints: lockstep cycles per second of the whole stack (codec, virtual arm on the ``virtual`` bus,
 driver, controller, watchdogs, recorder) and the ratio to a bare ``mj_step`` loop measured in the
 same run; then a realtime 1 kHz run of the default profile with the virtual arm in its own process
-over Zenoh: lateness p50/p99/max, overruns, dropped records and the CPU of each process.
+over Zenoh: lateness p50/p99/max, overruns, dropped records, how it ended and the CPU of each
+process.
 """
 
 from __future__ import annotations
@@ -50,7 +51,7 @@ def lockstep(duration_s: float, out: Path) -> dict[str, float]:
 
 
 def realtime(duration_s: float, out: Path) -> dict[str, object]:
-    """Run ``hilctl run`` as a process and sample the CPU of it and its children every second."""
+    """Run ``hilctl run`` as a process; CPU of it and its children = CPU seconds / seconds alive."""
     proc = subprocess.Popen([sys.executable, "-m", "hilctl", "run", "sim-nominal", "--json",
                              "--duration", str(duration_s), "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
@@ -59,28 +60,28 @@ def realtime(duration_s: float, out: Path) -> dict[str, object]:
 
     def sample() -> None:
         root = psutil.Process(proc.pid)
-        seen: dict[int, tuple[str, psutil.Process]] = {}
-        while not stop.wait(1.0):
+        while not stop.wait(0.5):
             try:
                 for p in [root, *root.children(recursive=True)]:
-                    if p.pid not in seen:
-                        cmd = " ".join(p.cmdline())
-                        name = ("arm" if "arm_process" in cmd else "recorder" if "multiprocessing" in cmd
-                                else "daemon" if p.pid == root.pid else "other")
-                        seen[p.pid] = (name, p)
-                        p.cpu_percent(None)
-                    else:
-                        cpu[seen[p.pid][0]] = p.cpu_percent(None)
-            except psutil.NoSuchProcess:
-                return
+                    cmd = " ".join(p.cmdline())
+                    name = ("arm" if "arm_process" in cmd else "recorder" if "spawn_main" in cmd
+                            else "daemon" if p.pid == root.pid else "other")
+                    if name == "other":  # multiprocessing's resource tracker: idle
+                        continue
+                    t = p.cpu_times()
+                    cpu[name] = 100.0 * (t.user + t.system) / max(time.time() - p.create_time(), 1e-9)
+            except psutil.Error:  # a process ended between the listing and the reading
+                continue
 
     sampler = threading.Thread(target=sample, daemon=True)
     sampler.start()
     stdout, _ = proc.communicate()
     stop.set()
     s = json.loads(stdout)
-    return {"exit_code": proc.returncode, "cycles": s["cycles"], **s["loop"], "records_dropped": s["records_dropped"],
-            "watchdog": {k: v for k, v in s["watchdog"].items() if v}, "cpu_percent_last_s": cpu}
+    return {"exit_code": proc.returncode, "exit_reason": s["exit_reason"], "cycles": s["cycles"], **s["loop"],
+            "records_dropped": s["records_dropped"], "steady_rmse_rad": s["steady_rmse_rad"],
+            "watchdog": {k: v for k, v in s["watchdog"].items() if v},
+            "cpu_percent": {k: round(v, 1) for k, v in cpu.items()}}
 
 
 def main() -> None:
@@ -102,7 +103,8 @@ def main() -> None:
                   f"{rt['cycles']} cycles, lateness p50 {us['lateness_p50_s']} us, p99 {us['lateness_p99_s']} us, "
                   f"max {us['lateness_max_s']} us, overruns {rt['overruns']}, dropped {rt['records_dropped']}, "
                   f"watchdog {rt['watchdog']}")
-            print(f"CPU % per process (last 1 s sample): {rt['cpu_percent_last_s']}")
+            print(f"  ended: {rt['exit_reason']}; steady RMS error {rt['steady_rmse_rad']} rad")
+            print(f"CPU % of one core per process, over its life: {rt['cpu_percent']}")
 
 
 if __name__ == "__main__":

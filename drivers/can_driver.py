@@ -10,7 +10,8 @@ echo is either an earlier SYNC's answer that comes late (after a stall: the echo
 from frame to frame) or a drive that stopped receiving commands (its echo is stuck: supervision
 reports a sequence gap). Either way its values are the newest the host has, so they fill the
 sample, which stays not ``fresh``. A late answer is not a missing one: it tells that the drive is
-alive, so it resets the silent-drive count; ``late_feedback`` counts them.
+alive, so it resets the silent-drive count, and one that lags by at most the seq-lag limit (a
+slow link, one or two SYNCs behind) also the stale-data count; ``late_feedback`` counts them.
 
 The driver does not know what is behind the bus. ``after_sync`` is the lock-step hook: it is called
 right after SYNC is sent so an in-process virtual arm on the same ``virtual`` bus can answer
@@ -88,7 +89,7 @@ class CanArmDriver(ArmDriver):
         self._echo = [0] * n
         self._fresh = [False] * n
         self._older = [False] * n  # this cycle holds an answer with an older seq echo
-        self._heard = [False] * n  # any answer (fresh or late) since the last SYNC
+        self._heard: list[int | None] = [None] * n  # youngest answer since the last SYNC (its echo lag)
         self._collecting = False
         self._sync_counter = 0
         self._seq = 0
@@ -112,7 +113,9 @@ class CanArmDriver(ArmDriver):
             return
         if isinstance(frame, Feedback):
             i = self._index[frame.node]
-            self._heard[i] = True
+            lag = 0 if self._last_seq is None else (self._last_seq - frame.seq_echo) & 0x0F
+            heard = self._heard[i]
+            self._heard[i] = lag if heard is None else min(heard, lag)
             if not self._collecting or self._fresh[i]:
                 self.late_feedback += 1  # answer to an earlier SYNC: stale, not this cycle's sample
                 return
@@ -178,7 +181,7 @@ class CanArmDriver(ArmDriver):
         answered = [f or o for f, o in zip(fresh, older)]
         events = self._supervisor.end_cycle(fresh, answered, heard, self._echo, self._last_seq, t_ns)
         for i in range(len(heard)):
-            heard[i] = False
+            heard[i] = None
         return JointSample(
             t_ns=t_ns, seq=self._sync_counter, q_rad=self._q.copy(), qdot_rad_s=self._qd.copy(),
             tau_nm=self._tau.copy(), states=tuple(self._states), fresh=np.array(fresh, dtype=bool),

@@ -4,7 +4,7 @@ The driver feeds every SYNC's outcome here; events come back in ``JointSample.ev
 not log lines) so the daemon's watchdogs decide the policy (warn, clamp, trip).
 
 - ``CommLoss``: a joint answered none of ``missing_limit`` SYNCs in a row (default 3), or
-  answered only late (an earlier SYNC's feedback, after the timeout) for ``stale_limit`` SYNCs
+  answered only late, lagging by more than ``seq_lag_limit`` commands, for ``stale_limit`` SYNCs
   in a row (default 10): a silent drive is lost at once, a slow link only once its data is old.
 - ``SeqGap``: a joint answers with a seq echo stuck at an old command, lagging the last command
   sent by more than ``seq_lag_limit`` (default 2): the drive is not receiving commands. (Late
@@ -125,12 +125,13 @@ class LinkSupervisor:
         self._hb_last_ns[index] = t_ns
         self._hb_lost[index] = False
 
-    def end_cycle(self, fresh: list[bool], answered: list[bool], heard: list[bool], seq_echo: list[int],
+    def end_cycle(self, fresh: list[bool], answered: list[bool], heard: list[int | None], seq_echo: list[int],
                   last_seq: int | None, t_ns: int) -> list[LinkEvent]:
         """Account one SYNC and return (and clear) every event since the previous call.
 
         ``fresh``: answered with the current echo; ``answered``: some answer came while the host
-        waited (``seq_echo`` holds its echo); ``heard``: any answer since the last SYNC, late ones too.
+        waited (``seq_echo`` holds its echo); ``heard``: the echo lag of the youngest answer since the
+        last SYNC, late ones included (None: nothing at all).
         """
         host_paused = self._last_cycle_ns is not None and t_ns - self._last_cycle_ns > self._hb_timeout_ns
         self._last_cycle_ns = t_ns
@@ -149,8 +150,9 @@ class LinkSupervisor:
                     self._lost[i] = False
                     self.events.append(CommRestored(node, t_ns))
             else:
-                self._missed[i] += 1
-                self._silent[i] = 0 if heard[i] else self._silent[i] + 1
+                lag = heard[i]
+                self._missed[i] = 0 if lag is not None and lag <= self._seq_lag_limit else self._missed[i] + 1
+                self._silent[i] = 0 if lag is not None else self._silent[i] + 1
                 silent = self._silent[i] >= self._missing_limit
                 if (silent or self._missed[i] >= self._stale_limit) and not self._lost[i]:
                     self._lost[i] = True

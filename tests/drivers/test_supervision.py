@@ -8,7 +8,7 @@ MS = 1_000_000
 
 
 def _cycle(sup: LinkSupervisor, t_ns: int) -> list[object]:
-    return list(sup.end_cycle([True], [True], [True], [0], 0, t_ns))
+    return list(sup.end_cycle([True], [True], [0], [0], 0, t_ns))
 
 
 def test_silent_heartbeat_is_lost_after_its_timeout() -> None:

@@ -8,7 +8,7 @@ host waits (``read(while_waiting=...)``), so each timing case is exact and repea
 from __future__ import annotations
 
 import itertools
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import can
@@ -31,28 +31,41 @@ class ManualRig:
 
 
 @pytest.fixture
-def manual() -> Iterator[ManualRig]:
-    channel = f"late-{next(_channels)}"
-    arm_bus = can.Bus(interface="virtual", channel=channel)
-    host_bus = can.Bus(interface="virtual", channel=channel)
-    arm = VirtualArm(VirtualArmConfig(), arm_bus)
-    rig: ManualRig
+def rigs() -> Iterator[Callable[..., ManualRig]]:
+    """``rigs(seq_lag_limit=...)``: an enabled arm that no longer answers inside ``read()``."""
+    made: list[tuple[ManualRig, can.BusABC, can.BusABC]] = []
 
-    def after_sync() -> None:
-        if rig.auto:
-            arm.service()
+    def make(seq_lag_limit: int = 0) -> ManualRig:
+        channel = f"late-{next(_channels)}"
+        arm_bus = can.Bus(interface="virtual", channel=channel)
+        host_bus = can.Bus(interface="virtual", channel=channel)
+        arm = VirtualArm(VirtualArmConfig(), arm_bus)
+        rig: ManualRig
 
-    driver = CanArmDriver(host_bus, arm.config.joint_infos(), after_sync=after_sync, clock_ns=arm.time_ns,
-                          missing_limit=3, stale_limit=10, seq_lag_limit=0)
-    rig = ManualRig(arm, driver)
-    driver.open()
-    driver.enable()
-    rig.auto = False
-    yield rig
-    driver.close()
-    arm.close()
-    host_bus.shutdown()
-    arm_bus.shutdown()
+        def after_sync() -> None:
+            if rig.auto:
+                arm.service()
+
+        driver = CanArmDriver(host_bus, arm.config.joint_infos(), after_sync=after_sync, clock_ns=arm.time_ns,
+                              missing_limit=3, stale_limit=10, seq_lag_limit=seq_lag_limit)
+        rig = ManualRig(arm, driver)
+        made.append((rig, arm_bus, host_bus))
+        driver.open()
+        driver.enable()
+        rig.auto = False
+        return rig
+
+    yield make
+    for rig, arm_bus, host_bus in made:
+        rig.driver.close()
+        rig.arm.close()
+        host_bus.shutdown()
+        arm_bus.shutdown()
+
+
+@pytest.fixture
+def manual(rigs: Callable[..., ManualRig]) -> ManualRig:
+    return rigs()
 
 
 def _events(samples: list[JointSample], kind: type) -> list:
@@ -87,6 +100,18 @@ def test_an_arm_that_answers_one_cycle_late_is_stale_not_lost(manual: ManualRig)
     assert sorted(e.node for e in lost) == [1, 2]
     assert all(e.late and e.missed_cycles == 10 for e in lost)
     assert [i for i, s in enumerate(samples) if s.events] == [9]
+
+
+def test_one_cycle_late_within_the_seq_lag_limit_is_a_slow_link_not_stale_data(
+        rigs: Callable[..., ManualRig]) -> None:
+    rig = rigs(seq_lag_limit=2)
+    samples = []
+    for _ in range(30):
+        samples.append(rig.driver.read())
+        rig.driver.write(np.zeros(2))
+        rig.arm.service()
+    assert not any(s.fresh.any() for s in samples)
+    assert _events(samples, CommLoss) == []  # each answer lags by 1 <= 2: old by one SYNC only
 
 
 def test_a_silent_arm_is_lost_after_three_syncs(manual: ManualRig) -> None:
