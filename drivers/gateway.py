@@ -10,17 +10,16 @@ Stops cleanly on SIGTERM/SIGINT.
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 import threading
 from collections.abc import Sequence
-from types import FrameType
 
 import can
 
 from hilctl.drivers.bus import open_bus
 from hilctl.drivers.zenoh_bus import ZenohBus
 from hilctl.exceptions import DriverNotAvailableError
+from hilctl.stop_signals import stop_on_signals
 
 
 def _pump(src: can.BusABC, dst: can.BusABC, stop: threading.Event, counts: list[int], i: int,
@@ -63,12 +62,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("gateway: give --zenoh-listen and/or --zenoh-connect", file=sys.stderr)
         return 2
     stop = threading.Event()
+    with stop_on_signals(stop):
+        return _serve(args, stop)
 
-    def _on_signal(_sig: int, _frame: FrameType | None) -> None:
-        stop.set()
 
-    signal.signal(signal.SIGTERM, _on_signal)
-    signal.signal(signal.SIGINT, _on_signal)
+def _serve(args: argparse.Namespace, stop: threading.Event) -> int:
     try:
         local = open_bus(args.interface, args.channel)
     except DriverNotAvailableError as e:

@@ -12,12 +12,10 @@ from __future__ import annotations
 
 import argparse
 import gc
-import signal
 import sys
 import threading
 from collections.abc import Sequence
 from pathlib import Path
-from types import FrameType
 
 import can
 import psutil
@@ -27,6 +25,7 @@ from pydantic import ValidationError
 from hilctl.daemon.realtime import LOOP_SWITCH_INTERVAL_S
 from hilctl.drivers.zenoh_bus import ZenohBus
 from hilctl.sim.virtual_arm import VirtualArm, VirtualArmConfig
+from hilctl.stop_signals import stop_on_signals
 
 
 def load_config(path: Path, record: str | None) -> VirtualArmConfig:
@@ -76,12 +75,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"arm_process: bad config {args.config}: {e}", file=sys.stderr)
         return 2
     stop = threading.Event()
+    with stop_on_signals(stop):
+        return _serve(args, config, stop)
 
-    def _on_signal(_sig: int, _frame: FrameType | None) -> None:
-        stop.set()
 
-    signal.signal(signal.SIGTERM, _on_signal)
-    signal.signal(signal.SIGINT, _on_signal)
+def _serve(args: argparse.Namespace, config: VirtualArmConfig, stop: threading.Event) -> int:
     try:
         bus = ZenohBus(args.channel, listen=args.zenoh_listen, connect=args.zenoh_connect)
     except can.CanError as e:

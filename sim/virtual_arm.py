@@ -93,6 +93,10 @@ class VirtualArmConfig(_Model):
     seed: int = 0
     # faults to inject
     faults: FaultConfig = FaultConfig()
+    # own-clock runs: falling further behind than this (the simulating process was descheduled)
+    # pauses the simulation instead of bursting to catch up, so the drives' watchdogs judge the
+    # host only over time the arm really ran
+    max_lag_s: float = Field(0.003, gt=0, le=1.0)
     # where to save the ground truth (.npz) on ``close()``; None: do not record
     record_path: str | None = None
 
@@ -244,10 +248,13 @@ class VirtualArm:
         gravity while the host is still connecting (a real arm sits on its brakes); the drives'
         firmware (heartbeats, status) runs all the while.
 
-        If the process falls more than 50 ms behind (e.g. suspended), the deadline grid restarts
-        from now instead of bursting to catch up (counted in ``overruns``).
+        If the process falls more than ``max_lag_s`` behind (descheduled, suspended), the deadline
+        grid restarts from now instead of bursting to catch up (counted in ``overruns``): simulated
+        time pauses with the process. Bursting would step the drives through the stall in a blink
+        with the host's commands of that time all handled before it, so a drive watchdog would see
+        the host silent for the whole stall and trip on the simulator's hiccup.
         """
-        dt = self.config.timestep_s
+        dt, max_lag = self.config.timestep_s, self.config.max_lag_s
         recv = self._bus.recv
         q0 = np.array(self.config.q0_rad, dtype=np.float64)
         zero = np.zeros_like(q0)
@@ -264,7 +271,7 @@ class VirtualArm:
             self._step()
             if not self.syncs:  # brakes on until the host's first SYNC: no fall while it connects
                 self.arm.set_state(q0, zero)
-            if time.monotonic() - deadline > 0.05:
+            if time.monotonic() - deadline > max_lag:
                 self.overruns += 1
                 deadline = time.monotonic()
 

@@ -10,10 +10,9 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import threading
-from collections.abc import Callable, Iterator
-from contextlib import ExitStack, contextmanager
+from collections.abc import Callable
+from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -31,6 +30,7 @@ from hilctl.daemon.realtime import realtime_section
 from hilctl.daemon.timer import make_timer
 from hilctl.drivers.base import DriverState, JointInfo
 from hilctl.drivers.can_driver import CanArmDriver
+from hilctl.stop_signals import stop_on_signals
 from hilctl.exceptions import CommLossError, DriveFaultError
 from hilctl.exit_codes import EXIT_ERROR, EXIT_FAULT, EXIT_OK
 from hilctl.recorder.process import Recorder
@@ -60,22 +60,6 @@ class RunOutcome:
 def joints_of(profile: Profile) -> tuple[JointInfo, ...]:
     return tuple(JointInfo(j.name, j.node_id, j.torque_limit_nm, j.position_min_rad, j.position_max_rad)
                  for j in profile.arm.joints)
-
-
-@contextmanager
-def _stop_on_signals(stop: threading.Event) -> Iterator[None]:
-    """SIGINT/SIGTERM set ``stop``: the loop ends between cycles and shutdown runs undisturbed."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
-    for s in previous:
-        signal.signal(s, lambda *_: stop.set())
-    try:
-        yield
-    finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
 
 
 class _StatusPublisher:
@@ -141,7 +125,7 @@ def run_deployment(loaded: LoadedProfile, options: RunOptions = RunOptions(),
     exit_code, reason = EXIT_ERROR, "error: did not start"
     publisher.start()
     try:
-        with _stop_on_signals(stop):
+        with stop_on_signals(stop):
             exit_code, reason = _run(loaded, dep_id, out_dir, recorder, publisher, stop, progress)
             final = recorder.finish()
             summary = summarize(read_log(final.paths if len(final.paths) > 1 else final.paths[0]))

@@ -104,3 +104,50 @@ def test_arm_process_bad_config_exits_2(tmp_path: Path, capsys: pytest.CaptureFi
     bad.write_text('{"period_s": -1}')
     assert main(["--config", str(bad), "--zenoh-listen", free_loopback_endpoint()]) == 2
     assert "period_s" in capsys.readouterr().err
+
+
+def test_a_stalled_arm_process_pauses_its_simulation_instead_of_tripping_its_drives(tmp_path: Path) -> None:
+    # the simulating process is stopped for 45 ms with the host commanding all along: bursting
+    # through the stall would show the drives 45 ms of simulated silence (watchdog 30 ms)
+    cfg = VirtualArmConfig(q0_rad=tuple(Q_HOLD), drive={"watchdog_timeout_s": 0.03})
+    cfg_file = tmp_path / "arm.json"
+    cfg_file.write_text(cfg.model_dump_json())
+    endpoint = free_loopback_endpoint()
+    proc = subprocess.Popen([sys.executable, "-m", "hilctl.sim.arm_process", "--config", str(cfg_file),
+                             "--zenoh-listen", endpoint], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"
+        bus = ZenohBus("hil0", connect=[endpoint])
+        _linked(bus, proc)
+        drv = CanArmDriver(bus, cfg.joint_infos(), feedback_timeout_s=0.0007, own_bus=True,
+                           missing_limit=100, stale_limit=100)
+        model = TwoLinkModel()
+        states = []
+        with drv:
+            drv.enable()
+            deadline = time.monotonic()
+            for k in range(1000):
+                deadline += 1e-3
+                if (pause := deadline - time.monotonic()) > 0:
+                    time.sleep(pause)
+                if k == 300:
+                    proc.send_signal(signal.SIGSTOP)
+                    stopped_at = time.monotonic()
+                if k > 300 and stopped_at and time.monotonic() - stopped_at >= 0.045:
+                    proc.send_signal(signal.SIGCONT)
+                    stopped_at = 0.0
+                s = drv.read()
+                states.append(s.states)
+                drv.write(model.G(s.q_rad) + 30.0 * (Q_HOLD - s.q_rad) - 3.0 * s.qdot_rad_s)
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(20) == 0
+        assert proc.stderr is not None
+        err = proc.stderr.read()
+        overruns = int(err.split(" SYNCs, ")[1].split(" overruns")[0])
+        assert overruns >= 1, err  # the stall was seen and the grid restarted
+        assert all(st == (DriveState.ENABLED,) * 2 for st in states[-100:]), states[-100:]
+        assert not any(DriveState.SAFE_HOLD in st for st in states)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
