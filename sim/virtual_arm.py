@@ -95,8 +95,9 @@ class VirtualArmConfig(_Model):
     faults: FaultConfig = FaultConfig()
     # own-clock runs: falling further behind than this (the simulating process was descheduled)
     # pauses the simulation instead of bursting to catch up, so the drives' watchdogs judge the
-    # host only over time the arm really ran
-    max_lag_s: float = Field(0.003, gt=0, le=1.0)
+    # host only over time the arm really ran; shorter lags are caught up (time stays true).
+    # Below the drive watchdog's timeout.
+    max_lag_s: float = Field(0.01, gt=0, le=1.0)
     # where to save the ground truth (.npz) on ``close()``; None: do not record
     record_path: str | None = None
 
@@ -108,6 +109,9 @@ class VirtualArmConfig(_Model):
             raise ValueError(f"node_ids must be distinct and in 1..7, got {self.node_ids}")
         if len(self.q0_rad) != len(self.node_ids):
             raise ValueError(f"q0_rad needs {len(self.node_ids)} values, got {len(self.q0_rad)}")
+        if self.max_lag_s >= self.drive.watchdog_timeout_s:
+            raise ValueError(f"max_lag_s ({self.max_lag_s}) must be below drive.watchdog_timeout_s "
+                             f"({self.drive.watchdog_timeout_s}): a burst through the lag would trip it")
         steps = self.period_s / self.timestep_s
         if abs(steps - round(steps)) > 1e-9 or round(steps) < 1:
             raise ValueError(f"period_s {self.period_s} must be a whole multiple of timestep_s {self.timestep_s}")
