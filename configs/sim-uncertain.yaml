@@ -32,10 +32,11 @@ driver:
     fd: false
     zenoh: {listen: [], connect: ["tcp/127.0.0.1:7447"]}
   # two Python processes over Zenoh on a shared 2-core machine: a round trip takes 0.3-0.5 ms and
-  # a process stalls 3-5 ms about once in a thousand cycles (docs/profiles.md, "Link thresholds");
-  # 10 silent SYNCs still end inside the drive watchdog's 20 ms. A real arm keeps 3 (kinova-gen2).
-  feedback_timeout_cycles: 10
-  stale_feedback_cycles: 20
+  # a process stalls 3-5 ms about once in a thousand cycles, 10-25 ms every few minutes
+  # (docs/profiles.md, "Link thresholds"); 15 silent SYNCs still end inside the drive watchdog's
+  # 20 ms. A real arm keeps 3 (kinova-gen2).
+  feedback_timeout_cycles: 15
+  stale_feedback_cycles: 30
   max_seq_lag: 7
 
 # section 6 gains; k = (3, 3, 1) and B_f = 50 per SPEC 3 items 1 and 3

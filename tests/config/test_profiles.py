@@ -174,7 +174,7 @@ def test_lockstep_overrides_make_a_valid_lockstep_profile() -> None:
     ("deployment.rate_hz=-5", "deployment.rate_hz: Input should be greater than 0"),
     ("deploymnt.rate_hz=5", "deploymnt: unknown field"),
     ("driver.stale_feedback_cycles=4",
-     "driver: stale_feedback_cycles (4) must be at least feedback_timeout_cycles (10)"),
+     "driver: stale_feedback_cycles (4) must be at least feedback_timeout_cycles (15)"),
 ])
 def test_bad_overrides_name_the_path(override: str, expected: str) -> None:
     with pytest.raises(ProfileError) as ei:
