@@ -12,16 +12,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from hilctl.config.loader import load_profile
 from hilctl.recorder.reader import read_log
 from tests.daemon.conftest import hilctl, summary_of
 
 SAFE = {"safe_hold", "torque_off", "fault"}
+# a feedback burst longer than the default profile's comm-loss threshold (5 cycles more)
+BURST_S = (load_profile("sim-nominal").profile.driver.feedback_timeout_cycles + 5) * 1e-3
 
 CASES: dict[str, tuple[list[str], set[str]]] = {
     "silent drive": (['sim.faults.silent=[{"node": 2, "start_s": 1.0}]'], {"link_loss"}),
     "feedback burst lost": (
         ['sim.faults.frames=[{"action": "drop", "direction": "tx", "frame": "feedback", "node": 1, '
-         '"start_s": 1.0, "duration_s": 0.01}]'], {"link_loss"}),
+         f'"start_s": 1.0, "duration_s": {BURST_S}}}]'], {"link_loss"}),
     "drive fault (EMCY overcurrent)": (['sim.faults.drive_faults=[{"node": 1, "at_s": 1.0}]'], {"drive_fault"}),
     "sensor outlier": (['sim.faults.outliers=[{"node": 1, "start_s": 1.0, "rate": 1.0, "magnitude_rad": 1.5}]'],
                        {"tracking_error", "joint_limit"}),
