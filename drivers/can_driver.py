@@ -5,13 +5,14 @@ SYNC goes out, then one FEEDBACK per joint is collected. ``write(tau)`` sends on
 the drives latch it on the next SYNC, so a command acts one period after it is computed.
 
 A feedback is this SYNC's answer (``fresh``) when its seq echo is the last command sent: frames
-keep their order on every bus here, so the drive has latched that command by this SYNC. An older
-echo is either an earlier SYNC's answer that comes late (after a stall: the echoes still advance
-from frame to frame) or a drive that stopped receiving commands (its echo is stuck: supervision
-reports a sequence gap). Either way its values are the newest the host has, so they fill the
-sample, which stays not ``fresh``. A late answer is not a missing one: it tells that the drive is
-alive, so it resets the silent-drive count, and one that lags by at most the seq-lag limit (a
-slow link, one or two SYNCs behind) also the stale-data count; ``late_feedback`` counts them.
+keep their order on every bus here, so the drive has latched that command by this SYNC. The
+4-bit echo is unwrapped per joint against the command count: an echo that moved names the
+newest command with its low bits, one that did not move stays where it was, so a drive whose
+echo is stuck is never mistaken for a fresh one 16 commands later. An older echo is an earlier SYNC's answer that comes late (after a
+stall: the echoes advance from frame to frame) or a drive that stopped receiving commands (the
+echo is stuck: supervision reports a sequence gap). Every answer, late ones included, carries the
+newest values the host has, so it fills the sample; only this SYNC's answer makes it ``fresh``.
+Supervision judges the data by its age in commands; ``late_feedback`` counts late answers.
 
 The driver does not know what is behind the bus. ``after_sync`` is the lock-step hook: it is called
 right after SYNC is sent so an in-process virtual arm on the same ``virtual`` bus can answer
@@ -86,14 +87,16 @@ class CanArmDriver(ArmDriver):
         self._qd = np.zeros(n)
         self._tau = np.zeros(n)
         self._states = [DriveState.DISABLED] * n
-        self._echo = [0] * n
         self._fresh = [False] * n
-        self._older = [False] * n  # this cycle holds an answer with an older seq echo
-        self._heard: list[int | None] = [None] * n  # youngest answer since the last SYNC (its echo lag)
+        self._heard = [False] * n  # any answer since the last SYNC, late ones included
+        self._echo_cmd = [0] * n  # the command (count) the newest answer echoes, unwrapped
+        self._cmds_at_answer = [0] * n  # commands sent when that answer came
+        self._held = [0] * n  # answers in a row whose echo did not move though commands were sent
+        self._stuck = [False] * n  # held twice or more: commands are not reaching the drive
+        self._heard_any = False  # any feedback since open(): enable() tells a dead link from a refusal
         self._collecting = False
         self._sync_counter = 0
-        self._seq = 0
-        self._last_seq: int | None = None
+        self._cmds = 0  # commands sent; the wire seq is its low 8 bits, the echo its low 4
         self._all_enable = [True] * n
         self._carried: list[LinkEvent] = []
         self.status: list[Status | None] = [None] * n
@@ -113,22 +116,29 @@ class CanArmDriver(ArmDriver):
             return
         if isinstance(frame, Feedback):
             i = self._index[frame.node]
-            lag = 0 if self._last_seq is None else (self._last_seq - frame.seq_echo) & 0x0F
-            heard = self._heard[i]
-            self._heard[i] = lag if heard is None else min(heard, lag)
-            if not self._collecting or self._fresh[i]:
-                self.late_feedback += 1  # answer to an earlier SYNC: stale, not this cycle's sample
+            self._heard[i] = self._heard_any = True
+            if self._fresh[i]:
+                self.late_feedback += 1  # a second answer in one cycle: nothing newer in it
                 return
-            if self._last_seq is None or frame.seq_echo == self._last_seq:
+            prev = self._echo_cmd[i]
+            if frame.seq_echo == prev & 0x0F:
+                echoed = prev  # unchanged: stuck (if commands were sent), never 16 commands on
+                held = self._held[i] + 1 if self._cmds > self._cmds_at_answer[i] else 0
+            else:  # moved: the newest command with these low 4 bits (answers come in order)
+                echoed = max(prev, self._cmds - ((self._cmds - frame.seq_echo) & 0x0F))
+                held = 0
+            # once unchanged can be timing (no command went out between two SYNCs); twice is a
+            # drive that does not get the commands sent to it
+            self._held[i], self._stuck[i] = held, held >= 2
+            self._echo_cmd[i], self._cmds_at_answer[i] = echoed, self._cmds
+            if self._collecting and echoed == self._cmds:
                 self._fresh[i] = True
             else:
-                self._older[i] = True
                 self.late_feedback += 1
             self._q[i] = frame.position_rad
             self._qd[i] = frame.velocity_rad_s
             self._tau[i] = frame.torque_nm
             self._states[i] = frame.state
-            self._echo[i] = frame.seq_echo
         elif isinstance(frame, Emcy):
             self._states[self._index[frame.node]] = frame.state
             self._supervisor.emcy(frame, t_ns)
@@ -138,6 +148,7 @@ class CanArmDriver(ArmDriver):
             self.status[self._index[frame.node]] = frame
 
     def _drain(self, t_ns: int) -> None:
+        self._supervisor.listen(t_ns)
         recv = self._bus.recv
         while (msg := recv(0.0)) is not None:
             self._handle(msg, t_ns)
@@ -162,9 +173,9 @@ class CanArmDriver(ArmDriver):
     def _cycle(self, while_waiting: Callable[[], None] | None = None) -> JointSample:
         t_ns = self._clock_ns()
         self._drain(t_ns)
-        fresh, older, heard = self._fresh, self._older, self._heard
+        fresh, heard = self._fresh, self._heard
         for i in range(len(fresh)):
-            fresh[i] = older[i] = False
+            fresh[i] = False
         self._collecting = True
         self._sync_counter = (self._sync_counter + 1) & 0xFF
         self._send(Sync(self._sync_counter))
@@ -176,12 +187,12 @@ class CanArmDriver(ArmDriver):
                 self._drain(t_ns)
             else:
                 self._collect(t_ns)
+            lag = [self._cmds - c for c in self._echo_cmd]
+            events = self._supervisor.end_cycle(fresh, heard, lag, self._stuck, t_ns)
         finally:
             self._collecting = False
-        answered = [f or o for f, o in zip(fresh, older)]
-        events = self._supervisor.end_cycle(fresh, answered, heard, self._echo, self._last_seq, t_ns)
-        for i in range(len(heard)):
-            heard[i] = None
+            for i in range(len(heard)):
+                heard[i] = False
         return JointSample(
             t_ns=t_ns, seq=self._sync_counter, q_rad=self._q.copy(), qdot_rad_s=self._qd.copy(),
             tau_nm=self._tau.copy(), states=tuple(self._states), fresh=np.array(fresh, dtype=bool),
@@ -189,6 +200,7 @@ class CanArmDriver(ArmDriver):
         )
 
     def _collect(self, t_ns: int) -> None:
+        self._supervisor.listen(t_ns)
         deadline = time.monotonic() + self._timeout_s
         recv = self._bus.recv
         fresh = self._fresh
@@ -217,11 +229,11 @@ class CanArmDriver(ArmDriver):
 
     def _send_commands(self, tau: NDArray[np.float64], enable: list[bool],
                        fault_reset: list[bool] | None = None) -> None:
-        self._seq = (self._seq + 1) & 0xFF
+        self._cmds += 1
+        seq = self._cmds & 0xFF
         reset = fault_reset or [False] * len(self._nodes)
-        send_all(self._bus, [_message(Command(node, float(tau[i]), enable[i], reset[i], self._seq))
+        send_all(self._bus, [_message(Command(node, float(tau[i]), enable[i], reset[i], seq))
                              for i, node in enumerate(self._nodes)])
-        self._last_seq = self._seq & 0x0F
 
     def _send(self, frame: Sync | Estop) -> None:
         self._bus.send(_message(frame))
@@ -235,7 +247,7 @@ class CanArmDriver(ArmDriver):
             if all(sample.fresh) and all(s is DriveState.ENABLED for s in sample.states):
                 return
             if time.monotonic() > deadline:
-                if not any(sample.fresh):
+                if not self._heard_any:
                     raise CommLossError(f"no feedback from drives {self._nodes} while enabling")
                 raise DriveFaultError(f"drives did not enable: states {[s.name for s in sample.states]}")
             reset = [s in _NOT_ENABLED_RECOVERABLE for s in sample.states]

@@ -1,18 +1,21 @@
 """Host-side link supervision: what the driver noticed about the link, as typed events.
 
 The driver feeds every SYNC's outcome here; events come back in ``JointSample.events`` (values,
-not log lines) so the daemon's watchdogs decide the policy (warn, clamp, trip).
+not log lines) so the daemon's watchdogs decide the policy (warn, clamp, trip). The driver tells
+how old each joint's data is in commands (``data_lag``: commands sent since the one the newest
+answer echoes, unwrapped from the 4-bit echo; one command per cycle in the loop).
 
-- ``CommLoss``: a joint answered none of ``missing_limit`` SYNCs in a row (default 3), or
-  answered only late, lagging by more than ``seq_lag_limit`` commands, for ``stale_limit`` SYNCs
-  in a row (default 10): a silent drive is lost at once, a slow link only once its data is old.
-- ``SeqGap``: a joint answers with a seq echo stuck at an old command, lagging the last command
-  sent by more than ``seq_lag_limit`` (default 2): the drive is not receiving commands. (Late
+- ``CommLoss(late=False)``: a joint answered none of ``missing_limit`` SYNCs in a row (default 3):
+  a silent drive.
+- ``CommLoss(late=True)``: the joint answers, but its newest data is ``stale_limit`` commands
+  old or more (default 10): answers come too late, or the drive stopped taking commands.
+- ``SeqGap``: a joint answers with its seq echo stuck on one old command while new ones are sent,
+  lagging by more than ``seq_lag_limit`` (default 2): commands do not reach the drive. (Late
   answers after a stall also lag, but their echo advances from frame to frame.)
 - ``DriveFault`` / ``FaultCleared``: an EMCY frame, its code decoded into a named fault.
 - ``HeartbeatLost``: no HEARTBEAT from a node for ``heartbeat_timeout_s`` while the host was
-  listening: after a pause of the host itself (``end_cycle`` calls further apart than that, e.g.
-  its realtime set-up locking memory), heartbeat ages restart instead of blaming the drives.
+  listening: after a pause of the host itself (``listen`` calls further apart than that, e.g. its
+  realtime set-up locking memory), heartbeat ages restart instead of blaming the drives.
 Each event fires once on its transition, and again only after the condition has cleared.
 """
 
@@ -26,7 +29,8 @@ from hilctl.drivers.codec import Emcy, EmcyCode
 
 @dataclass(frozen=True, slots=True)
 class CommLoss:
-    """No fresh feedback of ``node`` for ``missed_cycles`` consecutive SYNCs (``late``: some came late)."""
+    """``node``'s feedback is lost: silent for ``missed_cycles`` SYNCs, or (``late``) its newest data
+    is ``missed_cycles`` commands old."""
 
     node: int
     missed_cycles: int
@@ -92,26 +96,25 @@ def fault_name(code: int) -> str:
 
 
 class LinkSupervisor:
-    """Per-joint counters of missed feedback, seq-echo lag and heartbeat age."""
+    """Per-joint counters of silent SYNCs, data age, stuck echoes and heartbeat age."""
 
     def __init__(self, nodes: tuple[int, ...], *, missing_limit: int = 3, stale_limit: int = 10,
                  seq_lag_limit: int = 2, heartbeat_timeout_s: float = 0.35) -> None:
         if missing_limit < 1 or stale_limit < missing_limit or seq_lag_limit < 0 or heartbeat_timeout_s <= 0:
             raise ValueError("missing_limit >= 1, stale_limit >= missing_limit, seq_lag_limit >= 0 and "
                              "heartbeat_timeout_s > 0 are required")
+        n = len(nodes)
         self._nodes = nodes
         self._missing_limit = missing_limit
         self._stale_limit = stale_limit
-        self._silent = [0] * len(nodes)
-        self._prev_echo: list[int | None] = [None] * len(nodes)
-        self._last_cycle_ns: int | None = None
         self._seq_lag_limit = seq_lag_limit
         self._hb_timeout_ns = int(heartbeat_timeout_s * 1e9)
-        self._missed = [0] * len(nodes)
-        self._lost = [False] * len(nodes)
-        self._gap = [False] * len(nodes)
-        self._hb_last_ns: list[int | None] = [None] * len(nodes)
-        self._hb_lost = [False] * len(nodes)
+        self._silent = [0] * n
+        self._lost = [False] * n
+        self._gap = [False] * n
+        self._hb_last_ns: list[int | None] = [None] * n
+        self._hb_lost = [False] * n
+        self._listened_ns: int | None = None
         self.events: list[LinkEvent] = []
 
     def emcy(self, frame: Emcy, t_ns: int) -> None:
@@ -125,41 +128,40 @@ class LinkSupervisor:
         self._hb_last_ns[index] = t_ns
         self._hb_lost[index] = False
 
-    def end_cycle(self, fresh: list[bool], answered: list[bool], heard: list[int | None], seq_echo: list[int],
-                  last_seq: int | None, t_ns: int) -> list[LinkEvent]:
+    def listen(self, t_ns: int) -> None:
+        """The host reads the bus now; after a pause longer than the heartbeat timeout, restart the
+        heartbeat ages (the host cannot tell a silent drive from its own absence)."""
+        last, self._listened_ns = self._listened_ns, t_ns
+        if last is not None and t_ns - last > self._hb_timeout_ns:
+            self._hb_last_ns = [t_ns if h is not None else None for h in self._hb_last_ns]
+
+    def end_cycle(self, fresh: list[bool], heard: list[bool], data_lag: list[int], stuck: list[bool],
+                  t_ns: int) -> list[LinkEvent]:
         """Account one SYNC and return (and clear) every event since the previous call.
 
-        ``fresh``: answered with the current echo; ``answered``: some answer came while the host
-        waited (``seq_echo`` holds its echo); ``heard``: the echo lag of the youngest answer since the
-        last SYNC, late ones included (None: nothing at all).
+        Per joint: ``fresh``, answered with this SYNC's echo; ``heard``, any answer since the last
+        SYNC (late ones included); ``data_lag``, commands since the one the newest answer echoes;
+        ``stuck``, that answer's echo did not move although commands were sent.
         """
-        host_paused = self._last_cycle_ns is not None and t_ns - self._last_cycle_ns > self._hb_timeout_ns
-        self._last_cycle_ns = t_ns
         for i, node in enumerate(self._nodes):
-            if answered[i] and last_seq is not None:
-                lag = (last_seq - seq_echo[i]) & 0x0F
-                gap = lag > self._seq_lag_limit and seq_echo[i] == self._prev_echo[i]
-                if gap and not self._gap[i]:
-                    self.events.append(SeqGap(node, lag, t_ns))
-                self._gap[i] = gap
-            if answered[i]:
-                self._prev_echo[i] = seq_echo[i]
+            gap = stuck[i] and data_lag[i] > self._seq_lag_limit
+            if gap and not self._gap[i]:
+                self.events.append(SeqGap(node, data_lag[i], t_ns))
+            self._gap[i] = gap
+            self._silent[i] = 0 if heard[i] else self._silent[i] + 1
             if fresh[i]:
-                self._missed[i] = self._silent[i] = 0
                 if self._lost[i]:
                     self._lost[i] = False
                     self.events.append(CommRestored(node, t_ns))
-            else:
-                lag = heard[i]
-                self._missed[i] = 0 if lag is not None and lag <= self._seq_lag_limit else self._missed[i] + 1
-                self._silent[i] = 0 if lag is not None else self._silent[i] + 1
+            elif not self._lost[i]:
                 silent = self._silent[i] >= self._missing_limit
-                if (silent or self._missed[i] >= self._stale_limit) and not self._lost[i]:
+                if silent or data_lag[i] >= self._stale_limit:
                     self._lost[i] = True
-                    self.events.append(CommLoss(node, self._missed[i], t_ns, late=not silent))
+                    self.events.append(CommLoss(node, self._silent[i] if silent else data_lag[i], t_ns,
+                                                late=not silent))
             last = self._hb_last_ns[i]
-            if last is None or host_paused:
-                self._hb_last_ns[i] = t_ns  # heartbeat expected from the first (listening) cycle on
+            if last is None:
+                self._hb_last_ns[i] = t_ns  # heartbeat expected from the first cycle on
             elif not self._hb_lost[i] and t_ns - last > self._hb_timeout_ns:
                 self._hb_lost[i] = True
                 self.events.append(HeartbeatLost(node, (t_ns - last) / 1e9, t_ns))

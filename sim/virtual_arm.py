@@ -57,6 +57,11 @@ class PlantConfig(_Model):
                              self.viscous_nms).scaled(self.mass_scale, self.length_scale)
 
 
+#: frames handled before a physics step at most: a flood of frames cannot stop the physics (and
+#: the drive watchdogs with it); a cycle brings a handful
+MAX_FRAMES_PER_STEP = 64
+
+
 class DisturbanceConfig(_Model):
     """The paper's torque noise: i.i.d. Gaussian per physics step and joint, from ``start_s`` on."""
 
@@ -96,8 +101,8 @@ class VirtualArmConfig(_Model):
     # own-clock runs: falling further behind than this (the simulating process was descheduled)
     # pauses the simulation instead of bursting to catch up, so the drives' watchdogs judge the
     # host only over time the arm really ran; shorter lags are caught up (time stays true).
-    # Below the drive watchdog's timeout.
-    max_lag_s: float = Field(0.01, gt=0, le=1.0)
+    # None: half of what the drive watchdog leaves after one host period, at most 10 ms.
+    max_lag_s: float | None = Field(None, gt=0, le=1.0)
     # where to save the ground truth (.npz) on ``close()``; None: do not record
     record_path: str | None = None
 
@@ -109,13 +114,21 @@ class VirtualArmConfig(_Model):
             raise ValueError(f"node_ids must be distinct and in 1..7, got {self.node_ids}")
         if len(self.q0_rad) != len(self.node_ids):
             raise ValueError(f"q0_rad needs {len(self.node_ids)} values, got {len(self.q0_rad)}")
-        if self.max_lag_s >= self.drive.watchdog_timeout_s:
-            raise ValueError(f"max_lag_s ({self.max_lag_s}) must be below drive.watchdog_timeout_s "
-                             f"({self.drive.watchdog_timeout_s}): a burst through the lag would trip it")
+        if self.lag_limit_s + self.period_s >= self.drive.watchdog_timeout_s:
+            raise ValueError(f"max_lag_s ({self.lag_limit_s:g}) plus period_s ({self.period_s:g}) must stay "
+                             f"below drive.watchdog_timeout_s ({self.drive.watchdog_timeout_s:g}): caught up "
+                             "after such a lag, the drives would see the host silent that long")
         steps = self.period_s / self.timestep_s
         if abs(steps - round(steps)) > 1e-9 or round(steps) < 1:
             raise ValueError(f"period_s {self.period_s} must be a whole multiple of timestep_s {self.timestep_s}")
         return self
+
+    @property
+    def lag_limit_s(self) -> float:
+        """``max_lag_s``, or its default for this period and drive watchdog."""
+        if self.max_lag_s is not None:
+            return self.max_lag_s
+        return min(0.01, 0.5 * (self.drive.watchdog_timeout_s - self.period_s))
 
     @property
     def steps_per_period(self) -> int:
@@ -258,14 +271,14 @@ class VirtualArm:
         with the host's commands of that time all handled before it, so a drive watchdog would see
         the host silent for the whole stall and trip on the simulator's hiccup.
         """
-        dt, max_lag = self.config.timestep_s, self.config.max_lag_s
+        dt, max_lag = self.config.timestep_s, self.config.lag_limit_s
         recv = self._bus.recv
         q0 = np.array(self.config.q0_rad, dtype=np.float64)
         zero = np.zeros_like(q0)
         deadline = time.monotonic()
         while not stop.is_set():
             deadline += dt
-            while True:  # a late step still handles every frame that has arrived (recv(0): no wait)
+            for _ in range(MAX_FRAMES_PER_STEP):  # a late step still handles what has arrived (recv(0))
                 msg = recv(max(deadline - time.monotonic(), 0.0))
                 if msg is None:
                     break

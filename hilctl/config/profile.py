@@ -212,6 +212,10 @@ class BusConfig(_Section):
     port: int = Field(29536, ge=1, le=65535)
 
 
+#: heartbeat silence is judged only over listening time: its timeout must span several cycles
+HEARTBEAT_TIMEOUT_PERIODS = 3
+
+
 class DriverConfig(_Section):
     """The CAN arm driver and its link supervision."""
 
@@ -221,7 +225,7 @@ class DriverConfig(_Section):
     bus: BusConfig
     # comm loss after this many SYNCs in a row that a joint did not answer at all
     feedback_timeout_cycles: int = Field(3, ge=1, le=100)
-    # comm loss after this many SYNCs in a row answered only late (after the feedback wait)
+    # comm loss once a joint's newest data is this many commands (cycles) old
     stale_feedback_cycles: int = Field(10, ge=1, le=1000)
     # a seq echo lagging the last command by more than this is a sequence gap
     max_seq_lag: int = Field(2, ge=0, le=7)
@@ -436,6 +440,11 @@ class Profile(_Section):
                     if node is not None and node not in nodes:
                         problems.append(f"sim.faults.{kind}.{i}.node: node {node} is not one of the arm's "
                                         f"node ids {sorted(nodes)}")
+        period_s = self.deployment.period_s
+        if self.driver.heartbeat_timeout_s < HEARTBEAT_TIMEOUT_PERIODS * period_s:
+            problems.append(f"driver.heartbeat_timeout_s: {self.driver.heartbeat_timeout_s:g} s is under "
+                            f"{HEARTBEAT_TIMEOUT_PERIODS} periods ({HEARTBEAT_TIMEOUT_PERIODS * period_s:g} s): "
+                            "the host could not tell a silent drive from its own cycle")
         if self.sim is not None and self.sim.process == "in-process" and self.driver.bus.interface != "virtual":
             problems.append("driver.bus.interface: an in-process virtual arm needs the 'virtual' bus")
         if self.sim is not None and self.sim.process == "own-process" and self.driver.bus.interface != "zenoh":

@@ -173,6 +173,7 @@ def test_lockstep_overrides_make_a_valid_lockstep_profile() -> None:
     ("deployment.rate_hz=[1", "is not a YAML scalar or list"),
     ("deployment.rate_hz=-5", "deployment.rate_hz: Input should be greater than 0"),
     ("deploymnt.rate_hz=5", "deploymnt: unknown field"),
+    ("deployment.rate_hz=2", "driver.heartbeat_timeout_s: 0.35 s is under 3 periods (1.5 s)"),
     ("driver.stale_feedback_cycles=4",
      "driver: stale_feedback_cycles (4) must be at least feedback_timeout_cycles (15)"),
 ])

@@ -151,3 +151,10 @@ def test_a_stalled_arm_process_pauses_its_simulation_instead_of_tripping_its_dri
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+def test_the_lag_limit_leaves_the_drive_watchdog_a_host_period() -> None:
+    assert VirtualArmConfig(period_s=1e-3).lag_limit_s == pytest.approx(0.0095)
+    assert VirtualArmConfig(period_s=1e-2, timestep_s=1e-3).lag_limit_s == pytest.approx(0.005)
+    with pytest.raises(ValueError, match="max_lag_s .* plus period_s .* must stay below drive.watchdog_timeout_s"):
+        VirtualArmConfig(period_s=1e-2, timestep_s=1e-3, max_lag_s=0.012)

@@ -13,7 +13,7 @@ from pydantic import ValidationError
 from hilctl.control.model import TwoLinkModel
 from hilctl.drivers.base import DriveState, JointSample
 from hilctl.drivers.codec import RejectReason
-from hilctl.drivers.supervision import CommLoss, DriveFault, FaultCleared, SeqGap
+from hilctl.drivers.supervision import CommLoss, CommRestored, DriveFault, FaultCleared, SeqGap
 from hilctl.sim.faults import FaultConfig
 from hilctl.sim.truth import TruthRecorder, load_truth
 from hilctl.sim.virtual_arm import VirtualArmConfig
@@ -87,7 +87,19 @@ def test_lost_commands_show_as_a_stuck_seq_echo(lockstep: RigFactory) -> None:
     # the drive answers every SYNC on time, echoing the last command it got: lag 1, 2, 3 > 2 -> a gap
     assert [(e.node, e.lag) for e in _events(samples, SeqGap)] == [(1, 3)]
     assert sum(not s.fresh[0] for s in samples) == 8
-    assert _events(samples, CommLoss) == []  # answered every time: not silent, and stale only 8 < 10
+    assert _events(samples, CommLoss) == []  # answered every time, and old by 8 < 10 commands
+
+
+def test_a_stuck_echo_never_passes_for_fresh_when_its_4_bits_wrap(lockstep: RigFactory) -> None:
+    # 40 commands lost: the stuck echo equals the last command's low 4 bits again at 16 and 32
+    rig = lockstep(faults={"frames": [{"action": "drop", "direction": "rx", "frame": "command", "node": 1,
+                                       "start_s": 0.1, "duration_s": 0.04}]})
+    samples, _ = _run(rig, 300)
+    stale = [i for i, s in enumerate(samples) if not s.fresh[0]]
+    assert len(stale) == 40 and stale == list(range(stale[0], stale[0] + 40))
+    assert [(e.node, e.late, e.missed_cycles) for e in _events(samples, CommLoss)] == [(1, True, 10)]
+    assert len(_events(samples, CommRestored)) == 1  # once, when commands get through again
+    assert [(e.node, e.lag) for e in _events(samples, SeqGap)] == [(1, 3)]
 
 
 def test_corrupted_commands_are_rejected_by_crc(lockstep: RigFactory) -> None:

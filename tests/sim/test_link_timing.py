@@ -85,33 +85,22 @@ def test_the_answer_with_the_current_echo_wins_over_a_late_one(manual: ManualRig
     assert _events([missed, sample], CommLoss) == []
 
 
-def test_an_arm_that_answers_one_cycle_late_is_stale_not_lost(manual: ManualRig) -> None:
+def test_an_arm_that_answers_one_cycle_late_is_late_not_lost_and_its_data_follows(manual: ManualRig) -> None:
     drv, arm = manual.driver, manual.arm
-    samples = []
-    for _ in range(15):
+    samples, truth = [], []
+    for k in range(40):
         samples.append(drv.read())
-        drv.write(np.zeros(2))
+        drv.write(10.0 * np.ones(2))  # the arm moves: frozen data would show
         arm.service()  # answers after the host stopped waiting: the next read() drains it as late
+        truth.append(arm.truth().q_rad)
     assert not any(s.fresh.any() for s in samples)
-    assert drv.late_feedback >= 2 * 13
-    lost = _events(samples, CommLoss)
-    # silent never 3 SYNCs in a row (each late answer proves the drive alive), but after 10 SYNCs
-    # without a fresh answer the data is too old: comm loss, marked late, once per node
-    assert sorted(e.node for e in lost) == [1, 2]
-    assert all(e.late and e.missed_cycles == 10 for e in lost)
-    assert [i for i, s in enumerate(samples) if s.events] == [9]
-
-
-def test_one_cycle_late_within_the_seq_lag_limit_is_a_slow_link_not_stale_data(
-        rigs: Callable[..., ManualRig]) -> None:
-    rig = rigs(seq_lag_limit=2)
-    samples = []
-    for _ in range(30):
-        samples.append(rig.driver.read())
-        rig.driver.write(np.zeros(2))
-        rig.arm.service()
-    assert not any(s.fresh.any() for s in samples)
-    assert _events(samples, CommLoss) == []  # each answer lags by 1 <= 2: old by one SYNC only
+    assert drv.late_feedback >= 2 * 38
+    # each sample holds the answer to the previous SYNC: the arm's state one service earlier
+    q = np.array([s.q_rad for s in samples[2:]])
+    q_prev = np.array(truth[:-2])  # state sampled at SYNC k-1 = after service k-2
+    assert np.ptp(q[:, 0]) > 1e-3 and np.abs(q - q_prev).max() < 1e-5
+    # alive (never silent) and old by one command only (below the stale limit): no event at all
+    assert [e for s in samples for e in s.events] == []
 
 
 def test_a_silent_arm_is_lost_after_three_syncs(manual: ManualRig) -> None:

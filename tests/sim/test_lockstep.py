@@ -88,7 +88,7 @@ def test_bad_frames_to_the_arm_are_counted_and_never_applied(lockstep: RigFactor
     drv.read()
     drv.write(np.array([2.0, 2.0]))
     drv.read()
-    seq = drv._seq  # the last seq the host sent
+    seq = drv._cmds & 0xFF  # the last seq the host sent
     good = Command(1, 30.0, True, False, (seq + 1) & 0xFF).encode()
     bad = [
         (0x201, good[:7] + bytes([good[7] ^ 0xFF])),  # bad CRC
