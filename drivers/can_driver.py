@@ -6,9 +6,10 @@ the drives latch it on the next SYNC, so a command acts one period after it is c
 
 A feedback is this SYNC's answer (``fresh``) when its seq echo is the last command sent: frames
 keep their order on every bus here, so the drive has latched that command by this SYNC. The
-4-bit echo is unwrapped per joint against the command count: an echo that moved names the
-newest command with its low bits, one that did not move stays where it was, so a drive whose
-echo is stuck is never mistaken for a fresh one 16 commands later. An older echo is an earlier SYNC's answer that comes late (after a
+4-bit echo is unwrapped per joint against the command count: an echo that did not move stays
+where it was (so a stuck echo never passes for fresh 16 commands later), one that moves advances
+by as little as its low bits allow (an answer that old never looks newer than it is), and one that
+moves again after a hold names the newest command with its low bits (the drive gets commands again). An older echo is an earlier SYNC's answer that comes late (after a
 stall: the echoes advance from frame to frame) or a drive that stopped receiving commands (the
 echo is stuck: supervision reports a sequence gap). Every answer, late ones included, carries the
 newest values the host has, so it fills the sample; only this SYNC's answer makes it ``fresh``.
@@ -124,9 +125,14 @@ class CanArmDriver(ArmDriver):
             if frame.seq_echo == prev & 0x0F:
                 echoed = prev  # unchanged: stuck (if commands were sent), never 16 commands on
                 held = self._held[i] + 1 if self._cmds > self._cmds_at_answer[i] else 0
-            else:  # moved: the newest command with these low 4 bits (answers come in order)
+            elif self._stuck[i]:  # moving again after a hold: the drive got one of the newest commands
                 echoed = max(prev, self._cmds - ((self._cmds - frame.seq_echo) & 0x0F))
                 held = 0
+            else:  # moving: by as little as its low bits allow (late answers of a burst move by one)
+                echoed = prev + ((frame.seq_echo - prev) & 0x0F)
+                held = 0
+            if echoed > self._cmds:  # echoes a command not sent yet: inconsistent, assume no advance
+                echoed = prev
             # once unchanged can be timing (no command went out between two SYNCs); twice is a
             # drive that does not get the commands sent to it
             self._held[i], self._stuck[i] = held, held >= 2

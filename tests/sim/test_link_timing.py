@@ -110,3 +110,20 @@ def test_a_silent_arm_is_lost_after_three_syncs(manual: ManualRig) -> None:
     assert sorted(e.node for e in lost) == [1, 2]
     assert all(not e.late and e.missed_cycles == 3 for e in lost)
     assert [i for i, s in enumerate(samples) if s.events] == [2]
+
+
+def test_a_burst_of_answers_twenty_syncs_late_never_looks_newer_than_it_is(manual: ManualRig) -> None:
+    drv, arm = manual.driver, manual.arm
+    samples = []
+    for _ in range(20):  # the arm is stalled: 20 SYNCs and commands queue up unanswered
+        samples.append(drv.read())
+        drv.write(np.zeros(2))
+    arm.service()  # it wakes up and answers all 20 at once
+    late = drv.late_feedback
+    after = drv.read()  # drains the burst before its SYNC: none of it answers this SYNC
+    assert drv.late_feedback == late + 2 * 20
+    assert not after.fresh.any()
+    # the newest answer echoes the command before the 20th SYNC: one command old, exactly
+    assert [drv._cmds - c for c in drv._echo_cmd] == [1, 1]
+    lost = [e for s in samples + [after] for e in s.events if isinstance(e, CommLoss)]
+    assert sorted((e.node, e.late) for e in lost) == [(1, False), (2, False)]  # silent from the 3rd SYNC
