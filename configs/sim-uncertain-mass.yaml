@@ -35,7 +35,7 @@ driver:
   # (docs/profiles.md, "Link thresholds"); 15 silent SYNCs still end inside the drive watchdog's
   # 20 ms. A real arm keeps 3 and 10 (kinova-gen2).
   feedback_timeout_cycles: 15
-  stale_feedback_cycles: 30
+  stale_feedback_cycles: 15
   max_seq_lag: 2
 
 # section 6 gains; k = (3, 3, 1) and B_f = 50 per SPEC 3 items 1 and 3

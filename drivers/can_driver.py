@@ -4,16 +4,14 @@ One ``read()`` is one SYNC: pending frames are drained (late feedback, EMCY, STA
 SYNC goes out, then one FEEDBACK per joint is collected. ``write(tau)`` sends one COMMAND per joint;
 the drives latch it on the next SYNC, so a command acts one period after it is computed.
 
-A feedback is this SYNC's answer (``fresh``) when its seq echo is the last command sent: frames
-keep their order on every bus here, so the drive has latched that command by this SYNC. The
-4-bit echo is unwrapped per joint against the command count: an echo that did not move stays
-where it was (so a stuck echo never passes for fresh 16 commands later), one that moves advances
-by as little as its low bits allow (an answer that old never looks newer than it is), and one that
-moves again after a hold names the newest command with its low bits (the drive gets commands again). An older echo is an earlier SYNC's answer that comes late (after a
-stall: the echoes advance from frame to frame) or a drive that stopped receiving commands (the
-echo is stuck: supervision reports a sequence gap). Every answer, late ones included, carries the
-newest values the host has, so it fills the sample; only this SYNC's answer makes it ``fresh``.
-Supervision judges the data by its age in commands; ``late_feedback`` counts late answers.
+A feedback is this SYNC's answer (``fresh``) when its seq echo names the last command sent
+(``EchoTracker`` unwraps the 4-bit echo; frames keep their order on every bus here, so the drive
+has latched that command by this SYNC). An older echo is an earlier SYNC's answer that comes late
+(after a stall: the echoes advance from frame to frame) or a drive that stopped receiving
+commands (the echo is held: supervision reports a sequence gap). Every answer, late ones
+included, carries the newest values the host has, so it fills the sample; only this SYNC's
+answer makes it ``fresh``. Supervision judges the data by its age in commands;
+``late_feedback`` counts the answers that were not fresh.
 
 The driver does not know what is behind the bus. ``after_sync`` is the lock-step hook: it is called
 right after SYNC is sent so an in-process virtual arm on the same ``virtual`` bus can answer
@@ -32,6 +30,7 @@ from numpy.typing import NDArray
 
 from hilctl.drivers.bus import send_all
 from hilctl.drivers.base import ArmDriver, DriveState, JointInfo, JointSample
+from hilctl.drivers.echo import EchoTracker
 from hilctl.drivers.codec import (TORQUE_NM_PER_LSB, Command, Decoder, Emcy, Estop, Feedback, Heartbeat, Status,
                                   Sync)
 from hilctl.drivers.supervision import LinkEvent, LinkSupervisor
@@ -90,11 +89,8 @@ class CanArmDriver(ArmDriver):
         self._states = [DriveState.DISABLED] * n
         self._fresh = [False] * n
         self._heard = [False] * n  # any answer since the last SYNC, late ones included
-        self._echo_cmd = [0] * n  # the command (count) the newest answer echoes, unwrapped
-        self._cmds_at_answer = [0] * n  # commands sent when that answer came
-        self._held = [0] * n  # answers in a row whose echo did not move though commands were sent
-        self._stuck = [False] * n  # held twice or more: commands are not reaching the drive
-        self._heard_any = False  # any feedback since open(): enable() tells a dead link from a refusal
+        self._echoes = [EchoTracker() for _ in range(n)]
+        self._enable_heard = [False] * n  # answered during enable(): a dead drive vs a refusing one
         self._collecting = False
         self._sync_counter = 0
         self._cmds = 0  # commands sent; the wire seq is its low 8 bits, the echo its low 4
@@ -117,26 +113,9 @@ class CanArmDriver(ArmDriver):
             return
         if isinstance(frame, Feedback):
             i = self._index[frame.node]
-            self._heard[i] = self._heard_any = True
-            if self._fresh[i]:
-                self.late_feedback += 1  # a second answer in one cycle: nothing newer in it
-                return
-            prev = self._echo_cmd[i]
-            if frame.seq_echo == prev & 0x0F:
-                echoed = prev  # unchanged: stuck (if commands were sent), never 16 commands on
-                held = self._held[i] + 1 if self._cmds > self._cmds_at_answer[i] else 0
-            elif self._stuck[i]:  # moving again after a hold: the drive got one of the newest commands
-                echoed = max(prev, self._cmds - ((self._cmds - frame.seq_echo) & 0x0F))
-                held = 0
-            else:  # moving: by as little as its low bits allow (late answers of a burst move by one)
-                echoed = prev + ((frame.seq_echo - prev) & 0x0F)
-                held = 0
-            if echoed > self._cmds:  # echoes a command not sent yet: inconsistent, assume no advance
-                echoed = prev
-            # once unchanged can be timing (no command went out between two SYNCs); twice is a
-            # drive that does not get the commands sent to it
-            self._held[i], self._stuck[i] = held, held >= 2
-            self._echo_cmd[i], self._cmds_at_answer[i] = echoed, self._cmds
+            self._heard[i] = self._enable_heard[i] = True
+            # answers come in order: each one is the newest, even a second one in this cycle
+            echoed = self._echoes[i].answer(frame.seq_echo, self._cmds, on_time=self._collecting)
             if self._collecting and echoed == self._cmds:
                 self._fresh[i] = True
             else:
@@ -193,8 +172,8 @@ class CanArmDriver(ArmDriver):
                 self._drain(t_ns)
             else:
                 self._collect(t_ns)
-            lag = [self._cmds - c for c in self._echo_cmd]
-            events = self._supervisor.end_cycle(fresh, heard, lag, self._stuck, t_ns)
+            lag = [self._cmds - e.echoed for e in self._echoes]
+            events = self._supervisor.end_cycle(fresh, heard, lag, [e.stuck for e in self._echoes], t_ns)
         finally:
             self._collecting = False
             for i in range(len(heard)):
@@ -248,13 +227,15 @@ class CanArmDriver(ArmDriver):
         """Fault-reset what needs it, then enable, until every drive reports ENABLED."""
         deadline = time.monotonic() + self._enable_timeout_s
         zero = np.zeros(len(self._nodes))
+        self._enable_heard = [False] * len(self._nodes)
         sample = self._internal_cycle()
         while True:
             if all(sample.fresh) and all(s is DriveState.ENABLED for s in sample.states):
                 return
             if time.monotonic() > deadline:
-                if not self._heard_any:
-                    raise CommLossError(f"no feedback from drives {self._nodes} while enabling")
+                dead = [n for n, heard in zip(self._nodes, self._enable_heard) if not heard]
+                if dead:
+                    raise CommLossError(f"no feedback from drives {dead} while enabling")
                 raise DriveFaultError(f"drives did not enable: states {[s.name for s in sample.states]}")
             reset = [s in _NOT_ENABLED_RECOVERABLE for s in sample.states]
             self._send_commands(zero, enable=[not r for r in reset], fault_reset=reset)

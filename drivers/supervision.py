@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 from hilctl.drivers.base import DriveState
 from hilctl.drivers.codec import Emcy, EmcyCode
+from hilctl.drivers.echo import MAX_ECHO_AGE
 
 
 @dataclass(frozen=True, slots=True)
@@ -100,9 +101,10 @@ class LinkSupervisor:
 
     def __init__(self, nodes: tuple[int, ...], *, missing_limit: int = 3, stale_limit: int = 10,
                  seq_lag_limit: int = 2, heartbeat_timeout_s: float = 0.35) -> None:
-        if missing_limit < 1 or stale_limit < missing_limit or seq_lag_limit < 0 or heartbeat_timeout_s <= 0:
-            raise ValueError("missing_limit >= 1, stale_limit >= missing_limit, seq_lag_limit >= 0 and "
-                             "heartbeat_timeout_s > 0 are required")
+        if (missing_limit < 1 or not missing_limit <= stale_limit <= MAX_ECHO_AGE or seq_lag_limit < 0
+                or heartbeat_timeout_s <= 0):
+            raise ValueError(f"missing_limit >= 1, missing_limit <= stale_limit <= {MAX_ECHO_AGE} (the 4-bit echo), "
+                             "seq_lag_limit >= 0 and heartbeat_timeout_s > 0 are required")
         n = len(nodes)
         self._nodes = nodes
         self._missing_limit = missing_limit

@@ -230,7 +230,8 @@ class Watchdogs:
         for ev in events:
             if isinstance(ev, CommLoss):
                 self._lost_nodes.add(ev.node)
-                link_now = f"node {ev.node} feedback {'only late' if ev.late else 'lost'} for {ev.missed_cycles} cycles"
+                link_now = (f"node {ev.node} data {ev.missed_cycles} commands old" if ev.late
+                            else f"node {ev.node} silent for {ev.missed_cycles} SYNCs")
             elif isinstance(ev, CommRestored):
                 self._lost_nodes.discard(ev.node)
             elif isinstance(ev, SeqGap):

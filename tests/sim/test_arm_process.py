@@ -120,7 +120,7 @@ def test_a_stalled_arm_process_pauses_its_simulation_instead_of_tripping_its_dri
         bus = ZenohBus("hil0", connect=[endpoint])
         _linked(bus, proc)
         drv = CanArmDriver(bus, cfg.joint_infos(), feedback_timeout_s=0.0007, own_bus=True,
-                           missing_limit=100, stale_limit=100)
+                           missing_limit=15, stale_limit=15)  # link events are not this test
         model = TwoLinkModel()
         states = []
         with drv:

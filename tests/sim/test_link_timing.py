@@ -80,9 +80,11 @@ def test_the_answer_with_the_current_echo_wins_over_a_late_one(manual: ManualRig
     # the arm catches up while the host waits: it answers the old SYNC, then this one
     sample = drv.read(while_waiting=arm.service)
     assert sample.fresh.all()
-    # the old answer echoes an older command; with a seq-lag limit of 0 taking it would be a gap
-    assert _events([missed, sample], SeqGap) == []
-    assert _events([missed, sample], CommLoss) == []
+    # the sample holds the second answer: it echoes the command just written, the first one an
+    # older command (it was counted late, not taken as this SYNC's)
+    assert [drv._cmds - e.echoed for e in drv._echoes] == [0, 0]
+    assert drv.late_feedback == 2
+    assert _events([missed, sample], SeqGap) == [] and _events([missed, sample], CommLoss) == []
 
 
 def test_an_arm_that_answers_one_cycle_late_is_late_not_lost_and_its_data_follows(manual: ManualRig) -> None:
@@ -124,6 +126,6 @@ def test_a_burst_of_answers_twenty_syncs_late_never_looks_newer_than_it_is(manua
     assert drv.late_feedback == late + 2 * 20
     assert not after.fresh.any()
     # the newest answer echoes the command before the 20th SYNC: one command old, exactly
-    assert [drv._cmds - c for c in drv._echo_cmd] == [1, 1]
+    assert [drv._cmds - e.echoed for e in drv._echoes] == [1, 1]
     lost = [e for s in samples + [after] for e in s.events if isinstance(e, CommLoss)]
     assert sorted((e.node, e.late) for e in lost) == [(1, False), (2, False)]  # silent from the 3rd SYNC

@@ -1,0 +1,51 @@
+"""The 4-bit seq echo unwrapped: never fresher than it is, never stuck for good."""
+
+from __future__ import annotations
+
+from hilctl.drivers.echo import EchoTracker
+
+
+def _follow(tracker: EchoTracker, answers: list[tuple[int, int, bool]]) -> list[int]:
+    """(command the drive echoes, commands sent, on time) -> lag the tracker reports, per answer."""
+    return [cmds - tracker.answer(echoed & 0x0F, cmds, on_time) for echoed, cmds, on_time in answers]
+
+
+def test_in_step_answers_are_current() -> None:
+    assert _follow(EchoTracker(), [(k, k, True) for k in range(40)]) == [0] * 40
+
+
+def test_a_stuck_echo_ages_past_the_wrap_and_recovers_when_it_moves() -> None:
+    t = EchoTracker()
+    lags = _follow(t, [(10, 10, True)] + [(10, 10 + k, True) for k in range(1, 41)] + [(51, 51, True)])
+    assert lags[1:41] == list(range(1, 41))  # 16 and 32 commands on it is not taken for current
+    assert t.stuck is False and lags[-1] == 0
+
+
+def test_a_burst_of_late_answers_is_as_old_as_it_is() -> None:
+    t = EchoTracker()
+    _follow(t, [(k, k, True) for k in range(5)])
+    # 20 SYNCs went unanswered; then their answers arrive at once, while the host is at command 24
+    lags = _follow(t, [(k, 24, True) for k in range(4, 24)])
+    assert lags == list(range(20, 0, -1))
+
+
+def test_after_sixteen_lost_answers_two_on_time_ones_reanchor() -> None:
+    t = EchoTracker()
+    _follow(t, [(k, k, True) for k in range(5)])
+    # feedback lost for 20 cycles (commands still arrive); the least advance lands 16 behind ...
+    lags = _follow(t, [(k, k, True) for k in range(25, 30)])
+    assert lags == [16, 0, 0, 0, 0]  # ... until a second answer in a row matches the last command on time
+
+
+def test_late_matches_do_not_reanchor() -> None:
+    t = EchoTracker()
+    _follow(t, [(k, k, True) for k in range(5)])
+    lags = _follow(t, [(k, k, False) for k in range(25, 30)])
+    assert lags == [16] * 5
+
+
+def test_a_drive_from_before_this_host_is_anchored_on_its_first_answer() -> None:
+    t = EchoTracker()
+    # it echoes 4 from an earlier host and then takes none of our commands: held, a gap
+    lags = _follow(t, [(4, 0, True), (4, 1, True), (4, 2, True), (4, 3, True)])
+    assert lags == [0, 1, 2, 3] and t.stuck
