@@ -207,10 +207,11 @@ def cmd_validate(a: argparse.Namespace) -> int:
 
 def cmd_analyze(a: argparse.Namespace) -> int:
     from hilctl.analysis.summary import summarize
+    from hilctl.analysis.truth import with_truth
     from hilctl.daemon.console import Console
     from hilctl.recorder.reader import read_log
 
-    log = read_log(a.log)
+    log = with_truth(read_log(a.log))
     summary = summarize(log, settle_s=a.settle)
     if a.plots is not None:
         from hilctl.analysis.plots import write_plots

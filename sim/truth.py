@@ -1,6 +1,8 @@
 """Ground truth of a virtual arm run: what really happened, to compare a realtime run against.
 
-One row per physics step; saved as an ``.npz`` (plain numpy arrays, no schema to drift).
+One row per physics step; saved as an ``.npz`` (plain numpy arrays, no schema to drift). Each row
+also carries the machine's monotonic clock (``mono_ns``): the host's cycle log is anchored to the
+same clock, so ``read_log`` can pair a realtime run's cycles with the truth of its own-process arm.
 """
 
 from __future__ import annotations
@@ -13,7 +15,8 @@ from numpy.typing import NDArray
 
 from hilctl.drivers.base import DriveState
 
-TRUTH_FIELDS = ("t_s", "q_rad", "qdot_rad_s", "tau_applied_nm", "tau_disturbance_nm", "states")
+TRUTH_FIELDS = ("t_s", "q_rad", "qdot_rad_s", "tau_applied_nm", "tau_disturbance_nm", "states", "mono_ns")
+_PER_JOINT = ("q_rad", "qdot_rad_s", "tau_applied_nm", "tau_disturbance_nm")
 
 
 @dataclass(frozen=True)
@@ -46,13 +49,15 @@ class TruthRecorder:
     def _new_chunk(self) -> dict[str, NDArray[np.generic]]:
         rows, n = self.CHUNK_ROWS, self._n
         chunk: dict[str, NDArray[np.generic]] = {
-            "t_s": np.empty(rows), "states": np.empty((rows, n), dtype=np.int8)}
-        for name in TRUTH_FIELDS[1:-1]:
+            "t_s": np.empty(rows), "states": np.empty((rows, n), dtype=np.int8),
+            "mono_ns": np.empty(rows, dtype=np.int64)}
+        for name in _PER_JOINT:
             chunk[name] = np.empty((rows, n))
         self._chunks.append(chunk)
         return chunk
 
-    def append(self, truth: ArmTruth) -> None:
+    def append(self, truth: ArmTruth, mono_ns: int) -> None:
+        """One row: ``truth`` taken when the monotonic clock read ``mono_ns``."""
         i = self._rows % self.CHUNK_ROWS
         chunk = self._new_chunk() if i == 0 else self._chunks[-1]
         chunk["t_s"][i] = truth.t_s
@@ -61,17 +66,18 @@ class TruthRecorder:
         chunk["tau_applied_nm"][i] = truth.tau_applied_nm
         chunk["tau_disturbance_nm"][i] = truth.tau_disturbance_nm
         chunk["states"][i] = truth.states
+        chunk["mono_ns"][i] = mono_ns
         self._rows += 1
 
     def arrays(self) -> dict[str, NDArray[np.generic]]:
         """Every row so far as ``{field: array}`` (the layout ``load_truth`` returns)."""
         if not self._chunks:
-            return {k: np.empty((0,) if k == "t_s" else (0, self._n)) for k in TRUTH_FIELDS}
+            return {k: np.empty((0, self._n) if k in _PER_JOINT or k == "states" else (0,)) for k in TRUTH_FIELDS}
         return {k: np.concatenate([c[k] for c in self._chunks])[:self._rows] for k in TRUTH_FIELDS}
 
     def save(self, path: str | Path) -> Path:
         """Write ``t_s``, ``q_rad``, ``qdot_rad_s``, ``tau_applied_nm``, ``tau_disturbance_nm``,
-        ``states`` (int) to ``path`` (npz); returns the path."""
+        ``states`` (int) and ``mono_ns`` to ``path`` (npz); returns the path."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         with path.open("wb") as f:
@@ -80,6 +86,6 @@ class TruthRecorder:
 
 
 def load_truth(path: str | Path) -> dict[str, NDArray[np.generic]]:
-    """Read a truth file back as ``{field: array}``."""
+    """Read a truth file back as ``{field: array}`` (files from before ``mono_ns`` lack it)."""
     with np.load(Path(path)) as z:
-        return {k: z[k] for k in TRUTH_FIELDS}
+        return {k: z[k] for k in TRUTH_FIELDS if k in z.files}

@@ -247,7 +247,7 @@ class VirtualArm:
                                                      len(self.drives))
         self.arm.step(self._tau_drive + self._tau_dist)
         if self._recorder is not None:
-            self._recorder.append(self.truth())
+            self._recorder.append(self.truth(), time.monotonic_ns())
         self._flush(t)
 
     # ------------------------------------------------------------------ clocks

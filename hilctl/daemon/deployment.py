@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from hilctl.analysis.summary import summarize
+from hilctl.analysis.truth import with_truth
 from hilctl.config.loader import LoadedProfile, profile_yaml
 from hilctl.config.profile import Profile
 from hilctl.control.factory import build_controller
@@ -128,7 +129,7 @@ def run_deployment(loaded: LoadedProfile, options: RunOptions = RunOptions(),
         with stop_on_signals(stop):
             exit_code, reason = _run(loaded, dep_id, out_dir, recorder, publisher, stop, progress)
             final = recorder.finish()
-            summary = summarize(read_log(final.paths if len(final.paths) > 1 else final.paths[0]))
+            summary = summarize(with_truth(read_log(final.paths if len(final.paths) > 1 else final.paths[0])))
     except BaseException as exc:
         exit_code, reason = EXIT_ERROR, f"error: {type(exc).__name__}: {exc}"
         raise

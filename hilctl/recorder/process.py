@@ -36,7 +36,7 @@ _ID_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$")
 #: keys the recorder itself writes into the "hilctl" metadata record
 RESERVED_METADATA = (
     "version", "deployment_id", "n_joints", "hostname", "platform", "python", "pid",
-    "cpu_count", "started_at", "clock_anchor_epoch_ns", "segment",
+    "cpu_count", "started_at", "clock_anchor_epoch_ns", "clock_anchor_monotonic_ns", "segment",
 )
 
 
@@ -134,6 +134,7 @@ class Recorder:
             "cpu_count": str(os.cpu_count() or 0),
             "started_at": datetime.now(timezone.utc).isoformat(),
             "clock_anchor_epoch_ns": str(self.clock.anchor_epoch_ns),
+            "clock_anchor_monotonic_ns": str(self.clock.anchor_monotonic_ns),
         }
         meta.update(self._metadata)
         return meta

@@ -63,6 +63,11 @@ def test_start_status_stop(tmp_path: Path, hil_env: dict[str, str]) -> None:
     assert s["cycles"] >= 1500 and s["recovered"] is False
     assert max(s["max_abs_torque_nm"]) <= 40.0
     assert s["loop"]["lateness_p50_s"] is not None
+    # the arm process's ground truth (saved beside the log) pairs with the cycles by the shared
+    # monotonic clock: the observer's velocity estimate is checked against the true velocity
+    assert (tmp_path / f"{dep_id}.truth.npz").exists()
+    vel = s["velocity_error_rmse_rad_s"]
+    assert vel is not None and 0.0 < max(vel) < 0.05, vel
 
 
 def test_kill_9_leaves_the_arm_to_its_drive_watchdog(tmp_path: Path, hil_env: dict[str, str]) -> None:

@@ -214,5 +214,5 @@ def test_ground_truth_recorded_per_physics_step(lockstep: RigFactory, tmp_path: 
     rec = TruthRecorder(2)
     rec.CHUNK_ROWS = 7  # rows across several chunks come back in order
     for _ in range(20):
-        rec.append(rig.arm.truth())
+        rec.append(rig.arm.truth(), 0)
     assert len(rec) == 20 and rec.arrays()["q_rad"].shape == (20, 2)
