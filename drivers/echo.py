@@ -8,11 +8,12 @@ at the SYNC it answers. Frames keep their order, so the host can follow the echo
   out between two SYNCs). It never passes for fresh when the count wraps past it (every 16).
 - moving: it advances by as little as its low bits allow, so an answer that comes late (a burst
   after a stall) never looks newer than it is.
-- the first answer, and one that moves again after being held: the newest command with those low
-  bits (the drive gets commands again).
-- after 16 or more answers went missing the least advance can fall a multiple of 16 behind for
-  good; two on-time answers in a row whose low bits match the last command re-anchor it (a burst
-  of late answers never has two such: their bits differ by one from frame to frame).
+- the first answer names the newest command with its low bits; one that names none of ours yet (a
+  drive that still echoes an earlier host) is provisional until its echo first moves.
+- after 16 or more answers or commands went missing, the least advance can fall a multiple of 16
+  behind for good; two on-time answers in consecutive cycles whose echo moved to the last
+  command's low bits re-anchor it (a burst of late answers never has two: their bits differ by
+  one from frame to frame, and an unchanged echo never counts).
 Ages of 16 commands or more cannot be told from 4 bits; supervision trips on staleness before.
 """
 
@@ -32,21 +33,26 @@ class EchoTracker:
         self._raw: int | None = None
         self._held = 0
         self._cmds_at_answer = 0
-        self._wrapped = 0  # on-time answers in a row matching the last command while 16+ behind
+        self._wrapped = 0  # consecutive on-time moving answers matching the last command, 16+ behind
+        self._provisional = False  # the first answer named none of our commands
 
     def answer(self, echo: int, cmds: int, on_time: bool) -> int:
         """Account an answer echoing ``echo`` when ``cmds`` commands have been sent (``on_time``: it
         came while the host waited for this SYNC's); return the command count it echoes."""
-        sent = cmds > self._cmds_at_answer
-        wrapped = on_time and echo == cmds & ECHO_MASK and cmds - self.echoed >= ECHO_MASK + 1
-        self._wrapped = self._wrapped + 1 if wrapped else 0
-        if self._raw is None or (self.stuck and echo != self._raw) or self._wrapped >= 2:
-            echoed, held = cmds - ((cmds - echo) & ECHO_MASK), 0
-        elif echo == self._raw:
-            echoed, held = self.echoed, self._held + (1 if sent else 0)
+        moved = self._raw is not None and echo != self._raw
+        newest = cmds - ((cmds - echo) & ECHO_MASK)
+        if on_time and moved and echo == cmds & ECHO_MASK and cmds - self.echoed > MAX_ECHO_AGE:
+            self._wrapped = self._wrapped + 1 if cmds == self._cmds_at_answer + 1 else 1
+        else:
+            self._wrapped = 0
+        if self._raw is None or (self._provisional and moved) or self._wrapped >= 2:
+            self._provisional = self._raw is None and newest < 0
+            echoed, held, self._wrapped = max(newest, 0), 0, 0
+        elif not moved:
+            echoed = self.echoed
+            held = self._held + (1 if cmds > self._cmds_at_answer else 0)
         else:
             echoed, held = self.echoed + ((echo - self._raw) & ECHO_MASK), 0
-        # never a command not sent yet, never back (a drive from before this host echoes anything)
-        self.echoed = min(max(echoed, self.echoed), cmds)
+        self.echoed = max(newest, 0) if echoed > cmds else echoed  # never a command not sent yet
         self._raw, self._held, self.stuck, self._cmds_at_answer = echo, held, held >= 2, cmds
         return self.echoed

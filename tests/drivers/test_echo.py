@@ -16,9 +16,27 @@ def test_in_step_answers_are_current() -> None:
 
 def test_a_stuck_echo_ages_past_the_wrap_and_recovers_when_it_moves() -> None:
     t = EchoTracker()
-    lags = _follow(t, [(10, 10, True)] + [(10, 10 + k, True) for k in range(1, 41)] + [(51, 51, True)])
+    lags = _follow(t, [(10, 10, True)] + [(10, 10 + k, True) for k in range(1, 41)]
+                   + [(51, 51, True), (52, 52, True)])
     assert lags[1:41] == list(range(1, 41))  # 16 and 32 commands on it is not taken for current
-    assert t.stuck is False and lags[-1] == 0
+    # moving again: by the least advance first (32 behind), re-anchored by the second on-time match
+    assert t.stuck is False and lags[-2:] == [32, 0]
+
+
+def test_an_unchanged_echo_never_reanchors() -> None:
+    t = EchoTracker()
+    _follow(t, [(k, k, True) for k in range(5)])
+    # 16 commands lost, then the same old echo twice on time (a hold-safe with no commands, say)
+    lags = _follow(t, [(4, 4 + k, True) for k in range(1, 17)] + [(4, 20, True), (4, 20, True)])
+    assert lags[-3:] == [16, 16, 16]
+
+
+def test_a_drive_echoing_an_earlier_host_is_reanchored_when_its_echo_first_moves() -> None:
+    t = EchoTracker()
+    # the drive still echoes 9 (an earlier host's command); our first answer is lost, the next
+    # ones echo our commands 1, 2, 3
+    lags = _follow(t, [(9, 0, True), (1, 2, False), (2, 2, True), (3, 3, True)])
+    assert lags == [0, 1, 0, 0]
 
 
 def test_a_burst_of_late_answers_is_as_old_as_it_is() -> None:

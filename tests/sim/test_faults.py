@@ -96,7 +96,9 @@ def test_a_stuck_echo_never_passes_for_fresh_when_its_4_bits_wrap(lockstep: RigF
                                        "start_s": 0.1, "duration_s": 0.04}]})
     samples, _ = _run(rig, 300)
     stale = [i for i, s in enumerate(samples) if not s.fresh[0]]
-    assert len(stale) == 40 and stale == list(range(stale[0], stale[0] + 40))
+    # 40 lost, plus the first answer after: it moves by the least its bits allow (still 32 behind)
+    # and only the second on-time match re-anchors
+    assert len(stale) == 41 and stale == list(range(stale[0], stale[0] + 41))
     assert [(e.node, e.late, e.missed_cycles) for e in _events(samples, CommLoss)] == [(1, True, 10)]
     assert len(_events(samples, CommRestored)) == 1  # once, when commands get through again
     assert [(e.node, e.lag) for e in _events(samples, SeqGap)] == [(1, 3)]

@@ -213,3 +213,24 @@ def test_clamp_limit_is_on_the_codec_grid_so_rounding_never_exceeds_it(lockstep:
     assert np.all(np.abs(rig.arm.truth().tau_applied_nm) <= 0.015)
     assert rig.arm.truth().tau_applied_nm == pytest.approx([0.01, -0.01])
     drv.close()
+
+
+@pytest.mark.parametrize("last_echo", [1, 9])
+def test_a_second_host_enables_a_drive_that_still_echoes_the_first_ones_seq(
+        lockstep: RigFactory, last_echo: int) -> None:
+    rig = lockstep()
+    first = rig.driver
+    first.open()
+    first.enable()
+    while (first._cmds + 1) % 16 != last_echo:  # close() sends one more (disabling) command
+        first.read()
+        first.write(np.zeros(2))
+    first.close()
+    assert [d._echo for d in rig.arm.drives] == [last_echo] * 2
+    second = CanArmDriver(rig.host_bus, rig.arm.config.joint_infos(), after_sync=rig.arm.service,
+                          clock_ns=rig.arm.time_ns, enable_timeout_s=0.3)
+    second.open()
+    second.enable()  # the old echo names none of its commands: provisional, re-anchored when it moves
+    s = second.read()
+    assert s.fresh.all() and s.states == (DriveState.ENABLED,) * 2
+    second.close()
