@@ -30,9 +30,9 @@ from numpy.typing import NDArray
 
 from hilctl.drivers.bus import send_all
 from hilctl.drivers.base import ArmDriver, DriveState, JointInfo, JointSample
-from hilctl.drivers.echo import EchoTracker
 from hilctl.drivers.codec import (TORQUE_NM_PER_LSB, Command, Decoder, Emcy, Estop, Feedback, Heartbeat, Status,
                                   Sync)
+from hilctl.drivers.echo import EchoTracker
 from hilctl.drivers.supervision import LinkEvent, LinkSupervisor
 from hilctl.exceptions import CommLossError, DriveFaultError
 
@@ -185,7 +185,6 @@ class CanArmDriver(ArmDriver):
         )
 
     def _collect(self, t_ns: int) -> None:
-        self._supervisor.listen(t_ns)
         deadline = time.monotonic() + self._timeout_s
         recv = self._bus.recv
         fresh = self._fresh

@@ -2,7 +2,8 @@
 
 One row per physics step; saved as an ``.npz`` (plain numpy arrays, no schema to drift). Each row
 also carries the machine's monotonic clock (``mono_ns``): the host's cycle log is anchored to the
-same clock, so ``read_log`` can pair a realtime run's cycles with the truth of its own-process arm.
+same clock, so ``hilctl.analysis.truth`` can pair a realtime run's cycles with the truth of its
+own-process arm.
 """
 
 from __future__ import annotations

@@ -18,6 +18,7 @@ from pydantic import BaseModel, ConfigDict, Field, NonNegativeFloat, field_valid
 from hilctl.control.model import TwoLinkParams
 from hilctl.control.params import ControllerParams, EsoRbfParams, KalmanParams, PidParams, RobustAdaptiveParams
 from hilctl.control.trajectory import Sinusoid
+from hilctl.drivers.echo import MAX_ECHO_AGE
 from hilctl.recorder.options import RecorderOptions
 from hilctl.sim.faults import FaultConfig
 
@@ -227,7 +228,7 @@ class DriverConfig(_Section):
     feedback_timeout_cycles: int = Field(3, ge=1, le=100)
     # comm loss once a joint's newest data is this many commands (cycles) old; at most 15, the
     # oldest the 4-bit seq echo can tell
-    stale_feedback_cycles: int = Field(10, ge=1, le=15)
+    stale_feedback_cycles: int = Field(10, ge=1, le=MAX_ECHO_AGE)
     # a seq echo lagging the last command by more than this is a sequence gap
     max_seq_lag: int = Field(2, ge=0, le=7)
     # a drive whose HEARTBEAT is silent this long is reported lost
