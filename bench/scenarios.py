@@ -13,7 +13,9 @@ from hilctl.control.params import (
     ControllerParams, EsoRbfParams, KalmanParams, PidParams, RobustAdaptiveParams,
 )
 from hilctl.control.trajectory import Sinusoid
-from hilctl.sim.closed_loop import Disturbance, Scenario, run_closed_loop
+from hilctl.config.plant import PAPER_TORQUE_NOISE as PAPER_NOISE
+from hilctl.config.plant import GaussianTorqueNoise
+from hilctl.sim.closed_loop import Scenario, run_closed_loop
 
 PAPER_REF = Sinusoid()
 EXPERIMENT_REF = Sinusoid(phase_rad=(0.0, 0.0), offset_rad=(1.5, 0.0))
@@ -22,7 +24,7 @@ EXPERIMENT_ESO = dict(K1=(2.0, 2.0), K2=(6.0, 6.0), beta=9.0, alpha=3.0, l=200.0
 
 def scenarios(duration: float) -> list[tuple[str, Scenario, Sinusoid, float]]:
     """(name, scenario, reference, period) of the issue's list."""
-    dist = Disturbance()
+    dist = PAPER_NOISE
     return [
         ("nominal", Scenario(duration_s=duration), PAPER_REF, 1e-3),
         ("non-ideal as written (m, l x1.5)",

@@ -6,7 +6,6 @@ description: >-
 deployment:
   name: kinova-gen2
   rate_hz: 100
-  clock: realtime
   duration_s: 60
 
 arm:
@@ -24,9 +23,13 @@ trajectory:
   phase_rad: [0.0, 0.0]
   offset_rad: [1.5, 0.0]
 
-driver:
+# the real arm on the host's SocketCAN interface
+link:
   kind: can
   bus: {interface: socketcan, channel: can0, bitrate: 1000000, fd: false}
+
+driver:
+  kind: can
   feedback_timeout_cycles: 3
   stale_feedback_cycles: 10
   max_seq_lag: 2

@@ -5,7 +5,6 @@ description: >-
 deployment:
   name: sim-pid-100hz
   rate_hz: 100
-  clock: realtime
   duration_s: 20
 
 arm:
@@ -22,14 +21,15 @@ trajectory:
   phase_rad: [0.0, 0.0]
   offset_rad: [1.5, 0.0]
 
+# the virtual arm in its own process, on the Zenoh CAN bus; null listen = a free loopback port
+# per deployment (--lockstep switches to the in-process arm on simulated time)
+link:
+  kind: sim-own-process
+  channel: hil0
+  listen: null
+
 driver:
   kind: can
-  bus:
-    interface: zenoh
-    channel: hil0
-    bitrate: 1000000
-    fd: false
-    zenoh: {listen: [], connect: ["tcp/127.0.0.1:7447"]}
   feedback_timeout_cycles: 3
   stale_feedback_cycles: 10
   max_seq_lag: 2
@@ -64,7 +64,6 @@ recorder:
 realtime: {sched_fifo: true, priority: 80, mlockall: true, cpu_affinity: null}
 
 sim:
-  process: own-process
   mass_scale: 1.0
   length_scale: 1.0
   # the experiment's q(0) = q_d(0)

@@ -5,7 +5,6 @@ description: >-
 deployment:
   name: sim-robust
   rate_hz: 1000
-  clock: realtime
   duration_s: 20
 
 arm:
@@ -22,14 +21,15 @@ trajectory:
   phase_rad: [0.0, 1.5707963267948966]
   offset_rad: [0.0, 0.0]
 
+# the virtual arm in its own process, on the Zenoh CAN bus; null listen = a free loopback port
+# per deployment (--lockstep switches to the in-process arm on simulated time)
+link:
+  kind: sim-own-process
+  channel: hil0
+  listen: null
+
 driver:
   kind: can
-  bus:
-    interface: zenoh
-    channel: hil0
-    bitrate: 1000000
-    fd: false
-    zenoh: {listen: [], connect: ["tcp/127.0.0.1:7447"]}
   # two Python processes over Zenoh on a shared 2-core machine: a round trip takes 0.3-0.5 ms and
   # a process stalls 3-5 ms about once in a thousand cycles, 10-25 ms every few minutes
   # (docs/profiles.md, "Link thresholds"); 15 silent SYNCs still end inside the drive watchdog's
@@ -77,7 +77,6 @@ recorder:
 realtime: {sched_fifo: true, priority: 80, mlockall: true, cpu_affinity: null}
 
 sim:
-  process: own-process
   mass_scale: 1.0
   length_scale: 1.0
   # the paper's q(0); q_d(0) = [0, 1]

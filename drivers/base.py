@@ -15,9 +15,11 @@ Lifecycle (ros2_control wording)::
 from __future__ import annotations
 
 import enum
+import math
 from abc import ABC, abstractmethod
-from collections.abc import Callable
-from dataclasses import dataclass, field
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -73,14 +75,37 @@ class JointSample:
     events: list[object] = field(default_factory=list)
 
 
-class ArmDriver(ABC):
-    """Base of every arm driver; public methods own the state checks, backends override ``_hooks``."""
+@dataclass
+class DriverCounters:
+    """What the driver counted over its life; lands in the log's result metadata and ``analyze``."""
 
-    def __init__(self, joints: tuple[JointInfo, ...]) -> None:
+    syncs: int = 0
+    commands: int = 0
+    # joint-cycles whose feedback was not this SYNC's answer (late or missing)
+    not_fresh_feedback: int = 0
+    # commands whose torque the last line of defence changed (limit or non-finite)
+    clamped_commands: int = 0
+    non_finite_commands: int = 0
+
+
+class ArmDriver(ABC):
+    """Base of every arm driver; public methods own the state checks, the torque clamp on the wire's
+    grid, the feedback timeout and the counters; backends override the ``_hooks`` only."""
+
+    def __init__(self, joints: tuple[JointInfo, ...], *, feedback_timeout_s: float = 0.002,
+                 torque_lsb_nm: float | None = None) -> None:
         if not joints:
             raise ValueError("an arm needs at least one joint")
+        if not feedback_timeout_s > 0:
+            raise ValueError(f"feedback_timeout_s must be > 0, got {feedback_timeout_s}")
         self._joints = joints
         self._state = DriverState.CLOSED
+        self._timeout_s = feedback_timeout_s
+        # limits on the wire's torque grid, rounded down: rounding can never encode more than tau_N
+        self._limits = [math.floor(j.torque_limit_nm / torque_lsb_nm + 1e-9) * torque_lsb_nm
+                        if torque_lsb_nm else j.torque_limit_nm for j in joints]
+        self._tau_out = [0.0] * len(joints)
+        self.counts = DriverCounters()
 
     @property
     def joints(self) -> tuple[JointInfo, ...]:
@@ -89,6 +114,11 @@ class ArmDriver(ABC):
     @property
     def state(self) -> DriverState:
         return self._state
+
+    @property
+    def torque_limits_nm(self) -> tuple[float, ...]:
+        """Each joint's clamp limit (on the wire's grid)."""
+        return tuple(self._limits)
 
     def _require(self, *allowed: DriverState) -> None:
         if self._state not in allowed:
@@ -111,19 +141,55 @@ class ArmDriver(ABC):
             raise
         self._state = DriverState.ACTIVE
 
-    def read(self, while_waiting: Callable[[], None] | None = None) -> JointSample:
-        """Trigger one SYNC and collect every joint's feedback (realtime: should be fast).
+    def sync(self) -> None:
+        """Trigger one synchronous sample of every joint (realtime: should be fast).
 
-        ``while_waiting`` runs once the SYNC is out, while the feedback is in flight: the bus round
-        trip is otherwise idle time of the loop (the daemon integrates its controller there).
+        The drives answer while the host does other work: ``collect()`` then takes the answers.
         """
         self._require(DriverState.INACTIVE, DriverState.ACTIVE, DriverState.FAULT)
-        return self._read(while_waiting)
+        self.counts.syncs += 1
+        self._sync()
 
-    def write(self, tau_nm: NDArray[np.float64]) -> None:
-        """Send one torque command per joint, latched by the drives on the next SYNC (realtime)."""
+    def collect(self) -> JointSample:
+        """This SYNC's feedback, waiting at most the feedback timeout (realtime)."""
+        self._require(DriverState.INACTIVE, DriverState.ACTIVE, DriverState.FAULT)
+        sample = self._collect(self._timeout_s)
+        self.counts.not_fresh_feedback += int(len(sample.fresh) - np.count_nonzero(sample.fresh))
+        return sample
+
+    def read(self) -> JointSample:
+        """``sync()`` then ``collect()``: one sample, for callers with nothing to overlap."""
+        self.sync()
+        return self.collect()
+
+    def write(self, tau_nm: Sequence[float] | NDArray[np.float64]) -> None:
+        """Send one torque command per joint, latched by the drives on the next SYNC (realtime).
+
+        Last line of defence: |tau| <= each joint's limit on the wire's grid, non-finite -> 0 (counted).
+        """
         self._require(DriverState.ACTIVE)
-        self._write(tau_nm)
+        limits, out = self._limits, self._tau_out
+        if len(tau_nm) != len(limits):
+            raise ValueError(f"tau_nm needs {len(limits)} values, got {len(tau_nm)}")
+        changed = False
+        for i, lim in enumerate(limits):
+            v = float(tau_nm[i])
+            if v != v or v in (math.inf, -math.inf):
+                self.counts.non_finite_commands += 1
+                v, changed = 0.0, True
+            elif v > lim:
+                v, changed = lim, True
+            elif v < -lim:
+                v, changed = -lim, True
+            out[i] = v
+        if changed:
+            self.counts.clamped_commands += 1
+        self.counts.commands += 1
+        self._write(out)
+
+    def counters(self) -> dict[str, Any]:
+        """The counters as JSON-ready values (backends add their own)."""
+        return asdict(self.counts)
 
     def disable(self) -> None:
         """Command zero torque and disable every drive."""
@@ -162,10 +228,14 @@ class ArmDriver(ABC):
     def _enable(self) -> None: ...
 
     @abstractmethod
-    def _read(self, while_waiting: Callable[[], None] | None) -> JointSample: ...
+    def _sync(self) -> None: ...
 
     @abstractmethod
-    def _write(self, tau_nm: NDArray[np.float64]) -> None: ...
+    def _collect(self, timeout_s: float) -> JointSample: ...
+
+    @abstractmethod
+    def _write(self, tau_nm: list[float]) -> None:
+        """Send the clamped torques (a list reused every cycle: do not keep it)."""
 
     @abstractmethod
     def _disable(self) -> None: ...

@@ -13,16 +13,17 @@ included, carries the newest values the host has, so it fills the sample; only t
 answer makes it ``fresh``. Supervision judges the data by its age in commands;
 ``late_feedback`` counts the answers that were not fresh.
 
-The driver does not know what is behind the bus. ``after_sync`` is the lock-step hook: it is called
-right after SYNC is sent so an in-process virtual arm on the same ``virtual`` bus can answer
-synchronously, and collection then only drains what is already there. Without it (realtime),
-``read()`` waits for the feedback up to ``feedback_timeout_s``.
+The driver does not know what is behind the bus: ``sync()`` drains and sends SYNC, ``collect()``
+waits for the answers up to ``feedback_timeout_s`` (an in-process simulated arm answers inside
+the first ``recv``, so nothing waits). Supervision and stamps read ``clock_ns``, the link's clock
+(simulated time in lock-step), so a stalled host process changes nothing but wall time.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from typing import Any
 
 import can
 import numpy as np
@@ -51,7 +52,6 @@ class CanArmDriver(ArmDriver):
         bus: can.BusABC,
         joints: tuple[JointInfo, ...],
         *,
-        after_sync: Callable[[], None] | None = None,
         feedback_timeout_s: float = 0.002,
         clock_ns: Callable[[], int] = time.monotonic_ns,
         enable_timeout_s: float = 1.0,
@@ -61,23 +61,18 @@ class CanArmDriver(ArmDriver):
         heartbeat_timeout_s: float = 0.35,
         own_bus: bool = False,
     ) -> None:
-        super().__init__(joints)
+        super().__init__(joints, feedback_timeout_s=feedback_timeout_s, torque_lsb_nm=TORQUE_NM_PER_LSB)
         nodes = tuple(j.node_id for j in joints)
         if len(set(nodes)) != len(nodes):
             raise ValueError(f"joint node ids must be distinct, got {nodes}")
-        if not feedback_timeout_s > 0 or not enable_timeout_s > 0:
-            raise ValueError("feedback_timeout_s and enable_timeout_s must be > 0")
+        if not enable_timeout_s > 0:
+            raise ValueError("enable_timeout_s must be > 0")
         self._bus = bus
-        self._after_sync = after_sync
-        self._timeout_s = feedback_timeout_s
         self._clock_ns = clock_ns
         self._enable_timeout_s = enable_timeout_s
         self._own_bus = own_bus
         self._nodes = nodes
         self._index = {n: i for i, n in enumerate(nodes)}
-        # limits on the codec's 0.01 Nm grid, rounded down: rounding can never encode more than tau_N
-        self._limits = np.floor(np.array([j.torque_limit_nm for j in joints], dtype=np.float64)
-                                / TORQUE_NM_PER_LSB + 1e-9) * TORQUE_NM_PER_LSB
         self._decoder = Decoder(nodes)
         self._supervisor = LinkSupervisor(nodes, missing_limit=missing_limit, stale_limit=stale_limit,
                                           seq_lag_limit=seq_lag_limit,
@@ -96,9 +91,9 @@ class CanArmDriver(ArmDriver):
         self._cmds = 0  # commands sent; the wire seq is its low 8 bits, the echo its low 4
         self._all_enable = [True] * n
         self._carried: list[LinkEvent] = []
+        self._sync_t_ns = 0
         self.status: list[Status | None] = [None] * n
         self.late_feedback = 0
-        self.clamped_commands = 0
 
     @property
     def decoder(self) -> Decoder:
@@ -143,75 +138,65 @@ class CanArmDriver(ArmDriver):
     def _open(self) -> None:
         self._drain(self._clock_ns())
 
-    def _read(self, while_waiting: Callable[[], None] | None) -> JointSample:
-        sample = self._cycle(while_waiting)
-        if self._carried:  # events seen during enable()/disable() are not lost
-            sample.events[:0] = self._carried
-            self._carried = []
-        return sample
-
     def _internal_cycle(self) -> JointSample:
-        sample = self._cycle()
+        self._sync()
+        sample = self._collect(self._timeout_s)
         self._carried += sample.events
         return sample
 
-    def _cycle(self, while_waiting: Callable[[], None] | None = None) -> JointSample:
-        t_ns = self._clock_ns()
+    def _sync(self) -> None:
+        t_ns = self._sync_t_ns = self._clock_ns()
         self._drain(t_ns)
-        fresh, heard = self._fresh, self._heard
+        fresh = self._fresh
         for i in range(len(fresh)):
             fresh[i] = False
         self._collecting = True
         self._sync_counter = (self._sync_counter + 1) & 0xFF
         self._send(Sync(self._sync_counter))
+
+    def _collect(self, timeout_s: float) -> JointSample:
+        t_ns = self._sync_t_ns
+        fresh, heard = self._fresh, self._heard
         try:
-            if while_waiting is not None:
-                while_waiting()
-            if self._after_sync is not None:
-                self._after_sync()
-                self._drain(t_ns)
-            else:
-                self._collect(t_ns)
+            deadline = time.monotonic() + timeout_s
+            recv = self._bus.recv
+            while not all(fresh):
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    break
+                msg = recv(remaining)
+                if msg is None:
+                    break
+                self._handle(msg, t_ns)
             lag = [self._cmds - e.echoed for e in self._echoes]
             events = self._supervisor.end_cycle(fresh, heard, lag, [e.stuck for e in self._echoes], t_ns)
         finally:
             self._collecting = False
             for i in range(len(heard)):
                 heard[i] = False
+        if self._carried:  # events seen during enable()/disable() are not lost
+            events[:0] = self._carried
+            self._carried = []
         return JointSample(
             t_ns=t_ns, seq=self._sync_counter, q_rad=self._q.copy(), qdot_rad_s=self._qd.copy(),
             tau_nm=self._tau.copy(), states=tuple(self._states), fresh=np.array(fresh, dtype=bool),
             events=list(events),
         )
 
-    def _collect(self, t_ns: int) -> None:
-        deadline = time.monotonic() + self._timeout_s
-        recv = self._bus.recv
-        fresh = self._fresh
-        while not all(fresh):
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
-                break
-            msg = recv(remaining)
-            if msg is None:
-                break
-            self._handle(msg, t_ns)
+    def _write(self, tau_nm: list[float]) -> None:
+        self._send_commands(tau_nm, enable=self._all_enable)
 
-    def _write(self, tau_nm: NDArray[np.float64]) -> None:
-        self._send_commands(self._clamp(tau_nm), enable=self._all_enable)
-
-    def _clamp(self, tau_nm: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Last line of defence: |tau| <= each joint's limit, non-finite -> 0 (counted)."""
-        tau = np.asarray(tau_nm, dtype=np.float64)
-        if tau.shape != self._limits.shape:
-            raise ValueError(f"tau_nm must have shape {self._limits.shape}, got {tau.shape}")
-        safe = np.where(np.isfinite(tau), tau, 0.0)
-        out = np.clip(safe, -self._limits, self._limits)
-        if not np.array_equal(out, tau):
-            self.clamped_commands += 1
+    def counters(self) -> dict[str, Any]:
+        """Base counters plus late answers, refused frames by reason and each drive's last STATUS."""
+        out = super().counters()
+        out["late_feedback"] = self.late_feedback
+        out["rejected_frames"] = dict(self._decoder.rejected)
+        out["last_status"] = {str(node): (None if st is None else {
+            "fault_bits": st.fault_bits, "warning_bits": st.warning_bits, "temp_motor_c": st.temp_motor_c,
+            "temp_drive_c": st.temp_drive_c, "bus_voltage_v": st.bus_voltage_v}) for node, st in zip(self._nodes, self.status)}
         return out
 
-    def _send_commands(self, tau: NDArray[np.float64], enable: list[bool],
+    def _send_commands(self, tau: list[float] | NDArray[np.float64], enable: list[bool],
                        fault_reset: list[bool] | None = None) -> None:
         self._cmds += 1
         seq = self._cmds & 0xFF

@@ -9,6 +9,8 @@ answer echoes, unwrapped from the 4-bit echo; one command per cycle in the loop)
   a silent drive.
 - ``CommLoss(late=True)``: the joint answers, but its newest data is ``stale_limit`` commands
   old or more (default 10): answers come too late, or the drive stopped taking commands.
+- ``LateFeedback``: a joint answered, but not this SYNC (an earlier SYNC's answer came late): a slow
+  link, logged once per episode; its data is used, never as fresh.
 - ``SeqGap``: a joint answers with its seq echo stuck on one old command while new ones are sent,
   lagging by more than ``seq_lag_limit`` (default 2): commands do not reach the drive. (Late
   answers after a stall also lag, but their echo advances from frame to frame.)
@@ -44,6 +46,15 @@ class CommRestored:
     """Feedback of ``node`` is back after a ``CommLoss``."""
 
     node: int
+    t_ns: int
+
+
+@dataclass(frozen=True, slots=True)
+class LateFeedback:
+    """``node`` answered late: its newest data is ``lag`` commands old (an episode starts)."""
+
+    node: int
+    lag: int
     t_ns: int
 
 
@@ -85,7 +96,7 @@ class HeartbeatLost:
     t_ns: int
 
 
-LinkEvent = CommLoss | CommRestored | SeqGap | DriveFault | FaultCleared | HeartbeatLost
+LinkEvent = CommLoss | CommRestored | LateFeedback | SeqGap | DriveFault | FaultCleared | HeartbeatLost
 
 
 def fault_name(code: int) -> str:
@@ -114,6 +125,7 @@ class LinkSupervisor:
         self._silent = [0] * n
         self._lost = [False] * n
         self._gap = [False] * n
+        self._late = [False] * n
         self._hb_last_ns: list[int | None] = [None] * n
         self._hb_lost = [False] * n
         self._listened_ns: int | None = None
@@ -151,6 +163,10 @@ class LinkSupervisor:
                 self.events.append(SeqGap(node, data_lag[i], t_ns))
             self._gap[i] = gap
             self._silent[i] = 0 if heard[i] else self._silent[i] + 1
+            late = heard[i] and not fresh[i]
+            if late and not self._late[i] and not self._lost[i]:
+                self.events.append(LateFeedback(node, data_lag[i], t_ns))
+            self._late[i] = late
             if fresh[i]:
                 if self._lost[i]:
                     self._lost[i] = False

@@ -16,24 +16,12 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from hilctl.config.plant import DEFAULT_TIMESTEP_S, GaussianTorqueNoise, steps_per_period
 from hilctl.control.base import Controller
 from hilctl.control.model import TwoLinkParams
 from hilctl.sim.plant import MujocoArm
 
 Arr = NDArray[np.float64]
-
-
-class Disturbance(BaseModel):
-    """Gaussian torque noise added to the plant input after the saturation (paper section 6)."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-    # mean of the noise (Nm); the paper's 5
-    mean_nm: float = 5.0
-    # variance of the noise (Nm^2); the paper's 5
-    variance_nm2: float = Field(5.0, ge=0)
-    # the noise starts here (s); the paper's 15
-    start_s: float = Field(15.0, ge=0)
 
 
 class Scenario(BaseModel):
@@ -47,8 +35,8 @@ class Scenario(BaseModel):
     length_scale: float = Field(1.0, gt=0)
     # actuator limit |tau_applied| <= this (Nm); None = unlimited (the nominal case)
     saturation_nm: float | None = Field(None, gt=0)
-    # torque noise after the saturation; None = none
-    disturbance: Disturbance | None = None
+    # torque noise after the saturation (the profile's sim.disturbance); None = none
+    disturbance: GaussianTorqueNoise | None = None
     # std of Gaussian noise on measured q (rad); 0 = ideal sensor
     sensor_noise_std_rad: float = Field(0.0, ge=0)
     # controller sample rate (Hz); the physics step must divide the period
@@ -58,7 +46,7 @@ class Scenario(BaseModel):
     # initial joint positions (rad); the arm starts at rest
     q0: tuple[float, ...] = (0.5, 0.5)
     # physics step (s); the paper's 1 ms
-    physics_dt_s: float = Field(1e-3, gt=0)
+    physics_dt_s: float = Field(DEFAULT_TIMESTEP_S, gt=0)
     # seed of the disturbance and sensor-noise generators
     seed: int = 0
     # |q| or |qdot| beyond this counts as diverged
@@ -66,8 +54,7 @@ class Scenario(BaseModel):
 
     @model_validator(mode="after")
     def _period_is_whole_physics_steps(self) -> "Scenario":
-        ratio = 1.0 / (self.rate_hz * self.physics_dt_s)
-        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+        if steps_per_period(1.0 / self.rate_hz, self.physics_dt_s) is None:
             raise ValueError(
                 f"rate_hz={self.rate_hz} needs a whole number of physics steps of {self.physics_dt_s} s"
             )
@@ -75,7 +62,9 @@ class Scenario(BaseModel):
 
     @property
     def steps_per_sample(self) -> int:
-        return int(round(1.0 / (self.rate_hz * self.physics_dt_s)))
+        steps = steps_per_period(1.0 / self.rate_hz, self.physics_dt_s)
+        assert steps is not None  # checked at construction
+        return steps
 
     def plant_params(self, nominal: TwoLinkParams | None = None) -> TwoLinkParams:
         return (nominal or TwoLinkParams()).scaled(self.mass_scale, self.length_scale)

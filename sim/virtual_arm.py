@@ -2,9 +2,11 @@
 
 It is a drive emulator, not a driver shortcut: the host reaches it only through CAN frames.
 
-- Lock-step (``service()``, in-process ``virtual`` bus, simulated time): drain pending frames
-  (commands are stored, SYNC latches them and answers with FEEDBACK of the current state), then
-  step physics by one host period. The driver's ``after_sync`` hook calls it.
+- Lock-step (in-process, simulated time): ``handle_frames()`` runs whenever the host's end of the
+  copy-free bus finds its inbox empty (commands are stored, SYNC latches them and answers with
+  FEEDBACK of the current state at once); ``advance()`` steps physics by one host period, called by
+  the loop's lock-step timer. Nothing moves simulated time but ``advance()``, so the enable
+  handshake leaves the arm at its q0, at rest, at t = 0.
 - Realtime (``run_realtime(stop)``, e.g. its own process on the Zenoh bus): physics at its
   timestep paced by absolute deadlines on the monotonic clock; frames handled as they arrive.
 
@@ -22,6 +24,7 @@ import can
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from hilctl.config.plant import DEFAULT_TIMESTEP_S, GaussianTorqueNoise, TwoLinkModelConfig, steps_per_period
 from hilctl.control.model import TwoLinkParams
 from hilctl.drivers.base import DriveState, JointInfo
 from hilctl.drivers.bus import send_all
@@ -36,64 +39,31 @@ class _Model(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
-class PlantConfig(_Model):
-    """The true plant (the controller may believe other values: the mismatch cases)."""
-
-    # link tip masses and lengths (paper section 6)
-    m1_kg: float = Field(1.7, gt=0)
-    m2_kg: float = Field(2.0, gt=0)
-    l1_m: float = Field(0.41, gt=0)
-    l2_m: float = Field(0.41, gt=0)
-    # the paper's non-ideal case scales every mass and length by 1.5
-    mass_scale: float = Field(1.0, gt=0)
-    length_scale: float = Field(1.0, gt=0)
-    # viscous joint friction F = viscous * qdot
-    viscous_nms: float = Field(0.5, ge=0)
-    # gravity (the paper uses 9.8)
-    g_m_s2: float = Field(9.8, ge=0)
-
-    def params(self) -> TwoLinkParams:
-        return TwoLinkParams(self.m1_kg, self.m2_kg, self.l1_m, self.l2_m, self.g_m_s2,
-                             self.viscous_nms).scaled(self.mass_scale, self.length_scale)
-
-
 #: frames handled before a physics step at most: a flood of frames cannot stop the physics (and
 #: the drive watchdogs with it); a cycle brings a handful
 MAX_FRAMES_PER_STEP = 64
 
 
-class DisturbanceConfig(_Model):
-    """The paper's torque noise: i.i.d. Gaussian per physics step and joint, from ``start_s`` on."""
-
-    # mean of the added torque (paper: 5 Nm)
-    mean_nm: float = 0.0
-    # its variance (paper: 5 Nm^2); 0 with mean 0 means no disturbance
-    variance_nm2: float = Field(0.0, ge=0)
-    # when it starts (paper: 15 s)
-    start_s: float = Field(0.0, ge=0)
-
-    @property
-    def active(self) -> bool:
-        return self.mean_nm != 0.0 or self.variance_nm2 > 0.0
-
-
 class VirtualArmConfig(_Model):
     """Everything the virtual arm needs; the profile's plant section."""
 
-    # true plant parameters
-    plant: PlantConfig = PlantConfig()
+    # true plant parameters, before the scales
+    true_model: TwoLinkModelConfig = TwoLinkModelConfig()
+    # the paper's non-ideal case scales every mass and length by 1.5
+    mass_scale: float = Field(1.0, gt=0)
+    length_scale: float = Field(1.0, gt=0)
     # initial joint positions (rad), one per joint
     q0_rad: tuple[float, ...] = (0.0, 0.0)
     # host period: lock-step ``service()`` advances this much simulated time
     period_s: float = Field(1e-3, gt=0)
     # physics timestep (RK4); the period must be a whole number of steps
-    timestep_s: float = Field(1e-3, gt=0, le=0.01)
+    timestep_s: float = Field(DEFAULT_TIMESTEP_S, gt=0, le=0.01)
     # CAN node id of each joint's drive
     node_ids: tuple[int, ...] = (1, 2)
     # firmware of the drives (torque limit, watchdog, encoder noise, ...)
     drive: DriveConfig = DriveConfig()
-    # the paper's torque disturbance
-    disturbance: DisturbanceConfig = DisturbanceConfig()
+    # the paper's torque disturbance; None: none
+    disturbance: GaussianTorqueNoise | None = None
     # seed of every random draw (noise, disturbance, faults): lock-step runs are reproducible
     seed: int = 0
     # faults to inject
@@ -118,8 +88,7 @@ class VirtualArmConfig(_Model):
             raise ValueError(f"max_lag_s ({self.lag_limit_s:g}) plus period_s ({self.period_s:g}) must stay "
                              f"below drive.watchdog_timeout_s ({self.drive.watchdog_timeout_s:g}): caught up "
                              "after such a lag, the drives would see the host silent that long")
-        steps = self.period_s / self.timestep_s
-        if abs(steps - round(steps)) > 1e-9 or round(steps) < 1:
+        if steps_per_period(self.period_s, self.timestep_s) is None:
             raise ValueError(f"period_s {self.period_s} must be a whole multiple of timestep_s {self.timestep_s}")
         return self
 
@@ -134,6 +103,9 @@ class VirtualArmConfig(_Model):
     def steps_per_period(self) -> int:
         return round(self.period_s / self.timestep_s)
 
+    def plant_params(self) -> TwoLinkParams:
+        return self.true_model.params().scaled(self.mass_scale, self.length_scale)
+
     def joint_infos(self) -> tuple[JointInfo, ...]:
         """What a host driver should be told about this arm's joints."""
         return tuple(JointInfo(f"joint{i + 1}", n, self.drive.torque_limit_nm, -math.pi, math.pi)
@@ -146,7 +118,7 @@ class VirtualArm:
     def __init__(self, config: VirtualArmConfig, bus: can.BusABC) -> None:
         self.config = config
         self._bus = bus
-        self.arm = MujocoArm(config.plant.params(), config.timestep_s)
+        self.arm = MujocoArm(config.plant_params(), config.timestep_s)
         self.arm.reset(np.array(config.q0_rad, dtype=np.float64))
         seeds = np.random.SeedSequence(config.seed).spawn(len(config.node_ids) + 2)
         self.drives = [JointDrive(n, config.drive, np.random.default_rng(s))
@@ -160,6 +132,9 @@ class VirtualArm:
         self._recorder = TruthRecorder(len(self.drives)) if config.record_path else None
         self.syncs = 0
         self.overruns = 0
+        # the plant's state at the last SYNC: what that SYNC's feedback reports (ground truth)
+        self.sampled_q_rad = np.array(config.q0_rad, dtype=np.float64)
+        self.sampled_qdot_rad_s = np.zeros(len(self.drives))
 
     # ------------------------------------------------------------------ time and truth
 
@@ -214,6 +189,8 @@ class VirtualArm:
         self.syncs += 1
         q = self.arm.data.qpos
         qd = self.arm.data.qvel
+        self.sampled_q_rad[:] = q
+        self.sampled_qdot_rad_s[:] = qd
         frames: list[Frame] = [d.on_sync(t_s, self.faults.position(d.node, t_s, float(q[i])), float(qd[i]))
                                for i, d in enumerate(self.drives)]
         self._flush(t_s, frames)
@@ -242,7 +219,7 @@ class VirtualArm:
         for i, d in enumerate(self.drives):
             self._tau_drive[i] = d.torque(t, float(qd[i]))
         dist = self.config.disturbance
-        if dist.active and t >= dist.start_s:
+        if dist is not None and dist.active and t >= dist.start_s:
             self._tau_dist[:] = self._dist_rng.normal(dist.mean_nm, math.sqrt(dist.variance_nm2),
                                                      len(self.drives))
         self.arm.step(self._tau_drive + self._tau_dist)
@@ -252,9 +229,12 @@ class VirtualArm:
 
     # ------------------------------------------------------------------ clocks
 
-    def service(self) -> None:
-        """Lock-step: handle every pending frame, then advance one host period."""
+    def handle_frames(self) -> None:
+        """Lock-step: handle every frame that has arrived, at the current simulated time."""
         self._drain(self.arm.time_s)
+
+    def advance(self) -> None:
+        """Lock-step: step physics by one host period (the drives' firmware runs every step)."""
         for _ in range(self.config.steps_per_period):
             self._step()
 

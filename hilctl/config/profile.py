@@ -11,16 +11,17 @@ from __future__ import annotations
 
 import ipaddress
 import re
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, NonNegativeFloat, field_validator, model_validator
+from pydantic import (BaseModel, ConfigDict, Discriminator, Field, NonNegativeFloat, Tag, field_validator,
+                      model_validator)
 
+from hilctl.config.plant import SimConfig, TwoLinkModelConfig, steps_per_period
 from hilctl.control.model import TwoLinkParams
 from hilctl.control.params import ControllerParams, EsoRbfParams, KalmanParams, PidParams, RobustAdaptiveParams
 from hilctl.control.trajectory import Sinusoid
 from hilctl.drivers.echo import MAX_ECHO_AGE
 from hilctl.recorder.options import RecorderOptions
-from hilctl.sim.faults import FaultConfig
 
 Policy = Literal["off", "warn", "clamp", "trip"]
 """off: not checked; warn: flag only; clamp: flag and limit the torque; trip: flag, latch, safe state."""
@@ -39,8 +40,6 @@ class DeploymentConfig(_Section):
     name: str = Field(pattern=r"^[A-Za-z0-9_.-]+$", min_length=1, max_length=64)
     # control rate; every cycle reads, computes, checks and writes once
     rate_hz: float = Field(gt=0, le=10_000)
-    # realtime: wall-clock deadlines; lockstep: simulated time, virtual arm stepped in-process
-    clock: Literal["realtime", "lockstep"] = "realtime"
     # run length; the CLI's --duration overrides it
     duration_s: float = Field(gt=0, le=7 * 24 * 3600)
 
@@ -71,32 +70,6 @@ class JointConfig(_Section):
             raise ValueError(f"position_min_rad ({self.position_min_rad}) must be < position_max_rad "
                              f"({self.position_max_rad})")
         return self
-
-
-class TwoLinkModelConfig(_Section):
-    """The paper's 2-link rigid-body model (section 6), as ``hilctl.control.model.TwoLinkParams``."""
-
-    # discriminator for future arm models
-    kind: Literal["two-link"] = "two-link"
-    # tip mass of link 1
-    m1_kg: float = Field(1.7, gt=0, le=1000)
-    # tip mass of link 2
-    m2_kg: float = Field(2.0, gt=0, le=1000)
-    # length of link 1
-    l1_m: float = Field(0.41, gt=0, le=10)
-    # length of link 2
-    l2_m: float = Field(0.41, gt=0, le=10)
-    # viscous friction F = viscous * qdot
-    viscous_nms: float = Field(0.5, ge=0, le=1000)
-    # gravity; 0 when the drives compensate gravity in firmware (the host then models none)
-    g_m_s2: float = Field(9.8, ge=0, le=100)
-
-    @property
-    def n_joints(self) -> int:
-        return 2
-
-    def params(self) -> TwoLinkParams:
-        return TwoLinkParams(self.m1_kg, self.m2_kg, self.l1_m, self.l2_m, self.g_m_s2, self.viscous_nms)
 
 
 class ArmConfig(_Section):
@@ -203,7 +176,7 @@ class BusConfig(_Section):
     channel: str = Field("hil0", min_length=1, max_length=64)
     # nominal (arbitration) bit rate; classic CAN tops out at 1 Mbit/s
     bitrate: int = Field(1_000_000, ge=10_000, le=1_000_000)
-    # CAN FD frames (one broadcast command frame for up to 7 joints)
+    # CAN FD frames: refused until the broadcast COMMAND frame exists (docs/protocol.md)
     fd: bool = False
     # Zenoh session endpoints (interface zenoh only)
     zenoh: ZenohConfig = ZenohConfig()
@@ -218,12 +191,10 @@ HEARTBEAT_TIMEOUT_PERIODS = 3
 
 
 class DriverConfig(_Section):
-    """The CAN arm driver and its link supervision."""
+    """The CAN arm driver and its link supervision (whatever the link)."""
 
     # driver kind; only the joint protocol over CAN exists
     kind: Literal["can"] = "can"
-    # the bus under the driver
-    bus: BusConfig
     # comm loss after this many SYNCs in a row that a joint did not answer at all
     feedback_timeout_cycles: int = Field(3, ge=1, le=100)
     # comm loss once a joint's newest data is this many commands (cycles) old; at most 15, the
@@ -240,6 +211,64 @@ class DriverConfig(_Section):
             raise ValueError(f"stale_feedback_cycles ({self.stale_feedback_cycles}) must be at least "
                              f"feedback_timeout_cycles ({self.feedback_timeout_cycles})")
         return self
+
+
+class CanLinkConfig(_Section):
+    """A real arm (or a gateway to one) on a python-can bus."""
+
+    kind: Literal["can"]
+    # the bus under the driver
+    bus: BusConfig
+
+
+class SimInProcessLinkConfig(_Section):
+    """The virtual arm in the daemon's process on a copy-free bus, stepped in lock-step (simulated time)."""
+
+    kind: Literal["sim-in-process"]
+
+
+class SimOwnProcessLinkConfig(_Section):
+    """The virtual arm in its own process on its own clock, reached over the Zenoh CAN bus."""
+
+    kind: Literal["sim-own-process"]
+    # Zenoh channel (key prefix) of the bus
+    channel: str = Field("hil0", min_length=1, max_length=64)
+    # endpoints the arm listens on (the daemon connects to the first); None: a free loopback port
+    # chosen per deployment, so parallel deployments never meet
+    listen: tuple[Endpoint, ...] | None = None
+
+    @field_validator("listen")
+    @classmethod
+    def _endpoints(cls, v: tuple[str, ...] | None) -> tuple[str, ...] | None:
+        if v is not None and not v:
+            raise ValueError("give at least one endpoint, or null for a free loopback port")
+        return None if v is None else tuple(check_endpoint(e) for e in v)
+
+
+class PluginLinkConfig(_Section):
+    """A link backend registered by another package (entry-point group ``hilctl.link``)."""
+
+    # the backend's name in the entry-point group
+    kind: str = Field(pattern=r"^[a-z0-9][a-z0-9_.-]*$", max_length=64)
+    # the backend's own settings, passed through as they are
+    options: dict[str, Any] = {}
+
+
+BUILTIN_LINK_KINDS = ("can", "sim-in-process", "sim-own-process")
+SIM_LINK_KINDS = ("sim-in-process", "sim-own-process")
+
+
+def _link_tag(value: Any) -> str:
+    kind = value.get("kind") if isinstance(value, dict) else getattr(value, "kind", None)
+    return kind if kind in BUILTIN_LINK_KINDS else "plugin"
+
+
+LinkConfig = Annotated[
+    Union[Annotated[CanLinkConfig, Tag("can")], Annotated[SimInProcessLinkConfig, Tag("sim-in-process")],
+          Annotated[SimOwnProcessLinkConfig, Tag("sim-own-process")], Annotated[PluginLinkConfig, Tag("plugin")]],
+    Discriminator(_link_tag),
+]
+"""What sits behind the bus, picked by ``link.kind`` (``hilctl.drivers.link``)."""
 
 
 class TorqueBoundCheck(_Section):
@@ -347,56 +376,6 @@ class RealtimeConfig(_Section):
         return v
 
 
-class GaussianTorqueNoise(_Section):
-    """tau_plant = sat(tau) + w, w ~ N(mean, variance) i.i.d. per physics step and joint (SPEC 3.16)."""
-
-    # discriminator for future disturbance kinds
-    kind: Literal["gaussian"] = "gaussian"
-    # mean of w
-    mean_nm: float = Field(ge=-1000, le=1000)
-    # variance of w (the paper's 5 means a std of sqrt(5))
-    variance_nm2: float = Field(ge=0, le=1e6)
-    # w is zero before this time
-    start_s: float = Field(0.0, ge=0)
-
-
-class SensorNoise(_Section):
-    """Noise the virtual drives add to what they report."""
-
-    # std of white noise on the reported positions (the encoder's jitter)
-    position_std_rad: float = Field(0.0, ge=0, le=1)
-
-
-class SimConfig(_Section):
-    """The virtual arm: the true plant behind the bus, its disturbances, sensor noise and faults."""
-
-    # own-process: the arm runs beside the daemon on the Zenoh bus; in-process: stepped in lockstep
-    process: Literal["own-process", "in-process"] = "own-process"
-    # true plant = (true_model or arm.model) with every mass times this
-    mass_scale: float = Field(1.0, gt=0, le=100)
-    # true plant = (true_model or arm.model) with every length times this
-    length_scale: float = Field(1.0, gt=0, le=100)
-    # explicit true parameters; None = the nominal model
-    true_model: TwoLinkModelConfig | None = None
-    # initial joint positions of the plant; None = q_d(0)
-    q0_rad: tuple[float, ...] | None = None
-    # torque disturbance added after the drives' saturation
-    disturbance: GaussianTorqueNoise | None = None
-    # noise on what the drives report
-    sensor_noise: SensorNoise = SensorNoise()
-    # seed of every random draw of the virtual arm
-    seed: int = Field(0, ge=0)
-    # faults to inject into the link and the drives (``hilctl.sim.faults``)
-    faults: FaultConfig = FaultConfig()
-    # Zenoh endpoints the arm listens on; None = the driver's connect endpoints
-    zenoh_listen: tuple[Endpoint, ...] | None = None
-
-    @field_validator("zenoh_listen")
-    @classmethod
-    def _endpoints(cls, v: tuple[str, ...] | None) -> tuple[str, ...] | None:
-        return None if v is None else tuple(check_endpoint(e) for e in v)
-
-
 class Profile(_Section):
     """A whole deployment."""
 
@@ -405,7 +384,9 @@ class Profile(_Section):
     deployment: DeploymentConfig
     arm: ArmConfig
     trajectory: TrajectoryConfig
-    driver: DriverConfig
+    # what sits behind the bus: a real CAN bus, or the virtual arm in-process or in its own process
+    link: LinkConfig
+    driver: DriverConfig = DriverConfig()
     controller: ControllerParams
     filter: KalmanParams = KalmanParams()
     watchdogs: WatchdogsConfig = WatchdogsConfig()
@@ -426,12 +407,18 @@ class Profile(_Section):
                 problems.append(f"controller.{field}: has {len(values)} entries, arm.joints lists {n}")
         if self.sim is not None and self.sim.q0_rad is not None and len(self.sim.q0_rad) != n:
             problems.append(f"sim.q0_rad: has {len(self.sim.q0_rad)} entries, arm.joints lists {n}")
-        if self.deployment.clock == "lockstep":
-            if self.sim is None:
-                problems.append("deployment.clock: lockstep needs a sim section (it steps the virtual arm)")
-            elif self.sim.process != "in-process":
-                problems.append("sim.process: lockstep steps the virtual arm in-process; set "
-                                "sim.process=in-process (the CLI's --lockstep does)")
+        kind = self.link.kind
+        if kind in SIM_LINK_KINDS and self.sim is None:
+            problems.append(f"sim: link.kind {kind} needs a sim section (the plant behind the bus)")
+        if kind not in SIM_LINK_KINDS and self.sim is not None:
+            problems.append(f"sim: link.kind {kind} is a real arm; remove the sim section")
+        if isinstance(self.link, CanLinkConfig) and self.link.bus.fd:
+            problems.append("link.bus.fd: the broadcast CAN FD COMMAND frame is not implemented; "
+                            "use classic CAN (fd: false) at a rate the bus carries")
+        if self.sim is not None and steps_per_period(self.deployment.period_s, self.sim.timestep_s) is None:
+            problems.append(f"deployment.rate_hz: {self.deployment.rate_hz:g} Hz gives a period of "
+                            f"{self.deployment.period_s:g} s, not a whole number of the virtual arm's "
+                            f"{self.sim.timestep_s:g} s physics steps (sim.timestep_s)")
         if self.sim is not None:
             nodes = {j.node_id for j in self.arm.joints}
             f = self.sim.faults
@@ -447,10 +434,6 @@ class Profile(_Section):
             problems.append(f"driver.heartbeat_timeout_s: {self.driver.heartbeat_timeout_s:g} s is under "
                             f"{HEARTBEAT_TIMEOUT_PERIODS} periods ({HEARTBEAT_TIMEOUT_PERIODS * period_s:g} s): "
                             "the host could not tell a silent drive from its own cycle")
-        if self.sim is not None and self.sim.process == "in-process" and self.driver.bus.interface != "virtual":
-            problems.append("driver.bus.interface: an in-process virtual arm needs the 'virtual' bus")
-        if self.sim is not None and self.sim.process == "own-process" and self.driver.bus.interface != "zenoh":
-            problems.append("driver.bus.interface: a virtual arm in its own process is reached over 'zenoh'")
         if problems:
             raise ValueError("\n".join(problems))
         return self
@@ -458,6 +441,11 @@ class Profile(_Section):
     @property
     def n_joints(self) -> int:
         return len(self.arm.joints)
+
+    @property
+    def lockstep(self) -> bool:
+        """Simulated time: the in-process virtual arm is stepped by the loop's timer."""
+        return self.link.kind == "sim-in-process"
 
     def nominal_params(self) -> TwoLinkParams:
         """The controller's model."""
@@ -467,20 +455,11 @@ class Profile(_Section):
         """The virtual arm's plant: (sim.true_model or arm.model) scaled by the sim's factors."""
         if self.sim is None:
             return self.nominal_params()
-        base = (self.sim.true_model or self.arm.model).params()
-        return base.scaled(self.sim.mass_scale, self.sim.length_scale)
-
-    def sim_zenoh_listen(self) -> tuple[str, ...]:
-        """Endpoints the virtual arm listens on (defaults to where the driver connects)."""
-        if self.sim is None or self.sim.zenoh_listen is None:
-            return self.driver.bus.zenoh.connect
-        return self.sim.zenoh_listen
+        return self.sim.plant_params(self.arm.model)
 
 
-LOCKSTEP_OVERRIDES: tuple[str, ...] = (
-    "deployment.clock=lockstep", "sim.process=in-process", "driver.bus.interface=virtual",
-)
-"""``--set`` overrides that turn a sim profile into its lockstep twin (the CLI's ``--lockstep``)."""
+LOCKSTEP_OVERRIDES: tuple[str, ...] = ("link={kind: sim-in-process}",)
+"""``--set`` overrides that turn a sim profile into its lock-step twin (the CLI's ``--lockstep``)."""
 
 
 def _per_joint_gains(params: EsoRbfParams | PidParams | RobustAdaptiveParams) -> list[tuple[str, tuple[float, ...]]]:

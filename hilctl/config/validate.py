@@ -30,7 +30,7 @@ from typing import Literal
 import numpy as np
 
 from hilctl.config.loader import LoadedProfile, load_profile
-from hilctl.config.profile import Profile
+from hilctl.config.profile import BusConfig, CanLinkConfig, Profile, SimOwnProcessLinkConfig
 from hilctl.control.conditions import gain_conditions, model_bounds, torque_budget, trajectory_torque
 from hilctl.control.eso import linear_poles, substeps_for
 from hilctl.control.model import TwoLinkModel
@@ -202,15 +202,16 @@ def _eso_integration(c: EsoRbfParams | RobustAdaptiveParams, period_s: float, re
 
 
 def _bus(p: Profile, report: ValidationReport) -> None:
-    bus = p.driver.bus
+    # a virtual arm speaks the frames of a classic 1 Mbit/s bus: judged as the real arm would be
+    bus = p.link.bus if isinstance(p.link, CanLinkConfig) else BusConfig(interface="virtual")
+    field = "link.bus" if isinstance(p.link, CanLinkConfig) else "deployment.rate_hz"
     load = bus_load(p.n_joints, p.deployment.rate_hz, bus.bitrate, bus.fd)
-    kind = "CAN FD" if bus.fd else "classic CAN"
-    where = (f"{p.n_joints} joints at {p.deployment.rate_hz:g} Hz on {kind} at {bus.bitrate / 1e6:g} Mbit/s "
-             f"({bus.interface} bus carries the same frames)")
-    item = report.margin("bus load", load, "<=", _BUS_ERROR, "error", "driver.bus",
-                         f"{where}: the bus cannot carry the rate; lower deployment.rate_hz or use fd")
+    where = (f"{p.n_joints} joints at {p.deployment.rate_hz:g} Hz on classic CAN at {bus.bitrate / 1e6:g} Mbit/s "
+             f"({p.link.kind} link)")
+    item = report.margin("bus load", load, "<=", _BUS_ERROR, "error", field,
+                         f"{where}: the bus cannot carry the rate; lower deployment.rate_hz")
     if item.ok and load > _BUS_WARN:
-        report.add("warning", "driver.bus", f"bus load {load:.0%} for {where} is above 80 %")
+        report.add("warning", field, f"bus load {load:.0%} for {where} is above 80 %")
 
 
 def _sim(p: Profile, report: ValidationReport) -> None:
@@ -238,8 +239,12 @@ def _watchdogs_and_network(p: Profile, report: ValidationReport) -> None:
     if p.watchdogs.torque_bound.policy == "off":
         report.add("warning", "watchdogs.torque_bound.policy",
                    "off only hides the flag: torque is still saturated to tau_N")
-    if p.driver.bus.interface == "zenoh":
-        for kind, endpoints in (("listen", p.driver.bus.zenoh.listen), ("connect", p.driver.bus.zenoh.connect)):
+    groups: list[tuple[str, tuple[str, ...]]] = []
+    if isinstance(p.link, CanLinkConfig) and p.link.bus.interface == "zenoh":
+        groups = [("link.bus.zenoh.listen", p.link.bus.zenoh.listen), ("link.bus.zenoh.connect", p.link.bus.zenoh.connect)]
+    elif isinstance(p.link, SimOwnProcessLinkConfig) and p.link.listen is not None:
+        groups = [("link.listen", p.link.listen)]
+    for kind, endpoints in groups:
             for i, ep in enumerate(endpoints):
                 host = ep.split("/", 1)[1].rsplit(":", 1)[0].strip("[]")
                 try:
@@ -247,7 +252,7 @@ def _watchdogs_and_network(p: Profile, report: ValidationReport) -> None:
                 except ValueError:
                     remote = host != "localhost"
                 if remote:
-                    report.add("warning", f"driver.bus.zenoh.{kind}.{i}",
+                    report.add("warning", f"{kind}.{i}",
                                f"{ep} is not loopback: remote operation is reachable from the network")
 
 

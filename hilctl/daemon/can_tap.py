@@ -37,11 +37,15 @@ class RecordingBus(can.BusABC):
         for msg in msgs:
             self._tap(msg, rx=False)
 
-    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        """One receive of the inner bus (its own timeout semantics; no filtering loop here)."""
         msg = self._inner.recv(timeout)
         if msg is not None:
             self._tap(msg, rx=True)
-        return msg, True
+        return msg
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        return self.recv(timeout), True
 
     def shutdown(self) -> None:
         """The inner bus belongs to whoever opened it; only this wrapper closes here."""

@@ -24,13 +24,13 @@ from hilctl.config.profile import Profile
 from hilctl.control.factory import build_controller
 from hilctl.control.model import TwoLinkModel
 from hilctl.daemon import registry
-from hilctl.daemon.arm_link import ArmLink, open_arm_link
 from hilctl.daemon.can_tap import RecordingBus
 from hilctl.daemon.loop import hold_safe, run_loop
 from hilctl.daemon.realtime import realtime_section
-from hilctl.daemon.timer import make_timer
+from hilctl.daemon.timer import CycleTimer
 from hilctl.drivers.base import DriverState, JointInfo
 from hilctl.drivers.can_driver import CanArmDriver
+from hilctl.drivers.link import ArmLink, LinkContext, open_link
 from hilctl.stop_signals import stop_on_signals
 from hilctl.exceptions import CommLossError, DriveFaultError
 from hilctl.exit_codes import EXIT_ERROR, EXIT_FAULT, EXIT_OK
@@ -98,7 +98,8 @@ def _metadata(loaded: LoadedProfile, joints: tuple[JointInfo, ...]) -> dict[str,
         "profile_name": loaded.name, "profile_source": str(loaded.source_path),
         "overrides": json.dumps(list(loaded.overrides)), "rate_hz": repr(dep.rate_hz),
         "period_s": repr(dep.period_s), "torque_limit_nm": repr(min(j.torque_limit_nm for j in joints)),
-        "clock": dep.clock, "joints": json.dumps([j.name for j in joints]),
+        "clock": "lockstep" if profile.lockstep else "realtime", "link": profile.link.kind,
+        "joints": json.dumps([j.name for j in joints]),
         "controller": profile.controller.kind, "duration_s": repr(dep.duration_s),
     }
 
@@ -145,27 +146,36 @@ def _run(loaded: LoadedProfile, dep_id: str, out_dir: Path, recorder: Recorder, 
     """Build, enable and run; every exit path leaves the drives disabled or ESTOPped and watched."""
     profile = loaded.profile
     dep = profile.deployment
-    lockstep = dep.clock == "lockstep"
     listen_cycles = round(SAFE_HOLD_S / dep.period_s)
     driver: CanArmDriver | None = None
     link: ArmLink | None = None
+    timer: CycleTimer | None = None
     with ExitStack() as stack:
         stack.callback(recorder.finish)
         try:
             recorder.start()
-            link = open_arm_link(profile, stack, dep_id, out_dir)
-            bus = RecordingBus(link.bus, recorder) if recorder.can_enabled else link.bus
-            driver = CanArmDriver(bus, joints_of(profile), after_sync=link.after_sync,
+            link = open_link(profile, LinkContext(dep_id, out_dir))
+            stack.callback(link.close)
+            if link.simulated:
+                recorder.clock.follow(link.clock_ns)  # the log's time axis is simulated time
+            for key, value in link.info().items():
+                recorder.event("info", message=f"link {key}: {value}", **{key: value})
+            bus = link.bus
+            if recorder.can_enabled:
+                bus = RecordingBus(link.bus, recorder)
+                stack.callback(bus.shutdown)
+            driver = CanArmDriver(bus, joints_of(profile), clock_ns=link.clock_ns,
                                   feedback_timeout_s=FEEDBACK_WAIT_FRACTION * dep.period_s,
                                   missing_limit=profile.driver.feedback_timeout_cycles,
                                   stale_limit=profile.driver.stale_feedback_cycles,
                                   seq_lag_limit=profile.driver.max_seq_lag,
                                   heartbeat_timeout_s=profile.driver.heartbeat_timeout_s)
+            stack.callback(_record_counters, recorder, driver)  # after close: its disable is counted
             stack.callback(driver.close)
             controller = build_controller(profile.controller, TwoLinkModel(profile.arm.model.params()),
                                           profile.trajectory.sinusoid(), dep.period_s, profile.filter)
             watchdogs = Watchdogs.from_profile(profile)
-            timer = make_timer(dep.clock, dep.period_s)
+            timer = link.timer(dep.period_s)
             driver.open()
 
             def on_cycle(cycles: int, t_s: float, worst_error_rad: float) -> None:
@@ -173,7 +183,8 @@ def _run(loaded: LoadedProfile, dep_id: str, out_dir: Path, recorder: Recorder, 
                 if progress is not None:
                     progress(cycles, t_s, dep.duration_s, worst_error_rad)
 
-            with realtime_section(profile.realtime) as warnings:
+            # a simulated arm never sleeps: realtime priority or locked memory would only starve the host
+            with realtime_section(profile.realtime, enabled=not link.simulated) as warnings:
                 for w in warnings:
                     recorder.event("info", message=w)
                 # enable last: from here on the drive watchdogs expect a command every cycle
@@ -186,15 +197,14 @@ def _run(loaded: LoadedProfile, dep_id: str, out_dir: Path, recorder: Recorder, 
             if not result.fault:
                 recorder.event("state", state=result.reason)
                 return EXIT_OK, result.reason
-            hold_safe(driver, recorder, listen_cycles, dep.period_s, lockstep, ESTOP_HOST_FAULT,
-                      link.true_states)
+            hold_safe(driver, recorder, timer, listen_cycles, ESTOP_HOST_FAULT, link.true_states)
             return EXIT_FAULT, result.reason
         except (CommLossError, DriveFaultError) as exc:
             recorder.event("fault", cause=str(exc), check="link_loss" if isinstance(exc, CommLossError)
                            else "drive_fault")
-            if driver is not None and driver.state is not DriverState.CLOSED:
-                hold_safe(driver, recorder, listen_cycles, dep.period_s, lockstep, ESTOP_HOST_FAULT,
-                          link.true_states if link is not None else None)
+            if driver is not None and driver.state is not DriverState.CLOSED and link is not None:
+                hold_safe(driver, recorder, timer or link.timer(dep.period_s), listen_cycles, ESTOP_HOST_FAULT,
+                          link.true_states)
             return EXIT_FAULT, f"fault: {exc}"
         except BaseException as exc:
             recorder.event("fault", cause=f"{type(exc).__name__}: {exc}")
@@ -204,3 +214,8 @@ def _run(loaded: LoadedProfile, dep_id: str, out_dir: Path, recorder: Recorder, 
                 except Exception:  # noqa: BLE001 - the bus may be what failed; close() disables after
                     pass
             raise
+
+
+def _record_counters(recorder: Recorder, driver: CanArmDriver) -> None:
+    """The driver's counters and last drive STATUS: a final event, and the log's result metadata."""
+    recorder.event("driver", **driver.counters())

@@ -115,8 +115,9 @@ def gc_frozen() -> Iterator[None]:
 
 
 @contextmanager
-def realtime_section(cfg: RealtimeSettings) -> Iterator[list[str]]:
-    """Apply ``cfg`` (and always freeze the GC); yield the warnings; restore everything on exit."""
+def realtime_section(cfg: RealtimeSettings, enabled: bool = True) -> Iterator[list[str]]:
+    """Apply ``cfg`` when ``enabled`` (and always freeze the GC); yield the warnings; restore everything
+    on exit."""
     warnings: list[str] = []
     policy = os.sched_getscheduler(0) if hasattr(os, "sched_getscheduler") else None
     param = os.sched_getparam(0) if hasattr(os, "sched_getparam") else None
@@ -127,9 +128,9 @@ def realtime_section(cfg: RealtimeSettings) -> Iterator[list[str]]:
             warnings.append(warning)
         return warning is None
 
-    fifo = cfg.sched_fifo and applied(set_sched_fifo(cfg.priority))
-    locked = cfg.mlockall and applied(lock_memory())
-    pinned = cfg.cpu_affinity is not None and applied(set_cpu_affinity(cfg.cpu_affinity))
+    fifo = enabled and cfg.sched_fifo and applied(set_sched_fifo(cfg.priority))
+    locked = enabled and cfg.mlockall and applied(lock_memory())
+    pinned = enabled and cfg.cpu_affinity is not None and applied(set_cpu_affinity(cfg.cpu_affinity))
     try:
         with gc_frozen(), short_gil_switch():
             yield warnings

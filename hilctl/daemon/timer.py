@@ -6,7 +6,11 @@ next deadline, spins the rest on ``perf_counter_ns`` and returns how late it wok
 has already passed is an overrun; when the loop falls a whole period or more behind, the missed
 deadlines are skipped (counted in ``missed``) instead of being run back to back, so the command
 rate seen by the drives never exceeds the profile's rate. ``LockstepTimer`` has the same interface
-over simulated time and never sleeps (tests, sweeps: deterministic and faster than real time).
+over simulated time and never sleeps: its ``wait()`` advances the simulated arm by one period
+(tests, sweeps: deterministic and faster than real time).
+
+Both time the cycle's sections (``begin()`` at the top, ``section(i)`` after each part, indices
+of ``SECTIONS``) on ``perf_counter_ns``: wall time, for the record's per-section fields.
 """
 
 from __future__ import annotations
@@ -16,6 +20,10 @@ from abc import ABC, abstractmethod
 from collections.abc import Callable
 
 _NS = 1_000_000_000
+
+#: the parts of one cycle, in order; the record has a ``<name>_s`` field for each
+SECTIONS = ("sync", "advance", "collect", "compute", "write", "record")
+SYNC, ADVANCE, COLLECT, COMPUTE, WRITE, RECORD = range(len(SECTIONS))
 
 
 class CycleTimer(ABC):
@@ -33,6 +41,18 @@ class CycleTimer(ABC):
         self.overruns_in_a_row = 0  # consecutive overruns up to the last wait
         self.missed = 0  # whole deadlines skipped because the loop fell behind by >= one period
         self.lateness_s = 0.0  # lateness of the last wait
+        self.section_s = [0.0] * len(SECTIONS)  # wall time of each section of the current cycle
+        self._mark_ns = 0
+
+    def begin(self) -> None:
+        """Start timing the cycle's first section."""
+        self._mark_ns = time.perf_counter_ns()
+
+    def section(self, index: int) -> None:
+        """The section ``index`` (of ``SECTIONS``) ends now; the next one starts."""
+        now = time.perf_counter_ns()
+        self.section_s[index] = (now - self._mark_ns) * 1e-9
+        self._mark_ns = now
 
     @property
     def period_s(self) -> float:
@@ -130,7 +150,11 @@ class LoopTimer(CycleTimer):
 
 
 class LockstepTimer(CycleTimer):
-    """Simulated time: ``wait()`` advances one period at once; never late, never sleeps."""
+    """Simulated time: ``wait()`` advances the arm (``advance``) by one period; never late, never sleeps."""
+
+    def __init__(self, period_s: float, advance: Callable[[], None] | None = None) -> None:
+        super().__init__(period_s)
+        self._advance = advance
 
     def start(self) -> None:
         self.cycle = 0
@@ -141,17 +165,10 @@ class LockstepTimer(CycleTimer):
         return 0.0
 
     def wait(self) -> float:
+        if self._advance is not None:
+            self._advance()
         self.cycle += 1
         self.waits += 1
         self.overruns_in_a_row = 0
         self.lateness_s = 0.0
         return 0.0
-
-
-def make_timer(clock: str, period_s: float, *, spin_s: float = 200e-6) -> CycleTimer:
-    """The timer for a profile's ``deployment.clock`` ("realtime" or "lockstep")."""
-    if clock == "realtime":
-        return LoopTimer(period_s, spin_s=spin_s)
-    if clock == "lockstep":
-        return LockstepTimer(period_s)
-    raise ValueError(f"unknown clock {clock!r}; expected 'realtime' or 'lockstep'")

@@ -7,7 +7,7 @@ from pathlib import Path
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 #: kinds of ``/hil/events`` messages (``Recorder.event`` rejects anything else)
-EVENT_KINDS = ("state", "watchdog", "fault", "link", "info")
+EVENT_KINDS = ("state", "watchdog", "fault", "link", "info", "driver")
 
 #: bytes available for one event's JSON text in the event ring
 EVENT_JSON_MAX = 4064

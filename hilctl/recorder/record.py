@@ -41,7 +41,7 @@ def cycle_dtype(n: int) -> np.dtype:
         raise ValueError(f"n_joints must be >= 1, got {n}")
     return np.dtype(
         [
-            ("t_ns", "<i8"),  # log time: Unix-epoch ns from a monotonic clock anchored at start
+            ("t_ns", "<i8"),  # log time of the sample (its SYNC): start epoch + link clock (simulated in lock-step)
             ("cycle", "<u8"),  # cycle index, also the MCAP sequence
             ("t_s", "<f8"),  # deployment time (s since the run began)
             ("q", "<f8", (n,)),  # measured joint positions (rad)
@@ -59,10 +59,16 @@ def cycle_dtype(n: int) -> np.dtype:
             ("qdot_true", "<f8", (n,)),  # simulation ground truth (rad/s); NaN when unknown
             ("nn_norm", "<f8"),  # RBF-NN weight norm
             ("lateness_s", "<f8"),  # how late the cycle started against its absolute deadline
-            ("compute_s", "<f8"),  # time spent in the cycle's work
+            ("compute_s", "<f8"),  # wall time of the compute section (control law and watchdogs)
             ("overrun", "<u1"),  # 1 when the cycle missed its deadline
             ("watchdog_flags", "<u4"),  # bits of hilctl.checks.Check fired in this cycle
             ("drive_state", "<u1", (n,)),  # DriveState value per joint
+            ("wall_ns", "<i8"),  # wall time of the sample (Unix-epoch ns, monotonic anchor)
+            ("sync_s", "<f8"),  # wall time of the cycle's sections (hilctl.daemon.timer.SECTIONS)
+            ("advance_s", "<f8"),
+            ("collect_s", "<f8"),
+            ("write_s", "<f8"),
+            ("record_s", "<f8"),
         ],
         align=True,
     )

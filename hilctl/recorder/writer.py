@@ -46,6 +46,8 @@ EVENT_SCHEMA = {
     "additionalProperties": True,
 }
 
+#: how the control process's final driver-counters event starts (``Recorder.event`` writes this order)
+DRIVER_EVENT_TAG = b'"kind":"driver"'
 _BATCH = 4096
 _IDLE_SLEEP_S = 0.002
 
@@ -98,6 +100,7 @@ class _State:
     cycles: int = 0
     events: int = 0
     frames: int = 0
+    driver_json: str | None = None  # the last "driver" event: counters for the result metadata
 
 
 class _SegmentWriter:
@@ -174,6 +177,8 @@ class _SegmentWriter:
 
     def write_events(self, evs: np.ndarray) -> None:
         for t_ns, cyc, text in zip(evs["t_ns"].tolist(), evs["cycle"].tolist(), evs["json"].tolist()):
+            if DRIVER_EVENT_TAG in text:  # the driver's final counters also go in the result metadata
+                self.state.driver_json = text.decode()
             self.seg.mcap.add_message(
                 self.seg.events_ch, log_time=t_ns, data=text, publish_time=t_ns,
                 sequence=cyc & 0xFFFFFFFF,
@@ -272,6 +277,8 @@ def writer_main(spec: WriterSpec) -> None:
             "can_frames_dropped": str(frames.dropped if frames is not None else 0),
             "segments": str(len(sw.state.segments)),
         }
+        if sw.state.driver_json is not None:
+            final["driver"] = sw.state.driver_json
         sw.finish(final)
         for ring in rings:
             ring.close()

@@ -10,7 +10,7 @@ import yaml
 
 from hilctl.checks import Check
 from hilctl.config import LOCKSTEP_OVERRIDES, check_profile, list_profiles, load_profile, profile_yaml, validate
-from hilctl.config.profile import WatchdogsConfig
+from hilctl.config.profile import CanLinkConfig, SimOwnProcessLinkConfig, WatchdogsConfig
 from hilctl.drivers.busload import bus_load
 from hilctl.control.params import EsoRbfParams, PidParams
 from hilctl.exceptions import ProfileError
@@ -49,10 +49,9 @@ def test_no_shipped_profile_enables_multicast_or_wildcard_binds() -> None:
 
 def test_default_profile_is_the_papers_nominal_case() -> None:
     p = load_profile("sim-nominal").profile
-    assert (p.deployment.rate_hz, p.deployment.clock, p.deployment.duration_s) == (1000, "realtime", 20)
-    assert p.controller.kind == "eso-rbf" and p.driver.bus.interface == "zenoh"
-    assert p.sim is not None and p.sim.process == "own-process"
-    assert all(e.startswith("tcp/127.0.0.1:") for e in p.driver.bus.zenoh.connect)
+    assert (p.deployment.rate_hz, p.lockstep, p.deployment.duration_s) == (1000, False, 20)
+    assert p.controller.kind == "eso-rbf" and p.link.kind == "sim-own-process" and p.sim is not None
+    assert isinstance(p.link, SimOwnProcessLinkConfig) and p.link.listen is None  # a free loopback port
 
 
 def test_paper_cases_carry_the_papers_numbers() -> None:
@@ -68,7 +67,8 @@ def test_paper_cases_carry_the_papers_numbers() -> None:
     assert isinstance(e.controller, PidParams) and (e.controller.kp, e.controller.ki, e.controller.kd) == (3.5, 0.5, 4.1)
     assert e.filter.enabled and e.sim is not None and e.sim.sensor_noise.position_std_rad > 0
     k = load_profile("kinova-gen2").profile
-    assert k.driver.bus.interface == "socketcan" and k.driver.bus.channel == "can0" and k.sim is None
+    assert isinstance(k.link, CanLinkConfig) and k.sim is None
+    assert k.link.bus.interface == "socketcan" and k.link.bus.channel == "can0"
     assert isinstance(k.controller, EsoRbfParams)
     assert (k.controller.K1, k.controller.K2, k.controller.alpha, k.controller.beta, k.controller.l) == (
         (2.0, 2.0), (6.0, 6.0), 3, 9, 200)
@@ -159,10 +159,21 @@ def test_set_overrides_reach_nested_fields_and_list_items() -> None:
 
 def test_lockstep_overrides_make_a_valid_lockstep_profile() -> None:
     p = load_profile("sim-nominal", LOCKSTEP_OVERRIDES).profile
-    assert p.deployment.clock == "lockstep" and p.sim is not None and p.sim.process == "in-process"
-    assert p.driver.bus.interface == "virtual"
-    with pytest.raises(ProfileError, match="sim.process: lockstep steps the virtual arm in-process"):
-        load_profile("sim-nominal", ["deployment.clock=lockstep"])
+    assert p.lockstep and p.link.kind == "sim-in-process" and p.sim is not None
+    with pytest.raises(ProfileError, match="sim: link.kind can is a real arm"):
+        load_profile("sim-nominal", ["link={kind: can, bus: {interface: socketcan}}"])
+    with pytest.raises(ProfileError, match="sim: link.kind sim-in-process needs a sim section"):
+        load_profile("kinova-gen2", LOCKSTEP_OVERRIDES)
+
+
+def test_a_rate_that_is_not_whole_physics_steps_is_refused_naming_the_field() -> None:
+    with pytest.raises(ProfileError, match=r"deployment.rate_hz: 2000 Hz .* physics steps \(sim.timestep_s\)"):
+        load_profile("sim-nominal", LOCKSTEP_OVERRIDES + ("deployment.rate_hz=2000",))
+
+
+def test_can_fd_is_refused_until_the_broadcast_command_exists() -> None:
+    with pytest.raises(ProfileError, match="link.bus.fd: the broadcast CAN FD COMMAND frame is not implemented"):
+        load_profile("kinova-gen2", ["link.bus.fd=true"])
 
 
 @pytest.mark.parametrize("override, expected", [
@@ -203,8 +214,8 @@ def test_bus_that_cannot_carry_the_rate_is_an_error(tmp_path: Path) -> None:
     data = base("sim-nominal")
     path = write(tmp_path, data, "fast.yaml")
     with pytest.raises(ProfileError) as ei:
-        check_profile(path, ("deployment.rate_hz=2000",))
-    assert_profile_error(ei.value, f"{path}: driver.bus: bus load fails", "the bus cannot carry the rate")
+        check_profile(path, ("deployment.rate_hz=2000", "sim.timestep_s=0.0005"))
+    assert_profile_error(ei.value, f"{path}: deployment.rate_hz: bus load fails", "the bus cannot carry the rate")
 
 
 def test_bus_load_figures() -> None:
@@ -226,9 +237,9 @@ def test_fault_on_a_node_the_arm_lacks_is_an_error() -> None:
 
 def test_zenoh_multicast_and_wildcard_endpoints_are_refused() -> None:
     with pytest.raises(ProfileError, match="multicast"):
-        load_profile("sim-nominal", ["driver.bus.zenoh.connect=[udp/224.0.0.224:7446]"])
+        load_profile("kinova-gen2", ["link.bus.interface=zenoh", "link.bus.zenoh.connect=[udp/224.0.0.224:7446]"])
     with pytest.raises(ProfileError, match="binds every interface"):
-        load_profile("sim-nominal", ["sim.zenoh_listen=['tcp/[::]:7447']"])
+        load_profile("sim-nominal", ["link.listen=['tcp/[::]:7447']"])
 
 
 def test_watchdog_section_matches_the_check_bits() -> None:

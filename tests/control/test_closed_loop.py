@@ -11,13 +11,15 @@ from hilctl.control.params import (
     ControllerParams, EsoRbfParams, KalmanParams, PidParams, RobustAdaptiveParams,
 )
 from hilctl.control.trajectory import Sinusoid
-from hilctl.sim.closed_loop import ClosedLoopResult, Disturbance, Scenario, run_closed_loop
+from hilctl.config.plant import PAPER_TORQUE_NOISE as PAPER_NOISE
+from hilctl.config.plant import GaussianTorqueNoise
+from hilctl.sim.closed_loop import ClosedLoopResult, Scenario, run_closed_loop
 
 OFF = KalmanParams(enabled=False)
 PAPER_REF = Sinusoid()
 EXPERIMENT_REF = Sinusoid(phase_rad=(0.0, 0.0), offset_rad=(1.5, 0.0))
 EXPERIMENT = dict(rate_hz=100.0, q0=(1.5, 0.0), sensor_noise_std_rad=1e-3, saturation_nm=40.0)
-NON_IDEAL = dict(saturation_nm=40.0, disturbance=Disturbance(mean_nm=5.0, variance_nm2=5.0, start_s=15.0))
+NON_IDEAL = dict(saturation_nm=40.0, disturbance=PAPER_NOISE)
 
 
 def run(params: ControllerParams, scenario: Scenario, ref: Sinusoid = PAPER_REF,
@@ -122,7 +124,7 @@ def test_scenario_rejects_a_rate_that_does_not_fit_the_physics_step() -> None:
 
 def test_harness_is_seeded_and_saturates_after_the_controller() -> None:
     scen = Scenario(duration_s=2.0, rate_hz=100.0, sensor_noise_std_rad=1e-3, saturation_nm=5.0,
-                    disturbance=Disturbance(start_s=1.0), seed=3)
+                    disturbance=GaussianTorqueNoise(mean_nm=5.0, variance_nm2=5.0, start_s=1.0), seed=3)
     a, b = run(PidParams(), scen), run(PidParams(), scen)
     np.testing.assert_array_equal(a.q, b.q)
     c = run(PidParams(), scen.model_copy(update={"seed": 4}))

@@ -10,7 +10,7 @@ import pytest
 
 from hilctl.config.profile import RealtimeConfig
 from hilctl.daemon.realtime import gc_frozen, realtime_section, set_sched_fifo
-from hilctl.daemon.timer import LockstepTimer, LoopTimer, make_timer
+from hilctl.daemon.timer import LockstepTimer, LoopTimer
 
 
 class FakeClock:
@@ -113,13 +113,6 @@ def test_bad_period_is_rejected(period: float) -> None:
 def test_spin_longer_than_period_is_rejected() -> None:
     with pytest.raises(ValueError, match="spin_s"):
         LoopTimer(0.001, spin_s=0.002)
-
-
-def test_make_timer_by_clock_name() -> None:
-    assert isinstance(make_timer("realtime", 0.001), LoopTimer)
-    assert isinstance(make_timer("lockstep", 0.001), LockstepTimer)
-    with pytest.raises(ValueError, match="unknown clock"):
-        make_timer("sundial", 0.001)
 
 
 def test_gc_is_frozen_inside_and_restored_after() -> None:

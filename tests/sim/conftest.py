@@ -1,55 +1,60 @@
-"""A lock-step rig: a virtual arm and a host driver on one in-process ``virtual`` bus."""
+"""A lock-step rig built as the daemon builds it: the in-process sim link, its timer and a ``CanArmDriver``."""
 
 from __future__ import annotations
 
-import itertools
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
-import can
 import pytest
 
+from hilctl.daemon.timer import CycleTimer
+from hilctl.drivers.base import JointSample
 from hilctl.drivers.can_driver import CanArmDriver
+from hilctl.drivers.inproc_bus import InProcessBus
+from hilctl.sim.link import InProcessSimLink
 from hilctl.sim.truth import ArmTruth
 from hilctl.sim.virtual_arm import VirtualArm, VirtualArmConfig
-
-_channels = itertools.count()
 
 
 @dataclass
 class Rig:
-    arm: VirtualArm
+    link: InProcessSimLink
     driver: CanArmDriver
-    host_bus: can.BusABC
-    arm_bus: can.BusABC
+    timer: CycleTimer
     truth_at_sync: list[ArmTruth] = field(default_factory=list)
+
+    @property
+    def arm(self) -> VirtualArm:
+        return self.link.arm
+
+    @property
+    def host_bus(self) -> InProcessBus:
+        assert isinstance(self.link.bus, InProcessBus)
+        return self.link.bus
+
+    def read(self) -> JointSample:
+        """One lock-step cycle's bus part: SYNC and feedback, the truth the drives sampled, then one period."""
+        sample = self.driver.read()
+        self.truth_at_sync.append(self.arm.truth())
+        self.timer.wait()
+        return sample
 
 
 @pytest.fixture
 def lockstep() -> Iterator[Callable[..., Rig]]:
-    """``lockstep(**config)`` builds a rig; every bus and driver is closed after the test."""
+    """``lockstep(**config)`` builds a rig; every link and driver is closed after the test."""
     rigs: list[Rig] = []
 
-    def make(**cfg: Any) -> Rig:
-        channel = f"lockstep-{next(_channels)}"
-        arm_bus = can.Bus(interface="virtual", channel=channel)
-        host_bus = can.Bus(interface="virtual", channel=channel)
-        arm = VirtualArm(VirtualArmConfig(**cfg), arm_bus)
-        rig: Rig
-
-        def after_sync() -> None:
-            rig.truth_at_sync.append(arm.truth())  # the state the drives sample at this SYNC
-            arm.service()
-
-        driver = CanArmDriver(host_bus, arm.config.joint_infos(), after_sync=after_sync, clock_ns=arm.time_ns)
-        rig = Rig(arm, driver, host_bus, arm_bus)
+    def make(driver_options: dict[str, Any] | None = None, **cfg: Any) -> Rig:
+        link = InProcessSimLink(VirtualArmConfig(**cfg))
+        driver = CanArmDriver(link.bus, link.arm.config.joint_infos(), clock_ns=link.clock_ns,
+                              **(driver_options or {}))
+        rig = Rig(link, driver, link.timer(link.arm.config.period_s))
         rigs.append(rig)
         return rig
 
     yield make
     for r in rigs:
         r.driver.close()
-        r.arm.close()
-        r.host_bus.shutdown()
-        r.arm_bus.shutdown()
+        r.link.close()

@@ -35,7 +35,7 @@ def _run(rig: Any, cycles: int, *, write: bool = True) -> tuple[list[JointSample
     rig.truth_at_sync.clear()
     samples = []
     for _ in range(cycles):
-        s = drv.read()
+        s = rig.read()
         samples.append(s)
         if write:
             drv.write(_hold(s))
@@ -210,7 +210,7 @@ def test_ground_truth_recorded_per_physics_step(lockstep: RigFactory, tmp_path: 
     _run(rig, 60)
     rig.arm.close()
     z = load_truth(path)
-    assert len(z["t_s"]) == 2 * (60 + 2)  # + the enable cycles
+    assert len(z["t_s"]) == 2 * 60  # enabling moves no simulated time
     assert np.allclose(np.diff(z["t_s"]), 1e-3)
     assert z["q_rad"].shape == (124, 2) and z["states"][-1].tolist() == [1, 1]
     rec = TruthRecorder(2)

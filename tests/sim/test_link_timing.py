@@ -1,66 +1,63 @@
 """Feedback that comes late: matched to its SYNC by the seq echo, counted as alive, never as this cycle's.
 
-The rig is the lock-step one, but once the drives are enabled the arm stops answering inside
-``read()``: the test services it itself, before the next SYNC (one cycle late) or while the
-host waits (``read(while_waiting=...)``), so each timing case is exact and repeatable.
+The rig is the lock-step one, but once the drives are enabled the arm stops answering inside the
+host's ``recv``: the test services it itself (``service``: handle what arrived, then one period of
+physics), before the next SYNC (one cycle late) or between ``sync()`` and ``collect()``, so each
+timing case is exact and repeatable.
 """
 
 from __future__ import annotations
 
-import itertools
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
-import can
 import numpy as np
 import pytest
 
 from hilctl.drivers.base import JointSample
 from hilctl.drivers.can_driver import CanArmDriver
-from hilctl.drivers.supervision import CommLoss, SeqGap
+from hilctl.drivers.inproc_bus import InProcessBus
+from hilctl.drivers.supervision import CommLoss, LateFeedback, SeqGap
+from hilctl.sim.link import InProcessSimLink
 from hilctl.sim.virtual_arm import VirtualArm, VirtualArmConfig
-
-_channels = itertools.count()
 
 
 @dataclass
 class ManualRig:
-    arm: VirtualArm
+    link: InProcessSimLink
     driver: CanArmDriver
-    auto: bool = True  # the arm answers inside read() (lock-step) while True
+
+    @property
+    def arm(self) -> VirtualArm:
+        return self.link.arm
+
+    def service(self) -> None:
+        """The arm handles what has arrived (answering SYNCs), then steps one period."""
+        self.arm.handle_frames()
+        self.arm.advance()
 
 
 @pytest.fixture
 def rigs() -> Iterator[Callable[..., ManualRig]]:
-    """``rigs(seq_lag_limit=...)``: an enabled arm that no longer answers inside ``read()``."""
-    made: list[tuple[ManualRig, can.BusABC, can.BusABC]] = []
+    """``rigs(seq_lag_limit=...)``: an enabled arm that no longer answers inside the host's ``recv``."""
+    made: list[ManualRig] = []
 
     def make(seq_lag_limit: int = 0) -> ManualRig:
-        channel = f"late-{next(_channels)}"
-        arm_bus = can.Bus(interface="virtual", channel=channel)
-        host_bus = can.Bus(interface="virtual", channel=channel)
-        arm = VirtualArm(VirtualArmConfig(), arm_bus)
-        rig: ManualRig
-
-        def after_sync() -> None:
-            if rig.auto:
-                arm.service()
-
-        driver = CanArmDriver(host_bus, arm.config.joint_infos(), after_sync=after_sync, clock_ns=arm.time_ns,
+        link = InProcessSimLink(VirtualArmConfig())
+        driver = CanArmDriver(link.bus, link.arm.config.joint_infos(), clock_ns=link.clock_ns,
                               missing_limit=3, stale_limit=10, seq_lag_limit=seq_lag_limit)
-        rig = ManualRig(arm, driver)
-        made.append((rig, arm_bus, host_bus))
+        rig = ManualRig(link, driver)
+        made.append(rig)
         driver.open()
         driver.enable()
-        rig.auto = False
+        assert isinstance(link.bus, InProcessBus)
+        link.bus.pump = None  # from here on the test decides when the arm answers
         return rig
 
     yield make
-    for rig, arm_bus, host_bus in made:
+    for rig in made:
         rig.driver.close()
-        rig.arm.close()
-        host_bus.shutdown()
-        arm_bus.shutdown()
+        rig.link.close()
 
 
 @pytest.fixture
@@ -78,7 +75,9 @@ def test_the_answer_with_the_current_echo_wins_over_a_late_one(manual: ManualRig
     assert not missed.fresh.any()
     drv.write(np.array([1.0, -1.0]))
     # the arm catches up while the host waits: it answers the old SYNC, then this one
-    sample = drv.read(while_waiting=arm.service)
+    drv.sync()
+    manual.service()
+    sample = drv.collect()
     assert sample.fresh.all()
     # the sample holds the second answer: it echoes the command just written, the first one an
     # older command (it was counted late, not taken as this SYNC's)
@@ -93,7 +92,7 @@ def test_an_arm_that_answers_one_cycle_late_is_late_not_lost_and_its_data_follow
     for k in range(40):
         samples.append(drv.read())
         drv.write(10.0 * np.ones(2))  # the arm moves: frozen data would show
-        arm.service()  # answers after the host stopped waiting: the next read() drains it as late
+        manual.service()  # answers after the host stopped waiting: the next read() drains it as late
         truth.append(arm.truth().q_rad)
     assert not any(s.fresh.any() for s in samples)
     assert drv.late_feedback >= 2 * 38
@@ -101,8 +100,9 @@ def test_an_arm_that_answers_one_cycle_late_is_late_not_lost_and_its_data_follow
     q = np.array([s.q_rad for s in samples[2:]])
     q_prev = np.array(truth[:-2])  # state sampled at SYNC k-1 = after service k-2
     assert np.ptp(q[:, 0]) > 1e-3 and np.abs(q - q_prev).max() < 1e-5
-    # alive (never silent) and old by one command only (below the stale limit): no event at all
-    assert [e for s in samples for e in s.events] == []
+    # alive (never silent) and old by one command only (below the stale limit): one late episode
+    # per joint is all the supervision reports
+    assert [(type(e), e.node) for s in samples for e in s.events] == [(LateFeedback, 1), (LateFeedback, 2)]
 
 
 def test_a_silent_arm_is_lost_after_three_syncs(manual: ManualRig) -> None:
@@ -120,7 +120,7 @@ def test_a_burst_of_answers_twenty_syncs_late_never_looks_newer_than_it_is(manua
     for _ in range(20):  # the arm is stalled: 20 SYNCs and commands queue up unanswered
         samples.append(drv.read())
         drv.write(np.zeros(2))
-    arm.service()  # it wakes up and answers all 20 at once
+    manual.service()  # it wakes up and answers all 20 at once
     late = drv.late_feedback
     after = drv.read()  # drains the burst before its SYNC: none of it answers this SYNC
     assert drv.late_feedback == late + 2 * 20

@@ -34,14 +34,14 @@ def test_stream_torque_2s_feedback_matches_mujoco_within_resolution(lockstep: Ri
     rig.truth_at_sync.clear()
     q_fb, q_true, qd_fb, qd_true, tau_fb, tau_true = [], [], [], [], [], []
     for k in range(2000):
-        s = drv.read()
+        s = rig.read()
         truth = rig.truth_at_sync[-1]
         assert s.fresh.all() and s.events == [] and s.states == (DriveState.ENABLED,) * 2
         q_fb.append(s.q_rad), q_true.append(truth.q_rad)
         qd_fb.append(s.qdot_rad_s), qd_true.append(truth.qdot_rad_s)
         tau_fb.append(s.tau_nm), tau_true.append(truth.tau_applied_nm)
         drv.write(_gravity_plus_wave(model, s.q_rad, k * 1e-3))
-    assert arm.arm.time_s == pytest.approx(2.0 + 0.002, abs=1e-9)  # + the two enable cycles
+    assert arm.arm.time_s == pytest.approx(2.0, abs=1e-9)  # enabling moves no simulated time
     q_true_a = np.array(q_true)
     assert np.ptp(q_true_a, axis=0).min() > 0.05  # the arm really moved
     assert np.abs(np.array(q_fb) - q_true_a).max() <= 0.5e-6 + 1e-12
@@ -55,10 +55,10 @@ def test_command_acts_one_period_after_write(lockstep: RigFactory) -> None:
     drv, arm = rig.driver, rig.arm
     drv.open()
     drv.enable()
-    drv.read()
+    rig.read()
     drv.write(np.array([1.25, -2.5]))
     assert np.all(arm.truth().tau_applied_nm == 0.0)  # not yet latched
-    drv.read()  # SYNC latches it; the arm steps with it
+    rig.read()  # SYNC latches it; the arm steps with it
     assert arm.truth().tau_applied_nm == pytest.approx([1.25, -2.5])
 
 
@@ -68,15 +68,15 @@ def test_torque_never_exceeds_limit(lockstep: RigFactory) -> None:
     drv.open()
     drv.enable()
     for tau in ([1e3, -1e3], [np.inf, np.nan], [-55.0, 9.99]):
-        drv.read()
+        rig.read()
         drv.write(np.array(tau))
-        drv.read()
+        rig.read()
         assert np.all(np.abs(arm.truth().tau_applied_nm) <= 10.0)
-    assert drv.clamped_commands == 3
+    assert drv.counts.clamped_commands == 3
     # the drive's own limit holds against a host that does not clamp: a raw frame of 300 Nm
     rig.host_bus.send(can.Message(arbitration_id=0x201, data=Command(1, 300.0, True, False, 200).encode(),
                                   is_extended_id=False))
-    drv.read()
+    rig.read()
     assert abs(arm.truth().tau_applied_nm[0]) == pytest.approx(10.0)
 
 
@@ -85,9 +85,9 @@ def test_bad_frames_to_the_arm_are_counted_and_never_applied(lockstep: RigFactor
     drv, arm = rig.driver, rig.arm
     drv.open()
     drv.enable()
-    drv.read()
+    rig.read()
     drv.write(np.array([2.0, 2.0]))
-    drv.read()
+    rig.read()
     seq = drv._cmds & 0xFF  # the last seq the host sent
     good = Command(1, 30.0, True, False, (seq + 1) & 0xFF).encode()
     bad = [
@@ -98,7 +98,7 @@ def test_bad_frames_to_the_arm_are_counted_and_never_applied(lockstep: RigFactor
     ]
     for fid, data in bad:
         rig.host_bus.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
-    drv.read()
+    rig.read()
     assert arm.truth().tau_applied_nm[0] == pytest.approx(2.0)
     assert {r.value: c for r, c in arm.decoder.rejected.items()} == {
         "bad_crc": 1, "stale_seq": 1, "wrong_length": 1, "unknown_id": 1}
@@ -111,7 +111,7 @@ def test_lifecycle_guards(lockstep: RigFactory) -> None:
     drv.open()
     with pytest.raises(DriverStateError):
         drv.write(np.zeros(2))
-    with pytest.raises(ValueError, match="shape"):
+    with pytest.raises(ValueError, match="needs 2 values"):
         drv.enable()
         drv.write(np.zeros(3))
     drv.close()
@@ -127,14 +127,14 @@ def test_host_stops_sending_watchdog_safe_hold_torque_off_then_recover(lockstep:
     drv.open()
     drv.enable()
     for _ in range(100):
-        s = drv.read()
+        s = rig.read()
         drv.write(model.G(s.q_rad))
     t_last_cmd = arm.arm.time_s  # the last command arrives with the next SYNC, at this time
     trip_t = None
     faults: list[DriveFault] = []
     hold_tau = []
     for _ in range(400):  # host keeps reading (SYNC) but sends no command
-        s = drv.read()
+        s = rig.read()
         faults += [e for e in s.events if isinstance(e, DriveFault)]
         if trip_t is None and DriveState.SAFE_HOLD in arm.states:
             trip_t = arm.arm.time_s
@@ -150,15 +150,15 @@ def test_host_stops_sending_watchdog_safe_hold_torque_off_then_recover(lockstep:
     # no auto-resume: commands alone do nothing
     for _ in range(5):
         drv.write(np.ones(2))
-        drv.read()
+        rig.read()
     assert arm.states == (DriveState.TORQUE_OFF,) * 2
     # fault reset + enable recovers
     drv.disable()
     drv.enable()
     assert arm.states == (DriveState.ENABLED,) * 2
-    drv.read()
+    rig.read()
     drv.write(np.array([1.0, 1.0]))
-    drv.read()
+    rig.read()
     assert arm.truth().tau_applied_nm == pytest.approx([1.0, 1.0])
 
 
@@ -171,7 +171,7 @@ def test_silent_drive_detected_within_3_cycles(lockstep: RigFactory) -> None:
     loss: list[tuple[int, CommLoss]] = []
     hb_lost: list[HeartbeatLost] = []
     for k in range(600):
-        s = drv.read()
+        s = rig.read()
         drv.write(np.zeros(2))
         if first_missing is None and not s.fresh[1]:
             first_missing = k
@@ -191,25 +191,26 @@ def test_estop_ends_in_torque_off(lockstep: RigFactory) -> None:
     drv, arm = rig.driver, rig.arm
     drv.open()
     drv.enable()
-    drv.read()
+    rig.read()
     drv.write(np.array([3.0, 3.0]))
     drv.estop(7)
     assert drv.state is DriverState.FAULT
     with pytest.raises(DriverStateError):
         drv.write(np.zeros(2))
     for _ in range(60):
-        drv.read()
+        rig.read()
     assert arm.states == (DriveState.TORQUE_OFF,) * 2
 
 
 def test_clamp_limit_is_on_the_codec_grid_so_rounding_never_exceeds_it(lockstep: RigFactory) -> None:
     rig = lockstep()
     joints = (JointInfo("a", 1, 0.015, -1, 1), JointInfo("b", 2, 0.015, -1, 1))
-    drv = CanArmDriver(rig.host_bus, joints, after_sync=rig.arm.service)
+    drv = CanArmDriver(rig.host_bus, joints, clock_ns=rig.link.clock_ns)
     drv.open()
     drv.enable()
     drv.write(np.array([1.0, -1.0]))
     drv.read()
+    rig.timer.wait()
     assert np.all(np.abs(rig.arm.truth().tau_applied_nm) <= 0.015)
     assert rig.arm.truth().tau_applied_nm == pytest.approx([0.01, -0.01])
     drv.close()
@@ -227,8 +228,8 @@ def test_a_second_host_enables_a_drive_that_still_echoes_the_first_ones_seq(
         first.write(np.zeros(2))
     first.close()
     assert [d._echo for d in rig.arm.drives] == [last_echo] * 2
-    second = CanArmDriver(rig.host_bus, rig.arm.config.joint_infos(), after_sync=rig.arm.service,
-                          clock_ns=rig.arm.time_ns, enable_timeout_s=0.3)
+    second = CanArmDriver(rig.host_bus, rig.arm.config.joint_infos(), clock_ns=rig.link.clock_ns,
+                          enable_timeout_s=0.3)
     second.open()
     second.enable()  # the old echo names none of its commands: provisional, re-anchored when it moves
     s = second.read()

@@ -1,0 +1,110 @@
+"""The one description of a plant: the arm model, the simulated arm's truth, its disturbances and noise.
+
+The profile's ``arm.model`` and ``sim`` sections, the virtual arm (``hilctl.sim.virtual_arm``) and
+the closed-loop harness (``hilctl.sim.closed_loop``) all use these models, so a plant means the
+same thing (and has the same defaults) wherever it is described.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from hilctl.control.model import TwoLinkParams
+from hilctl.sim.faults import FaultConfig
+
+#: the physics step of the virtual arm and the harness (RK4): the paper's fixed-step 1 ms
+DEFAULT_TIMESTEP_S = 1e-3
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class TwoLinkModelConfig(_Section):
+    """The paper's 2-link rigid-body model (section 6), as ``hilctl.control.model.TwoLinkParams``."""
+
+    # discriminator for future arm models
+    kind: Literal["two-link"] = "two-link"
+    # tip mass of link 1
+    m1_kg: float = Field(1.7, gt=0, le=1000)
+    # tip mass of link 2
+    m2_kg: float = Field(2.0, gt=0, le=1000)
+    # length of link 1
+    l1_m: float = Field(0.41, gt=0, le=10)
+    # length of link 2
+    l2_m: float = Field(0.41, gt=0, le=10)
+    # viscous friction F = viscous * qdot
+    viscous_nms: float = Field(0.5, ge=0, le=1000)
+    # gravity; 0 when the drives compensate gravity in firmware (the host then models none)
+    g_m_s2: float = Field(9.8, ge=0, le=100)
+
+    @property
+    def n_joints(self) -> int:
+        return 2
+
+    def params(self) -> TwoLinkParams:
+        return TwoLinkParams(self.m1_kg, self.m2_kg, self.l1_m, self.l2_m, self.g_m_s2, self.viscous_nms)
+
+
+class GaussianTorqueNoise(_Section):
+    """tau_plant = sat(tau) + w, w ~ N(mean, variance) i.i.d. per physics step and joint (SPEC 3.16)."""
+
+    # discriminator for future disturbance kinds
+    kind: Literal["gaussian"] = "gaussian"
+    # mean of w (the paper's non-ideal case: 5)
+    mean_nm: float = Field(ge=-1000, le=1000)
+    # variance of w (the paper's 5 means a std of sqrt(5))
+    variance_nm2: float = Field(ge=0, le=1e6)
+    # w is zero before this time (the paper's 15 s)
+    start_s: float = Field(0.0, ge=0)
+
+    @property
+    def active(self) -> bool:
+        return self.mean_nm != 0.0 or self.variance_nm2 > 0.0
+
+
+class SensorNoise(_Section):
+    """Noise the virtual drives add to what they report."""
+
+    # std of white noise on the reported positions (the encoder's jitter)
+    position_std_rad: float = Field(0.0, ge=0, le=1)
+
+
+class SimConfig(_Section):
+    """The virtual arm: the true plant behind the bus, its disturbances, sensor noise and faults."""
+
+    # true plant = (true_model or arm.model) with every mass times this
+    mass_scale: float = Field(1.0, gt=0, le=100)
+    # true plant = (true_model or arm.model) with every length times this
+    length_scale: float = Field(1.0, gt=0, le=100)
+    # explicit true parameters; None = the nominal model
+    true_model: TwoLinkModelConfig | None = None
+    # initial joint positions of the plant; None = q_d(0)
+    q0_rad: tuple[float, ...] | None = None
+    # torque disturbance added after the drives' saturation
+    disturbance: GaussianTorqueNoise | None = None
+    # noise on what the drives report
+    sensor_noise: SensorNoise = SensorNoise()
+    # physics step (RK4); the control period must be a whole number of steps
+    timestep_s: float = Field(DEFAULT_TIMESTEP_S, gt=0, le=0.01)
+    # seed of every random draw of the virtual arm
+    seed: int = Field(0, ge=0)
+    # faults to inject into the link and the drives (``hilctl.sim.faults``)
+    faults: FaultConfig = FaultConfig()
+
+    def plant_params(self, nominal: TwoLinkModelConfig) -> TwoLinkParams:
+        """The true plant: (true_model or the nominal model) scaled by the sim's factors."""
+        return (self.true_model or nominal).params().scaled(self.mass_scale, self.length_scale)
+
+
+def steps_per_period(period_s: float, timestep_s: float) -> int | None:
+    """Physics steps in one control period, or None when the period is not a whole number of them."""
+    steps = period_s / timestep_s
+    n = round(steps)
+    return n if n >= 1 and abs(steps - n) <= 1e-9 * max(1.0, steps) else None
+
+
+#: the paper's non-ideal case (section 6): N(5, 5) Nm added to the torque from t = 15 s
+PAPER_TORQUE_NOISE = GaussianTorqueNoise(mean_nm=5.0, variance_nm2=5.0, start_s=15.0)

@@ -1,0 +1,168 @@
+"""The virtual arm behind the bus, as ``ArmLink`` backends: in-process on simulated time, or in its own process.
+
+- ``sim-in-process``: the arm shares the daemon's thread on a copy-free ``InProcessBus``. It answers
+  a SYNC inside the host's first ``recv`` and moves only when the loop's ``LockstepTimer`` waits:
+  simulated time is the only clock (supervision, stamps, the log), so runs are deterministic and a
+  stalled process changes nothing but wall time.
+- ``sim-own-process``: ``python -m hilctl.sim.arm_process`` on its own realtime clock, listening on
+  ``link.listen`` (or a free loopback port), the daemon connecting over the Zenoh CAN bus; the
+  arm saves its ground truth (monotonic stamps) next to the log when it stops.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import can
+
+from hilctl.config.profile import Profile, SimOwnProcessLinkConfig
+from hilctl.daemon.timer import CycleTimer, LockstepTimer
+from hilctl.drivers.base import DriveState
+from hilctl.drivers.bus import open_bus
+from hilctl.drivers.inproc_bus import InProcessBus
+from hilctl.drivers.link import ArmLink, LinkContext, Truth
+from hilctl.exceptions import DriverError
+from hilctl.sim.drive import DriveConfig
+from hilctl.sim.virtual_arm import VirtualArm, VirtualArmConfig
+
+ARM_START_TIMEOUT_S = 20.0
+
+
+def free_port() -> int:
+    """A free TCP port on loopback (for the Zenoh bus of one deployment)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def virtual_arm_config(profile: Profile, record_path: str | None = None) -> VirtualArmConfig:
+    """The virtual arm a sim profile describes: true plant, drives, noise, disturbance, faults."""
+    sim = profile.sim
+    if sim is None:
+        raise ValueError("profile has no sim section")
+    q0 = sim.q0_rad if sim.q0_rad is not None else tuple(profile.trajectory.sinusoid()(0.0)[0])
+    joints = profile.arm.joints
+    drive = DriveConfig(torque_limit_nm=min(j.torque_limit_nm for j in joints),
+                        encoder_noise_rad=sim.sensor_noise.position_std_rad)
+    return VirtualArmConfig(
+        true_model=sim.true_model or profile.arm.model, mass_scale=sim.mass_scale, length_scale=sim.length_scale,
+        q0_rad=tuple(float(x) for x in q0), period_s=profile.deployment.period_s, timestep_s=sim.timestep_s,
+        node_ids=tuple(j.node_id for j in joints), drive=drive, disturbance=sim.disturbance, seed=sim.seed,
+        faults=sim.faults, record_path=record_path,
+    )
+
+
+class InProcessSimLink(ArmLink):
+    """The virtual arm in this process, on simulated time."""
+
+    simulated = True
+
+    def __init__(self, arm_config: VirtualArmConfig, channel: str = "inproc") -> None:
+        host, arm_bus = InProcessBus.pair(channel)
+        super().__init__(host)
+        self._arm_bus = arm_bus
+        self.arm = VirtualArm(arm_config, arm_bus)
+        host.pump = self.arm.handle_frames
+        self._truth = Truth(self.arm.sampled_q_rad, self.arm.sampled_qdot_rad_s)
+
+    @classmethod
+    def open(cls, profile: Profile, context: LinkContext) -> "InProcessSimLink":
+        return cls(virtual_arm_config(profile), channel=context.deployment_id)
+
+    def clock_ns(self) -> int:
+        return self.arm.time_ns()
+
+    def timer(self, period_s: float) -> CycleTimer:
+        if abs(period_s - self.arm.config.period_s) > 1e-12:
+            raise ValueError(f"the loop's period {period_s:g} s is not the arm's {self.arm.config.period_s:g} s")
+        return LockstepTimer(period_s, advance=self.arm.advance)
+
+    def truth(self) -> Truth:
+        return self._truth
+
+    def true_states(self) -> tuple[DriveState, ...]:
+        return self.arm.states
+
+    def _close(self) -> None:
+        self.arm.close()
+        self.bus.shutdown()
+        self._arm_bus.shutdown()
+
+
+class OwnProcessSimLink(ArmLink):
+    """The virtual arm as its own process on the Zenoh CAN bus, paced by its own clock."""
+
+    def __init__(self, bus: can.BusABC, proc: subprocess.Popen[bytes], config_file: Path) -> None:
+        super().__init__(bus)
+        self._proc = proc
+        self._config_file = config_file
+
+    @classmethod
+    def open(cls, profile: Profile, context: LinkContext) -> "OwnProcessSimLink":
+        link = profile.link
+        assert isinstance(link, SimOwnProcessLinkConfig)
+        listen = list(link.listen) if link.listen is not None else [f"tcp/127.0.0.1:{free_port()}"]
+        truth_path = context.out_dir / f"{context.deployment_id}.truth.npz"
+        cfg = virtual_arm_config(profile, record_path=str(truth_path))
+        fd, name = tempfile.mkstemp(prefix=f"hilctl-arm-{context.deployment_id}-", suffix=".json")
+        cfg_file = Path(name)
+        with os.fdopen(fd, "w") as f:
+            f.write(cfg.model_dump_json())
+        argv = [sys.executable, "-m", "hilctl.sim.arm_process", "--config", str(cfg_file),
+                "--channel", link.channel, "--host-pid", str(os.getpid())]
+        for endpoint in listen:
+            argv += ["--zenoh-listen", endpoint]
+        proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                stderr=None, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        try:
+            bus = open_bus("zenoh", link.channel, connect=[listen[0]])
+        except BaseException:
+            _stop_process(proc)
+            cfg_file.unlink(missing_ok=True)
+            raise
+        self = cls(bus, proc, cfg_file)
+        try:
+            _await_heartbeat(bus, proc, ARM_START_TIMEOUT_S)
+        except BaseException:
+            self.close()
+            raise
+        return self
+
+    def info(self) -> dict[str, object]:
+        return {"arm_pid": self._proc.pid}
+
+    def _close(self) -> None:
+        try:
+            self.bus.shutdown()
+        finally:
+            _stop_process(self._proc)
+            self._config_file.unlink(missing_ok=True)
+
+
+def _await_heartbeat(bus: can.BusABC, proc: subprocess.Popen[bytes], timeout_s: float) -> None:
+    """The arm process is up once its drives' heartbeats (0x700 + n) reach us."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise DriverError(f"virtual arm process exited with status {proc.returncode} before it answered")
+        msg = bus.recv(timeout=0.1)
+        if msg is not None and 0x701 <= msg.arbitration_id <= 0x707:
+            return
+    raise DriverError(f"virtual arm process sent no heartbeat within {timeout_s:g} s")
+
+
+def _stop_process(proc: subprocess.Popen[bytes]) -> None:
+    """SIGTERM (the arm saves its truth), then SIGKILL after 10 s."""
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
