@@ -23,7 +23,8 @@ from hilctl.drivers.busload import bus_load, bus_load_breakdown
 from hilctl.drivers.can_driver import CanArmDriver
 from hilctl.drivers.codec import Command, Decoder, Feedback, Sync
 from hilctl.drivers.zenoh_bus import ZenohBus, free_loopback_endpoint
-from hilctl.sim.virtual_arm import VirtualArm, VirtualArmConfig
+from hilctl.sim.link import InProcessSimLink
+from hilctl.sim.virtual_arm import VirtualArmConfig
 
 
 def _stats(us: np.ndarray) -> str:
@@ -55,7 +56,8 @@ def bench_codec(n: int) -> None:
     print(f"  SYNC     encode {_per_call_us(Sync(1).encode, n):6.2f} us")
 
 
-def _cycle_times(drv: CanArmDriver, cycles: int, pace_s: float | None) -> np.ndarray:
+def _cycle_times(drv: CanArmDriver, cycles: int, pace_s: float | None,
+                 after: Callable[[], object] | None = None) -> np.ndarray:
     drv.open()
     drv.enable()
     out = np.empty(cycles)
@@ -69,23 +71,23 @@ def _cycle_times(drv: CanArmDriver, cycles: int, pace_s: float | None) -> np.nda
         t0 = time.perf_counter()
         drv.read()
         drv.write(tau)
+        if after is not None:
+            after()
         out[k] = (time.perf_counter() - t0) * 1e6
     drv.close()
     return out
 
 
 def bench_lockstep(cycles: int) -> None:
-    arm_bus = can.Bus(interface="virtual", channel="bench-lockstep")
-    host_bus = can.Bus(interface="virtual", channel="bench-lockstep")
-    arm = VirtualArm(VirtualArmConfig(), arm_bus)
-    drv = CanArmDriver(host_bus, arm.config.joint_infos(), after_sync=arm.service, clock_ns=arm.time_ns)
-    us = _cycle_times(drv, cycles, None)
-    # the same cycle without the arm's physics/firmware (service) = the host's share
-    t_service = _per_call_us(arm.service, cycles)
-    arm_bus.shutdown()
-    host_bus.shutdown()
+    link = InProcessSimLink(VirtualArmConfig())
+    drv = CanArmDriver(link.bus, link.arm.config.joint_infos(), clock_ns=link.clock_ns)
+    timer = link.timer(link.arm.config.period_s)
+    us = _cycle_times(drv, cycles, None, after=timer.wait)
+    # the arm's physics and firmware for one period alone: the rest is the bus, codec and driver
+    t_advance = _per_call_us(link.arm.advance, cycles)
+    link.close()
     print(f"\n2-joint cycle in-process lock-step (SYNC + 2 FEEDBACK + 2 COMMAND + arm step), {cycles} cycles:")
-    print(f"  {_stats(us)}   (arm.service alone: {t_service:.1f} us)")
+    print(f"  {_stats(us)}   (arm.advance alone: {t_advance:.1f} us)")
 
 
 def bench_zenoh(cycles: int) -> None:

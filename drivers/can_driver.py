@@ -37,6 +37,8 @@ from hilctl.drivers.echo import EchoTracker
 from hilctl.drivers.supervision import LinkEvent, LinkSupervisor
 from hilctl.exceptions import CommLossError, DriveFaultError
 
+#: frames one collect() handles at most, per joint (a cycle brings a few: feedback, EMCY, STATUS)
+MAX_FRAMES_PER_JOINT = 32
 _NOT_ENABLED_RECOVERABLE = (DriveState.FAULT, DriveState.TORQUE_OFF, DriveState.SAFE_HOLD)
 
 
@@ -92,6 +94,7 @@ class CanArmDriver(ArmDriver):
         self._all_enable = [True] * n
         self._carried: list[LinkEvent] = []
         self._sync_t_ns = 0
+        self._max_frames = MAX_FRAMES_PER_JOINT * n
         self.status: list[Status | None] = [None] * n
         self.late_feedback = 0
 
@@ -160,11 +163,12 @@ class CanArmDriver(ArmDriver):
         try:
             deadline = time.monotonic() + timeout_s
             recv = self._bus.recv
-            while not all(fresh):
-                remaining = deadline - time.monotonic()
-                if remaining <= 0:
+            # what has arrived is always taken, even past the deadline (a descheduled host must not
+            # turn answers that are there into late ones); a flood cannot hold the loop
+            for _ in range(self._max_frames):
+                if all(fresh):
                     break
-                msg = recv(remaining)
+                msg = recv(max(deadline - time.monotonic(), 0.0))
                 if msg is None:
                     break
                 self._handle(msg, t_ns)

@@ -102,12 +102,23 @@ def _overrides(a: argparse.Namespace) -> list[str]:
     return [*a.overrides, *extra]
 
 
+def _checked_profile(a: argparse.Namespace) -> tuple[Any, list[str]]:
+    """Load and validate as ``validate`` does: errors refuse the run (exit 1, field named); warnings
+    are printed to stderr."""
+    from hilctl.config.validate import check_profile
+
+    overrides = _overrides(a)
+    loaded, report = check_profile(a.profile, tuple(overrides))
+    for issue in report.warnings:
+        _err(f"warning: {issue.path}: {issue.message}")
+    return loaded, overrides
+
+
 def cmd_run(a: argparse.Namespace) -> int:
-    from hilctl.config.loader import load_profile
     from hilctl.daemon.console import Console
     from hilctl.daemon.deployment import RunOptions, run_deployment
 
-    loaded = load_profile(a.profile, _overrides(a))
+    loaded, _ = _checked_profile(a)
     console = Console(quiet=a.json)
     outcome = run_deployment(loaded, RunOptions(deployment_id=a.id), progress=console.progress)
     if a.json:
@@ -118,11 +129,9 @@ def cmd_run(a: argparse.Namespace) -> int:
 
 
 def cmd_start(a: argparse.Namespace) -> int:
-    from hilctl.config.loader import load_profile
     from hilctl.daemon import registry
 
-    overrides = _overrides(a)
-    loaded = load_profile(a.profile, overrides)  # a bad profile fails here, in the foreground
+    loaded, overrides = _checked_profile(a)  # a bad profile fails here, in the foreground
     dep_id = registry.new_deployment_id(loaded.name)
     argv = [sys.executable, "-m", "hilctl", "run", str(loaded.source_path), "--id", dep_id, "--json"]
     for override in overrides:

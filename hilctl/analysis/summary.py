@@ -110,6 +110,8 @@ def summarize(log: RunLog, settle_s: float = 2.0) -> dict[str, Any]:
         "velocity_error_rmse_rad_s": _velocity_error_rmse(c),
         "compute_p99_s": float(np.nanpercentile(c["compute_s"], 99)) if len(c) and np.isfinite(c["compute_s"]).any() else None,
         "events": len(log.events),
+        "link_events": _link_events(log.events),
+        "driver": _driver_counters(log.events, result),
         "segments": [str(p) for p in log.paths],
         "truncated_reason": log.truncated_reason,
         "end_reason": result.get("reason"),
@@ -119,6 +121,28 @@ def summarize(log: RunLog, settle_s: float = 2.0) -> dict[str, Any]:
     }
     cleaned: dict[str, Any] = _clean(out)
     return cleaned
+
+
+def _link_events(events: list[dict[str, Any]]) -> dict[str, int]:
+    """How many link events of each type (loss, restore, late, gap, drive fault) the run logged."""
+    counts: dict[str, int] = {}
+    for e in events:
+        if e.get("kind") == "link":
+            key = str(e.get("type", "unknown"))
+            counts[key] = counts.get(key, 0) + 1
+    return counts
+
+
+def _driver_counters(events: list[dict[str, Any]], result: dict[str, str]) -> dict[str, Any] | None:
+    """The driver's final counters and last drive STATUS: from the result metadata, or the event."""
+    if "driver" in result:
+        try:
+            found: dict[str, Any] = json.loads(result["driver"])
+        except ValueError:
+            found = {}
+    else:
+        found = next((e for e in reversed(events) if e.get("kind") == "driver"), {})
+    return {k: v for k, v in found.items() if k not in ("t_ns", "cycle", "kind")} or None
 
 
 def _time_at_limit(tau: np.ndarray, limit: Any, period: float | None) -> list[float | None]:

@@ -3,7 +3,7 @@
 In lock-step the truth is in every cycle record already. A virtual arm in its own process saves
 ``<deployment id>.truth.npz`` instead, each physics step stamped with the machine's monotonic
 clock; the log's clock is anchored to the same clock (``clock_anchor_*`` metadata), so each cycle
-takes the last truth row before its feedback came in (cycle time minus compute time). That is
+takes the last truth row before its sample (the record's log time is its SYNC). That is
 within about a millisecond of the sample: good for the velocity-estimate error (the paper's
 trajectory changes velocity by under 1e-3 rad/s in that time), not meant for position errors.
 """
@@ -44,7 +44,7 @@ def with_truth(log: RunLog) -> RunLog:
         return log
     t_mono = truth["mono_ns"].astype(np.int64)
     sample_mono = (c["t_ns"].astype(np.int64) - int(meta["clock_anchor_epoch_ns"])
-                   + int(meta["clock_anchor_monotonic_ns"]) - (c["compute_s"] * 1e9).astype(np.int64))
+                   + int(meta["clock_anchor_monotonic_ns"]))
     idx = np.searchsorted(t_mono, sample_mono, side="right") - 1
     ok = idx >= 0
     ok[ok] = sample_mono[ok] - t_mono[idx[ok]] <= MAX_GAP_NS

@@ -12,7 +12,9 @@ CASES = {
     "unknown key": (["--set", "deployment.speed=3"], "deployment.speed"),
     "wrong type": (["--set", "deployment.rate_hz=fast"], "deployment.rate_hz"),
     "infeasible gains": (["--set", "controller.l=5000", "--set", "controller.substeps=1"], "controller"),
-    "bus cannot carry the rate": (["--set", "deployment.rate_hz=5000"], "bus"),
+    "bus cannot carry the rate": (["--set", "deployment.rate_hz=5000", "--set", "sim.timestep_s=0.0002"],
+                                  "bus load"),
+    "rate not whole physics steps": (["--set", "deployment.rate_hz=2000"], "deployment.rate_hz"),
 }
 
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from hilctl.drivers.supervision import CommLoss, CommRestored, HeartbeatLost, LinkSupervisor, SeqGap
+from hilctl.drivers.supervision import CommLoss, CommRestored, HeartbeatLost, LateFeedback, LinkSupervisor, SeqGap
 
 MS = 1_000_000
 
@@ -34,8 +34,9 @@ def test_a_pause_of_the_host_itself_restarts_the_heartbeat_age() -> None:
 
 def test_late_data_is_lost_by_its_age_and_restored_when_fresh() -> None:
     sup = LinkSupervisor((1,), missing_limit=3, stale_limit=10)
-    # answers keep coming, one SYNC late: old by one command, never stale
-    assert all(_cycle(sup, k * MS, fresh=False, lag=1) == [] for k in range(50))
+    # answers keep coming, one SYNC late: old by one command, never stale; one late episode
+    assert _cycle(sup, 0, fresh=False, lag=1) == [LateFeedback(1, 1, 0)]
+    assert all(_cycle(sup, k * MS, fresh=False, lag=1) == [] for k in range(1, 50))
     events = [_cycle(sup, (50 + k) * MS, fresh=False, lag=k) for k in range(12)]
     assert [(k, e) for k, ev in enumerate(events) for e in ev] == [(10, CommLoss(1, 10, 60 * MS, late=True))]
     assert _cycle(sup, 70 * MS) == [CommRestored(1, 70 * MS)]
@@ -44,4 +45,4 @@ def test_late_data_is_lost_by_its_age_and_restored_when_fresh() -> None:
 def test_a_stuck_echo_is_a_sequence_gap_once_it_lags_beyond_the_limit() -> None:
     sup = LinkSupervisor((1,), seq_lag_limit=2)
     events = [e for k in range(1, 6) for e in _cycle(sup, k * MS, fresh=False, lag=k, stuck=True)]
-    assert events == [SeqGap(1, 3, 3 * MS)]
+    assert events == [LateFeedback(1, 1, 1 * MS), SeqGap(1, 3, 3 * MS)]
