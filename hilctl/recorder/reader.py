@@ -11,7 +11,7 @@ import io
 import json
 import re
 import struct
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -24,15 +24,26 @@ from mcap.opcode import Opcode
 from mcap.reader import SeekingReader
 from mcap.records import Attachment, Channel, Chunk, Footer, Metadata, Schema
 from mcap.stream_reader import CRCValidationError, StreamReader, get_chunk_data_stream
+from mcap.well_known import MessageEncoding
+from mcap_ros2.decoder import DecoderFactory
 
 from hilctl.exceptions import RecorderError
-from hilctl.recorder.record import WireLayout, can_layout, cycle_layout
-from hilctl.recorder.writer import CAN_TOPIC, CYCLE_TOPIC, EVENTS_TOPIC
+from hilctl.recorder import ros2
+from hilctl.recorder.record import CAN_SCHEMA_NAME, can_dtype, can_layout, cycle_layout
+from hilctl.recorder.writer import (
+    CAN_FD_TOPIC,
+    CAN_TOPIC,
+    CYCLE_TOPIC,
+    EVENTS_TOPIC,
+    LEGACY_EVENTS_TOPIC,
+)
 
 #: what a damaged or cut-off file raises inside the mcap library and the decompressor
 _DAMAGE = (McapError, struct.error, ValueError, EOFError, zstandard.ZstdError, CRCValidationError)
 _SEGMENT_RE = re.compile(r"^(?P<stem>.+)-(?P<index>\d{3})\.mcap$")
 _Q_RE = re.compile(r"^float64\[(\d+)\] q$", re.MULTILINE)
+#: decoders for the rare variable-size messages (events, CAN FD frames)
+_DECODERS = DecoderFactory()
 
 
 @dataclass
@@ -168,49 +179,89 @@ def _gather(content: _FileContent, channel_id: int, size: int) -> bytes:
         if not len(sel):
             continue
         if (sel[:, 2] != size).any():
-            raise RecorderError(f"/hil/cycle message of {sel[sel[:, 2] != size][0, 2]} bytes, expected {size}")
+            topic = content.channels[channel_id].topic
+            raise RecorderError(f"{topic} message of {sel[sel[:, 2] != size][0, 2]} bytes, expected {size}")
         buf = np.frombuffer(data, np.uint8)
         parts.append(buf[sel[:, 1:2] + lane].tobytes())
     return b"".join(parts)
 
 
-def _layout_for(content: _FileContent, topic: str, path: Path) -> tuple[int, WireLayout] | None:
+def _payloads(content: _FileContent, channel_id: int) -> Iterator[bytes]:
+    """The payloads of one channel in file order, one by one (for rare, variable-size messages)."""
+    for data, rows in content.chunks:
+        for ch_id, off, length in rows.tolist():
+            if ch_id == channel_id:
+                yield data[off : off + length]
+
+
+def _channels(content: _FileContent, *topics: str) -> Iterator[tuple[Channel, Schema | None]]:
     for ch in content.channels.values():
-        if ch.topic != topic:
-            continue
-        schema = content.schemas.get(ch.schema_id)
+        if ch.topic in topics:
+            yield ch, content.schemas.get(ch.schema_id)
+
+
+def _cycles(content: _FileContent, path: Path) -> np.ndarray | None:
+    for ch, schema in _channels(content, CYCLE_TOPIC):
         text = schema.data.decode() if schema is not None else ""
-        layout: WireLayout | None
-        if topic == CAN_TOPIC:
-            layout = can_layout()
-        else:
-            m = _Q_RE.search(text)
-            layout = cycle_layout(int(m.group(1))) if m else None
+        m = _Q_RE.search(text)
+        layout = cycle_layout(int(m.group(1))) if m else None
         if layout is None or text != layout.schema_text:
-            raise RecorderError(f"{path}: {topic} has a schema this hilctl cannot decode")
-        return ch.id, layout
+            raise RecorderError(f"{path}: {CYCLE_TOPIC} has a schema this hilctl cannot decode")
+        blob = _gather(content, ch.id, layout.payload_size)
+        return layout.decode_many(blob, len(blob) // layout.payload_size)
     return None
 
 
-def _decode(content: _FileContent, path: Path) -> tuple[np.ndarray | None, np.ndarray | None, list[dict[str, Any]]]:
-    cycles = frames = None
-    found = _layout_for(content, CYCLE_TOPIC, path)
-    if found is not None:
-        ch_id, layout = found
-        blob = _gather(content, ch_id, layout.payload_size)
-        cycles = layout.decode_many(blob, len(blob) // layout.payload_size)
-    found = _layout_for(content, CAN_TOPIC, path)
-    if found is not None:
-        ch_id, layout = found
-        blob = _gather(content, ch_id, layout.payload_size)
-        frames = layout.decode_many(blob, len(blob) // layout.payload_size)
+def _frames(content: _FileContent, path: Path) -> np.ndarray | None:
+    """CAN frames of every CAN channel as ``can_dtype()`` records, in time order."""
+    parts = []
+    for ch, schema in _channels(content, CAN_TOPIC, CAN_FD_TOPIC):
+        name = schema.name if schema is not None else ""
+        if name == ros2.CAN_FRAME:
+            fixed = ros2.can_frame_layout()
+            blob = _gather(content, ch.id, fixed.dtype.itemsize)
+            wire = fixed.decode_many(blob, len(blob) // fixed.dtype.itemsize)
+            out = np.zeros(len(wire), can_dtype())
+            out["t_ns"] = wire["sec"].astype(np.int64) * 1_000_000_000 + wire["nanosec"]
+            out["arbitration_id"], out["is_extended"] = wire["id"], wire["is_extended"]
+            out["is_rx"] = wire["frame_id"] == ros2.FRAME_ID_RX.encode()
+            out["length"], out["data"][:, : ros2.CLASSIC_DATA_MAX] = wire["dlc"], wire["data"]
+            parts.append(out)
+        elif name == ros2.CAN_FD_FRAME and schema is not None:
+            decode = _DECODERS.decoder_for(MessageEncoding.CDR, schema)
+            assert decode is not None
+            msgs = [decode(p) for p in _payloads(content, ch.id)]
+            out = np.zeros(len(msgs), can_dtype())
+            for rec, m in zip(out, msgs):
+                rec["t_ns"] = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+                rec["arbitration_id"], rec["is_extended"], rec["is_fd"] = m.id, m.is_extended, 1
+                rec["is_rx"], rec["length"] = m.header.frame_id == ros2.FRAME_ID_RX, m.len
+                rec["data"][: m.len] = np.frombuffer(m.data, np.uint8)
+            parts.append(out)
+        elif name == CAN_SCHEMA_NAME:  # logs before the ROS 2 messages
+            legacy = can_layout()
+            blob = _gather(content, ch.id, legacy.payload_size)
+            parts.append(legacy.decode_many(blob, len(blob) // legacy.payload_size))
+        else:
+            raise RecorderError(f"{path}: {ch.topic} has a schema this hilctl cannot decode ({name!r})")
+    if not parts:
+        return None
+    frames = np.concatenate(parts)
+    return frames[np.argsort(frames["t_ns"], kind="stable")]
+
+
+def _events(content: _FileContent) -> list[dict[str, Any]]:
+    """hilctl's events: the JSON text of its ``/rosout`` messages (``/hil/events`` in older logs)."""
     events: list[dict[str, Any]] = []
-    ev_ids = {c.id for c in content.channels.values() if c.topic == EVENTS_TOPIC}
-    for data, rows in content.chunks:
-        for ch_id, off, length in rows.tolist():
-            if ch_id in ev_ids:
-                events.append(json.loads(data[off : off + length]))
-    return cycles, frames, events
+    for ch, schema in _channels(content, EVENTS_TOPIC, LEGACY_EVENTS_TOPIC):
+        if ch.topic == LEGACY_EVENTS_TOPIC:
+            events += [json.loads(p) for p in _payloads(content, ch.id)]
+        elif schema is not None and schema.name == ros2.LOG:
+            decode = _DECODERS.decoder_for(MessageEncoding.CDR, schema)
+            assert decode is not None
+            logs = (decode(p) for p in _payloads(content, ch.id))
+            events += [json.loads(lg.msg) for lg in logs if lg.name.startswith("hilctl.")]
+    return events
 
 
 def read_log(path: Path | str | Sequence[Path | str]) -> RunLog:
@@ -228,7 +279,7 @@ def read_log(path: Path | str | Sequence[Path | str]) -> RunLog:
             content = _read_file(p)
         except (OSError, McapError) as exc:
             raise RecorderError(f"cannot read {p}: {exc}") from exc
-        cycles, frames, evs = _decode(content, p)
+        cycles, frames, evs = _cycles(content, p), _frames(content, p), _events(content)
         if cycles is not None:
             cycle_parts.append(cycles)
         if frames is not None:

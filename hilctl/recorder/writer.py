@@ -12,39 +12,33 @@ import json
 import os
 import signal
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
-from mcap.well_known import MessageEncoding, SchemaEncoding
+from mcap.well_known import MessageEncoding, Profile, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 
 import hilctl
-from hilctl.recorder.options import EVENT_KINDS, RecorderOptions
-from hilctl.recorder.record import WireLayout, can_layout, cycle_layout
+from hilctl.recorder import ros2
+from hilctl.recorder.msgdefs import full_text
+from hilctl.recorder.options import RecorderOptions
+from hilctl.recorder.record import WireLayout, can_dtype, cycle_layout
 from hilctl.recorder.ring import ShmRing
 
 CYCLE_TOPIC = "/hil/cycle"
-EVENTS_TOPIC = "/hil/events"
+#: events as ``rcl_interfaces/msg/Log`` (JSON text in ``msg``); logs before 0.2 have ``/hil/events``
+EVENTS_TOPIC = "/rosout"
+LEGACY_EVENTS_TOPIC = "/hil/events"
+#: classic frames as ``can_msgs/msg/Frame``; CAN FD frames as ``ros2_socketcan_msgs/msg/FdFrame``
 CAN_TOPIC = "/hil/can"
+CAN_FD_TOPIC = "/hil/can_fd"
 PROFILE_ATTACHMENT = "profile.yaml"
 #: metadata record names
 META_RUN = "hilctl"
 META_RESULT = "hilctl.result"
-
-EVENT_SCHEMA = {
-    "$schema": "https://json-schema.org/draft/2020-12/schema",
-    "title": "hilctl.Event",
-    "type": "object",
-    "properties": {
-        "t_ns": {"type": "integer", "description": "log time, Unix-epoch ns"},
-        "cycle": {"type": "integer", "description": "cycle index when the event happened"},
-        "kind": {"type": "string", "enum": list(EVENT_KINDS)},
-    },
-    "required": ["t_ns", "cycle", "kind"],
-    "additionalProperties": True,
-}
 
 _BATCH = 4096
 _IDLE_SLEEP_S = 0.002
@@ -80,14 +74,12 @@ class WriterSpec:
 
 @dataclass
 class _Segment:
-    """One open MCAP file and its channel ids."""
+    """One open MCAP file and its channel ids by topic."""
 
     path: Path
     stream: IO[bytes]
     mcap: Writer
-    cycle_ch: int
-    events_ch: int
-    can_ch: int | None
+    channels: dict[str, int]
     first_t_ns: int | None = None
 
 
@@ -101,34 +93,47 @@ class _State:
 
 
 class _SegmentWriter:
-    """Owns the current segment; rotates by log time or size; writes metadata into each."""
+    """Owns the current segment; rotates by log time or size; writes metadata into each.
+
+    Every channel is CDR with a ``ros2msg`` schema and rosbag2's ``offered_qos_profiles``, under
+    the ``ros2`` profile: what rosbag2's MCAP plugin writes, so ROS 2 readers accept the file.
+    """
 
     def __init__(self, spec: WriterSpec) -> None:
         self.spec = spec
         self.opts = spec.options
         self.cycle_layout: WireLayout = cycle_layout(spec.n_joints)
-        self.can_layout: WireLayout | None = can_layout() if spec.can_ring else None
+        self.joint_state = ros2.joint_state_layout(ros2.joint_names(spec.metadata, spec.n_joints))
+        self.topics = {  # topic -> (message type, QoS)
+            CYCLE_TOPIC: (self.cycle_layout.schema_name, ros2.DEFAULT_QOS),
+            **{t: (ros2.JOINT_STATE, ros2.DEFAULT_QOS) for t in ros2.JOINT_STATE_TOPICS},
+            EVENTS_TOPIC: (ros2.LOG, ros2.ROSOUT_QOS),
+        }
+        if spec.can_ring:
+            self.topics[CAN_TOPIC] = (ros2.CAN_FRAME, ros2.DEFAULT_QOS)
+            self.topics[CAN_FD_TOPIC] = (ros2.CAN_FD_FRAME, ros2.DEFAULT_QOS)
         self.state = _State()
         self.seg = self._open(1)
+
+    def _schema_text(self, type_name: str) -> str:
+        if type_name == self.cycle_layout.schema_name:
+            return self.cycle_layout.schema_text
+        return full_text(type_name)
 
     def _open(self, index: int) -> _Segment:
         path = segment_path(self.spec.out_dir, self.spec.deployment_id, index, self.opts.rotating)
         stream = open(path, "wb")
         w = Writer(stream, chunk_size=self.opts.chunk_size_bytes, compression=CompressionType.ZSTD)
-        w.start(profile="", library=f"hilctl/{hilctl.__version__}")
-        cl = self.cycle_layout
-        cycle_schema = w.register_schema(cl.schema_name, SchemaEncoding.ROS2, cl.schema_text.encode())
-        cycle_ch = w.register_channel(CYCLE_TOPIC, MessageEncoding.CDR, cycle_schema)
-        ev_schema = w.register_schema(
-            "hilctl.Event", SchemaEncoding.JSONSchema, json.dumps(EVENT_SCHEMA).encode()
-        )
-        events_ch = w.register_channel(EVENTS_TOPIC, MessageEncoding.JSON, ev_schema)
-        can_ch = None
-        if self.can_layout is not None:
-            can_schema = w.register_schema(
-                self.can_layout.schema_name, SchemaEncoding.ROS2, self.can_layout.schema_text.encode()
+        w.start(profile=Profile.ROS2, library=f"hilctl/{hilctl.__version__}")
+        schemas: dict[str, int] = {}
+        channels: dict[str, int] = {}
+        for topic, (type_name, qos) in self.topics.items():
+            if type_name not in schemas:
+                text = self._schema_text(type_name).encode()
+                schemas[type_name] = w.register_schema(type_name, SchemaEncoding.ROS2, text)
+            channels[topic] = w.register_channel(
+                topic, MessageEncoding.CDR, schemas[type_name], {"offered_qos_profiles": qos}
             )
-            can_ch = w.register_channel(CAN_TOPIC, MessageEncoding.CDR, can_schema)
         meta = dict(self.spec.metadata, segment=str(index))
         w.add_metadata(META_RUN, meta)
         w.add_attachment(
@@ -140,7 +145,7 @@ class _SegmentWriter:
         )
         w.flush()  # type: ignore[no-untyped-call]
         self.state.segments.append(path)
-        return _Segment(path, stream, w, cycle_ch, events_ch, can_ch)
+        return _Segment(path, stream, w, channels)
 
     def _maybe_rotate(self, t_ns: int) -> None:
         seg = self.seg
@@ -161,30 +166,52 @@ class _SegmentWriter:
             self.seg.first_t_ns = t_ns
 
     def write_cycles(self, recs: np.ndarray) -> None:
-        payloads = self.cycle_layout.encode_many(recs)
+        """Each record as ``/hil/cycle`` plus its JointState messages, interleaved in time order."""
+        count = len(recs)
+        derived: list[tuple[str, list[bool] | None, Iterator[bytes]]] = []  # rows None = all
+        for topic, (columns, mask) in ros2.joint_state_columns(recs).items():
+            if mask.all():
+                derived.append((topic, None, iter(self.joint_state.encode_many(count, columns))))
+            elif mask.any():
+                sel = {k: v[mask] for k, v in columns.items()}
+                encoded = self.joint_state.encode_many(int(mask.sum()), sel)
+                derived.append((topic, mask.tolist(), iter(encoded)))
+        cycle_payloads = self.cycle_layout.encode_many(recs)
         rotating = self.opts.rotating
-        add = self.seg.mcap.add_message
-        ch = self.seg.cycle_ch
-        for t_ns, cyc, data in zip(recs["t_ns"].tolist(), recs["cycle"].tolist(), payloads):
+        add, chs = self.seg.mcap.add_message, self.seg.channels
+        seqs = (recs["cycle"] & 0xFFFFFFFF).tolist()
+        for i, (t_ns, seq, data) in enumerate(zip(recs["t_ns"].tolist(), seqs, cycle_payloads)):
             if rotating:
                 self._maybe_rotate(t_ns)
-                add, ch = self.seg.mcap.add_message, self.seg.cycle_ch
-            add(ch, log_time=t_ns, data=data, publish_time=t_ns, sequence=cyc & 0xFFFFFFFF)
-        self.state.cycles += len(recs)
+                add, chs = self.seg.mcap.add_message, self.seg.channels
+            add(chs[CYCLE_TOPIC], log_time=t_ns, data=data, publish_time=t_ns, sequence=seq)
+            for topic, rows, payloads in derived:
+                if rows is None or rows[i]:
+                    add(chs[topic], log_time=t_ns, data=next(payloads), publish_time=t_ns, sequence=seq)
+        self.state.cycles += count
 
     def write_events(self, evs: np.ndarray) -> None:
+        """Each event as an ``rcl_interfaces/msg/Log`` on ``/rosout``, its JSON text as ``msg``."""
         for t_ns, cyc, text in zip(evs["t_ns"].tolist(), evs["cycle"].tolist(), evs["json"].tolist()):
+            data = ros2.encode_log(t_ns, json.loads(text)["kind"], text.decode())
             self.seg.mcap.add_message(
-                self.seg.events_ch, log_time=t_ns, data=text, publish_time=t_ns,
+                self.seg.channels[EVENTS_TOPIC], log_time=t_ns, data=data, publish_time=t_ns,
                 sequence=cyc & 0xFFFFFFFF,
             )
         self.state.events += len(evs)
 
     def write_frames(self, frames: np.ndarray) -> None:
-        assert self.can_layout is not None and self.seg.can_ch is not None
-        payloads = self.can_layout.encode_many(frames)
-        add, ch = self.seg.mcap.add_message, self.seg.can_ch
-        for seq, (t_ns, data) in enumerate(zip(frames["t_ns"].tolist(), payloads), self.state.frames):
+        """Classic frames in bulk as ``can_msgs/msg/Frame``, FD frames one by one as ``FdFrame``."""
+        fd = frames["is_fd"] != 0
+        classic = frames[~fd]
+        payloads = iter(ros2.can_frame_layout().encode_many(len(classic), ros2.can_frame_columns(classic)))
+        add, chs = self.seg.mcap.add_message, self.seg.channels
+        for seq, (frame, is_fd) in enumerate(zip(frames, fd.tolist()), self.state.frames):
+            t_ns = int(frame["t_ns"])
+            if is_fd:
+                ch, data = chs[CAN_FD_TOPIC], ros2.encode_fd_frame(frame)
+            else:
+                ch, data = chs[CAN_TOPIC], next(payloads)
             add(ch, log_time=t_ns, data=data, publish_time=t_ns, sequence=seq & 0xFFFFFFFF)
         self.state.frames += len(frames)
 
@@ -219,7 +246,7 @@ def writer_main(spec: WriterSpec) -> None:
             pass
     cycles = ShmRing.attach(spec.cycle_ring, cycle_layout(spec.n_joints).dtype)
     events = ShmRing.attach(spec.event_ring, event_dtype(spec.event_json_max))
-    frames = ShmRing.attach(spec.can_ring, can_layout().dtype) if spec.can_ring else None
+    frames = ShmRing.attach(spec.can_ring, can_dtype()) if spec.can_ring else None
     rings = [r for r in (cycles, events, frames) if r is not None]
     sw = _SegmentWriter(spec)
     cycles.mark_ready()

@@ -52,7 +52,9 @@ def test_round_trip_with_events_can_metadata_attachment(tmp_path: Path) -> None:
             np.testing.assert_array_equal(back[name], recs[name], err_msg=name)
         decoded = [d for _, _, _, d in reader.iter_decoded_messages(topics=["/hil/cycle"])]
         assert len(decoded) == 3000 and decoded[1234].q == recs["q"][1234].tolist()
-        events = [json.loads(m.data) for _, _, m in reader.iter_messages(topics=["/hil/events"])]
+        logs = [d for _, _, _, d in reader.iter_decoded_messages(topics=["/rosout"])]
+        assert [(lg.level, lg.name) for lg in logs[-2:]] == [(20, "hilctl.state"), (40, "hilctl.fault")]
+        events = [json.loads(lg.msg) for lg in logs]
         assert [e["kind"] for e in events] == ["state"] * 3 + ["fault"]
         assert events[0]["value"] is None and events[-1]["tau"] == [1.0, None]
         assert events[-1]["cycle"] == 2999  # defaults to the last recorded cycle
