@@ -1,5 +1,7 @@
-"""Recorder costs: ring push (the only part on the control loop's hot path), CDR encode, writer
-process throughput, file size, and bulk decode speed. Prints figures; asserts nothing.
+"""Recorder costs: ring push (the only part on the control loop's hot path), CDR encode, the
+JointState encoder against mcap_ros2's serializer, writer process throughput (every channel:
+cycle + three JointState messages per record), file size, and bulk decode speed. Prints figures;
+asserts nothing.
 
 Run: python bench/bench_recorder.py [--records N] [--joints N]
 """
@@ -12,7 +14,10 @@ import time
 from pathlib import Path
 
 import numpy as np
+from mcap_ros2._dynamic import serialize_dynamic
 
+from hilctl.recorder import ros2
+from hilctl.recorder.msgdefs import full_text
 from hilctl.recorder.options import RecorderOptions
 from hilctl.recorder.process import Recorder
 from hilctl.recorder.reader import read_log
@@ -39,6 +44,37 @@ def _realistic(n: int, count: int) -> np.ndarray:
     recs["lateness_s"] = np.abs(rng.normal(2e-5, 1e-5, count))
     recs["compute_s"] = np.abs(rng.normal(1e-4, 2e-5, count))
     return recs
+
+
+def _joint_state_ratio(recs: np.ndarray, rounds: int = 7, batch: int = 2000) -> str:
+    """mcap_ros2's dynamic serializer vs ours on the same records, rounds interleaved so both
+    see the same machine load; the ratio is the median of the per-round ratios."""
+    names = tuple(f"joint{i + 1}" for i in range(recs["q"].shape[1]))
+    layout = ros2.joint_state_layout(names)
+    encode = serialize_dynamic(ros2.JOINT_STATE, full_text(ros2.JOINT_STATE))[ros2.JOINT_STATE]
+
+    def ours(part: np.ndarray) -> None:
+        layout.encode_many(len(part), ros2.joint_state_columns(part)[ros2.JOINT_STATES_TOPIC][0])
+
+    def theirs(part: np.ndarray) -> None:
+        for r in part:
+            t = int(r["t_ns"])
+            encode({"header": {"stamp": {"sec": t // 1_000_000_000, "nanosec": t % 1_000_000_000},
+                               "frame_id": ""}, "name": list(names), "position": r["q"].tolist(),
+                    "velocity": r["xhat"][1::3].tolist(), "effort": r["tau_meas"].tolist()})
+
+    ratios, per = [], {"ours": [], "mcap_ros2": []}
+    for k in range(rounds):
+        part = recs[(k * batch) % max(1, len(recs) - batch):][:batch]
+        times = {}
+        for name, fn in (("ours", ours), ("mcap_ros2", theirs)):
+            t0 = time.perf_counter_ns()
+            fn(part)
+            times[name] = (time.perf_counter_ns() - t0) / len(part)
+            per[name].append(times[name])
+        ratios.append(times["mcap_ros2"] / times["ours"])
+    return (f"{np.median(per['ours']):6.0f} ns/msg vs mcap_ros2 {np.median(per['mcap_ros2']):6.0f} "
+            f"ns/msg: {np.median(ratios):.0f}x faster (median of {rounds} interleaved rounds)")
 
 
 def main() -> None:
@@ -71,6 +107,7 @@ def main() -> None:
     t0 = time.perf_counter_ns()
     payloads = layout.encode_many(recs)
     print(f"CDR encode (batch) : {(time.perf_counter_ns() - t0) / count:6.0f} ns/record")
+    print(f"JointState encode  : {_joint_state_ratio(recs)}")
 
     with tempfile.TemporaryDirectory() as tmp:
         rec = Recorder(Path(tmp), "bench", n, metadata={}, profile_yaml="", options=RecorderOptions(
