@@ -76,6 +76,13 @@ def _parser() -> argparse.ArgumentParser:
 
     sub.add_parser("profiles", help="list shipped profiles")
 
+    p = sub.add_parser("export", help="write a log as a table (csv, parquet) or its CAN frames (candump, asc, blf)")
+    p.add_argument("log", type=Path)
+    p.add_argument("--format", required=True, choices=["csv", "parquet", "candump", "asc", "blf"])
+    p.add_argument("--out", type=Path, metavar="PATH", help="output file (default: the log's path, new suffix)")
+    p.add_argument("--topics", nargs="+", metavar="TOPIC",
+                   help="tables: /hil/cycle (default) or /rosout; CAN: /hil/can and/or /hil/can_fd")
+
     p = sub.add_parser("sim-arm", help="run the virtual arm as its own process on the Zenoh bus")
     p.add_argument("args", nargs=argparse.REMAINDER)
 
@@ -224,6 +231,18 @@ def cmd_analyze(a: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_export(a: argparse.Namespace) -> int:
+    from hilctl.analysis.export import export
+    from hilctl.exceptions import ExportError
+
+    try:
+        print(export(a.log, a.format, out=a.out, topics=a.topics))
+    except ExportError as exc:
+        _err(str(exc))
+        return EXIT_INPUT
+    return EXIT_OK
+
+
 def cmd_profiles(a: argparse.Namespace) -> int:
     from hilctl.config.loader import list_profiles
 
@@ -246,7 +265,7 @@ def cmd_gateway(a: argparse.Namespace) -> int:
 
 COMMANDS = {
     "run": cmd_run, "start": cmd_start, "status": cmd_status, "stop": cmd_stop, "validate": cmd_validate,
-    "analyze": cmd_analyze, "profiles": cmd_profiles, "sim-arm": cmd_sim_arm, "gateway": cmd_gateway,
+    "analyze": cmd_analyze, "export": cmd_export, "profiles": cmd_profiles, "sim-arm": cmd_sim_arm, "gateway": cmd_gateway,
 }
 
 

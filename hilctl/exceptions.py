@@ -12,6 +12,7 @@
     +-- FrameError (ValueError)                     a CAN frame failed decoding (CRC, length, id, seq)
     +-- WatchdogTrip                                a host watchdog with policy ``trip`` fired
     +-- RecorderError                               the recorder process failed or a log is unreadable
+    +-- ExportError                                 a log cannot be exported as asked (no CAN, no pyarrow)
     +-- DeploymentError                             start/stop/status of background deployments
     +-- ControllerStateError                        a controller method called out of order
 
@@ -59,6 +60,10 @@ class WatchdogTrip(HilError):
 
 class RecorderError(HilError):
     """The recorder failed, or an MCAP log cannot be read."""
+
+
+class ExportError(HilError):
+    """A log cannot be exported as asked: the data is not in it, or the format's extra is missing."""
 
 
 class DeploymentError(HilError):

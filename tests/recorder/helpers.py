@@ -2,10 +2,15 @@
 
 from __future__ import annotations
 
+import json
+from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from hilctl.recorder.options import RecorderOptions
+from hilctl.recorder.process import Recorder
 from hilctl.recorder.record import cycle_dtype
 from hilctl.recorder.ring import ShmRing
 
@@ -38,3 +43,23 @@ def ring_consumer(name: str, n_expected: int, out: Any) -> None:
         got += ring.pop_many(64)["cycle"].tolist()
     ring.close()
     out.put(got)
+
+
+def record_run(
+    out_dir: Path, count: int = 500, *, joints: Sequence[str] = ("shoulder", "elbow"), can: bool = True
+) -> tuple[Path, np.ndarray]:
+    """A log written through the real Recorder: ``count`` random records (``q_true`` NaN in every
+    7th), with ``can`` one classic frame per cycle (rx on even cycles) plus a 12-byte extended
+    CAN FD frame and a watchdog event every 100 cycles."""
+    recs = random_records(len(joints), count)
+    rec = Recorder(out_dir, "run", len(joints), metadata={"rate_hz": "1000", "joints": json.dumps(list(joints))},
+                   profile_yaml="", options=RecorderOptions(can=can))
+    with rec:
+        for i, r in enumerate(recs):
+            rec.record(r)
+            t = int(r["t_ns"])
+            rec.can_frame(t, 0x181, bytes([i % 256, 1, 2]), rx=i % 2 == 0)
+            if i % 100 == 0:
+                rec.can_frame(t, 0x18FF0001, bytes(range(12)), is_extended=True, is_fd=True)
+                rec.event("watchdog", t_ns=t, cycle=i, check="lateness", value=1e-3)
+    return rec.log_path, recs

@@ -13,32 +13,15 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from hilctl.recorder import ros2
 from hilctl.recorder.msgdefs import full_text
-from hilctl.recorder.options import RecorderOptions
-from hilctl.recorder.process import Recorder
 from hilctl.recorder.reader import read_log
-from tests.recorder.helpers import random_records
+from tests.recorder.helpers import random_records, record_run
 
 JOINTS = ["shoulder", "elbow"]
-META = {"rate_hz": "1000", "period_s": "0.001", "joints": json.dumps(JOINTS)}
 N = 500
 
 
-def _record(tmp_path: Path) -> tuple[Path, np.ndarray]:
-    recs = random_records(2, N)  # q_true NaN in every 7th row
-    rec = Recorder(tmp_path, "ros", 2, metadata=META, profile_yaml="", options=RecorderOptions(can=True))
-    with rec:
-        for i, r in enumerate(recs):
-            rec.record(r)
-            t = int(r["t_ns"])
-            rec.can_frame(t, 0x181, bytes([i % 256, 1, 2]), rx=i % 2 == 0)
-            if i % 100 == 0:
-                rec.can_frame(t, 0x18FF0001, bytes(range(12)), is_extended=True, is_fd=True)
-                rec.event("watchdog", t_ns=t, cycle=i, check="lateness", value=1e-3)
-    return rec.log_path, recs
-
-
 def test_rosbags_decodes_every_channel(tmp_path: Path) -> None:
-    path, recs = _record(tmp_path)
+    path, recs = record_run(tmp_path, N, joints=JOINTS)
     typestore = get_typestore(Stores.ROS2_JAZZY)  # a file type differing from Jazzy's would raise
     decoded: dict[str, list[object]] = {}
     with Reader(path) as reader:
@@ -72,7 +55,7 @@ def test_rosbags_decodes_every_channel(tmp_path: Path) -> None:
 
 
 def test_header_profile_and_hilctl_reader_round_trip(tmp_path: Path) -> None:
-    path, recs = _record(tmp_path)
+    path, _ = record_run(tmp_path, N, joints=JOINTS)
     with open(path, "rb") as f:
         assert make_reader(f).get_header().profile == "ros2"
     log = read_log(path)
