@@ -6,7 +6,7 @@ from pathlib import Path
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-#: kinds of ``/hil/events`` messages (``Recorder.event`` rejects anything else)
+#: kinds of events (``/rosout`` messages) (``Recorder.event`` rejects anything else)
 EVENT_KINDS = ("state", "watchdog", "fault", "link", "info")
 
 #: bytes available for one event's JSON text in the event ring

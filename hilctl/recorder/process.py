@@ -257,7 +257,7 @@ class Recorder:
         return ring.push(rec)
 
     def event(self, kind: str, *, t_ns: int | None = None, cycle: int | None = None, **fields: Any) -> bool:
-        """Queue one ``/hil/events`` message; ``t_ns``/``cycle`` default to now / the last record.
+        """Queue one event (a ``/rosout`` message); ``t_ns``/``cycle`` default to now / the last record.
 
         False when the ring is full or the recorder has finished: a fault path may always call it.
         """

@@ -2,7 +2,9 @@
 
 Cycle records are decoded in bulk: chunks are decompressed, their message records walked once to
 find the ``/hil/cycle`` payload offsets, and all payloads are gathered into one buffer that a
-single ``np.frombuffer`` with the record's offset dtype turns into a structured array.
+single ``np.frombuffer`` with the record's offset dtype turns into a structured array. Classic CAN
+frames (``can_msgs/msg/Frame``, one payload size) are gathered the same way; the rare variable-size
+messages (events on ``/rosout``, CAN FD frames) go through ``mcap_ros2``'s decoder.
 """
 
 from __future__ import annotations

@@ -29,7 +29,7 @@ from hilctl.recorder.record import WireLayout, can_dtype, cycle_layout
 from hilctl.recorder.ring import ShmRing
 
 CYCLE_TOPIC = "/hil/cycle"
-#: events as ``rcl_interfaces/msg/Log`` (JSON text in ``msg``); logs before 0.2 have ``/hil/events``
+#: events as ``rcl_interfaces/msg/Log`` (JSON text in ``msg``); older logs have ``/hil/events``
 EVENTS_TOPIC = "/rosout"
 LEGACY_EVENTS_TOPIC = "/hil/events"
 #: classic frames as ``can_msgs/msg/Frame``; CAN FD frames as ``ros2_socketcan_msgs/msg/FdFrame``
