@@ -34,7 +34,7 @@ from hilctl.drivers.base import ArmDriver, DriveState, JointInfo, JointSample
 from hilctl.drivers.codec import (TORQUE_NM_PER_LSB, Command, Decoder, Emcy, Estop, Feedback, Heartbeat, Status,
                                   Sync)
 from hilctl.drivers.echo import EchoTracker
-from hilctl.drivers.supervision import LinkEvent, LinkSupervisor
+from hilctl.drivers.supervision import LinkSupervisor
 from hilctl.exceptions import CommLossError, DriveFaultError
 
 #: frames one collect() handles at most, per joint (a cycle brings a few: feedback, EMCY, STATUS)
@@ -92,7 +92,7 @@ class CanArmDriver(ArmDriver):
         self._sync_counter = 0
         self._cmds = 0  # commands sent; the wire seq is its low 8 bits, the echo its low 4
         self._all_enable = [True] * n
-        self._carried: list[LinkEvent] = []
+        self._carried: list[object] = []  # link events seen in enable()/disable(), for the next sample
         self._sync_t_ns = 0
         self._max_frames = MAX_FRAMES_PER_JOINT * n
         self.status: list[Status | None] = [None] * n
@@ -173,18 +173,17 @@ class CanArmDriver(ArmDriver):
                     break
                 self._handle(msg, t_ns)
             lag = [self._cmds - e.echoed for e in self._echoes]
-            events = self._supervisor.end_cycle(fresh, heard, lag, [e.stuck for e in self._echoes], t_ns)
+            events: list[object] = [*self._carried,  # events seen during enable()/disable() are not lost
+                                    *self._supervisor.end_cycle(fresh, heard, lag, [e.stuck for e in self._echoes], t_ns)]
+            self._carried = []
         finally:
             self._collecting = False
             for i in range(len(heard)):
                 heard[i] = False
-        if self._carried:  # events seen during enable()/disable() are not lost
-            events[:0] = self._carried
-            self._carried = []
         return JointSample(
             t_ns=t_ns, seq=self._sync_counter, q_rad=self._q.copy(), qdot_rad_s=self._qd.copy(),
             tau_nm=self._tau.copy(), states=tuple(self._states), fresh=np.array(fresh, dtype=bool),
-            events=list(events),
+            events=events,
         )
 
     def _write(self, tau_nm: list[float]) -> None:

@@ -203,8 +203,8 @@ class VirtualArm:
         self._send(frames, t_s)
 
     def _drain(self, t_s: float) -> None:
-        for msg in self.faults.due("rx", t_s):
-            self._on_frame(msg, t_s)
+        for delayed in self.faults.due("rx", t_s):
+            self._on_frame(delayed, t_s)
         recv = self._bus.recv
         while (msg := recv(0.0)) is not None:
             self._on_message(msg, t_s)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import re
 from collections.abc import Sequence
+from typing import Any
 
 from hilctl.checks import Check
 from hilctl.recorder.process import Recorder
@@ -72,6 +73,8 @@ class LoopEvents:
 
     def _emit(self, check: Check, state: str, cycle: int, t_s: float, cycles: int, message: str,
               since_s: float | None = None) -> None:
-        self._recorder.event("watchdog", cycle=cycle, t_s=t_s, check=check.key, state=state, cycles=cycles,
-                             policy=self._watchdogs.policy(check), message=message,
-                             **({} if since_s is None else {"since_s": since_s}))
+        fields: dict[str, Any] = {"check": check.key, "state": state, "cycles": cycles,
+                                  "policy": self._watchdogs.policy(check), "message": message}
+        if since_s is not None:
+            fields["since_s"] = since_s
+        self._recorder.event("watchdog", cycle=cycle, t_s=t_s, **fields)
