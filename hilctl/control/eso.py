@@ -86,6 +86,8 @@ class FalEso:
         a = self.A
         self._a = (a[0, 0], a[0, 1], a[0, 2], a[1, 1], a[1, 2], a[2, 2])
         self.S2 = self.S**2
+        # |x|^2 below this is inside the ellipsoid whatever the direction (x^T A x <= lam_max |x|^2)
+        self.r2_inside = self.S2 / float(np.linalg.eigvalsh(self.A).max())
         self.project = params.eso_projection
         self.deriv1 = self._make_deriv1()
 
@@ -106,9 +108,7 @@ class FalEso:
         l2, c1, c2, c3, b_f = self.l2, self.c1, self.c2, self.c3, self.b_f
         th1, th2, th3 = self.th
         a00, a01, a02, a11, a12, a22 = self._a
-        S2, project = self.S2, self.project
-        # |x|^2 below this is inside the ellipsoid whatever the direction (x^T A x <= lam_max |x|^2)
-        r2_inside = S2 / float(np.linalg.eigvalsh(self.A).max())
+        S2, project, r2_inside = self.S2, self.project, self.r2_inside
         copysign = math.copysign
 
         def deriv1(x: float, y: float, z: float, meas: float, u: float) -> tuple[float, float, float]:

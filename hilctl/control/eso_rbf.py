@@ -33,6 +33,40 @@ _C = (0.0, 0.5, 0.5, 1.0)
 _B = (1 / 6, 1 / 3, 1 / 3, 1 / 6)
 
 
+def check_dimensions(params: EsoRbfParams, model: ArmModel, trajectory: Sinusoid) -> None:
+    """One gain per joint and a reference with the model's joints, else ValueError."""
+    n = model.n
+    for name in ("K1", "K2", "iota"):
+        if len(getattr(params, name)) != n:
+            got = len(getattr(params, name))
+            raise ValueError(f"{name} needs {n} entries (one per joint), got {got}")
+    if trajectory.n != n:
+        raise ValueError(f"trajectory has {trajectory.n} joints, model has {n}")
+
+
+def chi_rate(params: EsoRbfParams) -> float:
+    """chi's fastest linear rate K1 alpha + K2, which the sub-step count must also resolve."""
+    return max(k1 * params.alpha + k2 for k1, k2 in zip(params.K1, params.K2))
+
+
+def rk4_weights(params: EsoRbfParams, dt: float, chi_rate: float) -> tuple[int, float, list[float]]:
+    """(sub-steps, leakage decay e^{-gamma rho h}, stage weights gamma h b_s e^{-gamma rho h (1 - c_s)})."""
+    nsub = substeps_for(params, dt, chi_rate)
+    h = dt / nsub
+    lk = params.gamma * params.rho * h
+    return nsub, math.exp(-lk), [params.gamma * h * b * math.exp(-lk * (1 - c)) for b, c in zip(_B, _C)]
+
+
+def rbf_matrix(params: EsoRbfParams, n: int) -> np.ndarray:
+    """(3, N) zmat with sigma_j = exp([sum z, |z|^2, 1] @ zmat[:, j]) (|z - c_j 1|^2 expanded)."""
+    N = params.n_neurons
+    lo, hi = params.centre_range
+    centres = np.linspace(lo, hi, N) if N > 1 else np.array([0.5 * (lo + hi)])
+    den = 2 * params.p if params.rbf_width == "variance" else 2 * params.p**2
+    dimz = 1 + 5 * n
+    return np.vstack([2.0 * centres / den, np.full(N, -1.0 / den), -dimz * centres**2 / den])
+
+
 class EsoRbfController(Controller):
     """tau = K1 chi - h-hat - W^T sigma(z), with the fal-ESO estimating velocity and disturbance."""
 
@@ -47,12 +81,7 @@ class EsoRbfController(Controller):
         kalman: KalmanParams,
     ) -> None:
         n = model.n
-        for name in ("K1", "K2", "iota"):
-            if len(getattr(params, name)) != n:
-                got = len(getattr(params, name))
-                raise ValueError(f"{name} needs {n} entries (one per joint), got {got}")
-        if trajectory.n != n:
-            raise ValueError(f"trajectory has {trajectory.n} joints, model has {n}")
+        check_dimensions(params, model, trajectory)
         self.params, self.model, self.trajectory, self.period_s = params, model, trajectory, period_s
         self._n = n
         self.kf = KalmanFrontEnd(n, period_s, kalman)
@@ -60,20 +89,11 @@ class EsoRbfController(Controller):
         self.a = params.alpha / (1.0 + 2.0 * params.beta)
         self.K1, self.K2 = list(params.K1), list(params.K2)
         self.nn_bound = [i * params.tau_n_nm for i in params.iota]
-        chi_rate = max(k1 * params.alpha + k2 for k1, k2 in zip(self.K1, self.K2))
         self._dt_cached = -1.0
-        self._nsub = 1
-        self._setup_step(period_s, chi_rate)
-        self._chi_rate = chi_rate
-        # RBF constants: sigma_j = exp(A0_j + c_j * 2 sum(z)/den - |z|^2/den)
+        self._chi_rate = chi_rate(params)
+        self._setup_step(period_s, self._chi_rate)
         N = params.n_neurons
-        lo, hi = params.centre_range
-        self.centres = np.linspace(lo, hi, N) if N > 1 else np.array([0.5 * (lo + hi)])
-        self._den = 2 * params.p if params.rbf_width == "variance" else 2 * params.p**2
-        self._dimz = 1 + 5 * n
-        A0 = -self._dimz * self.centres**2 / self._den
-        # sigma_j = exp([sum z, |z|^2, 1] @ zmat[:, j]) with |z - c_j 1|^2 expanded (module doc)
-        self._zmat = np.vstack([2.0 * self.centres / self._den, np.full(N, -1.0 / self._den), A0])
+        self._zmat = rbf_matrix(params, n)
         self._buf = np.empty((4, N))
         self._sig = np.empty((4, N))
         self._tmp = np.empty((N, n))
@@ -86,11 +106,7 @@ class EsoRbfController(Controller):
 
     def _setup_step(self, dt: float, chi_rate: float) -> None:
         """Sub-step count and RK4 weights for a sample of length dt (recomputed if dt changes)."""
-        self._nsub = substeps_for(self.params, dt, chi_rate)
-        h = dt / self._nsub
-        lk = self.params.gamma * self.params.rho * h
-        self._decay = math.exp(-lk)
-        self._bw = [self.params.gamma * h * b * math.exp(-lk * (1 - c)) for b, c in zip(_B, _C)]
+        self._nsub, self._decay, self._bw = rk4_weights(self.params, dt, chi_rate)
         self._dt_cached = dt
 
     def reset(self, t: float, q: Vec) -> None:

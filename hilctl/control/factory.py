@@ -1,8 +1,13 @@
-"""Build a controller from its parameters through a registry keyed by ``kind`` (no if/elif chain)."""
+"""Build a controller from its parameters through a registry keyed by ``kind`` (no if/elif chain).
+
+``params.core`` picks the table: "compiled" (default) the numba kernels of ``hilctl.control.compiled``,
+imported only then; "reference" the pure-Python controllers below, which the compiled ones are
+tested equal to.
+"""
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable, Mapping
 
 from hilctl.control.base import Controller
 from hilctl.control.eso_rbf import EsoRbfController
@@ -14,7 +19,7 @@ from hilctl.control.trajectory import Sinusoid
 
 Builder = Callable[..., Controller]
 
-#: kind -> constructor(params, model, trajectory, period_s, kalman); extend to add a controller
+#: kind -> reference constructor(params, model, trajectory, period_s, kalman); extend to add a controller
 REGISTRY: dict[str, Builder] = {
     "eso-rbf": EsoRbfController,
     "pid": PidController,
@@ -32,8 +37,13 @@ def build_controller(
     """The controller ``params.kind`` names, for this nominal model, reference and sample period."""
     if not period_s > 0:
         raise ValueError(f"period_s must be > 0, got {period_s}")
+    table: Mapping[str, Builder] = REGISTRY
+    if params.core == "compiled":
+        from hilctl.control.compiled import COMPILED
+
+        table = COMPILED
     try:
-        builder = REGISTRY[params.kind]
+        builder = table[params.kind]
     except KeyError:
-        raise ValueError(f"unknown controller kind {params.kind!r}; known: {sorted(REGISTRY)}") from None
+        raise ValueError(f"unknown controller kind {params.kind!r}; known: {sorted(table)}") from None
     return builder(params, model, trajectory, period_s, kalman)

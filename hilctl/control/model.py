@@ -85,6 +85,12 @@ class TwoLinkModel:
     def n(self) -> int:
         return 2
 
+    @property
+    def coefficients(self) -> tuple[float, float, float, float, float, float]:
+        """(a, b, c, g1, g2, viscous): M11 = a + 2b cos q2, M12 = c + b cos q2, M22 = c,
+        G = (g1 cos q1 + g2 cos(q1 + q2), g2 cos(q1 + q2)), F = viscous qd (for compiled kernels)."""
+        return self._a, self._b, self._c, self._g1, self._g2, self.params.viscous_nms
+
     def M(self, q: Vec) -> Mat:
         c2 = math.cos(q[1])
         m12 = self._c + self._b * c2

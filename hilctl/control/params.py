@@ -31,7 +31,14 @@ class KalmanParams(_Frozen):
     initial_velocity_std_rad_s: float = Field(1.0, gt=0)
 
 
-class _EsoFields(_Frozen):
+class _ControllerFields(_Frozen):
+    """What every controller has."""
+
+    # compiled (numba) kernels, or the pure-Python reference they are tested equal to
+    core: Literal["compiled", "reference"] = "compiled"
+
+
+class _EsoFields(_ControllerFields):
     """The fal-ESO settings (SPEC 2 steps 6-7), shared by every controller that uses the observer."""
 
     # observer bandwidth l; linear-region poles scale with it
@@ -98,7 +105,7 @@ class EsoRbfParams(_EsoFields):
     nn_clip: bool = True
 
 
-class PidParams(_Frozen):
+class PidParams(_ControllerFields):
     """The experiment's baseline: per-joint PID on the Kalman-filtered position (SPEC 5)."""
 
     # discriminator of ControllerParams

@@ -1,0 +1,16 @@
+"""The compiled control core (numba): the reference controllers' per-cycle math as kernels.
+
+``build_controller`` returns these when ``params.core == "compiled"`` (the default). ``warm_up()``
+compiles or loads every kernel before the first cycle and returns the seconds it took; importing
+this package imports numba, so the reference path never does.
+"""
+
+from hilctl.control.compiled.controllers import (
+    COMPILED, CompiledController, CompiledEsoRbfController, CompiledPidController,
+    CompiledRobustAdaptiveController, warm_up,
+)
+
+__all__ = [
+    "COMPILED", "CompiledController", "CompiledEsoRbfController", "CompiledPidController",
+    "CompiledRobustAdaptiveController", "warm_up",
+]

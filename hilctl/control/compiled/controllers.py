@@ -1,0 +1,289 @@
+"""The compiled controllers: the ``Controller`` contract over preallocated arrays and numba kernels.
+
+Each class takes the same arguments as its reference (``EsoRbfController``, ``RobustAdaptiveController``,
+``PidController``), validates them with the same functions and derives its constants from the same
+code (``FalEso``, ``rbf_matrix``, ``rk4_weights``, ``gain_schedule``, ...); only the per-cycle math moves
+into ``kernels``. Per cycle: ``compute`` copies q into its buffer and makes one kernel call (Kalman
+filter included), ``advance`` one more (every RK4 sub-step inside). Nothing is allocated per cycle:
+``compute`` returns the same torque buffer every time and ``telemetry`` views of the work rows, both
+valid until the next ``compute`` (the daemon and the harness copy them at once).
+
+The first instance of each class compiles its kernels (or loads them from numba's cache) by running
+one cycle on itself, then forbids further compilation: a call with other argument types raises
+instead of compiling inside the loop. ``warm_up`` does this up front and reports the time.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterable
+from typing import Any, ClassVar
+
+import numpy as np
+
+from hilctl.control.base import ControlTelemetry, Controller, Vec
+from hilctl.control.compiled import kernels as K
+from hilctl.control.eso import FalEso, substeps_for
+from hilctl.control.eso_rbf import check_dimensions, chi_rate, rbf_matrix, rk4_weights
+from hilctl.control.kalman import gain_schedule
+from hilctl.control.model import ArmModel, TwoLinkModel
+from hilctl.control.params import (
+    EsoRbfParams, KalmanParams, PidParams, RobustAdaptiveParams, _EsoFields,
+)
+from hilctl.control.robust_adaptive import check_inputs, nominal_theta
+from hilctl.control.trajectory import Sinusoid
+from hilctl.exceptions import ControllerStateError
+
+#: kind -> seconds its kernels took to compile or load in this process (set once, by the first instance)
+_READY: dict[str, float] = {}
+
+
+def _two_link(model: ArmModel) -> TwoLinkModel:
+    if not isinstance(model, TwoLinkModel):
+        raise TypeError("the compiled core implements the 2-link model (TwoLinkModel); "
+                        "use core='reference' for another ArmModel")
+    return model
+
+
+class CompiledController(Controller):
+    """State arrays, buffers, ordering and compile-once bookkeeping shared by the compiled kinds."""
+
+    kind: ClassVar[str]
+    #: the kernels this class calls (compilation is disabled on them once warmed)
+    kernels: ClassVar[tuple[Any, ...]]
+
+    def __init__(self, model: TwoLinkModel, trajectory: Sinusoid, period_s: float, kalman: KalmanParams,
+                 p_len: int, pj_rows: int, x_rows: int) -> None:
+        n = model.n
+        self._n, self.period_s = n, period_s
+        self.p = np.zeros(p_len)
+        self.p[K.P_KF_ON] = 1.0 if kalman.enabled else 0.0
+        self.p[K.P_MA:K.P_VISC + 1] = model.coefficients
+        self.pj = np.zeros((pj_rows, n))
+        self.pj[K.J_AMP:K.J_OFFSET + 1] = [trajectory.amplitude_rad, trajectory.omega_rad_s,
+                                           trajectory.phase_rad, trajectory.offset_rad]
+        self.kg = np.array(gain_schedule(kalman, period_s) if kalman.enabled else np.zeros((0, 2)),
+                           dtype=np.float64).reshape(-1, 2)
+        self.x = np.zeros((x_rows, n))
+        self.s = np.zeros(K.S_LEN)
+        self.s[K.S_KDT] = period_s
+        self.work = np.zeros((K.WORK_ROWS, n))
+        self.tau = np.zeros(n)
+        self._q = np.zeros(n)
+        self._tau_a = np.zeros(n)
+        w = self.work
+        self._tel = ControlTelemetry(q_d=w[K.W_QD], qdot_d=w[K.W_VD], e=w[K.W_E], q_filt=w[K.W_QF],
+                                     xhat=w[K.W_XH:K.W_XH + 3].T, r=w[K.W_R], chi=w[K.W_CHI], nn_norm=0.0)
+        self._pending = False
+        self._dt = -1.0
+
+    def _ensure_compiled(self) -> None:
+        """Compile (or load) the kernels with the real argument types by running one cycle."""
+        kind = self.kind
+        if kind in _READY:
+            return
+        t0 = time.perf_counter()
+        q0 = np.zeros(self._n)
+        self.reset(0.0, q0)
+        self.advance(self.compute(0.0, q0), self.period_s)
+        for kernel in self.kernels:
+            kernel.disable_compile()
+        _READY[kind] = time.perf_counter() - t0
+        self.reset(0.0, q0)
+
+    @property
+    def n(self) -> int:
+        return self._n
+
+    def reset(self, t: float, q: Vec) -> None:
+        self.x[:] = 0.0
+        self.x[K.K_POS] = q
+        self.x[K.K_PPOS] = q
+        dt = self.s[K.S_KDT]  # the filter keeps the last sample length (a velocity needs one)
+        self.s[:] = 0.0
+        self.s[K.S_KDT] = dt
+        self.work[:] = 0.0
+        self._reset_states(self.x[K.K_POS].copy())
+        self._pending = False
+
+    def compute(self, t: float, q: Vec) -> Vec:
+        self._q[:] = q
+        self._compute(float(t))
+        self._pending = True
+        return self.tau
+
+    def advance(self, tau_applied: Vec, dt: float) -> None:
+        if not self._pending:
+            raise ControllerStateError("advance() needs a compute() of this sample first")
+        self._tau_a[:] = tau_applied
+        if dt != self._dt:
+            self._set_dt(float(dt))
+            self._dt = dt
+        self._advance(float(dt))
+        self._pending = False
+
+    def telemetry(self) -> ControlTelemetry:
+        self._tel.nn_norm = float(self.s[K.S_NN])
+        return self._tel
+
+    def _reset_states(self, q: Vec) -> None:
+        """Controller states at the first measurement q (the arrays are zeroed already)."""
+
+    def _set_dt(self, dt: float) -> None:
+        """Sample-length dependent constants (sub-steps, weights)."""
+
+    def _compute(self, t: float) -> None:
+        raise NotImplementedError
+
+    def _advance(self, dt: float) -> None:
+        raise NotImplementedError
+
+
+def _fill_eso(p: np.ndarray, params: _EsoFields, n: int) -> None:
+    """The fal-ESO block of p, from the reference observer's own constants."""
+    eso = FalEso(params, n)
+    p[K.P_L2:K.P_TH3 + 1] = [eso.l2, eso.c1, eso.c2, eso.c3, eso.b_f, *eso.th]
+    a = eso.A
+    p[K.P_A00:K.P_A22 + 1] = [a[0, 0], a[0, 1], a[0, 2], a[1, 1], a[1, 2], a[2, 2]]
+    p[K.P_S:K.P_RESCALE + 1] = [eso.S, eso.S2, eso.r2_inside, float(eso.project), float(params.eso_rescale)]
+
+
+class CompiledEsoRbfController(CompiledController):
+    """``EsoRbfController`` with its per-cycle math in ``kernels.eso_rbf_*``."""
+
+    label = "eso-rbf"
+    kind = "eso-rbf"
+    kernels = (K.eso_rbf_compute, K.eso_rbf_advance)
+
+    def __init__(self, params: EsoRbfParams, model: ArmModel, trajectory: Sinusoid, period_s: float,
+                 kalman: KalmanParams) -> None:
+        check_dimensions(params, model, trajectory)
+        super().__init__(_two_link(model), trajectory, period_s, kalman, K.P_ESO_RBF, K.J_NNB + 1, K.X_CHI + 1)
+        self.params = params
+        p = self.p
+        _fill_eso(p, params, self._n)
+        p[K.P_A] = params.alpha / (1.0 + 2.0 * params.beta)
+        p[K.P_ALPHA], p[K.P_RHO] = params.alpha, params.rho
+        p[K.P_X1DOT] = 1.0 if params.velocity_error == "x1dot" else 0.0
+        p[K.P_CLIP] = 1.0 if params.nn_clip else 0.0
+        self.pj[K.J_K1], self.pj[K.J_K2] = params.K1, params.K2
+        self.pj[K.J_NNB] = [i * params.tau_n_nm for i in params.iota]
+        self._chi_rate = chi_rate(params)
+        zmat = rbf_matrix(params, self._n)
+        self.rbf = np.zeros((7, zmat.shape[1]))
+        self.rbf[:3] = zmat
+        self.W = np.zeros((zmat.shape[1], self._n))
+        self._set_dt(period_s)
+        self._dt = period_s
+        self.reset(0.0, np.zeros(self._n))
+        self._ensure_compiled()
+
+    def _reset_states(self, q: Vec) -> None:
+        if self.params.observer_init == "first-measurement":
+            self.x[K.X_X1] = q
+        self.W[:] = 0.0
+
+    def _set_dt(self, dt: float) -> None:
+        nsub, decay, bw = rk4_weights(self.params, dt, self._chi_rate)
+        self.p[K.P_NSUB], self.p[K.P_DECAY] = nsub, decay
+        self.p[K.P_BW:K.P_BW + 4] = bw
+
+    def _compute(self, t: float) -> None:
+        K.eso_rbf_compute(t, self._q, self.p, self.pj, self.kg, self.x, self.s, self.W, self.rbf,
+                          self.work, self.tau)
+
+    def _advance(self, dt: float) -> None:
+        K.eso_rbf_advance(self._tau_a, dt, self.p, self.pj, self.x, self.s, self.W, self.rbf, self.work)
+
+
+class CompiledRobustAdaptiveController(CompiledController):
+    """``RobustAdaptiveController`` with its per-cycle math in ``kernels.robust_*``."""
+
+    label = "robust-adaptive (stand-in for ref. 38)"
+    kind = "robust-adaptive"
+    kernels = (K.robust_compute, K.robust_advance)
+
+    def __init__(self, params: RobustAdaptiveParams, model: ArmModel, trajectory: Sinusoid,
+                 period_s: float, kalman: KalmanParams) -> None:
+        check_inputs(params, model, trajectory, kalman)
+        two = _two_link(model)
+        super().__init__(two, trajectory, period_s, kalman, K.P_ROBUST, K.J_OFFSET + 1, K.K_LAST + 1)
+        self.params = params
+        p = self.p
+        _fill_eso(p, params, 2)
+        p[K.P_LAM:K.P_GZ + 1] = [params.kp / params.kd, params.kp, params.kd, params.kr, params.k_beta,
+                                 params.gamma_q, params.gamma_z]
+        p[K.P_VESO] = 1.0 if params.velocity_source == "eso" else 0.0
+        self.theta0 = nominal_theta(two)
+        self.y = np.zeros(K.Y_LEN)
+        self.scratch = np.zeros((3, K.Y_LEN))
+        self._set_dt(period_s)
+        self._dt = period_s
+        self.reset(0.0, np.zeros(2))
+        self._ensure_compiled()
+
+    def _reset_states(self, q: Vec) -> None:
+        self.y[:] = 0.0
+        if self.params.observer_init == "first-measurement":
+            self.y[0:2] = q
+        self.y[K.Y_TH:K.Y_TH + 5] = self.theta0
+
+    def _set_dt(self, dt: float) -> None:
+        self.p[K.P_NSUB] = substeps_for(self.params, dt)
+
+    def _compute(self, t: float) -> None:
+        K.robust_compute(t, self._q, self.p, self.pj, self.kg, self.x, self.s, self.y, self.work, self.tau)
+
+    def _advance(self, dt: float) -> None:
+        K.robust_advance(self._tau_a, dt, self.p, self.x, self.s, self.y, self.scratch, self.work)
+
+
+class CompiledPidController(CompiledController):
+    """``PidController`` with its per-cycle math in ``kernels.pid_*``."""
+
+    kind = "pid"
+    kernels = (K.pid_compute, K.pid_advance)
+
+    def __init__(self, params: PidParams, model: ArmModel, trajectory: Sinusoid, period_s: float,
+                 kalman: KalmanParams) -> None:
+        if trajectory.n != model.n:
+            raise ValueError(f"trajectory has {trajectory.n} joints, model has {model.n}")
+        super().__init__(_two_link(model), trajectory, period_s, kalman, K.P_PID, K.J_OFFSET + 1, K.X_INT + 1)
+        self.params = params
+        self.label = "pid+gravity" if params.gravity_compensation else "pid"
+        self.p[K.P_PKP:K.P_GRAV + 1] = [params.kp, params.ki, params.kd, float(params.gravity_compensation)]
+        self.reset(0.0, np.zeros(self._n))
+        self._ensure_compiled()
+
+    def _compute(self, t: float) -> None:
+        K.pid_compute(t, self._q, self.p, self.pj, self.kg, self.x, self.s, self.work, self.tau)
+
+    def _advance(self, dt: float) -> None:
+        K.pid_advance(self._tau_a, dt, self.p, self.x, self.s, self.work)
+
+
+#: kind -> compiled class (the factory's table for core="compiled")
+COMPILED: dict[str, Callable[..., CompiledController]] = {
+    "eso-rbf": CompiledEsoRbfController,
+    "pid": CompiledPidController,
+    "robust-adaptive": CompiledRobustAdaptiveController,
+}
+
+_DEFAULTS: dict[str, Callable[[], Any]] = {
+    "eso-rbf": EsoRbfParams, "pid": PidParams, "robust-adaptive": RobustAdaptiveParams,
+}
+
+
+def warm_up(kinds: Iterable[str] | None = None) -> float:
+    """Compile or load from cache the kernels of ``kinds`` (default: all) before any cycle runs.
+
+    Returns the seconds this process spent on them (the first time; later calls add nothing), so a
+    daemon can report it at start-up. Building a compiled controller warms its own kind anyway.
+    """
+    names = list(COMPILED) if kinds is None else list(kinds)
+    for kind in names:
+        if kind not in COMPILED:
+            raise ValueError(f"unknown controller kind {kind!r}; known: {sorted(COMPILED)}")
+        if kind not in _READY:
+            COMPILED[kind](_DEFAULTS[kind](), TwoLinkModel(), Sinusoid(), 1e-3, KalmanParams())
+    return sum(_READY[k] for k in names)
