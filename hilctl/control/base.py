@@ -40,7 +40,7 @@ class ControlTelemetry:
     nn_norm: float
 
     @classmethod
-    def zeros(cls, n: int) -> "ControlTelemetry":
+    def zeros(cls, n: int) -> ControlTelemetry:
         z = np.zeros(n)
         return cls(z.copy(), z.copy(), z.copy(), z.copy(), np.zeros((n, 3)), z.copy(), z.copy(), 0.0)
 

@@ -35,7 +35,7 @@ class Margin:
         return self.value - self.bound if self.relation in (">", ">=") else self.bound - self.value
 
     @classmethod
-    def check(cls, name: str, value: float, relation: str, bound: float) -> "Margin":
+    def check(cls, name: str, value: float, relation: str, bound: float) -> Margin:
         ok = {">": value > bound, ">=": value >= bound, "<=": value <= bound}[relation]
         return cls(name, float(value), relation, float(bound), bool(ok))
 

@@ -15,9 +15,9 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-from numpy.typing import NDArray
 from filterpy.common import Q_discrete_white_noise
 from filterpy.kalman import KalmanFilter
+from numpy.typing import NDArray
 
 from hilctl.control.params import KalmanParams
 

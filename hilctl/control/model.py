@@ -6,8 +6,8 @@ Controllers only see the ``ArmModel`` protocol, so a 7-joint model can replace t
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
@@ -59,7 +59,7 @@ class TwoLinkParams:
     def i2(self) -> float:
         return self.m2_kg * self.l2_m**2 / 4
 
-    def scaled(self, mass: float = 1.0, length: float = 1.0) -> "TwoLinkParams":
+    def scaled(self, mass: float = 1.0, length: float = 1.0) -> TwoLinkParams:
         """The paper's mismatch cases: every mass times ``mass``, every length times ``length``."""
         return TwoLinkParams(
             self.m1_kg * mass, self.m2_kg * mass, self.l1_m * length, self.l2_m * length,

@@ -7,7 +7,7 @@ a controller by name. Per-joint gains are tuples (one entry per joint).
 from __future__ import annotations
 
 import math
-from typing import Annotated, Literal, Union
+from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, PositiveFloat, field_validator
 
@@ -142,5 +142,5 @@ class RobustAdaptiveParams(_EsoFields):
 
 
 ControllerParams = Annotated[
-    Union[EsoRbfParams, PidParams, RobustAdaptiveParams], Field(discriminator="kind")
+    EsoRbfParams | PidParams | RobustAdaptiveParams, Field(discriminator="kind")
 ]

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hilctl.control.base import ControlTelemetry, Controller, Vec
+from hilctl.control.base import Controller, ControlTelemetry, Vec
 from hilctl.control.kalman import KalmanFrontEnd
 from hilctl.control.model import ArmModel
 from hilctl.control.params import KalmanParams, PidParams

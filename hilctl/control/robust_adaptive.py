@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from hilctl.control.base import ControlTelemetry, Controller, Vec
+from hilctl.control.base import Controller, ControlTelemetry, Vec
 from hilctl.control.eso import FalEso, observer_input, substeps_for
 from hilctl.control.kalman import KalmanFrontEnd
 from hilctl.control.model import ArmModel, TwoLinkModel

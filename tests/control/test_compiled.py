@@ -7,32 +7,42 @@ import os
 import subprocess
 import sys
 from dataclasses import fields
+from typing import Any
 
 import numpy as np
 import pytest
+from hilctl.sim.closed_loop import Disturbance, Scenario, run_closed_loop
 
-from hilctl.control.base import ControlTelemetry, Controller, Vec
+from hilctl.control.base import Controller, ControlTelemetry, Vec
 from hilctl.control.compiled import (
-    CompiledEsoRbfController, CompiledPidController, CompiledRobustAdaptiveController, warm_up,
+    CompiledEsoRbfController,
+    CompiledPidController,
+    CompiledRobustAdaptiveController,
+    warm_up,
 )
 from hilctl.control.compiled import kernels as K
 from hilctl.control.eso_rbf import EsoRbfController
 from hilctl.control.factory import build_controller
 from hilctl.control.model import TwoLinkModel
 from hilctl.control.params import (
-    ControllerParams, EsoRbfParams, KalmanParams, PidParams, RobustAdaptiveParams,
+    ControllerParams,
+    EsoRbfParams,
+    KalmanParams,
+    PidParams,
+    RobustAdaptiveParams,
 )
 from hilctl.control.pid import PidController
 from hilctl.control.robust_adaptive import RobustAdaptiveController
 from hilctl.control.trajectory import Sinusoid
-from hilctl.sim.closed_loop import Disturbance, Scenario, run_closed_loop
 
 TOL = 1e-12
 OFF, ON = KalmanParams(enabled=False), KalmanParams()
 PAPER_REF = Sinusoid()
 EXPERIMENT_REF = Sinusoid(phase_rad=(0.0, 0.0), offset_rad=(1.5, 0.0))
-EXPERIMENT = dict(rate_hz=100.0, q0=(1.5, 0.0), sensor_noise_std_rad=1e-3, saturation_nm=40.0)
-NON_IDEAL = dict(saturation_nm=40.0, disturbance=Disturbance(mean_nm=5.0, variance_nm2=5.0, start_s=15.0))
+EXPERIMENT: dict[str, Any] = {"rate_hz": 100.0, "q0": (1.5, 0.0), "sensor_noise_std_rad": 1e-3,
+                              "saturation_nm": 40.0}
+NON_IDEAL: dict[str, Any] = {"saturation_nm": 40.0,
+                             "disturbance": Disturbance(mean_nm=5.0, variance_nm2=5.0, start_s=15.0)}
 
 
 def states(ctrl: Controller) -> Vec:
@@ -109,7 +119,7 @@ def twin_run(params: ControllerParams, scenario: Scenario, ref: Sinusoid = PAPER
     return twin
 
 
-SCENARIOS = {
+SCENARIOS: dict[str, tuple[ControllerParams, Scenario, Sinusoid, KalmanParams]] = {
     "eso-rbf nominal": (EsoRbfParams(), Scenario(duration_s=20.0), PAPER_REF, OFF),
     "eso-rbf observer_init zero": (EsoRbfParams(observer_init="zero"), Scenario(duration_s=20.0),
                                    PAPER_REF, OFF),
@@ -139,7 +149,7 @@ def test_compiled_equals_reference_over_long_closed_loops(name: str) -> None:
     assert max(twin.dev.values()) <= TOL, twin.dev
 
 
-VARIANTS = {
+VARIANTS: dict[str, ControllerParams] = {
     "x1dot velocity error": EsoRbfParams(velocity_error="x1dot"),
     "rescale, no projection": EsoRbfParams(eso_rescale=True, eso_projection=False),
     "rbf width, no clip, small bound": EsoRbfParams(rbf_width="width", nn_clip=False, iota=(0.01, 0.01)),
@@ -151,7 +161,7 @@ VARIANTS = {
 
 @pytest.mark.parametrize("name", list(VARIANTS))
 def test_compiled_equals_reference_for_each_option(name: str) -> None:
-    scenario = Scenario(duration_s=3.0, sensor_noise_std_rad=1e-3, saturation_nm=40.0, **{"q0": (0.3, 0.9)})
+    scenario = Scenario(duration_s=3.0, sensor_noise_std_rad=1e-3, saturation_nm=40.0, q0=(0.3, 0.9))
     twin = twin_run(VARIANTS[name], scenario, kalman=ON)
     assert max(twin.dev.values()) <= TOL, twin.dev
 
@@ -223,7 +233,7 @@ def test_warm_up_reports_and_forbids_compiling_in_the_loop() -> None:
         warm_up(["lqr"])
     ctrl = build_controller(PidParams(), TwoLinkModel(), PAPER_REF, 1e-3, OFF)
     assert isinstance(ctrl, CompiledPidController)
-    q32 = np.zeros(2, dtype=np.float32)
+    q32: Any = np.zeros(2, dtype=np.float32)
     with pytest.raises(TypeError):  # a new signature would compile: refused
         K.pid_compute(0.0, q32, ctrl.p, ctrl.pj, ctrl.kg, ctrl.x, ctrl.s, ctrl.work, ctrl.tau)
 

@@ -104,7 +104,7 @@ def test_nn_output_bounded_by_iota_tau_n_when_clipping() -> None:
 
 def test_nn_projection_stops_outward_adaptation() -> None:
     """At the bound with r pushing outward, the projected law leaves |W_i^T sigma| from growing."""
-    p = EsoRbfParams(nn_clip=False, rho=0.0)
+    p = EsoRbfParams(nn_clip=False, rho=0.0, core="reference")  # reads the reference's internals
     ctrl = build_controller(p, TwoLinkModel(), Sinusoid(), 1e-3, OFF)
     ctrl.reset(0.0, np.array([0.0, 1.0]))
     ctrl.compute(0.0, np.array([0.0, 1.0]))

@@ -6,8 +6,12 @@ this package imports numba, so the reference path never does.
 """
 
 from hilctl.control.compiled.controllers import (
-    COMPILED, CompiledController, CompiledEsoRbfController, CompiledPidController,
-    CompiledRobustAdaptiveController, warm_up,
+    COMPILED,
+    CompiledController,
+    CompiledEsoRbfController,
+    CompiledPidController,
+    CompiledRobustAdaptiveController,
+    warm_up,
 )
 
 __all__ = [

@@ -21,14 +21,18 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from hilctl.control.base import ControlTelemetry, Controller, Vec
+from hilctl.control.base import Controller, ControlTelemetry, Vec
 from hilctl.control.compiled import kernels as K
 from hilctl.control.eso import FalEso, substeps_for
 from hilctl.control.eso_rbf import check_dimensions, chi_rate, rbf_matrix, rk4_weights
 from hilctl.control.kalman import gain_schedule
 from hilctl.control.model import ArmModel, TwoLinkModel
 from hilctl.control.params import (
-    EsoRbfParams, KalmanParams, PidParams, RobustAdaptiveParams, _EsoFields,
+    EsoRbfParams,
+    KalmanParams,
+    PidParams,
+    RobustAdaptiveParams,
+    _EsoFields,
 )
 from hilctl.control.robust_adaptive import check_inputs, nominal_theta
 from hilctl.control.trajectory import Sinusoid
@@ -177,6 +181,10 @@ class CompiledEsoRbfController(CompiledController):
         self._dt = period_s
         self.reset(0.0, np.zeros(self._n))
         self._ensure_compiled()
+
+    def nn_output(self) -> list[float]:
+        """The NN term of the last ``compute`` (after the optional clip)."""
+        return [float(v) for v in self.work[K.W_NN]]
 
     def _reset_states(self, q: Vec) -> None:
         if self.params.observer_init == "first-measurement":

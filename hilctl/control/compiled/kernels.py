@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 import warnings
 from collections.abc import Callable
-from typing import Any, TypeVar
+from typing import Any, TypeVar, cast
 
 import numpy as np
 from numba import njit
@@ -61,8 +61,9 @@ S_LEN = 14
 # work rows: 0..8 = telemetry (q_d, qdot_d, e, q_filt, xhat columns, r, chi), then scratch
 W_QD, W_VD, W_E, W_QF, W_XH, W_R, W_CHI = 0, 1, 2, 3, 4, 7, 8
 W_AD, W_TH, W_U, W_RS = 9, 10, 11, 12  # W_RS: eso-rbf's 4 RK4 stage r rows
+W_NN = 16  # eso-rbf: the NN term of the last compute (after the clip)
 W_ERR = 9  # pid: e = q_d - q_filt
-WORK_ROWS = 16
+WORK_ROWS = 17
 
 # robust-adaptive's RK4 vector y = [x1 (2), x2 (2), x3 (2), theta (5), beta-hat, z (2)]
 Y_TH, Y_BETA, Y_Z, Y_LEN = 6, 11, 12, 14
@@ -72,10 +73,10 @@ def _jit(fn: F) -> F:
     """``njit(cache=True)``; without any writable cache location (NUMBA_CACHE_DIR, the package's
     ``__pycache__``, the user's cache) numba refuses caching, so compile per process instead."""
     try:
-        return njit(cache=True)(fn)  # type: ignore[no-any-return]
+        return cast(F, njit(cache=True)(fn))
     except RuntimeError as exc:
         warnings.warn(f"numba cache unavailable ({exc}); kernels compile in every process", stacklevel=2)
-        return njit(fn)  # type: ignore[no-any-return]
+        return cast(F, njit(fn))
 
 
 # ---------------------------------------------------------------- shared pieces
@@ -266,6 +267,7 @@ def eso_rbf_compute(t: float, q: Arr, p: Arr, pj: Arr, kg: Arr, x: Arr, s: Arr, 
             nn2 += W[j, i] * W[j, i]
         if p[P_CLIP] != 0.0:
             y = max(-pj[J_NNB, i], min(pj[J_NNB, i], y))
+        work[W_NN, i] = y
         tau[i] = pj[J_K1, i] * x[X_CHI, i] - (h0 if i == 0 else h1) - y
     s[S_NN] = math.sqrt(nn2)
 
