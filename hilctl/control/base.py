@@ -8,7 +8,9 @@ One sample period, in this order::
 
 ``compute`` must not change the states (it may cache intermediates for ``advance``), so the host
 can clamp tau before the observer learns which torque was applied. ``telemetry`` is fixed-size
-numbers only, so every cycle record has the same layout whichever controller runs.
+numbers only, so every cycle record has the same layout whichever controller runs. The torque and
+telemetry arrays may be buffers reused by the next ``compute`` (the compiled core's are): copy them
+to keep them.
 """
 
 from __future__ import annotations
