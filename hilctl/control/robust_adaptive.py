@@ -51,14 +51,15 @@ def nominal_theta(model: TwoLinkModel) -> list[float]:
 
 
 def check_inputs(params: RobustAdaptiveParams, model: ArmModel, trajectory: Sinusoid,
-                 kalman: KalmanParams) -> None:
-    """A 2-link model and reference, and a filter when the law takes its velocity; else an error."""
+                 kalman: KalmanParams) -> TwoLinkModel:
+    """The model as a 2-link one, after checking the reference and the filter the law needs."""
     if not isinstance(model, TwoLinkModel):
         raise TypeError("the robust-adaptive stand-in needs the 2-link regressor (a TwoLinkModel)")
     if trajectory.n != 2:
         raise ValueError(f"trajectory has {trajectory.n} joints, the 2-link model 2")
     if params.velocity_source == "kalman" and not kalman.enabled:
         raise ValueError("velocity_source='kalman' needs the Kalman filter enabled")
+    return model
 
 
 class RobustAdaptiveController(Controller):
@@ -70,8 +71,7 @@ class RobustAdaptiveController(Controller):
         self, params: RobustAdaptiveParams, model: ArmModel, trajectory: Sinusoid, period_s: float,
         kalman: KalmanParams,
     ) -> None:
-        check_inputs(params, model, trajectory, kalman)
-        assert isinstance(model, TwoLinkModel)
+        model = check_inputs(params, model, trajectory, kalman)
         self.params, self.model, self.trajectory = params, model, trajectory
         self.kf = KalmanFrontEnd(2, period_s, kalman)
         self.eso = FalEso(params, 2)

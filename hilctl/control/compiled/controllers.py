@@ -16,6 +16,7 @@ instead of compiling inside the loop. ``warm_up`` does this up front and reports
 from __future__ import annotations
 
 import time
+from abc import abstractmethod
 from collections.abc import Callable, Iterable
 from typing import Any, ClassVar
 
@@ -136,11 +137,13 @@ class CompiledController(Controller):
     def _set_dt(self, dt: float) -> None:
         """Sample-length dependent constants (sub-steps, weights)."""
 
+    @abstractmethod
     def _compute(self, t: float) -> None:
-        raise NotImplementedError
+        """The compute kernel on this instance's arrays (q is in ``_q``)."""
 
+    @abstractmethod
     def _advance(self, dt: float) -> None:
-        raise NotImplementedError
+        """The advance kernel on this instance's arrays (the torque is in ``_tau_a``)."""
 
 
 def _fill_eso(p: np.ndarray, params: _EsoFields, n: int) -> None:
@@ -213,8 +216,7 @@ class CompiledRobustAdaptiveController(CompiledController):
 
     def __init__(self, params: RobustAdaptiveParams, model: ArmModel, trajectory: Sinusoid,
                  period_s: float, kalman: KalmanParams) -> None:
-        check_inputs(params, model, trajectory, kalman)
-        two = _two_link(model)
+        two = check_inputs(params, model, trajectory, kalman)
         super().__init__(two, trajectory, period_s, kalman, K.P_ROBUST, K.J_OFFSET + 1, K.K_LAST + 1)
         self.params = params
         p = self.p
