@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import os
 import threading
+import time
 from collections.abc import Callable
 from contextlib import ExitStack
 from dataclasses import dataclass
@@ -172,8 +173,12 @@ def _run(loaded: LoadedProfile, dep_id: str, out_dir: Path, recorder: Recorder, 
                                   heartbeat_timeout_s=profile.driver.heartbeat_timeout_s)
             stack.callback(_record_counters, recorder, driver)  # after close: its disable is counted
             stack.callback(driver.close)
+            t0 = time.perf_counter()
             controller = build_controller(profile.controller, TwoLinkModel(profile.arm.model.params()),
                                           profile.trajectory.sinusoid(), dep.period_s, profile.filter)
+            # a compiled core compiles (or loads its cache) here, never inside the loop
+            recorder.event("info", message=f"controller {controller.label} ready", core=profile.controller.core,
+                           build_s=time.perf_counter() - t0)
             watchdogs = Watchdogs.from_profile(profile)
             timer = link.timer(dep.period_s)
             driver.open()

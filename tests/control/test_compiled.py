@@ -11,7 +11,8 @@ from typing import Any
 
 import numpy as np
 import pytest
-from hilctl.sim.closed_loop import Disturbance, Scenario, run_closed_loop
+from hilctl.config.plant import PAPER_TORQUE_NOISE
+from hilctl.sim.closed_loop import Scenario, run_closed_loop
 
 from hilctl.control.base import Controller, ControlTelemetry, Vec
 from hilctl.control.compiled import (
@@ -42,7 +43,7 @@ EXPERIMENT_REF = Sinusoid(phase_rad=(0.0, 0.0), offset_rad=(1.5, 0.0))
 EXPERIMENT: dict[str, Any] = {"rate_hz": 100.0, "q0": (1.5, 0.0), "sensor_noise_std_rad": 1e-3,
                               "saturation_nm": 40.0}
 NON_IDEAL: dict[str, Any] = {"saturation_nm": 40.0,
-                             "disturbance": Disturbance(mean_nm=5.0, variance_nm2=5.0, start_s=15.0)}
+                             "disturbance": PAPER_TORQUE_NOISE}
 
 
 def states(ctrl: Controller) -> Vec:
