@@ -9,7 +9,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -17,7 +16,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from hilctl.exceptions import DeploymentError, ProfileError, RecorderError
+from hilctl.exceptions import (DeploymentError, DeploymentIdError, ProfileError, RecorderError,
+                               UnknownDeploymentError)
 
 from hilctl.exit_codes import EXIT_ERROR, EXIT_INPUT, EXIT_OK
 DEFAULT_PROFILE = "sim-nominal"
@@ -127,9 +127,7 @@ def cmd_start(a: argparse.Namespace) -> int:
     argv = [sys.executable, "-m", "hilctl", "run", str(loaded.source_path), "--id", dep_id, "--json"]
     for override in overrides:
         argv += ["--set", override]
-    folder = registry.state_dir()
-    folder.mkdir(parents=True, exist_ok=True)
-    with open(folder / f"{dep_id}.out", "wb") as out:
+    with os.fdopen(registry.open_output(dep_id), "wb") as out:
         proc = subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                 start_new_session=True)
     # the child may already have written "running" (or more): never overwrite it
@@ -144,7 +142,12 @@ def cmd_status(a: argparse.Namespace) -> int:
 
     from hilctl.daemon import registry
 
-    statuses = [registry.read_status(a.id)] if a.id else registry.list_statuses()
+    if a.id:
+        statuses = [registry.read_status(a.id)]
+    else:
+        statuses, skipped = registry.scan_statuses()
+        for warning in skipped:
+            _err(f"warning: {warning}")
     if a.json:
         _print_json([asdict(s) for s in statuses] if not a.id else asdict(statuses[0]))
         return EXIT_OK
@@ -159,16 +162,22 @@ def cmd_stop(a: argparse.Namespace) -> int:
     from hilctl.daemon import registry
 
     if a.all == bool(a.id):
-        raise DeploymentError("give one deployment id or --all")
-    targets = [s for s in registry.list_statuses() if s.alive()] if a.all else [registry.read_status(a.id)]
-    for s in targets:
-        if not s.alive():
+        _err("give one deployment id or --all")
+        return EXIT_INPUT
+    if a.all:
+        listed, skipped = registry.scan_statuses()
+        for warning in skipped:
+            _err(f"warning: {warning}")
+        targets = [s for s in listed if s.alive()]
+    else:
+        targets = [registry.read_status(a.id)]
+    signalled = []
+    for s in targets:  # only a pid verified as the deployment's own process is signalled
+        if s.terminate():
+            signalled.append(s)
+        else:
             print(f"{s.id} is not running ({s.state})")
-            continue
-        try:
-            os.kill(s.pid, signal.SIGTERM)
-        except ProcessLookupError:
-            pass  # ended between the check and the signal
+    targets = signalled
     deadline = time.monotonic() + a.timeout
     for s in targets:
         while registry.read_status(s.id).alive() and time.monotonic() < deadline:
@@ -260,6 +269,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (RecorderError, FileNotFoundError, IsADirectoryError) as exc:
         _err(str(exc))
         return EXIT_INPUT if a.command == "analyze" else EXIT_ERROR
+    except (DeploymentIdError, UnknownDeploymentError) as exc:
+        _err(str(exc))
+        return EXIT_INPUT
     except DeploymentError as exc:
         _err(str(exc))
         return EXIT_ERROR

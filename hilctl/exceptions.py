@@ -13,6 +13,9 @@
     +-- WatchdogTrip                                a host watchdog with policy ``trip`` fired
     +-- RecorderError                               the recorder process failed or a log is unreadable
     +-- DeploymentError                             start/stop/status of background deployments
+    |   +-- DeploymentIdError (ValueError)          an id that is not a deployment id (exit 1)
+    |   +-- UnknownDeploymentError (LookupError)    no status file for that id (exit 1)
+    |   +-- StatusFileError                         a status file is malformed or not ours (skipped)
     +-- ControllerStateError                        a controller method called out of order
 
 Bad arguments to a function stay plain ``ValueError``/``TypeError``.
@@ -63,6 +66,18 @@ class RecorderError(HilError):
 
 class DeploymentError(HilError):
     """Starting, stopping or querying a background deployment failed."""
+
+
+class DeploymentIdError(DeploymentError, ValueError):
+    """A deployment id with a path separator or outside the id pattern: refused before any file access."""
+
+
+class UnknownDeploymentError(DeploymentError, LookupError):
+    """No deployment has that id (bad input, exit 1)."""
+
+
+class StatusFileError(DeploymentError):
+    """A status file is malformed, oversized, not a regular file or not owned by this user."""
 
 
 class ControllerStateError(HilError):

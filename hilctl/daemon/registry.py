@@ -3,23 +3,45 @@
 One JSON file per deployment in the state folder (``$HILCTL_STATE_DIR``, else
 ``$XDG_STATE_HOME/hilctl``, else ``~/.local/state/hilctl``). The running daemon rewrites its own file
 about once a second; a file whose pid is gone while it says "running" is reported as "dead".
+
+The folder is trusted for nothing (``stop`` sends signals on what it reads, and a root daemon writes
+into it):
+
+- ids are checked against ``ID_PATTERN`` before any path is built (no separators, no leading dot);
+- the folder is ours and 0700 (tightened when we own it, refused when we do not); files are 0600;
+- writes go to a fresh ``mkstemp`` file (O_EXCL, never a planted symlink) and are renamed into place;
+- reads refuse symlinks, non-regular and foreign files and parse strictly (pydantic); a listing skips
+  a bad file with a warning instead of failing for every deployment;
+- a pid counts as the deployment's only when the process has the recorded start time, our uid and a
+  ``hilctl run`` command line (naming this id when it carries ``--id``).
 """
 
 from __future__ import annotations
 
-import json
+import math
 import os
+import re
 import secrets
+import stat
+import tempfile
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Annotated, Literal
 
 import psutil
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from hilctl.exceptions import DeploymentError
+from hilctl.exceptions import DeploymentError, DeploymentIdError, StatusFileError, UnknownDeploymentError
 
 LIVE_STATES = ("starting", "running", "stopping")
-PID_REUSE_SLACK_S = 5.0  # a process created this long after the deployment started is another one
+ID_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,127}$")
+"""A deployment id: a file-name stem with no separator and no leading dot (so no ``..``)."""
+STATUS_MAX_BYTES = 64 * 1024  # a status file is a few hundred bytes; anything bigger is not ours
+CREATE_TIME_TOLERANCE_S = 1.0  # psutil's start time is boot time + clock ticks: stable to 10 ms
+_NAME_UNSAFE = re.compile(r"[^A-Za-z0-9_.-]+")
+
+State = Literal["starting", "running", "stopping", "stopped", "finished", "fault", "error", "dead"]
 
 
 def state_dir() -> Path:
@@ -29,9 +51,38 @@ def state_dir() -> Path:
     return Path(base) / "hilctl"
 
 
+def check_id(deployment_id: str) -> str:
+    """``deployment_id`` unchanged, or ``DeploymentIdError`` (before any path is built from it)."""
+    if not ID_PATTERN.fullmatch(deployment_id):
+        raise DeploymentIdError(f"{deployment_id!r} is not a deployment id (letters, digits, '_', '.', '-'; "
+                                "no path separators, no leading dot, at most 128 characters)")
+    return deployment_id
+
+
 def new_deployment_id(profile_name: str) -> str:
-    """Sortable, unique and readable: ``sim-nominal-20261213-124501-3f9a``."""
-    return f"{profile_name}-{time.strftime('%Y%m%d-%H%M%S')}-{secrets.token_hex(2)}"
+    """Sortable, unique and readable: ``sim-nominal-20261213-124501-3f9a`` (unsafe characters -> '-')."""
+    stem = _NAME_UNSAFE.sub("-", profile_name).strip("-.")[:80] or "deployment"
+    return check_id(f"{stem}-{time.strftime('%Y%m%d-%H%M%S')}-{secrets.token_hex(2)}")
+
+
+def _is_hilctl_run(cmdline: list[str], deployment_id: str) -> bool:
+    """``hilctl run ...`` (the console script, or ``python -m hilctl``), naming this id if it has ``--id``."""
+    if not cmdline:
+        return False
+    args: list[str] | None = None
+    if os.path.basename(cmdline[0]) == "hilctl":
+        args = cmdline[1:]
+    elif os.path.basename(cmdline[0]).startswith("python") and len(cmdline) >= 2:
+        if os.path.basename(cmdline[1]) == "hilctl":
+            args = cmdline[2:]
+        elif cmdline[1] == "-m" and len(cmdline) >= 3 and cmdline[2] in ("hilctl", "hilctl.cli", "hilctl.__main__"):
+            args = cmdline[3:]
+    if not args or args[0] != "run":
+        return False
+    if "--id" in args:
+        at = args.index("--id")
+        return at + 1 < len(args) and args[at + 1] == deployment_id
+    return True
 
 
 @dataclass
@@ -47,63 +98,206 @@ class DeploymentStatus:
     started_unix_s: float = field(default_factory=time.time)
     exit_code: int | None = None
     reason: str = ""
+    # the pid's process start time (psutil), filled on the first write: tells a reused pid apart
+    pid_create_time: float | None = None
 
-    def alive(self) -> bool:
-        """The deployment's process still runs (not a zombie, not a later process with its pid)."""
-        if self.state not in LIVE_STATES:
-            return False
+    def process(self) -> psutil.Process | None:
+        """The pid's process when it verifiably is this deployment (start time, uid, command line)."""
+        if self.pid_create_time is None or self.pid <= 0:
+            return None
         try:
             proc = psutil.Process(self.pid)
-            if proc.create_time() > self.started_unix_s + PID_REUSE_SLACK_S:
-                return False
-            return bool(proc.status() != psutil.STATUS_ZOMBIE)
+            with proc.oneshot():
+                if abs(proc.create_time() - self.pid_create_time) > CREATE_TIME_TOLERANCE_S:
+                    return None
+                if proc.uids().real != os.getuid() or proc.status() == psutil.STATUS_ZOMBIE:
+                    return None
+                if self.pid != os.getpid() and not _is_hilctl_run(proc.cmdline(), self.id):
+                    return None
+            return proc
+        except (psutil.Error, OSError):  # gone, or not ours to inspect
+            return None
+
+    def alive(self) -> bool:
+        """The deployment's process still runs (not a zombie, not another process with its pid)."""
+        return self.state in LIVE_STATES and self.process() is not None
+
+    def terminate(self) -> bool:
+        """SIGTERM the deployment (a clean stop) if its pid is verifiably it; False when it is not running.
+
+        psutil re-checks the process identity at the signal, so a pid reused since the check is spared.
+        """
+        proc = self.process() if self.state in LIVE_STATES else None
+        if proc is None or proc.pid == os.getpid():
+            return False
+        try:
+            proc.terminate()
         except psutil.NoSuchProcess:
             return False
+        return True
+
+
+def _finite(v: float) -> float:
+    if not math.isfinite(v):
+        raise ValueError("must be finite")
+    return v
+
+
+class _StatusFile(BaseModel):
+    """The on-disk schema: strict types, no unknown keys, bounded strings."""
+
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+
+    id: Annotated[str, Field(pattern=ID_PATTERN.pattern)]
+    profile: Annotated[str, Field(max_length=256)]
+    state: State
+    pid: Annotated[int, Field(ge=1, le=2**22)]  # Linux pid_max is at most 2^22
+    log: Annotated[str, Field(max_length=4096)]
+    cycles: Annotated[int, Field(ge=0, le=2**63 - 1)] = 0
+    started_unix_s: Annotated[float, Field(ge=0, le=1e11, allow_inf_nan=False)] = 0.0
+    exit_code: Annotated[int, Field(ge=-255, le=255)] | None = None
+    reason: Annotated[str, Field(max_length=4096)] = ""
+    pid_create_time: Annotated[float, Field(ge=0, le=1e11, allow_inf_nan=False)] | None = None
+
+
+def _own_dir(folder: Path, create: bool) -> bool:
+    """The state folder exists (created when asked), is ours and 0700; False when absent."""
+    if create:
+        folder.mkdir(mode=0o700, parents=True, exist_ok=True)
+    try:
+        st = os.stat(folder)
+    except FileNotFoundError:
+        return False
+    if not stat.S_ISDIR(st.st_mode):
+        raise DeploymentError(f"state folder {folder} is not a directory")
+    if st.st_uid != os.getuid():
+        raise DeploymentError(f"state folder {folder} belongs to uid {st.st_uid}, not to this user: refused")
+    if st.st_mode & 0o077:
+        os.chmod(folder, 0o700)  # ours, made by an older hilctl or a umask: tighten it
+    return True
 
 
 def _path(deployment_id: str) -> Path:
-    return state_dir() / f"{deployment_id}.json"
+    return state_dir() / f"{check_id(deployment_id)}.json"
+
+
+def _fill_create_time(status: DeploymentStatus) -> None:
+    if status.pid_create_time is None:
+        try:
+            status.pid_create_time = psutil.Process(status.pid).create_time()
+        except psutil.Error:
+            pass  # already gone: the file will read as dead
+
+
+def _write_temp(folder: Path, status: DeploymentStatus) -> str:
+    """A fresh 0600 file (O_EXCL, random name) holding the status; its path."""
+    _fill_create_time(status)
+    text = _StatusFile.model_validate(asdict(status)).model_dump_json()
+    fd, tmp = tempfile.mkstemp(prefix=f".{status.id}.", suffix=".tmp", dir=folder)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+    return tmp
 
 
 def write_status(status: DeploymentStatus) -> None:
-    """Atomic replace, so a reader never sees half a file."""
-    folder = state_dir()
-    folder.mkdir(parents=True, exist_ok=True)
-    tmp = folder / f".{status.id}.{os.getpid()}.tmp"
-    tmp.write_text(json.dumps(asdict(status)))
-    os.replace(tmp, _path(status.id))
+    """Atomic replace, so a reader never sees half a file (and a planted symlink is replaced, not followed)."""
+    final = _path(status.id)
+    _own_dir(final.parent, create=True)
+    tmp = _write_temp(final.parent, status)
+    try:
+        os.replace(tmp, final)
+    except BaseException:
+        os.unlink(tmp)
+        raise
 
 
 def create_status(status: DeploymentStatus) -> bool:
     """Write the first status of a deployment unless one exists (the daemon may have been first)."""
-    folder = state_dir()
-    folder.mkdir(parents=True, exist_ok=True)
-    tmp = folder / f".{status.id}.{os.getpid()}.new"
-    tmp.write_text(json.dumps(asdict(status)))
+    final = _path(status.id)
+    _own_dir(final.parent, create=True)
+    tmp = _write_temp(final.parent, status)
     try:
-        os.link(tmp, _path(status.id))  # atomic create-if-absent: readers never see half a file
+        os.link(tmp, final)  # atomic create-if-absent: readers never see half a file
     except FileExistsError:
         return False
     finally:
-        tmp.unlink()
+        os.unlink(tmp)
     return True
 
 
-def read_status(deployment_id: str) -> DeploymentStatus:
+def open_output(deployment_id: str) -> int:
+    """A new 0600 file ``ID.out`` for a background run's console (O_EXCL|O_NOFOLLOW); its descriptor."""
+    path = _path(deployment_id).with_suffix(".out")
+    _own_dir(path.parent, create=True)
+    return os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC, 0o600)
+
+
+def _read_file(path: Path) -> bytes:
+    """The bytes of a regular file of ours, without following a symlink or blocking on a FIFO."""
     try:
-        raw = json.loads(_path(deployment_id).read_text())
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC)
     except FileNotFoundError:
-        raise DeploymentError(f"no deployment with id {deployment_id!r} (looked in {state_dir()})") from None
-    except json.JSONDecodeError as exc:
-        raise DeploymentError(f"status file of {deployment_id!r} is unreadable: {exc}") from exc
-    status = DeploymentStatus(**raw)
+        raise
+    except OSError as exc:
+        raise StatusFileError(f"{path}: cannot open ({exc.strerror}; a symlink is refused)") from exc
+    with os.fdopen(fd, "rb") as f:
+        st = os.fstat(f.fileno())
+        if not stat.S_ISREG(st.st_mode):
+            raise StatusFileError(f"{path}: not a regular file")
+        if st.st_uid != os.getuid():
+            raise StatusFileError(f"{path}: belongs to uid {st.st_uid}, not to this user")
+        if st.st_mode & 0o022:
+            raise StatusFileError(f"{path}: writable by others (mode {stat.S_IMODE(st.st_mode):o})")
+        data = f.read(STATUS_MAX_BYTES + 1)
+    if len(data) > STATUS_MAX_BYTES:
+        raise StatusFileError(f"{path}: larger than {STATUS_MAX_BYTES} bytes")
+    return data
+
+
+def read_status(deployment_id: str) -> DeploymentStatus:
+    """The status of one deployment; ``UnknownDeploymentError`` when none has that id."""
+    path = _path(deployment_id)
+    try:
+        if not _own_dir(path.parent, create=False):
+            raise FileNotFoundError(path)
+        raw = _read_file(path)
+    except FileNotFoundError:
+        raise UnknownDeploymentError(f"no deployment with id {deployment_id!r} (looked in {state_dir()})") from None
+    try:
+        parsed = _StatusFile.model_validate_json(raw)
+    except ValidationError as exc:
+        first = exc.errors(include_url=False)[0]
+        where = ".".join(str(x) for x in first["loc"]) or "file"
+        raise StatusFileError(f"{path}: malformed status file: {where}: {first['msg']}") from exc
+    if parsed.id != deployment_id:
+        raise StatusFileError(f"{path}: says id {parsed.id!r}, not {deployment_id!r}")
+    status = DeploymentStatus(**parsed.model_dump())
     if status.state in LIVE_STATES and not status.alive():
         status.state = "dead"
     return status
 
 
-def list_statuses() -> list[DeploymentStatus]:
+def scan_statuses() -> tuple[list[DeploymentStatus], list[str]]:
+    """Every readable status, and one warning per file skipped (malformed, foreign, not an id)."""
     folder = state_dir()
-    if not folder.is_dir():
-        return []
-    return [read_status(p.stem) for p in sorted(folder.glob("*.json"))]
+    if not _own_dir(folder, create=False):
+        return [], []
+    statuses: list[DeploymentStatus] = []
+    skipped: list[str] = []
+    for p in sorted(folder.glob("*.json")):
+        try:
+            statuses.append(read_status(p.stem))
+        except UnknownDeploymentError:
+            continue  # removed while listing
+        except DeploymentError as exc:
+            skipped.append(f"skipped {p.name}: {exc}")
+    return statuses, skipped
+
+
+def list_statuses() -> list[DeploymentStatus]:
+    """Every readable status (bad files are left out; ``scan_statuses`` says which)."""
+    return scan_statuses()[0]

@@ -28,6 +28,7 @@ from hilctl.recorder.ring import ShmRing
 CYCLE_TOPIC = "/hil/cycle"
 EVENTS_TOPIC = "/hil/events"
 CAN_TOPIC = "/hil/can"
+LOG_FILE_MODE = 0o640  # owner writes, the owner's group may analyse, nobody else reads
 PROFILE_ATTACHMENT = "profile.yaml"
 #: metadata record names
 META_RUN = "hilctl"
@@ -113,7 +114,11 @@ class _SegmentWriter:
 
     def _open(self, index: int) -> _Segment:
         path = segment_path(self.spec.out_dir, self.spec.deployment_id, index, self.opts.rotating)
-        stream = open(path, "wb")
+        # 0640 and O_NOFOLLOW: a log holds the profile and host info, and a planted symlink must not
+        # turn a (root) daemon's log into a write to another file; fchmod also tightens a reused name
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_NOFOLLOW | os.O_CLOEXEC, LOG_FILE_MODE)
+        os.fchmod(fd, LOG_FILE_MODE)
+        stream = os.fdopen(fd, "wb")
         w = Writer(stream, chunk_size=self.opts.chunk_size_bytes, compression=CompressionType.ZSTD)
         w.start(profile="", library=f"hilctl/{hilctl.__version__}")
         cl = self.cycle_layout
