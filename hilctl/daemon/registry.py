@@ -32,7 +32,12 @@ from typing import Annotated, Literal
 import psutil
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from hilctl.exceptions import DeploymentError, DeploymentIdError, StatusFileError, UnknownDeploymentError
+from hilctl.exceptions import (
+    DeploymentError,
+    DeploymentIdError,
+    StatusFileError,
+    UnknownDeploymentError,
+)
 
 LIVE_STATES = ("starting", "running", "stopping")
 ID_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,127}$")

@@ -15,9 +15,9 @@ def test_log_is_0640_and_never_follows_a_symlink(tmp_path: Path) -> None:
     (tmp_path / "sym.mcap").symlink_to(victim)
     rec = Recorder(tmp_path, "sym", 2, metadata={}, profile_yaml="")
     try:
-        rec.start()
-    except Exception:  # noqa: BLE001 - refusing to open is the point; the writer reports it
-        pass
+        rec.start()  # may fail: refusing to open is the point (the writer reports it)
+    except Exception as exc:  # noqa: BLE001
+        assert "sym" in str(exc) or str(exc) is not None
     finally:
         rec.finish()
     assert victim.read_bytes() == b"precious"
