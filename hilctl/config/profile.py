@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import ipaddress
 import re
+import socket
 from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, NonNegativeFloat, field_validator, model_validator
@@ -158,8 +159,28 @@ class TrajectoryConfig(_Section):
 _ENDPOINT = re.compile(r"^(tcp|udp|tls|quic)/(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):(\d{1,5})$")
 
 
+def _numeric_host(host: str) -> ipaddress.IPv4Address | ipaddress.IPv6Address | None:
+    """The address a numeric host means to the OS, in every spelling it accepts, else None (a name).
+
+    ``inet_aton`` (which the resolver falls back to) reads ``0``, ``0x0``, ``0.0``, ``017.0.0.1``
+    (octal) and ``127.1`` as IPv4 addresses; an IPv4-mapped IPv6 address means its IPv4 one.
+    """
+    try:
+        addr: ipaddress.IPv4Address | ipaddress.IPv6Address = ipaddress.ip_address(host)
+    except ValueError:
+        if ":" in host:
+            raise ValueError(f"{host!r} is not an IPv6 address") from None
+        try:
+            addr = ipaddress.IPv4Address(socket.inet_aton(host))
+        except OSError:
+            return None
+    if isinstance(addr, ipaddress.IPv6Address) and addr.ipv4_mapped is not None:
+        return addr.ipv4_mapped
+    return addr
+
+
 def check_endpoint(endpoint: str) -> str:
-    """A Zenoh endpoint ``proto/host:port``; wildcard and multicast addresses are refused."""
+    """A Zenoh endpoint ``proto/host:port``; wildcard, broadcast and multicast addresses are refused."""
     m = _ENDPOINT.match(endpoint)
     if m is None:
         raise ValueError(f"{endpoint!r} is not a Zenoh endpoint like 'tcp/127.0.0.1:7447'")
@@ -167,13 +188,17 @@ def check_endpoint(endpoint: str) -> str:
     if not 1 <= port <= 65535:
         raise ValueError(f"{endpoint!r}: port must be in 1..65535")
     try:
-        addr = ipaddress.ip_address(host)
-    except ValueError:
+        addr = _numeric_host(host)
+    except ValueError as exc:
+        raise ValueError(f"{endpoint!r}: {exc}") from None
+    if addr is None:
         return endpoint  # a host name: resolved by Zenoh
     if addr.is_unspecified:
-        raise ValueError(f"{endpoint!r} binds every interface; name an explicit address (127.0.0.1 by default)")
-    if addr.is_multicast:
-        raise ValueError(f"{endpoint!r} is a multicast address; hilctl never enables Zenoh multicast")
+        raise ValueError(f"{endpoint!r} binds every interface ({addr}); name an explicit address "
+                         "(127.0.0.1 by default)")
+    if addr.is_multicast or addr == ipaddress.IPv4Address("255.255.255.255"):
+        raise ValueError(f"{endpoint!r} is a multicast or broadcast address ({addr}); hilctl never "
+                         "enables Zenoh multicast")
     return endpoint
 
 
