@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import copy
 import importlib.resources
+import os
+import stat
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -16,6 +18,8 @@ from typing import Any
 import yaml
 from pydantic import ValidationError
 
+from hilctl.bounds import out_of_bounds
+from hilctl.config import strict_yaml
 from hilctl.config.profile import Profile
 from hilctl.exceptions import ProfileError
 
@@ -53,16 +57,40 @@ def resolve(name_or_path: str) -> tuple[Path, str]:
                        f"(shipped: {', '.join(shipped_names())})")
 
 
-def _read_yaml(path: Path) -> dict[str, Any]:
+def _yaml_problem(e: yaml.YAMLError) -> str:
+    mark = getattr(e, "problem_mark", None)
+    where = f"line {mark.line + 1} column {mark.column + 1}: " if mark is not None else ""
+    reason = getattr(e, "problem", None) or str(e)
+    return f"{where}invalid YAML: {reason}"
+
+
+def _read_text(path: Path) -> str:
+    """The file as UTF-8 text, refusing what is not a small regular UTF-8 file."""
     try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+        with open(path, "rb") as f:
+            if not stat.S_ISREG(os.fstat(f.fileno()).st_mode):
+                raise ProfileError(f"{path}: not a regular file")
+            raw = f.read(strict_yaml.MAX_BYTES + 1)
     except OSError as e:
         raise ProfileError(f"{path}: cannot read: {e.strerror}") from None
+    if len(raw) > strict_yaml.MAX_BYTES:
+        raise ProfileError(f"{path}: larger than {strict_yaml.MAX_BYTES} bytes; not a profile")
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        line = raw.count(b"\n", 0, e.start) + 1
+        raise ProfileError(f"{path}: line {line}: not UTF-8 text (byte 0x{raw[e.start]:02x} at offset "
+                           f"{e.start}); save the profile as UTF-8") from None
+
+
+def _read_yaml(path: Path) -> dict[str, Any]:
+    text = _read_text(path)
+    try:
+        data = strict_yaml.load(text)
     except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
-        where = f"line {mark.line + 1} column {mark.column + 1}: " if mark is not None else ""
-        reason = getattr(e, "problem", None) or str(e)
-        raise ProfileError(f"{path}: {where}invalid YAML: {reason}") from None
+        raise ProfileError(f"{path}: {_yaml_problem(e)}") from None
+    except RecursionError:  # a structure the limits did not foresee: still bad input, not a crash
+        raise ProfileError(f"{path}: invalid YAML: nested too deeply") from None
     if not isinstance(data, dict):
         raise ProfileError(f"{path}: a profile is a mapping of sections, got {type(data).__name__}")
     return data
@@ -75,9 +103,12 @@ def apply_override(data: dict[str, Any], override: str) -> None:
     if not sep or not path.strip() or any(not k for k in keys):
         raise ValueError("expected key.path=value, e.g. deployment.rate_hz=500")
     try:
-        value = yaml.safe_load(raw) if raw.strip() else ""
+        value = strict_yaml.load(raw) if raw.strip() else ""
     except yaml.YAMLError as e:
-        raise ValueError(f"value {raw!r} is not a YAML scalar or list: {e}") from None
+        shown = raw if len(raw) <= 60 else raw[:57] + "..."
+        raise ValueError(f"value {shown!r} is not a YAML scalar or list: {_yaml_problem(e)}") from None
+    except RecursionError:
+        raise ValueError("value nested too deeply") from None
     node: Any = data
     for depth, key in enumerate(keys):
         last = depth == len(keys) - 1
@@ -155,6 +186,10 @@ def load_profile(name_or_path: str, overrides: Sequence[str] = ()) -> LoadedProf
         profile = Profile.model_validate(data)
     except ValidationError as e:
         raise ProfileError("\n".join(error_lines(e, data, str(path)))) from None
+    except RecursionError:
+        raise ProfileError(f"{path}: nested too deeply") from None
+    if problems := out_of_bounds(profile):  # numbers of models outside this package (controller, faults)
+        raise ProfileError("\n".join(f"{path}: {p}" for p in problems))
     return LoadedProfile(profile, path, name, tuple(overrides))
 
 

@@ -14,8 +14,9 @@ import re
 import socket
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, NonNegativeFloat, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from hilctl.bounds import FiniteFloat, NonNegativeFinite
 from hilctl.control.model import TwoLinkParams
 from hilctl.control.params import ControllerParams, EsoRbfParams, KalmanParams, PidParams, RobustAdaptiveParams
 from hilctl.control.trajectory import Sinusoid
@@ -39,11 +40,11 @@ class DeploymentConfig(_Section):
     # names the run in logs and in ``hilctl status``
     name: str = Field(pattern=r"^[A-Za-z0-9_.-]+$", min_length=1, max_length=64)
     # control rate; every cycle reads, computes, checks and writes once
-    rate_hz: float = Field(gt=0, le=10_000)
+    rate_hz: FiniteFloat = Field(gt=0, le=10_000)
     # realtime: wall-clock deadlines; lockstep: simulated time, virtual arm stepped in-process
     clock: Literal["realtime", "lockstep"] = "realtime"
     # run length; the CLI's --duration overrides it
-    duration_s: float = Field(gt=0, le=7 * 24 * 3600)
+    duration_s: FiniteFloat = Field(gt=0, le=7 * 24 * 3600)
 
     @property
     def period_s(self) -> float:
@@ -58,13 +59,13 @@ class JointConfig(_Section):
     # CAN node id of the joint's drive (the protocol has 1..7)
     node_id: int = Field(ge=1, le=7)
     # tau_N: no torque above this ever reaches the bus (final saturation)
-    torque_limit_nm: float = Field(gt=0, le=327.67)  # the COMMAND frame carries int16 at 0.01 Nm
+    torque_limit_nm: FiniteFloat = Field(gt=0, le=327.67)  # the COMMAND frame carries int16 at 0.01 Nm
     # joint_limit check: lower position bound
-    position_min_rad: float = Field(ge=-100, le=100)
+    position_min_rad: FiniteFloat = Field(ge=-100, le=100)
     # joint_limit check: upper position bound
-    position_max_rad: float = Field(ge=-100, le=100)
+    position_max_rad: FiniteFloat = Field(ge=-100, le=100)
     # velocity_limit check: bound on the estimated joint speed
-    velocity_limit_rad_s: float = Field(gt=0, le=1000)
+    velocity_limit_rad_s: FiniteFloat = Field(gt=0, le=1000)
 
     @model_validator(mode="after")
     def _ordered(self) -> "JointConfig":
@@ -80,17 +81,17 @@ class TwoLinkModelConfig(_Section):
     # discriminator for future arm models
     kind: Literal["two-link"] = "two-link"
     # tip mass of link 1
-    m1_kg: float = Field(1.7, gt=0, le=1000)
+    m1_kg: FiniteFloat = Field(1.7, gt=0, le=1000)
     # tip mass of link 2
-    m2_kg: float = Field(2.0, gt=0, le=1000)
+    m2_kg: FiniteFloat = Field(2.0, gt=0, le=1000)
     # length of link 1
-    l1_m: float = Field(0.41, gt=0, le=10)
+    l1_m: FiniteFloat = Field(0.41, gt=0, le=10)
     # length of link 2
-    l2_m: float = Field(0.41, gt=0, le=10)
+    l2_m: FiniteFloat = Field(0.41, gt=0, le=10)
     # viscous friction F = viscous * qdot
-    viscous_nms: float = Field(0.5, ge=0, le=1000)
+    viscous_nms: FiniteFloat = Field(0.5, ge=0, le=1000)
     # gravity; 0 when the drives compensate gravity in firmware (the host then models none)
-    g_m_s2: float = Field(9.8, ge=0, le=100)
+    g_m_s2: FiniteFloat = Field(9.8, ge=0, le=100)
 
     @property
     def n_joints(self) -> int:
@@ -123,7 +124,7 @@ class ArmConfig(_Section):
         return self
 
     @property
-    def torque_limits_nm(self) -> tuple[float, ...]:
+    def torque_limits_nm(self) -> tuple[FiniteFloat, ...]:
         return tuple(j.torque_limit_nm for j in self.joints)
 
 
@@ -133,13 +134,13 @@ class TrajectoryConfig(_Section):
     # discriminator for future trajectory kinds
     kind: Literal["sinusoid"] = "sinusoid"
     # sine amplitude per joint
-    amplitude_rad: tuple[float, ...] = Field(min_length=1, max_length=7)
+    amplitude_rad: tuple[FiniteFloat, ...] = Field(min_length=1, max_length=7)
     # angular frequency per joint
-    omega_rad_s: tuple[NonNegativeFloat, ...] = Field(min_length=1, max_length=7)
+    omega_rad_s: tuple[NonNegativeFinite, ...] = Field(min_length=1, max_length=7)
     # phase per joint (pi/2 turns the sine into the paper's cosine)
-    phase_rad: tuple[float, ...] = Field(min_length=1, max_length=7)
+    phase_rad: tuple[FiniteFloat, ...] = Field(min_length=1, max_length=7)
     # constant offset per joint
-    offset_rad: tuple[float, ...] = Field(min_length=1, max_length=7)
+    offset_rad: tuple[FiniteFloat, ...] = Field(min_length=1, max_length=7)
 
     @model_validator(mode="after")
     def _same_length(self) -> "TrajectoryConfig":
@@ -257,7 +258,7 @@ class DriverConfig(_Section):
     # a seq echo lagging the last command by more than this is a sequence gap
     max_seq_lag: int = Field(2, ge=0, le=7)
     # a drive whose HEARTBEAT is silent this long is reported lost
-    heartbeat_timeout_s: float = Field(0.35, gt=0, le=60)
+    heartbeat_timeout_s: FiniteFloat = Field(0.35, gt=0, le=60)
 
     @model_validator(mode="after")
     def _stale_after_silent(self) -> DriverConfig:
@@ -280,7 +281,7 @@ class TorqueSlewCheck(_Section):
     # what a too-fast torque change does
     policy: Policy = "warn"
     # largest torque change per second
-    torque_slew_nm_per_s: float = Field(20_000.0, gt=0)
+    torque_slew_nm_per_s: FiniteFloat = Field(20_000.0, gt=0)
 
 
 class JointLimitCheck(_Section):
@@ -289,7 +290,7 @@ class JointLimitCheck(_Section):
     # what a joint beyond its position limits does
     policy: Policy = "trip"
     # tolerance beyond the joint's limits before the check fires
-    margin_rad: float = Field(0.0, ge=0, le=10)
+    margin_rad: FiniteFloat = Field(0.0, ge=0, le=10)
 
 
 class VelocityLimitCheck(_Section):
@@ -305,7 +306,7 @@ class TrackingErrorCheck(_Section):
     # what a large tracking error does
     policy: FlagPolicy = "trip"
     # largest tolerated tracking error per joint
-    tracking_error_rad: float = Field(1.0, gt=0, le=100)
+    tracking_error_rad: FiniteFloat = Field(1.0, gt=0, le=100)
 
 
 class LinkLossCheck(_Section):
@@ -378,18 +379,18 @@ class GaussianTorqueNoise(_Section):
     # discriminator for future disturbance kinds
     kind: Literal["gaussian"] = "gaussian"
     # mean of w
-    mean_nm: float = Field(ge=-1000, le=1000)
+    mean_nm: FiniteFloat = Field(ge=-1000, le=1000)
     # variance of w (the paper's 5 means a std of sqrt(5))
-    variance_nm2: float = Field(ge=0, le=1e6)
+    variance_nm2: FiniteFloat = Field(ge=0, le=1e6)
     # w is zero before this time
-    start_s: float = Field(0.0, ge=0)
+    start_s: FiniteFloat = Field(0.0, ge=0)
 
 
 class SensorNoise(_Section):
     """Noise the virtual drives add to what they report."""
 
     # std of white noise on the reported positions (the encoder's jitter)
-    position_std_rad: float = Field(0.0, ge=0, le=1)
+    position_std_rad: FiniteFloat = Field(0.0, ge=0, le=1)
 
 
 class SimConfig(_Section):
@@ -398,13 +399,13 @@ class SimConfig(_Section):
     # own-process: the arm runs beside the daemon on the Zenoh bus; in-process: stepped in lockstep
     process: Literal["own-process", "in-process"] = "own-process"
     # true plant = (true_model or arm.model) with every mass times this
-    mass_scale: float = Field(1.0, gt=0, le=100)
+    mass_scale: FiniteFloat = Field(1.0, gt=0, le=100)
     # true plant = (true_model or arm.model) with every length times this
-    length_scale: float = Field(1.0, gt=0, le=100)
+    length_scale: FiniteFloat = Field(1.0, gt=0, le=100)
     # explicit true parameters; None = the nominal model
     true_model: TwoLinkModelConfig | None = None
     # initial joint positions of the plant; None = q_d(0)
-    q0_rad: tuple[float, ...] | None = None
+    q0_rad: tuple[FiniteFloat, ...] | None = None
     # torque disturbance added after the drives' saturation
     disturbance: GaussianTorqueNoise | None = None
     # noise on what the drives report
@@ -508,7 +509,7 @@ LOCKSTEP_OVERRIDES: tuple[str, ...] = (
 """``--set`` overrides that turn a sim profile into its lockstep twin (the CLI's ``--lockstep``)."""
 
 
-def _per_joint_gains(params: EsoRbfParams | PidParams | RobustAdaptiveParams) -> list[tuple[str, tuple[float, ...]]]:
+def _per_joint_gains(params: EsoRbfParams | PidParams | RobustAdaptiveParams) -> list[tuple[str, tuple[FiniteFloat, ...]]]:
     """The controller's per-joint tuples (their lengths must match the arm)."""
     return [(name, value) for name, value in params if isinstance(value, tuple) and name in _PER_JOINT]
 

@@ -6,6 +6,8 @@ from pathlib import Path
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from hilctl.bounds import FiniteFloat
+
 #: kinds of ``/hil/events`` messages (``Recorder.event`` rejects anything else)
 EVENT_KINDS = ("state", "watchdog", "fault", "link", "info")
 
@@ -25,9 +27,9 @@ class RecorderOptions(BaseModel):
     # uncompressed bytes gathered before a zstd chunk is closed (bigger = better ratio)
     chunk_size_bytes: int = Field(1024 * 1024, ge=4096, le=64 * 1024 * 1024)
     # a chunk is closed and the file flushed at least this often: a killed run loses at most this
-    flush_interval_s: float = Field(1.0, gt=0.0, le=10.0)
+    flush_interval_s: FiniteFloat = Field(1.0, gt=0.0, le=10.0)
     # start a new segment file after this much log time (None = no time-based rotation)
-    segment_max_s: float | None = Field(None, gt=0.0)
+    segment_max_s: FiniteFloat | None = Field(None, gt=0.0)
     # start a new segment once the file reaches this size, checked as chunks close (None = off)
     segment_max_bytes: int | None = Field(None, ge=64 * 1024)
     # cycle records the shared-memory ring holds while the writer catches up (16 s at 1 kHz)
@@ -39,9 +41,9 @@ class RecorderOptions(BaseModel):
     # niceness added to the writer process so it yields the CPU to the control loop
     writer_nice: int = Field(5, ge=0, le=19)
     # how long start() waits for the writer process to open its file
-    start_timeout_s: float = Field(60.0, gt=0.0)
+    start_timeout_s: FiniteFloat = Field(60.0, gt=0.0, le=3600.0)
     # how long finish() waits for the writer to drain and close before terminating it
-    finish_timeout_s: float = Field(60.0, gt=0.0)
+    finish_timeout_s: FiniteFloat = Field(60.0, gt=0.0, le=3600.0)
 
     @model_validator(mode="after")
     def _flush_before_rotation(self) -> "RecorderOptions":
