@@ -112,6 +112,8 @@ def summarize(log: RunLog, settle_s: float = 2.0) -> dict[str, Any]:
         "events": len(log.events),
         "segments": [str(p) for p in log.paths],
         "truncated_reason": log.truncated_reason,
+        "damaged_records": log.damaged_records,
+        "cycles_lost": log.cycles_lost,
         "end_reason": result.get("reason"),
         "deployment_id": run.get("deployment_id"),
         "controller": run.get("controller"),

@@ -9,8 +9,12 @@ from __future__ import annotations
 
 import io
 import json
+import mmap
+import os
 import re
+import stat
 import struct
+import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,8 +26,8 @@ from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
 from mcap.reader import SeekingReader
-from mcap.records import Attachment, Channel, Chunk, Footer, Metadata, Schema
-from mcap.stream_reader import CRCValidationError, StreamReader, get_chunk_data_stream
+from mcap.records import Attachment, Channel, Chunk, Metadata, Schema
+from mcap.stream_reader import CRCValidationError
 
 from hilctl.exceptions import RecorderError
 from hilctl.recorder.record import WireLayout, can_layout, cycle_layout
@@ -45,8 +49,10 @@ class RunLog:
     metadata: dict[str, dict[str, str]]
     attachments: dict[str, bytes]
     can_frames: np.ndarray | None = None  # structured, can_dtype(), when /hil/can was recorded
-    recovered: bool = False  # True when a file had to be read without its index (cut short)
+    recovered: bool = False  # True when a file was cut short or damaged records were skipped
     truncated_reason: str | None = None
+    damaged_records: int = 0  # records (mostly chunks) skipped as damaged, over every file
+    cycles_lost: int | None = None  # cycle records in damaged chunks, when a summary counted them
 
     @property
     def path(self) -> Path:
@@ -67,6 +73,9 @@ class _FileContent:
     attachments: list[Attachment] = field(default_factory=list)
     recovered: bool = False
     reason: str | None = None
+    damaged_records: int = 0
+    cycles_lost: int = 0  # /hil/cycle messages the summary counts that no intact chunk holds
+    expected_messages: dict[int, int] = field(default_factory=dict)  # per channel, from the summary
 
 
 def resolve_segments(path: Path) -> list[Path]:
@@ -82,81 +91,174 @@ def resolve_segments(path: Path) -> list[Path]:
     return [path]
 
 
-def _walk_chunk(chunk: Chunk, content: _FileContent) -> None:
+MAX_CHUNK_BYTES = 128 * 1024 * 1024
+"""Largest decompressed chunk read (the recorder closes chunks at 64 MiB at most)."""
+MAX_CHUNK_RATIO = 1024
+"""Largest decompressed/compressed ratio of a chunk (cycle records compress 3-10x)."""
+MAX_RECORD_BYTES = 256 * 1024 * 1024
+"""Largest record read; a longer length field is damage (resynchronised past)."""
+_MAGIC = b"\x89MCAP0\r\n"
+_CHUNK_FIXED = 8 + 8 + 8 + 4 + 4 + 8  # times, size, crc, compression length, records length
+_u64 = struct.Struct("<Q").unpack_from
+_u32 = struct.Struct("<I").unpack_from
+
+
+def _decompress(chunk: Chunk, path: Path) -> bytes:
+    """The chunk's records, with the declared size capped before any byte is inflated (zstd bombs)."""
+    size, packed = chunk.uncompressed_size, len(chunk.data)
+    if size > MAX_CHUNK_BYTES or size > MAX_CHUNK_RATIO * packed + 65536:
+        raise RecorderError(f"{path}: a chunk declares {size} bytes from {packed} compressed (limits "
+                            f"{MAX_CHUNK_BYTES} bytes, ratio {MAX_CHUNK_RATIO}): refused as a decompression bomb")
+    if chunk.compression == "zstd":
+        data = zstandard.ZstdDecompressor().decompress(chunk.data, max_output_size=size)
+    elif chunk.compression == "":
+        data = chunk.data
+    else:
+        raise McapError(f"chunk compression {chunk.compression!r} is not one hilctl writes")
+    if len(data) != size:
+        raise McapError(f"chunk inflated to {len(data)} bytes, declared {size}")
+    if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
+        raise McapError("chunk CRC mismatch")
+    return data
+
+
+def _walk_chunk(chunk: Chunk, content: _FileContent, path: Path) -> None:
     """Decompress one chunk (CRC checked), register its schemas/channels, index its messages."""
-    stream, size = get_chunk_data_stream(chunk, validate_crc=True)
-    data = stream.read(size)
+    data = _decompress(chunk, path)
     rows: list[tuple[int, int, int]] = []
+    schemas: list[Schema] = []
+    channels: list[Channel] = []
     pos, end = 0, len(data)
-    unpack_q, unpack_h = struct.Struct("<Q").unpack_from, struct.Struct("<H").unpack_from
+    unpack_h = struct.Struct("<H").unpack_from
     while pos + 9 <= end:
         opcode = data[pos]
-        (length,) = unpack_q(data, pos + 1)
+        (length,) = _u64(data, pos + 1)
         body = pos + 9
         if body + length > end:
             raise McapError(f"record overruns its chunk at offset {pos}")
         if opcode == Opcode.MESSAGE:
+            if length < 22:
+                raise McapError(f"message record of {length} bytes at offset {pos}")
             rows.append((unpack_h(data, body)[0], body + 22, length - 22))
         elif opcode in (Opcode.SCHEMA, Opcode.CHANNEL):
             rs = ReadDataStream(io.BytesIO(data[body : body + length]))
             if opcode == Opcode.SCHEMA:
-                schema = Schema.read(rs)
-                content.schemas[schema.id] = schema
+                schemas.append(Schema.read(rs))
             else:
-                channel = Channel.read(rs)
-                content.channels[channel.id] = channel
+                channels.append(Channel.read(rs))
         pos = body + length
+    if pos != end:
+        raise McapError("chunk ends inside a record header")
+    content.schemas.update((sc.id, sc) for sc in schemas)  # all or nothing: a damaged chunk adds none
+    content.channels.update((ch.id, ch) for ch in channels)
     content.chunks.append((data, np.array(rows, dtype=np.int64).reshape(-1, 3)))
 
 
-def _read_indexed(path: Path) -> _FileContent:
-    content = _FileContent()
-    with open(path, "rb") as f:
-        reader = SeekingReader(f)
-        summary = reader.get_summary()
-        if summary is None:
-            raise McapError("no summary section")
-        content.schemas.update(summary.schemas)
-        content.channels.update(summary.channels)
-        for index in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
-            f.seek(index.chunk_start_offset + 1 + 8)
-            _walk_chunk(Chunk.read(ReadDataStream(f)), content)
-        content.metadata = list(reader.iter_metadata())
-        content.attachments = list(reader.iter_attachments())
-    return content
+def _plausible_chunk(buf: mmap.mmap, pos: int) -> bool:
+    """A chunk record starts at ``pos``: opcode, and length fields that add up exactly."""
+    n = len(buf)
+    if pos + 9 + _CHUNK_FIXED > n or buf[pos] != Opcode.CHUNK:
+        return False
+    (length,) = _u64(buf, pos + 1)
+    if not _CHUNK_FIXED <= length <= min(MAX_RECORD_BYTES, n - pos - 9):
+        return False
+    (comp_len,) = _u32(buf, pos + 9 + 28)
+    if comp_len > 16 or 28 + 4 + comp_len + 8 > length:
+        return False
+    (records_len,) = _u64(buf, pos + 9 + 32 + comp_len)
+    return bool(28 + 4 + comp_len + 8 + records_len == length)
 
 
-def _read_stream(path: Path, why: str) -> _FileContent:
-    """Forward scan that keeps every complete record and stops at the first damaged one."""
-    content = _FileContent(recovered=True)
-    reached_footer = False
-    with open(path, "rb") as f:
-        try:
-            for record in StreamReader(f, emit_chunks=True, record_size_limit=1 << 30).records:
-                if isinstance(record, Chunk):
-                    _walk_chunk(record, content)
-                elif isinstance(record, Metadata):
-                    content.metadata.append(record)
-                elif isinstance(record, Attachment):
-                    content.attachments.append(record)
-                elif isinstance(record, Footer):
-                    reached_footer = True
-        except _DAMAGE as exc:
-            detail = str(exc) or type(exc).__name__
-            content.reason = (
-                f"{path.name}: index unreadable ({why}); recovered "
-                f"{len(content.chunks)} complete chunks, stopped near byte {f.tell()}: {detail}"
-            )
-    if reached_footer:
-        content.reason = f"{path.name}: index unreadable ({why}); every chunk recovered"
-    return content
+def _next_chunk(buf: mmap.mmap, pos: int, known: list[int]) -> int:
+    """Where reading resumes after damage at ``pos``: the next indexed chunk, else the next plausible one."""
+    later = [off for off in known if off > pos and _plausible_chunk(buf, off)]
+    if later:
+        return min(later)
+    p = pos + 1
+    while (p := buf.find(bytes([Opcode.CHUNK]), p)) >= 0:
+        if _plausible_chunk(buf, p):
+            return p
+        p += 1
+    return len(buf)
+
+
+def _take(opcode: int, body: bytes, content: _FileContent, path: Path) -> None:
+    rs = ReadDataStream(io.BytesIO(body))
+    if opcode == Opcode.CHUNK:
+        _walk_chunk(Chunk.read(rs), content, path)
+    elif opcode == Opcode.SCHEMA:
+        schema = Schema.read(rs)
+        content.schemas[schema.id] = schema
+    elif opcode == Opcode.CHANNEL:
+        channel = Channel.read(rs)
+        content.channels[channel.id] = channel
+    elif opcode == Opcode.METADATA:
+        content.metadata.append(Metadata.read(rs))
+    elif opcode == Opcode.ATTACHMENT:
+        content.attachments.append(Attachment.read(rs))
+
+
+def _summary(f: io.BufferedReader) -> tuple[list[int], dict[int, int], str | None]:
+    """(chunk offsets, message count per channel, why not) from the summary section, if it survives."""
+    try:
+        f.seek(0)
+        summary = SeekingReader(f).get_summary()
+    except _DAMAGE as exc:
+        return [], {}, str(exc) or type(exc).__name__
+    if summary is None:
+        return [], {}, "no summary section"
+    counts = dict(summary.statistics.channel_message_counts) if summary.statistics is not None else {}
+    return sorted(c.chunk_start_offset for c in summary.chunk_indexes), counts, None
+
+
+def _open_regular(path: Path) -> io.BufferedReader:
+    """Open without blocking (a FIFO would hang ``open``) and refuse anything but a regular file."""
+    fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        raise RecorderError(f"{path}: not a regular file (a FIFO, device or folder is never read)")
+    os.set_blocking(fd, True)
+    return os.fdopen(fd, "rb")
 
 
 def _read_file(path: Path) -> _FileContent:
-    try:
-        return _read_indexed(path)
-    except _DAMAGE as exc:
-        return _read_stream(path, str(exc) or type(exc).__name__)
+    """Every intact record of one file; damaged chunks are skipped and counted, not the end of the read."""
+    content = _FileContent()
+    with _open_regular(path) as f:
+        if os.fstat(f.fileno()).st_size < len(_MAGIC) or f.read(len(_MAGIC)) != _MAGIC:
+            raise RecorderError(f"{path}: not an MCAP file (bad magic)")
+        known, expected, why = _summary(f)
+        with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as buf:
+            pos, n, footer, damaged_at = len(_MAGIC), len(buf), False, []
+            while pos + 9 <= n and not footer:
+                opcode = buf[pos]
+                (length,) = _u64(buf, pos + 1)
+                end = pos + 9 + length
+                if not (0 < opcode <= 0x10 and length <= MAX_RECORD_BYTES and end <= n):
+                    damaged_at.append(pos)  # the framing itself is broken: resynchronise
+                    pos = _next_chunk(buf, pos, known)
+                    continue
+                try:
+                    _take(opcode, buf[pos + 9 : end], content, path)
+                except _DAMAGE:
+                    damaged_at.append(pos)  # framing intact, content bad: skip exactly this record
+                footer = opcode == Opcode.FOOTER
+                pos = end
+    content.damaged_records = len(damaged_at)
+    content.expected_messages = expected
+    truncated = not footer
+    if damaged_at or truncated or why is not None:
+        content.recovered = True
+        parts = []
+        if why is not None:
+            parts.append(f"index unreadable ({why})")
+        if damaged_at:
+            parts.append(f"skipped {len(damaged_at)} damaged records (first at byte {damaged_at[0]})")
+        if truncated:
+            parts.append(f"file ends without a footer near byte {pos}")
+        parts.append(f"recovered {len(content.chunks)} intact chunks")
+        content.reason = f"{path.name}: " + "; ".join(parts)
+    return content
 
 
 def _gather(content: _FileContent, channel_id: int, size: int) -> bytes:
@@ -179,7 +281,7 @@ def _layout_for(content: _FileContent, topic: str, path: Path) -> tuple[int, Wir
         if ch.topic != topic:
             continue
         schema = content.schemas.get(ch.schema_id)
-        text = schema.data.decode() if schema is not None else ""
+        text = schema.data.decode("utf-8", "replace") if schema is not None else ""
         layout: WireLayout | None
         if topic == CAN_TOPIC:
             layout = can_layout()
@@ -197,20 +299,31 @@ def _decode(content: _FileContent, path: Path) -> tuple[np.ndarray | None, np.nd
     found = _layout_for(content, CYCLE_TOPIC, path)
     if found is not None:
         ch_id, layout = found
-        blob = _gather(content, ch_id, layout.payload_size)
-        cycles = layout.decode_many(blob, len(blob) // layout.payload_size)
+        cycles = _decode_fixed(content, ch_id, layout)
+        content.cycles_lost = max(0, content.expected_messages.get(ch_id, 0) - len(cycles))
     found = _layout_for(content, CAN_TOPIC, path)
     if found is not None:
         ch_id, layout = found
-        blob = _gather(content, ch_id, layout.payload_size)
-        frames = layout.decode_many(blob, len(blob) // layout.payload_size)
+        frames = _decode_fixed(content, ch_id, layout)
     events: list[dict[str, Any]] = []
     ev_ids = {c.id for c in content.channels.values() if c.topic == EVENTS_TOPIC}
     for data, rows in content.chunks:
         for ch_id, off, length in rows.tolist():
             if ch_id in ev_ids:
-                events.append(json.loads(data[off : off + length]))
+                try:
+                    event = json.loads(data[off : off + length])
+                except ValueError:  # undecodable text in a chunk without a CRC: skipped, counted
+                    content.damaged_records += 1
+                    continue
+                if isinstance(event, dict):
+                    events.append(event)
     return cycles, frames, events
+
+
+def _decode_fixed(content: _FileContent, ch_id: int, layout: WireLayout) -> np.ndarray:
+    blob = _gather(content, ch_id, layout.payload_size)
+    count = len(blob) // layout.payload_size
+    return layout.decode_many(blob, count) if count else np.empty(0, layout.dtype)
 
 
 def read_log(path: Path | str | Sequence[Path | str]) -> RunLog:
@@ -223,12 +336,17 @@ def read_log(path: Path | str | Sequence[Path | str]) -> RunLog:
     attachments: dict[str, bytes] = {}
     reasons = []
     recovered = False
+    damaged, lost, counted = 0, 0, True
     for p in paths:
         try:
             content = _read_file(p)
         except (OSError, McapError) as exc:
             raise RecorderError(f"cannot read {p}: {exc}") from exc
         cycles, frames, evs = _decode(content, p)
+        damaged += content.damaged_records
+        lost += content.cycles_lost
+        counted = counted and bool(content.expected_messages)
+
         if cycles is not None:
             cycle_parts.append(cycles)
         if frames is not None:
@@ -241,6 +359,8 @@ def read_log(path: Path | str | Sequence[Path | str]) -> RunLog:
         recovered = recovered or content.recovered
         if content.reason:
             reasons.append(content.reason)
+        if content.cycles_lost:
+            reasons.append(f"{p.name}: {content.cycles_lost} cycle records lost in damaged chunks")
     if not cycle_parts:  # no cycle chunk survived (or none was written): empty, if we know n
         n_joints = metadata.get("hilctl", {}).get("n_joints")
         if n_joints is None:
@@ -256,4 +376,6 @@ def read_log(path: Path | str | Sequence[Path | str]) -> RunLog:
         can_frames=np.concatenate(frame_parts) if frame_parts else None,
         recovered=recovered,
         truncated_reason="; ".join(reasons) if reasons else None,
+        damaged_records=damaged,
+        cycles_lost=lost if counted else None,
     )
