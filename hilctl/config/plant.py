@@ -11,6 +11,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from hilctl.bounds import FiniteFloat
 from hilctl.control.model import TwoLinkParams
 from hilctl.sim.faults import FaultConfig
 
@@ -28,17 +29,17 @@ class TwoLinkModelConfig(_Section):
     # discriminator for future arm models
     kind: Literal["two-link"] = "two-link"
     # tip mass of link 1
-    m1_kg: float = Field(1.7, gt=0, le=1000)
+    m1_kg: FiniteFloat = Field(1.7, gt=0, le=1000)
     # tip mass of link 2
-    m2_kg: float = Field(2.0, gt=0, le=1000)
+    m2_kg: FiniteFloat = Field(2.0, gt=0, le=1000)
     # length of link 1
-    l1_m: float = Field(0.41, gt=0, le=10)
+    l1_m: FiniteFloat = Field(0.41, gt=0, le=10)
     # length of link 2
-    l2_m: float = Field(0.41, gt=0, le=10)
+    l2_m: FiniteFloat = Field(0.41, gt=0, le=10)
     # viscous friction F = viscous * qdot
-    viscous_nms: float = Field(0.5, ge=0, le=1000)
+    viscous_nms: FiniteFloat = Field(0.5, ge=0, le=1000)
     # gravity; 0 when the drives compensate gravity in firmware (the host then models none)
-    g_m_s2: float = Field(9.8, ge=0, le=100)
+    g_m_s2: FiniteFloat = Field(9.8, ge=0, le=100)
 
     @property
     def n_joints(self) -> int:
@@ -54,11 +55,11 @@ class GaussianTorqueNoise(_Section):
     # discriminator for future disturbance kinds
     kind: Literal["gaussian"] = "gaussian"
     # mean of w (the paper's non-ideal case: 5)
-    mean_nm: float = Field(ge=-1000, le=1000)
+    mean_nm: FiniteFloat = Field(ge=-1000, le=1000)
     # variance of w (the paper's 5 means a std of sqrt(5))
-    variance_nm2: float = Field(ge=0, le=1e6)
+    variance_nm2: FiniteFloat = Field(ge=0, le=1e6)
     # w is zero before this time (the paper's 15 s)
-    start_s: float = Field(0.0, ge=0)
+    start_s: FiniteFloat = Field(0.0, ge=0)
 
     @property
     def active(self) -> bool:
@@ -69,26 +70,26 @@ class SensorNoise(_Section):
     """Noise the virtual drives add to what they report."""
 
     # std of white noise on the reported positions (the encoder's jitter)
-    position_std_rad: float = Field(0.0, ge=0, le=1)
+    position_std_rad: FiniteFloat = Field(0.0, ge=0, le=1)
 
 
 class SimConfig(_Section):
     """The virtual arm: the true plant behind the bus, its disturbances, sensor noise and faults."""
 
     # true plant = (true_model or arm.model) with every mass times this
-    mass_scale: float = Field(1.0, gt=0, le=100)
+    mass_scale: FiniteFloat = Field(1.0, gt=0, le=100)
     # true plant = (true_model or arm.model) with every length times this
-    length_scale: float = Field(1.0, gt=0, le=100)
+    length_scale: FiniteFloat = Field(1.0, gt=0, le=100)
     # explicit true parameters; None = the nominal model
     true_model: TwoLinkModelConfig | None = None
     # initial joint positions of the plant; None = q_d(0)
-    q0_rad: tuple[float, ...] | None = None
+    q0_rad: tuple[FiniteFloat, ...] | None = None
     # torque disturbance added after the drives' saturation
     disturbance: GaussianTorqueNoise | None = None
     # noise on what the drives report
     sensor_noise: SensorNoise = SensorNoise()
     # physics step (RK4); the control period must be a whole number of steps
-    timestep_s: float = Field(DEFAULT_TIMESTEP_S, gt=0, le=0.01)
+    timestep_s: FiniteFloat = Field(DEFAULT_TIMESTEP_S, gt=0, le=0.01)
     # seed of every random draw of the virtual arm
     seed: int = Field(0, ge=0)
     # faults to inject into the link and the drives (``hilctl.sim.faults``)

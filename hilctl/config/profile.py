@@ -11,11 +11,12 @@ from __future__ import annotations
 
 import ipaddress
 import re
+import socket
 from typing import Annotated, Any, Literal, Union
 
-from pydantic import (BaseModel, ConfigDict, Discriminator, Field, NonNegativeFloat, Tag, field_validator,
-                      model_validator)
+from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, field_validator, model_validator
 
+from hilctl.bounds import FiniteFloat, NonNegativeFinite
 from hilctl.config.plant import SimConfig, TwoLinkModelConfig, steps_per_period
 from hilctl.control.model import TwoLinkParams
 from hilctl.control.params import ControllerParams, EsoRbfParams, KalmanParams, PidParams, RobustAdaptiveParams
@@ -39,9 +40,9 @@ class DeploymentConfig(_Section):
     # names the run in logs and in ``hilctl status``
     name: str = Field(pattern=r"^[A-Za-z0-9_.-]+$", min_length=1, max_length=64)
     # control rate; every cycle reads, computes, checks and writes once
-    rate_hz: float = Field(gt=0, le=10_000)
+    rate_hz: FiniteFloat = Field(gt=0, le=10_000)
     # run length; the CLI's --duration overrides it
-    duration_s: float = Field(gt=0, le=7 * 24 * 3600)
+    duration_s: FiniteFloat = Field(gt=0, le=7 * 24 * 3600)
 
     @property
     def period_s(self) -> float:
@@ -56,13 +57,13 @@ class JointConfig(_Section):
     # CAN node id of the joint's drive (the protocol has 1..7)
     node_id: int = Field(ge=1, le=7)
     # tau_N: no torque above this ever reaches the bus (final saturation)
-    torque_limit_nm: float = Field(gt=0, le=327.67)  # the COMMAND frame carries int16 at 0.01 Nm
+    torque_limit_nm: FiniteFloat = Field(gt=0, le=327.67)  # the COMMAND frame carries int16 at 0.01 Nm
     # joint_limit check: lower position bound
-    position_min_rad: float = Field(ge=-100, le=100)
+    position_min_rad: FiniteFloat = Field(ge=-100, le=100)
     # joint_limit check: upper position bound
-    position_max_rad: float = Field(ge=-100, le=100)
+    position_max_rad: FiniteFloat = Field(ge=-100, le=100)
     # velocity_limit check: bound on the estimated joint speed
-    velocity_limit_rad_s: float = Field(gt=0, le=1000)
+    velocity_limit_rad_s: FiniteFloat = Field(gt=0, le=1000)
 
     @model_validator(mode="after")
     def _ordered(self) -> "JointConfig":
@@ -95,7 +96,7 @@ class ArmConfig(_Section):
         return self
 
     @property
-    def torque_limits_nm(self) -> tuple[float, ...]:
+    def torque_limits_nm(self) -> tuple[FiniteFloat, ...]:
         return tuple(j.torque_limit_nm for j in self.joints)
 
 
@@ -105,13 +106,13 @@ class TrajectoryConfig(_Section):
     # discriminator for future trajectory kinds
     kind: Literal["sinusoid"] = "sinusoid"
     # sine amplitude per joint
-    amplitude_rad: tuple[float, ...] = Field(min_length=1, max_length=7)
+    amplitude_rad: tuple[FiniteFloat, ...] = Field(min_length=1, max_length=7)
     # angular frequency per joint
-    omega_rad_s: tuple[NonNegativeFloat, ...] = Field(min_length=1, max_length=7)
+    omega_rad_s: tuple[NonNegativeFinite, ...] = Field(min_length=1, max_length=7)
     # phase per joint (pi/2 turns the sine into the paper's cosine)
-    phase_rad: tuple[float, ...] = Field(min_length=1, max_length=7)
+    phase_rad: tuple[FiniteFloat, ...] = Field(min_length=1, max_length=7)
     # constant offset per joint
-    offset_rad: tuple[float, ...] = Field(min_length=1, max_length=7)
+    offset_rad: tuple[FiniteFloat, ...] = Field(min_length=1, max_length=7)
 
     @model_validator(mode="after")
     def _same_length(self) -> "TrajectoryConfig":
@@ -131,8 +132,28 @@ class TrajectoryConfig(_Section):
 _ENDPOINT = re.compile(r"^(tcp|udp|tls|quic)/(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):(\d{1,5})$")
 
 
+def _numeric_host(host: str) -> ipaddress.IPv4Address | ipaddress.IPv6Address | None:
+    """The address a numeric host means to the OS, in every spelling it accepts, else None (a name).
+
+    ``inet_aton`` (which the resolver falls back to) reads ``0``, ``0x0``, ``0.0``, ``017.0.0.1``
+    (octal) and ``127.1`` as IPv4 addresses; an IPv4-mapped IPv6 address means its IPv4 one.
+    """
+    try:
+        addr: ipaddress.IPv4Address | ipaddress.IPv6Address = ipaddress.ip_address(host)
+    except ValueError:
+        if ":" in host:
+            raise ValueError(f"{host!r} is not an IPv6 address") from None
+        try:
+            addr = ipaddress.IPv4Address(socket.inet_aton(host))
+        except OSError:
+            return None
+    if isinstance(addr, ipaddress.IPv6Address) and addr.ipv4_mapped is not None:
+        return addr.ipv4_mapped
+    return addr
+
+
 def check_endpoint(endpoint: str) -> str:
-    """A Zenoh endpoint ``proto/host:port``; wildcard and multicast addresses are refused."""
+    """A Zenoh endpoint ``proto/host:port``; wildcard, broadcast and multicast addresses are refused."""
     m = _ENDPOINT.match(endpoint)
     if m is None:
         raise ValueError(f"{endpoint!r} is not a Zenoh endpoint like 'tcp/127.0.0.1:7447'")
@@ -140,13 +161,17 @@ def check_endpoint(endpoint: str) -> str:
     if not 1 <= port <= 65535:
         raise ValueError(f"{endpoint!r}: port must be in 1..65535")
     try:
-        addr = ipaddress.ip_address(host)
-    except ValueError:
+        addr = _numeric_host(host)
+    except ValueError as exc:
+        raise ValueError(f"{endpoint!r}: {exc}") from None
+    if addr is None:
         return endpoint  # a host name: resolved by Zenoh
     if addr.is_unspecified:
-        raise ValueError(f"{endpoint!r} binds every interface; name an explicit address (127.0.0.1 by default)")
-    if addr.is_multicast:
-        raise ValueError(f"{endpoint!r} is a multicast address; hilctl never enables Zenoh multicast")
+        raise ValueError(f"{endpoint!r} binds every interface ({addr}); name an explicit address "
+                         "(127.0.0.1 by default)")
+    if addr.is_multicast or addr == ipaddress.IPv4Address("255.255.255.255"):
+        raise ValueError(f"{endpoint!r} is a multicast or broadcast address ({addr}); hilctl never "
+                         "enables Zenoh multicast")
     return endpoint
 
 
@@ -203,7 +228,7 @@ class DriverConfig(_Section):
     # a seq echo lagging the last command by more than this is a sequence gap
     max_seq_lag: int = Field(2, ge=0, le=7)
     # a drive whose HEARTBEAT is silent this long is reported lost
-    heartbeat_timeout_s: float = Field(0.35, gt=0, le=60)
+    heartbeat_timeout_s: FiniteFloat = Field(0.35, gt=0, le=60)
 
     @model_validator(mode="after")
     def _stale_after_silent(self) -> DriverConfig:
@@ -284,7 +309,7 @@ class TorqueSlewCheck(_Section):
     # what a too-fast torque change does
     policy: Policy = "warn"
     # largest torque change per second
-    torque_slew_nm_per_s: float = Field(20_000.0, gt=0)
+    torque_slew_nm_per_s: FiniteFloat = Field(20_000.0, gt=0)
 
 
 class JointLimitCheck(_Section):
@@ -293,7 +318,7 @@ class JointLimitCheck(_Section):
     # what a joint beyond its position limits does
     policy: Policy = "trip"
     # tolerance beyond the joint's limits before the check fires
-    margin_rad: float = Field(0.0, ge=0, le=10)
+    margin_rad: FiniteFloat = Field(0.0, ge=0, le=10)
 
 
 class VelocityLimitCheck(_Section):
@@ -309,7 +334,7 @@ class TrackingErrorCheck(_Section):
     # what a large tracking error does
     policy: FlagPolicy = "trip"
     # largest tolerated tracking error per joint
-    tracking_error_rad: float = Field(1.0, gt=0, le=100)
+    tracking_error_rad: FiniteFloat = Field(1.0, gt=0, le=100)
 
 
 class LinkLossCheck(_Section):
@@ -462,7 +487,7 @@ LOCKSTEP_OVERRIDES: tuple[str, ...] = ("link={kind: sim-in-process}",)
 """``--set`` overrides that turn a sim profile into its lock-step twin (the CLI's ``--lockstep``)."""
 
 
-def _per_joint_gains(params: EsoRbfParams | PidParams | RobustAdaptiveParams) -> list[tuple[str, tuple[float, ...]]]:
+def _per_joint_gains(params: EsoRbfParams | PidParams | RobustAdaptiveParams) -> list[tuple[str, tuple[FiniteFloat, ...]]]:
     """The controller's per-joint tuples (their lengths must match the arm)."""
     return [(name, value) for name, value in params if isinstance(value, tuple) and name in _PER_JOINT]
 
