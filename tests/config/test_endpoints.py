@@ -47,7 +47,8 @@ def test_bad_ipv6_is_refused() -> None:
         check_endpoint("tcp/[1:2:3]:7447")
 
 
-@pytest.mark.parametrize("key", ["driver.bus.zenoh.connect", "driver.bus.zenoh.listen", "sim.zenoh_listen"])
-def test_profile_names_the_field(key: str) -> None:
+@pytest.mark.parametrize("profile, key", [("kinova-gen2", "link.bus.zenoh.connect"),
+                                          ("kinova-gen2", "link.bus.zenoh.listen"), ("sim-nominal", "link.listen")])
+def test_profile_names_the_field(profile: str, key: str) -> None:
     with pytest.raises(ProfileError, match=rf"{key}: 'tcp/0x0:7447' binds every interface"):
-        load_profile("sim-nominal", [f"{key}=['tcp/0x0:7447']"])
+        load_profile(profile, [f"{key}=['tcp/0x0:7447']"])

@@ -43,8 +43,10 @@ def _assert_same_run(a: RunLog, b: RunLog) -> None:
             assert np.array_equal(ca[name], cb[name], equal_nan=True), f"field {name} differs"
     # the log's time axis is simulated time from each run's start epoch
     assert np.array_equal(ca["t_ns"] - ca["t_ns"][0], cb["t_ns"] - cb["t_ns"][0])
-    strip = [{k: v for k, v in e.items() if k not in ("t_ns", "deployment")} for e in a.events]
-    assert strip == [{k: v for k, v in e.items() if k not in ("t_ns", "deployment")} for e in b.events]
+    # events too, but for the deployment's name and the wall time it took to build the controller
+    wall = ("t_ns", "deployment", "build_s")
+    assert [{k: v for k, v in e.items() if k not in wall} for e in a.events] == \
+        [{k: v for k, v in e.items() if k not in wall} for e in b.events]
 
 
 def test_two_lockstep_runs_give_identical_records(tmp_path: Path, hil_env: dict[str, str]) -> None:
