@@ -43,6 +43,7 @@ LIVE_STATES = ("starting", "running", "stopping")
 ID_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,127}$")
 """A deployment id: a file-name stem with no separator and no leading dot (so no ``..``)."""
 STATUS_MAX_BYTES = 64 * 1024  # a status file is a few hundred bytes; anything bigger is not ours
+REASON_MAX_CHARS = 4096  # an end reason longer than this is cut when written
 CREATE_TIME_TOLERANCE_S = 1.0  # psutil's start time is boot time + clock ticks: stable to 10 ms
 _NAME_UNSAFE = re.compile(r"[^A-Za-z0-9_.-]+")
 
@@ -161,7 +162,7 @@ class _StatusFile(BaseModel):
     cycles: Annotated[int, Field(ge=0, le=2**63 - 1)] = 0
     started_unix_s: Annotated[float, Field(ge=0, le=1e11, allow_inf_nan=False)] = 0.0
     exit_code: Annotated[int, Field(ge=-255, le=255)] | None = None
-    reason: Annotated[str, Field(max_length=4096)] = ""
+    reason: Annotated[str, Field(max_length=REASON_MAX_CHARS)] = ""
     pid_create_time: Annotated[float, Field(ge=0, le=1e11, allow_inf_nan=False)] | None = None
 
 
@@ -197,7 +198,9 @@ def _fill_create_time(status: DeploymentStatus) -> None:
 def _write_temp(folder: Path, status: DeploymentStatus) -> str:
     """A fresh 0600 file (O_EXCL, random name) holding the status; its path."""
     _fill_create_time(status)
-    text = _StatusFile.model_validate(asdict(status)).model_dump_json()
+    fields = asdict(status)
+    fields["reason"] = fields["reason"][:REASON_MAX_CHARS]  # a long error text must not fail the write
+    text = _StatusFile.model_validate(fields).model_dump_json()
     fd, tmp = tempfile.mkstemp(prefix=f".{status.id}.", suffix=".tmp", dir=folder)
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as f:

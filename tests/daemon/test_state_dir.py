@@ -179,3 +179,10 @@ def test_group_writable_status_file_is_refused(state: Path) -> None:
 def test_new_ids_are_safe_from_odd_profile_names() -> None:
     for name in ("my profile", "../x", ".hidden", "ü", ""):
         registry.check_id(registry.new_deployment_id(name))
+
+
+def test_a_long_end_reason_is_cut_not_fatal(state: Path) -> None:
+    status = registry.DeploymentStatus(id="long-1", profile="p", state="error", pid=1, log="",
+                                       reason="error: " + "x" * 10_000)
+    registry.write_status(status)
+    assert len(registry.read_status("long-1").reason) == registry.REASON_MAX_CHARS
