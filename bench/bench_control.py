@@ -15,7 +15,6 @@ import tempfile
 import time
 
 import numpy as np
-from hilctl.sim.closed_loop import Scenario, run_closed_loop
 
 from hilctl.control.base import Controller
 from hilctl.control.compiled import warm_up
@@ -30,6 +29,7 @@ from hilctl.control.params import (
     RobustAdaptiveParams,
 )
 from hilctl.control.trajectory import Sinusoid
+from hilctl.sim.closed_loop import Scenario, run_closed_loop
 
 CORES = ("reference", "compiled")
 
@@ -40,15 +40,17 @@ def _stats(ns: list[int]) -> str:
 
 
 def bench_controller(
-    params: ControllerParams, kalman: KalmanParams, steps: int, period: float = 1e-3,
+    params: ControllerParams,
+    kalman: KalmanParams,
+    steps: int,
+    period: float = 1e-3,
     cores: tuple[str, ...] = CORES,
 ) -> dict[str, list[int]]:
     """Wall time (perf_counter) per compute+advance of each core, the cores interleaved step by step
     on the same measurements so that machine load hits both alike (interleaving also evicts each
     other's caches: one core alone, as in the daemon, runs faster)."""
     ctrls: dict[str, Controller] = {
-        core: build_controller(params.model_copy(update={"core": core}), TwoLinkModel(), Sinusoid(),
-                               period, kalman)
+        core: build_controller(params.model_copy(update={"core": core}), TwoLinkModel(), Sinusoid(), period, kalman)
         for core in cores
     }
     rng = np.random.default_rng(0)
@@ -77,8 +79,12 @@ def compile_times() -> tuple[float, float]:
     code = "from hilctl.control.compiled import warm_up; print(warm_up())"
     with tempfile.TemporaryDirectory() as cache:
         env = {**os.environ, "NUMBA_CACHE_DIR": cache}
-        runs = [float(subprocess.run([sys.executable, "-c", code], env=env, check=True, capture_output=True,
-                                     text=True).stdout) for _ in range(2)]
+        runs = [
+            float(
+                subprocess.run([sys.executable, "-c", code], env=env, check=True, capture_output=True, text=True).stdout
+            )
+            for _ in range(2)
+        ]
     return runs[0], runs[1]
 
 
@@ -113,7 +119,7 @@ def calibration_us(reps: int = 2000) -> float:
     for _ in range(reps):
         t0 = clock()
         acc = 0.0
-        for i in range(1000):
+        for _i in range(1000):
             acc = acc * 0.999 + 1.0
         ts.append(clock() - t0)
     return float(np.median(ts)) / 1e3
@@ -124,14 +130,20 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=5000)
     args = ap.parse_args()
     cold, cached = compile_times()
-    print(f"kernels, fresh process: cold compile {cold:.2f} s, load from cache {cached:.2f} s "
-          f"(this process: {warm_up():.2f} s)")
+    print(
+        f"kernels, fresh process: cold compile {cold:.2f} s, load from cache {cached:.2f} s "
+        f"(this process: {warm_up():.2f} s)"
+    )
     on, off = KalmanParams(), KalmanParams(enabled=False)
     cases: list[tuple[str, ControllerParams, KalmanParams, float]] = [
         ("eso-rbf + KF (1 kHz)", EsoRbfParams(), on, 1e-3),
         ("eso-rbf, no KF (1 kHz)", EsoRbfParams(), off, 1e-3),
-        ("eso-rbf + KF, experiment l=200 (100 Hz)",
-         EsoRbfParams(K1=(2, 2), K2=(6, 6), beta=9, alpha=3, l=200), on, 1e-2),
+        (
+            "eso-rbf + KF, experiment l=200 (100 Hz)",
+            EsoRbfParams(K1=(2, 2), K2=(6, 6), beta=9, alpha=3, l=200),
+            on,
+            1e-2,
+        ),
         ("robust-adaptive stand-in + KF (1 kHz)", RobustAdaptiveParams(), on, 1e-3),
         ("pid + KF (1 kHz)", PidParams(), on, 1e-3),
     ]
@@ -141,8 +153,10 @@ def main() -> None:
         res = bench_controller(p, k, args.steps, period)
         ratio = np.median(res["reference"]) / np.median(res["compiled"])
         alone = bench_controller(p, k, args.steps, period, ("compiled",))["compiled"]
-        print(f"  {name:42s} reference {_stats(res['reference'])} | compiled {_stats(res['compiled'])}"
-              f" | x{ratio:.1f} | compiled alone {_stats(alone)}")
+        print(
+            f"  {name:42s} reference {_stats(res['reference'])} | compiled {_stats(res['compiled'])}"
+            f" | x{ratio:.1f} | compiled alone {_stats(alone)}"
+        )
     ours, ref = bench_kalman(args.steps)
     print(f"  {'Kalman front end, 2 joints (filter+advance)':42s} {_stats(ours)}")
     print(f"  {'filterpy KalmanFilter x2 (update+predict)':42s} {_stats(ref)}")
@@ -150,8 +164,10 @@ def main() -> None:
         for core in CORES:
             ctrl = build_controller(p.model_copy(update={"core": core}), TwoLinkModel(), Sinusoid(), 1e-3, on)
             res_ = run_closed_loop(ctrl, Scenario(duration_s=5.0))
-            print(f"harness {name:8s} {core:9s} 5 s at 1 kHz: wall {res_.wall_s:.2f} s, "
-                  f"sim/wall = {5.0 / res_.wall_s:.2f}")
+            print(
+                f"harness {name:8s} {core:9s} 5 s at 1 kHz: wall {res_.wall_s:.2f} s, "
+                f"sim/wall = {5.0 / res_.wall_s:.2f}"
+            )
 
 
 if __name__ == "__main__":

@@ -15,7 +15,6 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-import can
 import numpy as np
 
 from hilctl.drivers.base import DriveState
@@ -49,15 +48,20 @@ def bench_codec(n: int) -> None:
         dec.decode(0x201, cmd_data)
 
     print("codec (per frame):")
-    print(f"  FEEDBACK encode {_per_call_us(fb.encode, n):6.2f} us   decode "
-          f"{_per_call_us(lambda: dec.decode(0x181, fb_data), n):6.2f} us")
-    print(f"  COMMAND  encode {_per_call_us(cmd.encode, n):6.2f} us   decode "
-          f"{_per_call_us(decode_cmd, n):6.2f} us  (with CRC-8)")
+    print(
+        f"  FEEDBACK encode {_per_call_us(fb.encode, n):6.2f} us   decode "
+        f"{_per_call_us(lambda: dec.decode(0x181, fb_data), n):6.2f} us"
+    )
+    print(
+        f"  COMMAND  encode {_per_call_us(cmd.encode, n):6.2f} us   decode "
+        f"{_per_call_us(decode_cmd, n):6.2f} us  (with CRC-8)"
+    )
     print(f"  SYNC     encode {_per_call_us(Sync(1).encode, n):6.2f} us")
 
 
-def _cycle_times(drv: CanArmDriver, cycles: int, pace_s: float | None,
-                 after: Callable[[], object] | None = None) -> np.ndarray:
+def _cycle_times(
+    drv: CanArmDriver, cycles: int, pace_s: float | None, after: Callable[[], object] | None = None
+) -> np.ndarray:
     drv.open()
     drv.enable()
     out = np.empty(cycles)
@@ -96,8 +100,11 @@ def bench_zenoh(cycles: int) -> None:
         cfg = VirtualArmConfig(drive={"watchdog_timeout_s": 0.2})
         cfg_file = Path(tmp) / "arm.json"
         cfg_file.write_text(cfg.model_dump_json())
-        proc = subprocess.Popen([sys.executable, "-m", "hilctl.sim.arm_process", "--config", str(cfg_file),
-                                 "--zenoh-listen", endpoint], stdout=subprocess.PIPE, text=True)
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "hilctl.sim.arm_process", "--config", str(cfg_file), "--zenoh-listen", endpoint],
+            stdout=subprocess.PIPE,
+            text=True,
+        )
         try:
             assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"
             bus = ZenohBus("hil0", connect=[endpoint])
@@ -123,7 +130,8 @@ def bench_bus_load() -> None:
             print(f"  {n:6d}  {rate:7d}   {c:6.1%}  {f:6.1%}{flag}")
     print("  breakdown, 2 joints at 1 kHz, classic:")
     for m in bus_load_breakdown(2, 1000):
-        print(f"    {m.name:10s} {m.payload_bytes} B  {m.frames_per_s:7.0f}/s  {m.bit_time_s * 1e6:6.1f} us  {m.load:6.1%}")
+        us = m.bit_time_s * 1e6
+        print(f"    {m.name:10s} {m.payload_bytes} B  {m.frames_per_s:7.0f}/s  {us:6.1f} us  {m.load:6.1%}")
 
 
 def main() -> None:

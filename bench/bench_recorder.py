@@ -36,8 +36,20 @@ def _realistic(n: int, count: int) -> np.ndarray:
     recs["cycle"], recs["t_s"] = np.arange(count), t
     recs["t_ns"] = 1_700_000_000_000_000_000 + np.arange(count) * 1_000_000
     rng = np.random.default_rng(0)
-    for name in ("q", "q_filt", "q_d", "qdot_d", "e", "r", "chi", "tau_cmd", "tau_applied",
-                 "tau_meas", "q_true", "qdot_true"):
+    for name in (
+        "q",
+        "q_filt",
+        "q_d",
+        "qdot_d",
+        "e",
+        "r",
+        "chi",
+        "tau_cmd",
+        "tau_applied",
+        "tau_meas",
+        "q_true",
+        "qdot_true",
+    ):
         recs[name] = np.sin(t[:, None] * (1 + np.arange(n))) + 1e-4 * rng.normal(size=(count, n))
     recs["xhat"] = np.repeat(recs["q"], 3, axis=1)
     recs["nn_norm"] = np.sqrt(t)
@@ -59,13 +71,19 @@ def _joint_state_ratio(recs: np.ndarray, rounds: int = 7, batch: int = 2000) -> 
     def theirs(part: np.ndarray) -> None:
         for r in part:
             t = int(r["t_ns"])
-            encode({"header": {"stamp": {"sec": t // 1_000_000_000, "nanosec": t % 1_000_000_000},
-                               "frame_id": ""}, "name": list(names), "position": r["q"].tolist(),
-                    "velocity": r["xhat"][1::3].tolist(), "effort": r["tau_meas"].tolist()})
+            encode(
+                {
+                    "header": {"stamp": {"sec": t // 1_000_000_000, "nanosec": t % 1_000_000_000}, "frame_id": ""},
+                    "name": list(names),
+                    "position": r["q"].tolist(),
+                    "velocity": r["xhat"][1::3].tolist(),
+                    "effort": r["tau_meas"].tolist(),
+                }
+            )
 
     ratios, per = [], {"ours": [], "mcap_ros2": []}
     for k in range(rounds):
-        part = recs[(k * batch) % max(1, len(recs) - batch):][:batch]
+        part = recs[(k * batch) % max(1, len(recs) - batch) :][:batch]
         times = {}
         for name, fn in (("ours", ours), ("mcap_ros2", theirs)):
             t0 = time.perf_counter_ns()
@@ -73,8 +91,10 @@ def _joint_state_ratio(recs: np.ndarray, rounds: int = 7, batch: int = 2000) -> 
             times[name] = (time.perf_counter_ns() - t0) / len(part)
             per[name].append(times[name])
         ratios.append(times["mcap_ros2"] / times["ours"])
-    return (f"{np.median(per['ours']):6.0f} ns/msg vs mcap_ros2 {np.median(per['mcap_ros2']):6.0f} "
-            f"ns/msg: {np.median(ratios):.0f}x faster (median of {rounds} interleaved rounds)")
+    return (
+        f"{np.median(per['ours']):6.0f} ns/msg vs mcap_ros2 {np.median(per['mcap_ros2']):6.0f} "
+        f"ns/msg: {np.median(ratios):.0f}x faster (median of {rounds} interleaved rounds)"
+    )
 
 
 def main() -> None:
@@ -110,8 +130,9 @@ def main() -> None:
     print(f"JointState encode  : {_joint_state_ratio(recs)}")
 
     with tempfile.TemporaryDirectory() as tmp:
-        rec = Recorder(Path(tmp), "bench", n, metadata={}, profile_yaml="", options=RecorderOptions(
-            ring_capacity=count + 16))
+        rec = Recorder(
+            Path(tmp), "bench", n, metadata={}, profile_yaml="", options=RecorderOptions(ring_capacity=count + 16)
+        )
         rec.start()
         t0 = time.perf_counter()
         for r in recs:
@@ -121,10 +142,14 @@ def main() -> None:
         t_total = time.perf_counter() - t0
         size = result.paths[0].stat().st_size
         print(f"Recorder.record    : {t_push / count * 1e9:6.0f} ns/record from Python (incl. loop)")
-        print(f"writer throughput  : {count / t_total:8.0f} records/s (push + drain + close, "
-              f"{result.records_dropped} dropped)")
-        print(f"file size          : {size / count * 1e4 / 1024:8.1f} KiB per 10k records "
-              f"(raw CDR {len(payloads[0]) * 1e4 / 1024:.1f} KiB, zstd)")
+        print(
+            f"writer throughput  : {count / t_total:8.0f} records/s (push + drain + close, "
+            f"{result.records_dropped} dropped)"
+        )
+        print(
+            f"file size          : {size / count * 1e4 / 1024:8.1f} KiB per 10k records "
+            f"(raw CDR {len(payloads[0]) * 1e4 / 1024:.1f} KiB, zstd)"
+        )
         t0 = time.perf_counter()
         log = read_log(result.paths[0])
         t_read = time.perf_counter() - t0

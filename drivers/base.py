@@ -92,8 +92,9 @@ class ArmDriver(ABC):
     """Base of every arm driver; public methods own the state checks, the torque clamp on the wire's
     grid, the feedback timeout and the counters; backends override the ``_hooks`` only."""
 
-    def __init__(self, joints: tuple[JointInfo, ...], *, feedback_timeout_s: float = 0.002,
-                 torque_lsb_nm: float | None = None) -> None:
+    def __init__(
+        self, joints: tuple[JointInfo, ...], *, feedback_timeout_s: float = 0.002, torque_lsb_nm: float | None = None
+    ) -> None:
         if not joints:
             raise ValueError("an arm needs at least one joint")
         if not feedback_timeout_s > 0:
@@ -102,8 +103,10 @@ class ArmDriver(ABC):
         self._state = DriverState.CLOSED
         self._timeout_s = feedback_timeout_s
         # limits on the wire's torque grid, rounded down: rounding can never encode more than tau_N
-        self._limits = [math.floor(j.torque_limit_nm / torque_lsb_nm + 1e-9) * torque_lsb_nm
-                        if torque_lsb_nm else j.torque_limit_nm for j in joints]
+        self._limits = [
+            math.floor(j.torque_limit_nm / torque_lsb_nm + 1e-9) * torque_lsb_nm if torque_lsb_nm else j.torque_limit_nm
+            for j in joints
+        ]
         self._tau_out = [0.0] * len(joints)
         self.counts = DriverCounters()
 
@@ -214,7 +217,7 @@ class ArmDriver(ABC):
             self._close()
             self._state = DriverState.CLOSED
 
-    def __enter__(self) -> "ArmDriver":
+    def __enter__(self) -> ArmDriver:
         self.open()
         return self
 

@@ -21,8 +21,7 @@ def open_bus(interface: str, channel: str, **kwargs: Any) -> can.BusABC:
     except (NotImplementedError, ImportError) as e:  # unknown interface or its module fails to import
         raise DriverNotAvailableError(f"CAN interface {interface!r} is not available: {e}") from None
     except (can.CanError, OSError) as e:  # the interface exists but the channel cannot be opened
-        raise DriverNotAvailableError(
-            f"cannot open CAN interface {interface!r} channel {channel!r}: {e}") from None
+        raise DriverNotAvailableError(f"cannot open CAN interface {interface!r} channel {channel!r}: {e}") from None
 
 
 def send_all(bus: can.BusABC, msgs: list[can.Message]) -> None:

@@ -61,8 +61,9 @@ def fd_frame_time_s(n_bytes: int, bitrate: float, data_bitrate: float) -> float:
     return nominal_bits / bitrate + data_bits / data_bitrate
 
 
-def bus_load_breakdown(n_joints: int, rate_hz: float, bitrate: float = 1_000_000, fd: bool = False,
-                       data_bitrate: float = 5_000_000) -> list[MessageLoad]:
+def bus_load_breakdown(
+    n_joints: int, rate_hz: float, bitrate: float = 1_000_000, fd: bool = False, data_bitrate: float = 5_000_000
+) -> list[MessageLoad]:
     """Per-message worst-case load for ``n_joints`` joints at ``rate_hz``."""
     if not 1 <= n_joints <= 7:
         raise ValueError(f"the protocol addresses 1..7 joints, got {n_joints}")
@@ -77,12 +78,16 @@ def bus_load_breakdown(n_joints: int, rate_hz: float, bitrate: float = 1_000_000
         rows.append(("COMMAND (broadcast)", 8 * n_joints, rate_hz))
     else:
         rows.append(("COMMAND", 8, rate_hz * n_joints))
-    rows += [("FEEDBACK", 8, rate_hz * n_joints), ("STATUS", 8, STATUS_RATE_HZ * n_joints),
-             ("HEARTBEAT", 1, HEARTBEAT_RATE_HZ * n_joints)]
+    rows += [
+        ("FEEDBACK", 8, rate_hz * n_joints),
+        ("STATUS", 8, STATUS_RATE_HZ * n_joints),
+        ("HEARTBEAT", 1, HEARTBEAT_RATE_HZ * n_joints),
+    ]
     return [MessageLoad(name, n, fps, t(n), fps * t(n)) for name, n, fps in rows]
 
 
-def bus_load(n_joints: int, rate_hz: float, bitrate: float = 1_000_000, fd: bool = False,
-             data_bitrate: float = 5_000_000) -> float:
+def bus_load(
+    n_joints: int, rate_hz: float, bitrate: float = 1_000_000, fd: bool = False, data_bitrate: float = 5_000_000
+) -> float:
     """Worst-case bus load (1.0 = full) of the joint protocol; > 1 cannot work, near 1 is unwise."""
     return sum(m.load for m in bus_load_breakdown(n_joints, rate_hz, bitrate, fd, data_bitrate))

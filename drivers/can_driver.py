@@ -29,10 +29,9 @@ import can
 import numpy as np
 from numpy.typing import NDArray
 
-from hilctl.drivers.bus import send_all
 from hilctl.drivers.base import ArmDriver, DriveState, JointInfo, JointSample
-from hilctl.drivers.codec import (TORQUE_NM_PER_LSB, Command, Decoder, Emcy, Estop, Feedback, Heartbeat, Status,
-                                  Sync)
+from hilctl.drivers.bus import send_all
+from hilctl.drivers.codec import TORQUE_NM_PER_LSB, Command, Decoder, Emcy, Estop, Feedback, Heartbeat, Status, Sync
 from hilctl.drivers.echo import EchoTracker
 from hilctl.drivers.supervision import LinkSupervisor
 from hilctl.exceptions import CommLossError, DriveFaultError
@@ -76,9 +75,13 @@ class CanArmDriver(ArmDriver):
         self._nodes = nodes
         self._index = {n: i for i, n in enumerate(nodes)}
         self._decoder = Decoder(nodes)
-        self._supervisor = LinkSupervisor(nodes, missing_limit=missing_limit, stale_limit=stale_limit,
-                                          seq_lag_limit=seq_lag_limit,
-                                          heartbeat_timeout_s=heartbeat_timeout_s)
+        self._supervisor = LinkSupervisor(
+            nodes,
+            missing_limit=missing_limit,
+            stale_limit=stale_limit,
+            seq_lag_limit=seq_lag_limit,
+            heartbeat_timeout_s=heartbeat_timeout_s,
+        )
         n = len(joints)
         self._q = np.zeros(n)
         self._qd = np.zeros(n)
@@ -173,16 +176,23 @@ class CanArmDriver(ArmDriver):
                     break
                 self._handle(msg, t_ns)
             lag = [self._cmds - e.echoed for e in self._echoes]
-            events: list[object] = [*self._carried,  # events seen during enable()/disable() are not lost
-                                    *self._supervisor.end_cycle(fresh, heard, lag, [e.stuck for e in self._echoes], t_ns)]
+            events: list[object] = [
+                *self._carried,  # events seen during enable()/disable() are not lost
+                *self._supervisor.end_cycle(fresh, heard, lag, [e.stuck for e in self._echoes], t_ns),
+            ]
             self._carried = []
         finally:
             self._collecting = False
             for i in range(len(heard)):
                 heard[i] = False
         return JointSample(
-            t_ns=t_ns, seq=self._sync_counter, q_rad=self._q.copy(), qdot_rad_s=self._qd.copy(),
-            tau_nm=self._tau.copy(), states=tuple(self._states), fresh=np.array(fresh, dtype=bool),
+            t_ns=t_ns,
+            seq=self._sync_counter,
+            q_rad=self._q.copy(),
+            qdot_rad_s=self._qd.copy(),
+            tau_nm=self._tau.copy(),
+            states=tuple(self._states),
+            fresh=np.array(fresh, dtype=bool),
             events=events,
         )
 
@@ -194,18 +204,32 @@ class CanArmDriver(ArmDriver):
         out = super().counters()
         out["late_feedback"] = self.late_feedback
         out["rejected_frames"] = dict(self._decoder.rejected)
-        out["last_status"] = {str(node): (None if st is None else {
-            "fault_bits": st.fault_bits, "warning_bits": st.warning_bits, "temp_motor_c": st.temp_motor_c,
-            "temp_drive_c": st.temp_drive_c, "bus_voltage_v": st.bus_voltage_v}) for node, st in zip(self._nodes, self.status)}
+        out["last_status"] = {
+            str(node): (
+                None
+                if st is None
+                else {
+                    "fault_bits": st.fault_bits,
+                    "warning_bits": st.warning_bits,
+                    "temp_motor_c": st.temp_motor_c,
+                    "temp_drive_c": st.temp_drive_c,
+                    "bus_voltage_v": st.bus_voltage_v,
+                }
+            )
+            for node, st in zip(self._nodes, self.status)
+        }
         return out
 
-    def _send_commands(self, tau: list[float] | NDArray[np.float64], enable: list[bool],
-                       fault_reset: list[bool] | None = None) -> None:
+    def _send_commands(
+        self, tau: list[float] | NDArray[np.float64], enable: list[bool], fault_reset: list[bool] | None = None
+    ) -> None:
         self._cmds += 1
         seq = self._cmds & 0xFF
         reset = fault_reset or [False] * len(self._nodes)
-        send_all(self._bus, [_message(Command(node, float(tau[i]), enable[i], reset[i], seq))
-                             for i, node in enumerate(self._nodes)])
+        send_all(
+            self._bus,
+            [_message(Command(node, float(tau[i]), enable[i], reset[i], seq)) for i, node in enumerate(self._nodes)],
+        )
 
     def _send(self, frame: Sync | Estop) -> None:
         self._bus.send(_message(frame))
@@ -242,4 +266,3 @@ class CanArmDriver(ArmDriver):
     def _close(self) -> None:
         if self._own_bus:
             self._bus.shutdown()
-

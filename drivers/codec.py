@@ -15,7 +15,6 @@ import struct
 from collections import Counter
 from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Union
 
 from hilctl.drivers.base import DriveState
 
@@ -146,8 +145,7 @@ class Emcy:
         return EMCY_BASE + self.node
 
     def encode(self) -> bytes:
-        return _EMCY.pack(self.code, self.error_register, int(self.state), self.fault_bits,
-                          self.stamp_ms & 0xFFFF)
+        return _EMCY.pack(self.code, self.error_register, int(self.state), self.fault_bits, self.stamp_ms & 0xFFFF)
 
 
 @dataclass(frozen=True, slots=True)
@@ -166,8 +164,11 @@ class Feedback:
     def encode(self) -> bytes:
         pos = _q(self.position_rad, POSITION_RAD_PER_LSB, _I24_MAX)
         head = (pos << 8) | ((self.seq_echo & 0x0F) << 4) | (int(self.state) & 0x0F)
-        return _FEEDBACK.pack(head, _q(self.velocity_rad_s, VELOCITY_RAD_S_PER_LSB, _I16_MAX),
-                              _q(self.torque_nm, TORQUE_NM_PER_LSB, _I16_MAX))
+        return _FEEDBACK.pack(
+            head,
+            _q(self.velocity_rad_s, VELOCITY_RAD_S_PER_LSB, _I16_MAX),
+            _q(self.torque_nm, TORQUE_NM_PER_LSB, _I16_MAX),
+        )
 
 
 @dataclass(frozen=True, slots=True)
@@ -187,8 +188,14 @@ class Command:
     def encode(self) -> bytes:
         flags = (FLAG_ENABLE if self.enable else 0) | (FLAG_FAULT_RESET if self.fault_reset else 0)
         flags |= (self.mode & 0x03) << 2
-        body = _COMMAND.pack(_q(self.torque_nm, TORQUE_NM_PER_LSB, _I16_MAX), flags,
-                             _u(self.damping_nms, DAMPING_NMS_PER_LSB, 0xFFFF), self.seq & 0xFF, 0, 0)
+        body = _COMMAND.pack(
+            _q(self.torque_nm, TORQUE_NM_PER_LSB, _I16_MAX),
+            flags,
+            _u(self.damping_nms, DAMPING_NMS_PER_LSB, 0xFFFF),
+            self.seq & 0xFF,
+            0,
+            0,
+        )
         return body[:7] + bytes((command_crc(COMMAND_BASE + self.node, body),))
 
 
@@ -206,10 +213,13 @@ class Status:
         return STATUS_BASE + self.node
 
     def encode(self) -> bytes:
-        return _STATUS.pack(self.fault_bits, self.warning_bits,
-                            min(max(self.temp_motor_c - TEMP_OFFSET_C, 0), 255),
-                            min(max(self.temp_drive_c - TEMP_OFFSET_C, 0), 255),
-                            _u(self.bus_voltage_v, VOLTAGE_V_PER_LSB, 0xFFFF))
+        return _STATUS.pack(
+            self.fault_bits,
+            self.warning_bits,
+            min(max(self.temp_motor_c - TEMP_OFFSET_C, 0), 255),
+            min(max(self.temp_drive_c - TEMP_OFFSET_C, 0), 255),
+            _u(self.bus_voltage_v, VOLTAGE_V_PER_LSB, 0xFFFF),
+        )
 
 
 @dataclass(frozen=True, slots=True)
@@ -225,10 +235,11 @@ class Heartbeat:
         return _HEARTBEAT.pack(int(self.state))
 
 
-Frame = Union[Estop, Sync, Emcy, Feedback, Command, Status, Heartbeat]
+Frame = Estop | Sync | Emcy | Feedback | Command | Status | Heartbeat
 
 _STATES: tuple[DriveState | None, ...] = tuple(
-    DriveState(v) if v in DriveState._value2member_map_ else None for v in range(256))
+    DriveState(v) if v in DriveState._value2member_map_ else None for v in range(256)
+)
 
 
 class _Kind(enum.Enum):
@@ -242,8 +253,12 @@ class _Kind(enum.Enum):
 
 
 _LENGTH = {
-    _Kind.ESTOP: _ESTOP.size, _Kind.SYNC: _SYNC.size, _Kind.EMCY: _EMCY.size,
-    _Kind.FEEDBACK: _FEEDBACK.size, _Kind.COMMAND: _COMMAND.size, _Kind.STATUS: _STATUS.size,
+    _Kind.ESTOP: _ESTOP.size,
+    _Kind.SYNC: _SYNC.size,
+    _Kind.EMCY: _EMCY.size,
+    _Kind.FEEDBACK: _FEEDBACK.size,
+    _Kind.COMMAND: _COMMAND.size,
+    _Kind.STATUS: _STATUS.size,
     _Kind.HEARTBEAT: _HEARTBEAT.size,
 }
 
@@ -297,8 +312,14 @@ class Decoder:
             if state is None:
                 self._reject(RejectReason.BAD_VALUE)
                 return None
-            return Feedback(node, state, (head >> 4) & 0x0F, (head >> 8) * POSITION_RAD_PER_LSB,
-                            vel * VELOCITY_RAD_S_PER_LSB, tau * TORQUE_NM_PER_LSB)
+            return Feedback(
+                node,
+                state,
+                (head >> 4) & 0x0F,
+                (head >> 8) * POSITION_RAD_PER_LSB,
+                vel * VELOCITY_RAD_S_PER_LSB,
+                tau * TORQUE_NM_PER_LSB,
+            )
         if kind is _Kind.COMMAND:
             if command_crc(arbitration_id, data) != data[7]:
                 self._reject(RejectReason.BAD_CRC)
@@ -309,9 +330,15 @@ class Decoder:
                 self._reject(RejectReason.STALE_SEQ)
                 return None
             self._last_seq[node] = seq
-            return Command(node, tau * TORQUE_NM_PER_LSB, bool(flags & FLAG_ENABLE),
-                           bool(flags & FLAG_FAULT_RESET), seq, damping * DAMPING_NMS_PER_LSB,
-                           (flags >> 2) & 0x03)
+            return Command(
+                node,
+                tau * TORQUE_NM_PER_LSB,
+                bool(flags & FLAG_ENABLE),
+                bool(flags & FLAG_FAULT_RESET),
+                seq,
+                damping * DAMPING_NMS_PER_LSB,
+                (flags >> 2) & 0x03,
+            )
         if kind is _Kind.SYNC:
             return Sync(data[0])
         if kind is _Kind.ESTOP:

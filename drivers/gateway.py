@@ -22,8 +22,7 @@ from hilctl.exceptions import DriverNotAvailableError
 from hilctl.stop_signals import stop_on_signals
 
 
-def _pump(src: can.BusABC, dst: can.BusABC, stop: threading.Event, counts: list[int], i: int,
-          poll_s: float) -> None:
+def _pump(src: can.BusABC, dst: can.BusABC, stop: threading.Event, counts: list[int], i: int, poll_s: float) -> None:
     while not stop.is_set():
         msg = src.recv(poll_s)
         if msg is not None:
@@ -31,12 +30,12 @@ def _pump(src: can.BusABC, dst: can.BusABC, stop: threading.Event, counts: list[
             counts[i] += 1
 
 
-def bridge(local: can.BusABC, remote: can.BusABC, stop: threading.Event, *,
-           poll_s: float = 0.05) -> tuple[int, int]:
+def bridge(local: can.BusABC, remote: can.BusABC, stop: threading.Event, *, poll_s: float = 0.05) -> tuple[int, int]:
     """Forward frames both ways until ``stop`` is set; returns (local->remote, remote->local) counts."""
     counts = [0, 0]
-    back = threading.Thread(target=_pump, args=(remote, local, stop, counts, 1, poll_s),
-                            name="gateway-remote-to-local", daemon=True)
+    back = threading.Thread(
+        target=_pump, args=(remote, local, stop, counts, 1, poll_s), name="gateway-remote-to-local", daemon=True
+    )
     back.start()
     try:
         _pump(local, remote, stop, counts, 0, poll_s)

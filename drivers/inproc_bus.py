@@ -22,8 +22,7 @@ import can
 class InProcessBus(can.BusABC):
     """One end of an in-process pair (``InProcessBus.pair``); not thread-safe by design."""
 
-    def __init__(self, channel: str = "inproc", *, pump: Callable[[], None] | None = None,
-                 **kwargs: Any) -> None:
+    def __init__(self, channel: str = "inproc", *, pump: Callable[[], None] | None = None, **kwargs: Any) -> None:
         self._inbox: deque[can.Message] = deque()
         self._peer: InProcessBus | None = None
         self.pump = pump
@@ -32,7 +31,7 @@ class InProcessBus(can.BusABC):
         super().__init__(channel=channel, **kwargs)
 
     @classmethod
-    def pair(cls, channel: str = "inproc") -> tuple["InProcessBus", "InProcessBus"]:
+    def pair(cls, channel: str = "inproc") -> tuple[InProcessBus, InProcessBus]:
         """Two connected ends: (host, arm)."""
         host, arm = cls(channel), cls(channel)
         host._peer, arm._peer = arm, host

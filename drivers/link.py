@@ -76,7 +76,7 @@ class ArmLink(ABC):
 
     @classmethod
     @abstractmethod
-    def open(cls, profile: Profile, context: LinkContext) -> "ArmLink":
+    def open(cls, profile: Profile, context: LinkContext) -> ArmLink:
         """Open the bus (start the arm) the profile describes; raise ``DriverNotAvailableError``."""
 
     def clock_ns(self) -> int:
@@ -111,7 +111,7 @@ class ArmLink(ABC):
     def _close(self) -> None:
         self.bus.shutdown()
 
-    def __enter__(self) -> "ArmLink":
+    def __enter__(self) -> ArmLink:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -122,7 +122,7 @@ class CanLink(ArmLink):
     """A real arm (or a gateway to one): the profile's python-can bus, nothing else behind it."""
 
     @classmethod
-    def open(cls, profile: Profile, context: LinkContext) -> "CanLink":
+    def open(cls, profile: Profile, context: LinkContext) -> CanLink:
         from hilctl.config.profile import CanLinkConfig
 
         link = profile.link

@@ -110,12 +110,25 @@ def fault_name(code: int) -> str:
 class LinkSupervisor:
     """Per-joint counters of silent SYNCs, data age, stuck echoes and heartbeat age."""
 
-    def __init__(self, nodes: tuple[int, ...], *, missing_limit: int = 3, stale_limit: int = 10,
-                 seq_lag_limit: int = 2, heartbeat_timeout_s: float = 0.35) -> None:
-        if (missing_limit < 1 or not missing_limit <= stale_limit <= MAX_ECHO_AGE or seq_lag_limit < 0
-                or heartbeat_timeout_s <= 0):
-            raise ValueError(f"missing_limit >= 1, missing_limit <= stale_limit <= {MAX_ECHO_AGE} (the 4-bit echo), "
-                             "seq_lag_limit >= 0 and heartbeat_timeout_s > 0 are required")
+    def __init__(
+        self,
+        nodes: tuple[int, ...],
+        *,
+        missing_limit: int = 3,
+        stale_limit: int = 10,
+        seq_lag_limit: int = 2,
+        heartbeat_timeout_s: float = 0.35,
+    ) -> None:
+        if (
+            missing_limit < 1
+            or not missing_limit <= stale_limit <= MAX_ECHO_AGE
+            or seq_lag_limit < 0
+            or heartbeat_timeout_s <= 0
+        ):
+            raise ValueError(
+                f"missing_limit >= 1, missing_limit <= stale_limit <= {MAX_ECHO_AGE} (the 4-bit echo), "
+                "seq_lag_limit >= 0 and heartbeat_timeout_s > 0 are required"
+            )
         n = len(nodes)
         self._nodes = nodes
         self._missing_limit = missing_limit
@@ -135,8 +148,9 @@ class LinkSupervisor:
         if frame.code == EmcyCode.CLEARED:
             self.events.append(FaultCleared(frame.node, t_ns))
         else:
-            self.events.append(DriveFault(frame.node, frame.code, fault_name(frame.code), frame.state,
-                                          frame.fault_bits, t_ns))
+            self.events.append(
+                DriveFault(frame.node, frame.code, fault_name(frame.code), frame.state, frame.fault_bits, t_ns)
+            )
 
     def heartbeat(self, index: int, t_ns: int) -> None:
         self._hb_last_ns[index] = t_ns
@@ -149,8 +163,9 @@ class LinkSupervisor:
         if last is not None and t_ns - last > self._hb_timeout_ns:
             self._hb_last_ns = [t_ns if h is not None else None for h in self._hb_last_ns]
 
-    def end_cycle(self, fresh: list[bool], heard: list[bool], data_lag: list[int], stuck: list[bool],
-                  t_ns: int) -> list[LinkEvent]:
+    def end_cycle(
+        self, fresh: list[bool], heard: list[bool], data_lag: list[int], stuck: list[bool], t_ns: int
+    ) -> list[LinkEvent]:
         """Account one SYNC and return (and clear) every event since the previous call.
 
         Per joint: ``fresh``, answered with this SYNC's echo; ``heard``, any answer since the last
@@ -175,8 +190,9 @@ class LinkSupervisor:
                 silent = self._silent[i] >= self._missing_limit
                 if silent or data_lag[i] >= self._stale_limit:
                     self._lost[i] = True
-                    self.events.append(CommLoss(node, self._silent[i] if silent else data_lag[i], t_ns,
-                                                late=not silent))
+                    self.events.append(
+                        CommLoss(node, self._silent[i] if silent else data_lag[i], t_ns, late=not silent)
+                    )
             last = self._hb_last_ns[i]
             if last is None:
                 self._hb_last_ns[i] = t_ns  # heartbeat expected from the first cycle on

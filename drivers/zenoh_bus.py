@@ -50,25 +50,34 @@ def free_loopback_endpoint() -> str:
 
 def zenoh_config(listen: Sequence[str], connect: Sequence[str]) -> zenoh.Config:
     """Peer config with only these endpoints; multicast scouting and gossip off."""
-    return zenoh.Config.from_json5(json.dumps({
-        "mode": "peer",
-        "listen": {"endpoints": list(listen)},
-        # a peer that is not up yet is retried quickly (default backoff starts at 1 s)
-        "connect": {"endpoints": list(connect), "retry": {"period_init_ms": 50, "period_max_ms": 500}},
-        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
-        # low-latency transport (no QoS priorities, no fragmentation: CAN batches are tiny);
-        # every peer of the bus must use it, which every ZenohBus does
-        "transport": {"unicast": {"lowlatency": True, "qos": {"enabled": False}}},
-    }))
+    return zenoh.Config.from_json5(
+        json.dumps(
+            {
+                "mode": "peer",
+                "listen": {"endpoints": list(listen)},
+                # a peer that is not up yet is retried quickly (default backoff starts at 1 s)
+                "connect": {"endpoints": list(connect), "retry": {"period_init_ms": 50, "period_max_ms": 500}},
+                "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+                # low-latency transport (no QoS priorities, no fragmentation: CAN batches are tiny);
+                # every peer of the bus must use it, which every ZenohBus does
+                "transport": {"unicast": {"lowlatency": True, "qos": {"enabled": False}}},
+            }
+        )
+    )
 
 
 def pack_frames(msgs: Iterable[can.Message]) -> bytes:
     """Frames to one payload (the wire format of this bus)."""
     parts = []
     for m in msgs:
-        flags = ((_EXT if m.is_extended_id else 0) | (_RTR if m.is_remote_frame else 0)
-                 | (_ERR if m.is_error_frame else 0) | (_FD if m.is_fd else 0)
-                 | (_BRS if m.bitrate_switch else 0) | (_ESI if m.error_state_indicator else 0))
+        flags = (
+            (_EXT if m.is_extended_id else 0)
+            | (_RTR if m.is_remote_frame else 0)
+            | (_ERR if m.is_error_frame else 0)
+            | (_FD if m.is_fd else 0)
+            | (_BRS if m.bitrate_switch else 0)
+            | (_ESI if m.error_state_indicator else 0)
+        )
         data = bytes(m.data or b"")
         parts.append(_HEAD.pack(m.arbitration_id, flags, len(data)) + data)
     return b"".join(parts)
@@ -84,11 +93,23 @@ def unpack_frames(payload: bytes, channel: str, timestamp: float) -> list[can.Me
         off += head
         if off + n > len(payload):
             break
-        out.append(can.Message(
-            timestamp=timestamp, arbitration_id=fid, data=payload[off:off + n], dlc=n,
-            is_extended_id=bool(flags & _EXT), is_remote_frame=bool(flags & _RTR),
-            is_error_frame=bool(flags & _ERR), is_fd=bool(flags & _FD), bitrate_switch=bool(flags & _BRS),
-            error_state_indicator=bool(flags & _ESI), channel=channel, is_rx=True, check=False))
+        out.append(
+            can.Message(
+                timestamp=timestamp,
+                arbitration_id=fid,
+                data=payload[off : off + n],
+                dlc=n,
+                is_extended_id=bool(flags & _EXT),
+                is_remote_frame=bool(flags & _RTR),
+                is_error_frame=bool(flags & _ERR),
+                is_fd=bool(flags & _FD),
+                bitrate_switch=bool(flags & _BRS),
+                error_state_indicator=bool(flags & _ESI),
+                channel=channel,
+                is_rx=True,
+                check=False,
+            )
+        )
         off += n
     return out
 
@@ -96,8 +117,13 @@ def unpack_frames(payload: bytes, channel: str, timestamp: float) -> list[can.Me
 class ZenohBus(can.BusABC):
     """CAN frames over Zenoh (see the module docstring)."""
 
-    def __init__(self, channel: str = "hil0", listen: str | Sequence[str] | None = None,
-                 connect: str | Sequence[str] | None = None, **kwargs: Any) -> None:
+    def __init__(
+        self,
+        channel: str = "hil0",
+        listen: str | Sequence[str] | None = None,
+        connect: str | Sequence[str] | None = None,
+        **kwargs: Any,
+    ) -> None:
         listen_l, connect_l = _as_list(listen), _as_list(connect)
         if not listen_l and not connect_l:
             raise can.CanInitializationError("zenoh bus needs listen and/or connect endpoints (tcp/HOST:PORT)")
@@ -109,11 +135,15 @@ class ZenohBus(can.BusABC):
             self._session = zenoh.open(zenoh_config(listen_l, connect_l))
             key = f"{KEY_PREFIX}/{self.channel}"
             self._pub = self._session.declare_publisher(
-                key, congestion_control=zenoh.CongestionControl.BLOCK, express=True,
-                allowed_destination=zenoh.Locality.REMOTE)
+                key,
+                congestion_control=zenoh.CongestionControl.BLOCK,
+                express=True,
+                allowed_destination=zenoh.Locality.REMOTE,
+            )
             # direct callback (no extra Python thread hop): it only decodes and enqueues
-            self._sub = self._session.declare_subscriber(key, zenoh.handlers.Callback(self._on_sample, indirect=False),
-                                                         allowed_origin=zenoh.Locality.REMOTE)
+            self._sub = self._session.declare_subscriber(
+                key, zenoh.handlers.Callback(self._on_sample, indirect=False), allowed_origin=zenoh.Locality.REMOTE
+            )
         except zenoh.ZError as e:
             self._close_session()
             raise can.CanInitializationError(f"cannot open zenoh bus {self.channel_info}: {e}") from e

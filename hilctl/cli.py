@@ -16,10 +16,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from hilctl.exceptions import (DeploymentError, DeploymentIdError, ProfileError, RecorderError,
-                               UnknownDeploymentError)
-
+from hilctl.exceptions import DeploymentError, DeploymentIdError, ProfileError, RecorderError, UnknownDeploymentError
 from hilctl.exit_codes import EXIT_ERROR, EXIT_INPUT, EXIT_OK
+
 DEFAULT_PROFILE = "sim-nominal"
 
 
@@ -35,8 +34,14 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", type=float, metavar="S", help="run length in seconds (overrides the profile)")
     p.add_argument("--lockstep", action="store_true", help="simulated time, virtual arm in-process")
     p.add_argument("--out", type=Path, metavar="DIR", help="folder for the MCAP log (default: the profile's, logs/)")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE",
-                   help="override one profile field; repeatable")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY.PATH=VALUE",
+        help="override one profile field; repeatable",
+    )
     p.add_argument("--json", action="store_true", help="print only the summary as one JSON object")
 
 
@@ -80,8 +85,12 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("log", type=Path)
     p.add_argument("--format", required=True, choices=["csv", "parquet", "candump", "asc", "blf"])
     p.add_argument("--out", type=Path, metavar="PATH", help="output file (default: the log's path, new suffix)")
-    p.add_argument("--topics", nargs="+", metavar="TOPIC",
-                   help="tables: /hil/cycle (default) or /rosout; CAN: /hil/can and/or /hil/can_fd")
+    p.add_argument(
+        "--topics",
+        nargs="+",
+        metavar="TOPIC",
+        help="tables: /hil/cycle (default) or /rosout; CAN: /hil/can and/or /hil/can_fd",
+    )
 
     p = sub.add_parser("sim-arm", help="run the virtual arm as its own process on the Zenoh bus")
     p.add_argument("args", nargs=argparse.REMAINDER)
@@ -144,11 +153,13 @@ def cmd_start(a: argparse.Namespace) -> int:
     for override in overrides:
         argv += ["--set", override]
     with os.fdopen(registry.open_output(dep_id), "wb") as out:
-        proc = subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                start_new_session=True)
+        proc = subprocess.Popen(
+            argv, stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True
+        )
     # the child may already have written "running" (or more): never overwrite it
-    registry.create_status(registry.DeploymentStatus(id=dep_id, profile=loaded.name, state="starting",
-                                                     pid=proc.pid, log=""))
+    registry.create_status(
+        registry.DeploymentStatus(id=dep_id, profile=loaded.name, state="starting", pid=proc.pid, log="")
+    )
     print(dep_id)
     return EXIT_OK
 
@@ -282,8 +293,16 @@ def cmd_gateway(a: argparse.Namespace) -> int:
 
 
 COMMANDS = {
-    "run": cmd_run, "start": cmd_start, "status": cmd_status, "stop": cmd_stop, "validate": cmd_validate,
-    "analyze": cmd_analyze, "export": cmd_export, "profiles": cmd_profiles, "sim-arm": cmd_sim_arm, "gateway": cmd_gateway,
+    "run": cmd_run,
+    "start": cmd_start,
+    "status": cmd_status,
+    "stop": cmd_stop,
+    "validate": cmd_validate,
+    "analyze": cmd_analyze,
+    "export": cmd_export,
+    "profiles": cmd_profiles,
+    "sim-arm": cmd_sim_arm,
+    "gateway": cmd_gateway,
 }
 
 
@@ -305,7 +324,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_ERROR
     except KeyboardInterrupt:
         return 130
-    except Exception as exc:  # noqa: BLE001 - contract: 4 = an error outside a clean run, never a traceback
+    except Exception as exc:
         _err(f"{type(exc).__name__}: {exc}")
         return EXIT_ERROR
 

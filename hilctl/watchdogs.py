@@ -50,8 +50,14 @@ class TripInfo:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form for ``/hil/events`` and the run summary's ``faults``."""
-        return {"check": self.check.key, "cycle": self.cycle, "joint": self.joint,
-                "value": self.value, "bound": self.bound, "detail": self.detail}
+        return {
+            "check": self.check.key,
+            "cycle": self.cycle,
+            "joint": self.joint,
+            "value": self.value,
+            "bound": self.bound,
+            "detail": self.detail,
+        }
 
 
 _NO_MESSAGES: Mapping[Check, str] = MappingProxyType({})
@@ -97,7 +103,7 @@ class Watchdogs:
         self.reset()
 
     @classmethod
-    def from_profile(cls, profile: Profile) -> "Watchdogs":
+    def from_profile(cls, profile: Profile) -> Watchdogs:
         return cls(profile.watchdogs, profile.arm.joints, profile.deployment.period_s)
 
     @property
@@ -136,8 +142,7 @@ class Watchdogs:
             raise ValueError(f"reset torque needs {self.n} finite values")
         self._prev: list[float] = prev
 
-    def _fired(self, check: Check, policy: str, joint: int | None, value: float, bound: float,
-               detail: str) -> Check:
+    def _fired(self, check: Check, policy: str, joint: int | None, value: float, bound: float, detail: str) -> Check:
         if policy == "trip" and self._trip is None:
             self._trip = TripInfo(check, self._cycle, joint, float(value), float(bound), detail)
         if self._messages is None:
@@ -147,8 +152,16 @@ class Watchdogs:
             self._messages[check] = f"{where}{detail} (value {value:.6g}, bound {bound:.6g})"
         return check
 
-    def check(self, q: Vec, tau_cmd: Vec, qdot_est: Vec, error: Vec, *, sample: JointSample | None = None,
-              overruns_in_a_row: int = 0) -> Verdict:
+    def check(
+        self,
+        q: Vec,
+        tau_cmd: Vec,
+        qdot_est: Vec,
+        error: Vec,
+        *,
+        sample: JointSample | None = None,
+        overruns_in_a_row: int = 0,
+    ) -> Verdict:
         """Check one cycle and return what may be sent.
 
         ``q``: measured positions; ``tau_cmd``: the controller's torque; ``qdot_est``: the velocity
@@ -161,18 +174,21 @@ class Watchdogs:
         self._messages = None
         qs, vs, es, out = _floats(q), _floats(qdot_est), _floats(error), _floats(tau_cmd)
         if not len(qs) == len(vs) == len(es) == len(out) == n or not math.isfinite(
-                sum(qs) + sum(vs) + sum(es) + sum(out)):
+            sum(qs) + sum(vs) + sum(es) + sum(out)
+        ):
             return self._finish([0.0] * n, self._non_finite(q, qdot_est, error, tau_cmd))
 
         flags = Check(0)
-        if sample is not None and (sample.events or self._lost_nodes or self._faulted_nodes
-                                   or not _BAD_STATES.isdisjoint(sample.states)):
+        if sample is not None and (
+            sample.events or self._lost_nodes or self._faulted_nodes or not _BAD_STATES.isdisjoint(sample.states)
+        ):
             flags |= self._link_and_drive(sample.events, sample.states)
 
         k = cfg.overrun.overrun_k_in_a_row
         if overruns_in_a_row >= k and cfg.overrun.policy != "off":
-            flags |= self._fired(Check.OVERRUN, cfg.overrun.policy, None, overruns_in_a_row, k,
-                                 "loop overruns in a row")
+            flags |= self._fired(
+                Check.OVERRUN, cfg.overrun.policy, None, overruns_in_a_row, k, "loop overruns in a row"
+            )
 
         p_track, bound_e = cfg.tracking_error.policy, cfg.tracking_error.tracking_error_rad
         p_slew, p_joint = cfg.torque_slew.policy, cfg.joint_limit.policy
@@ -180,25 +196,37 @@ class Watchdogs:
         step, prev = self._slew_step, self._prev
         for i in range(n):
             if p_track != "off" and abs(es[i]) > bound_e:
-                flags |= self._fired(Check.TRACKING_ERROR, p_track, i, es[i], bound_e,
-                                     "tracking error beyond bound")
+                flags |= self._fired(Check.TRACKING_ERROR, p_track, i, es[i], bound_e, "tracking error beyond bound")
             t = out[i]
             if p_slew != "off" and abs(t - prev[i]) > step:
-                flags |= self._fired(Check.TORQUE_SLEW, p_slew, i, (t - prev[i]) / self._period_s,
-                                     cfg.torque_slew.torque_slew_nm_per_s, "torque slew beyond rate")
+                flags |= self._fired(
+                    Check.TORQUE_SLEW,
+                    p_slew,
+                    i,
+                    (t - prev[i]) / self._period_s,
+                    cfg.torque_slew.torque_slew_nm_per_s,
+                    "torque slew beyond rate",
+                )
                 if p_slew == "clamp":
                     t = min(max(t, prev[i] - step), prev[i] + step)
             if p_joint != "off":
                 qi = qs[i]
                 if qi > self._qmax[i] or qi < self._qmin[i]:
                     high = qi > self._qmax[i]
-                    flags |= self._fired(Check.JOINT_LIMIT, p_joint, i, qi,
-                                         self._qmax[i] if high else self._qmin[i], "joint beyond position limit")
+                    flags |= self._fired(
+                        Check.JOINT_LIMIT,
+                        p_joint,
+                        i,
+                        qi,
+                        self._qmax[i] if high else self._qmin[i],
+                        "joint beyond position limit",
+                    )
                     if p_joint == "clamp" and (t > 0 if high else t < 0):
                         t = 0.0
             if p_vel != "off" and abs(vs[i]) > self._vmax[i]:
-                flags |= self._fired(Check.VELOCITY_LIMIT, p_vel, i, vs[i], self._vmax[i],
-                                     "velocity estimate beyond limit")
+                flags |= self._fired(
+                    Check.VELOCITY_LIMIT, p_vel, i, vs[i], self._vmax[i], "velocity estimate beyond limit"
+                )
                 if p_vel == "clamp" and t * vs[i] > 0:
                     t = 0.0
             lim = self._limit[i]
@@ -213,8 +241,14 @@ class Watchdogs:
         for name, arr in (("q", q), ("velocity estimate", qdot), ("tracking error", e), ("torque", tau)):
             a = np.asarray(arr, dtype=float)
             if a.shape != (self.n,):
-                return self._fired(Check.NON_FINITE, "trip", None, float(a.size), self.n,
-                                   f"{name} has {a.size} values for {self.n} joints")
+                return self._fired(
+                    Check.NON_FINITE,
+                    "trip",
+                    None,
+                    float(a.size),
+                    self.n,
+                    f"{name} has {a.size} values for {self.n} joints",
+                )
             bad = ~np.isfinite(a)
             if bad.any():
                 i = int(np.argmax(bad))
@@ -230,8 +264,11 @@ class Watchdogs:
         for ev in events:
             if isinstance(ev, CommLoss):
                 self._lost_nodes.add(ev.node)
-                link_now = (f"node {ev.node} data {ev.missed_cycles} commands old" if ev.late
-                            else f"node {ev.node} silent for {ev.missed_cycles} SYNCs")
+                link_now = (
+                    f"node {ev.node} data {ev.missed_cycles} commands old"
+                    if ev.late
+                    else f"node {ev.node} silent for {ev.missed_cycles} SYNCs"
+                )
             elif isinstance(ev, CommRestored):
                 self._lost_nodes.discard(ev.node)
             elif isinstance(ev, SeqGap):
@@ -246,8 +283,14 @@ class Watchdogs:
         if cfg.link_loss.policy != "off" and (self._lost_nodes or link_now):
             node = min(self._lost_nodes) if self._lost_nodes else None
             detail = link_now or f"node {node} feedback lost"
-            flags |= self._fired(Check.LINK_LOSS, cfg.link_loss.policy, self._nodes.get(node) if node is not None else None,
-                                 len(self._lost_nodes), 0, detail)
+            flags |= self._fired(
+                Check.LINK_LOSS,
+                cfg.link_loss.policy,
+                self._nodes.get(node) if node is not None else None,
+                len(self._lost_nodes),
+                0,
+                detail,
+            )
         bad_state = not _BAD_STATES.isdisjoint(states)
         if cfg.drive_fault.policy != "off" and (self._faulted_nodes or fault_now or bad_state):
             joint = None
@@ -255,8 +298,7 @@ class Watchdogs:
                 joint = next(i for i, s in enumerate(states) if s in _BAD_STATES)
                 fault_now = fault_now or f"drive left the enabled state ({DriveState(states[joint]).name.lower()})"
             detail = fault_now or f"nodes {sorted(self._faulted_nodes)} in fault"
-            flags |= self._fired(Check.DRIVE_FAULT, cfg.drive_fault.policy, joint,
-                                 len(self._faulted_nodes), 0, detail)
+            flags |= self._fired(Check.DRIVE_FAULT, cfg.drive_fault.policy, joint, len(self._faulted_nodes), 0, detail)
         return flags
 
     def _finish(self, out: list[float], flags: Check) -> Verdict:

@@ -44,10 +44,18 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--zenoh-connect", action="append", default=[], help="endpoint to connect to (repeatable)")
     p.add_argument("--record", default=None, help="write the ground truth (.npz) here at exit")
     p.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
-    p.add_argument("--host-pid", type=int, default=None,
-                   help="the daemon's pid: once it is gone, keep running --orphan-linger-s, then stop")
-    p.add_argument("--orphan-linger-s", type=float, default=2.0,
-                   help="time left to the drive watchdogs after the host died (safe-hold, torque-off)")
+    p.add_argument(
+        "--host-pid",
+        type=int,
+        default=None,
+        help="the daemon's pid: once it is gone, keep running --orphan-linger-s, then stop",
+    )
+    p.add_argument(
+        "--orphan-linger-s",
+        type=float,
+        default=2.0,
+        help="time left to the drive watchdogs after the host died (safe-hold, torque-off)",
+    )
     return p
 
 
@@ -87,8 +95,9 @@ def _serve(args: argparse.Namespace, config: VirtualArmConfig, stop: threading.E
         return 1
     timer = threading.Timer(args.duration, stop.set) if args.duration else None
     if args.host_pid is not None:
-        threading.Thread(target=_watch_host, args=(args.host_pid, args.orphan_linger_s, stop),
-                         name="host-watch", daemon=True).start()
+        threading.Thread(
+            target=_watch_host, args=(args.host_pid, args.orphan_linger_s, stop), name="host-watch", daemon=True
+        ).start()
     arm = VirtualArm(config, bus)
     try:
         gc.freeze()  # the loop allocates little; keep collections of setup garbage out of it
@@ -102,8 +111,10 @@ def _serve(args: argparse.Namespace, config: VirtualArmConfig, stop: threading.E
             timer.cancel()
         arm.close()
         bus.shutdown()
-    print(f"arm_process: stopped at t={arm.arm.time_s:.3f} s after {arm.syncs} SYNCs, "
-          f"{arm.overruns} overruns", file=sys.stderr)
+    print(
+        f"arm_process: stopped at t={arm.arm.time_s:.3f} s after {arm.syncs} SYNCs, {arm.overruns} overruns",
+        file=sys.stderr,
+    )
     return 0
 
 

@@ -53,11 +53,9 @@ class Scenario(BaseModel):
     diverge_rad: float = Field(1e3, gt=0)
 
     @model_validator(mode="after")
-    def _period_is_whole_physics_steps(self) -> "Scenario":
+    def _period_is_whole_physics_steps(self) -> Scenario:
         if steps_per_period(1.0 / self.rate_hz, self.physics_dt_s) is None:
-            raise ValueError(
-                f"rate_hz={self.rate_hz} needs a whole number of physics steps of {self.physics_dt_s} s"
-            )
+            raise ValueError(f"rate_hz={self.rate_hz} needs a whole number of physics steps of {self.physics_dt_s} s")
         return self
 
     @property
@@ -135,7 +133,6 @@ def run_closed_loop(
     ``nominal`` is the parameter set the scenario's scales apply to (default: the paper's arm).
     """
 
-
     plant = MujocoArm(scenario.plant_params(nominal), scenario.physics_dt_s)
     n = plant.n
     if controller.n != n or len(scenario.q0) != n:
@@ -144,7 +141,7 @@ def run_closed_loop(
     plant.reset(q0)
     period = 1.0 / scenario.rate_hz
     k_sub = scenario.steps_per_sample
-    n_samples = int(round(scenario.duration_s * scenario.rate_hz))
+    n_samples = round(scenario.duration_s * scenario.rate_hz)
     rng = np.random.default_rng(scenario.seed)
     noise_rng = np.random.default_rng([scenario.seed, 1])
     dist = scenario.disturbance
@@ -194,7 +191,17 @@ def run_closed_loop(
     wall = time.perf_counter() - wall0
     s = slice(0, done)
     return ClosedLoopResult(
-        label=controller.label, scenario=scenario, t=t_arr[s], q=out["q"][s], q_d=out["q_d"][s],
-        e=out["e"][s], vel_est_error=out["v"][s], tau_cmd=out["tc"][s], tau_applied=out["ta"][s],
-        nn_norm=nn[s], diverged=diverged_at is not None, diverged_at_s=diverged_at, wall_s=wall,
+        label=controller.label,
+        scenario=scenario,
+        t=t_arr[s],
+        q=out["q"][s],
+        q_d=out["q_d"][s],
+        e=out["e"][s],
+        vel_est_error=out["v"][s],
+        tau_cmd=out["tc"][s],
+        tau_applied=out["ta"][s],
+        nn_norm=nn[s],
+        diverged=diverged_at is not None,
+        diverged_at_s=diverged_at,
+        wall_s=wall,
     )

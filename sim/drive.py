@@ -68,8 +68,7 @@ class JointDrive:
         self.outbox: list[Emcy | Status | Heartbeat] = []
 
     def _emcy(self, code: EmcyCode, t_s: float) -> None:
-        self.outbox.append(Emcy(self.node, int(code), 1 if code else 0, self.state, self.fault_bits,
-                                int(t_s * 1000)))
+        self.outbox.append(Emcy(self.node, int(code), 1 if code else 0, self.state, self.fault_bits, int(t_s * 1000)))
 
     def on_command(self, cmd: Command, t_s: float) -> None:
         """A valid command arrived: store it for the next SYNC and feed the watchdog."""

@@ -21,8 +21,16 @@ import can
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from hilctl.drivers.codec import (COMMAND_BASE, EMCY_BASE, ESTOP_ID, FEEDBACK_BASE, HEARTBEAT_BASE,
-                                  STATUS_BASE, SYNC_ID, EmcyCode)
+from hilctl.drivers.codec import (
+    COMMAND_BASE,
+    EMCY_BASE,
+    ESTOP_ID,
+    FEEDBACK_BASE,
+    HEARTBEAT_BASE,
+    STATUS_BASE,
+    SYNC_ID,
+    EmcyCode,
+)
 
 FrameKind = Literal["any", "sync", "command", "feedback", "emcy", "status", "heartbeat", "estop"]
 
@@ -60,7 +68,7 @@ class FrameFault(Window):
     delay_s: float = Field(0.0, ge=0)
 
     @model_validator(mode="after")
-    def _delay_needs_time(self) -> "FrameFault":
+    def _delay_needs_time(self) -> FrameFault:
         if self.action == "delay" and self.delay_s <= 0:
             raise ValueError("action 'delay' needs delay_s > 0")
         return self
@@ -114,8 +122,13 @@ def frame_kind(arbitration_id: int) -> tuple[str, int | None]:
         return "estop", None
     if arbitration_id == SYNC_ID:
         return "sync", None
-    for base, kind in ((HEARTBEAT_BASE, "heartbeat"), (STATUS_BASE, "status"), (COMMAND_BASE, "command"),
-                       (FEEDBACK_BASE, "feedback"), (EMCY_BASE, "emcy")):
+    for base, kind in (
+        (HEARTBEAT_BASE, "heartbeat"),
+        (STATUS_BASE, "status"),
+        (COMMAND_BASE, "command"),
+        (FEEDBACK_BASE, "feedback"),
+        (EMCY_BASE, "emcy"),
+    ):
         if base < arbitration_id <= base + 7:
             return kind, arbitration_id - base
     return "unknown", None
@@ -157,8 +170,9 @@ class FaultInjector:
         if data:
             bit = int(self._rng.integers(len(data) * 8))
             data[bit // 8] ^= 1 << (bit % 8)
-        return can.Message(arbitration_id=msg.arbitration_id, data=bytes(data), is_extended_id=False,
-                           timestamp=msg.timestamp)
+        return can.Message(
+            arbitration_id=msg.arbitration_id, data=bytes(data), is_extended_id=False, timestamp=msg.timestamp
+        )
 
     def due(self, direction: str, t_s: float) -> list[can.Message]:
         """Delayed frames of ``direction`` whose time has come, oldest first."""

@@ -48,13 +48,22 @@ def virtual_arm_config(profile: Profile, record_path: str | None = None) -> Virt
         raise ValueError("profile has no sim section")
     q0 = sim.q0_rad if sim.q0_rad is not None else tuple(profile.trajectory.sinusoid()(0.0)[0])
     joints = profile.arm.joints
-    drive = DriveConfig(torque_limit_nm=min(j.torque_limit_nm for j in joints),
-                        encoder_noise_rad=sim.sensor_noise.position_std_rad)
+    drive = DriveConfig(
+        torque_limit_nm=min(j.torque_limit_nm for j in joints), encoder_noise_rad=sim.sensor_noise.position_std_rad
+    )
     return VirtualArmConfig(
-        true_model=sim.true_model or profile.arm.model, mass_scale=sim.mass_scale, length_scale=sim.length_scale,
-        q0_rad=tuple(float(x) for x in q0), period_s=profile.deployment.period_s, timestep_s=sim.timestep_s,
-        node_ids=tuple(j.node_id for j in joints), drive=drive, disturbance=sim.disturbance, seed=sim.seed,
-        faults=sim.faults, record_path=record_path,
+        true_model=sim.true_model or profile.arm.model,
+        mass_scale=sim.mass_scale,
+        length_scale=sim.length_scale,
+        q0_rad=tuple(float(x) for x in q0),
+        period_s=profile.deployment.period_s,
+        timestep_s=sim.timestep_s,
+        node_ids=tuple(j.node_id for j in joints),
+        drive=drive,
+        disturbance=sim.disturbance,
+        seed=sim.seed,
+        faults=sim.faults,
+        record_path=record_path,
     )
 
 
@@ -72,7 +81,7 @@ class InProcessSimLink(ArmLink):
         self._truth = Truth(self.arm.sampled_q_rad, self.arm.sampled_qdot_rad_s)
 
     @classmethod
-    def open(cls, profile: Profile, context: LinkContext) -> "InProcessSimLink":
+    def open(cls, profile: Profile, context: LinkContext) -> InProcessSimLink:
         return cls(virtual_arm_config(profile), channel=context.deployment_id)
 
     def clock_ns(self) -> int:
@@ -104,7 +113,7 @@ class OwnProcessSimLink(ArmLink):
         self._config_file = config_file
 
     @classmethod
-    def open(cls, profile: Profile, context: LinkContext) -> "OwnProcessSimLink":
+    def open(cls, profile: Profile, context: LinkContext) -> OwnProcessSimLink:
         link = profile.link
         assert isinstance(link, SimOwnProcessLinkConfig)
         listen = list(link.listen) if link.listen is not None else [f"tcp/127.0.0.1:{free_port()}"]
@@ -114,12 +123,26 @@ class OwnProcessSimLink(ArmLink):
         cfg_file = Path(name)
         with os.fdopen(fd, "w") as f:
             f.write(cfg.model_dump_json())
-        argv = [sys.executable, "-m", "hilctl.sim.arm_process", "--config", str(cfg_file),
-                "--channel", link.channel, "--host-pid", str(os.getpid())]
+        argv = [
+            sys.executable,
+            "-m",
+            "hilctl.sim.arm_process",
+            "--config",
+            str(cfg_file),
+            "--channel",
+            link.channel,
+            "--host-pid",
+            str(os.getpid()),
+        ]
         for endpoint in listen:
             argv += ["--zenoh-listen", endpoint]
-        proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                                stderr=None, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        proc = subprocess.Popen(
+            argv,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=None,
+            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        )
         try:
             bus = open_bus("zenoh", link.channel, connect=[listen[0]])
         except BaseException:

@@ -50,8 +50,10 @@ class TruthRecorder:
     def _new_chunk(self) -> dict[str, NDArray[np.generic]]:
         rows, n = self.CHUNK_ROWS, self._n
         chunk: dict[str, NDArray[np.generic]] = {
-            "t_s": np.empty(rows), "states": np.empty((rows, n), dtype=np.int8),
-            "mono_ns": np.empty(rows, dtype=np.int64)}
+            "t_s": np.empty(rows),
+            "states": np.empty((rows, n), dtype=np.int8),
+            "mono_ns": np.empty(rows, dtype=np.int64),
+        }
         for name in _PER_JOINT:
             chunk[name] = np.empty((rows, n))
         self._chunks.append(chunk)
@@ -74,7 +76,7 @@ class TruthRecorder:
         """Every row so far as ``{field: array}`` (the layout ``load_truth`` returns)."""
         if not self._chunks:
             return {k: np.empty((0, self._n) if k in _PER_JOINT or k == "states" else (0,)) for k in TRUTH_FIELDS}
-        return {k: np.concatenate([c[k] for c in self._chunks])[:self._rows] for k in TRUTH_FIELDS}
+        return {k: np.concatenate([c[k] for c in self._chunks])[: self._rows] for k in TRUTH_FIELDS}
 
     def save(self, path: str | Path) -> Path:
         """Write ``t_s``, ``q_rad``, ``qdot_rad_s``, ``tau_applied_nm``, ``tau_disturbance_nm``,

@@ -77,7 +77,7 @@ class VirtualArmConfig(_Model):
     record_path: str | None = None
 
     @model_validator(mode="after")
-    def _consistent(self) -> "VirtualArmConfig":
+    def _consistent(self) -> VirtualArmConfig:
         if len(self.node_ids) != 2:
             raise ValueError(f"node_ids: the plant has 2 joints, got {len(self.node_ids)} ids")
         if len(set(self.node_ids)) != len(self.node_ids) or not all(1 <= n <= 7 for n in self.node_ids):
@@ -85,9 +85,11 @@ class VirtualArmConfig(_Model):
         if len(self.q0_rad) != len(self.node_ids):
             raise ValueError(f"q0_rad needs {len(self.node_ids)} values, got {len(self.q0_rad)}")
         if self.lag_limit_s + self.period_s >= self.drive.watchdog_timeout_s:
-            raise ValueError(f"max_lag_s ({self.lag_limit_s:g}) plus period_s ({self.period_s:g}) must stay "
-                             f"below drive.watchdog_timeout_s ({self.drive.watchdog_timeout_s:g}): caught up "
-                             "after such a lag, the drives would see the host silent that long")
+            raise ValueError(
+                f"max_lag_s ({self.lag_limit_s:g}) plus period_s ({self.period_s:g}) must stay "
+                f"below drive.watchdog_timeout_s ({self.drive.watchdog_timeout_s:g}): caught up "
+                "after such a lag, the drives would see the host silent that long"
+            )
         if steps_per_period(self.period_s, self.timestep_s) is None:
             raise ValueError(f"period_s {self.period_s} must be a whole multiple of timestep_s {self.timestep_s}")
         return self
@@ -108,8 +110,10 @@ class VirtualArmConfig(_Model):
 
     def joint_infos(self) -> tuple[JointInfo, ...]:
         """What a host driver should be told about this arm's joints."""
-        return tuple(JointInfo(f"joint{i + 1}", n, self.drive.torque_limit_nm, -math.pi, math.pi)
-                     for i, n in enumerate(self.node_ids))
+        return tuple(
+            JointInfo(f"joint{i + 1}", n, self.drive.torque_limit_nm, -math.pi, math.pi)
+            for i, n in enumerate(self.node_ids)
+        )
 
 
 class VirtualArm:
@@ -121,8 +125,7 @@ class VirtualArm:
         self.arm = MujocoArm(config.plant_params(), config.timestep_s)
         self.arm.reset(np.array(config.q0_rad, dtype=np.float64))
         seeds = np.random.SeedSequence(config.seed).spawn(len(config.node_ids) + 2)
-        self.drives = [JointDrive(n, config.drive, np.random.default_rng(s))
-                       for n, s in zip(config.node_ids, seeds)]
+        self.drives = [JointDrive(n, config.drive, np.random.default_rng(s)) for n, s in zip(config.node_ids, seeds)]
         self._by_node = {d.node: d for d in self.drives}
         self._dist_rng = np.random.default_rng(seeds[-2])
         self.faults = FaultInjector(config.faults, int(seeds[-1].generate_state(1)[0]))
@@ -140,11 +143,17 @@ class VirtualArm:
 
     def time_ns(self) -> int:
         """Simulated time in ns: the lock-step clock a host driver can use."""
-        return int(round(self.arm.time_s * 1e9))
+        return round(self.arm.time_s * 1e9)
 
     def truth(self) -> ArmTruth:
-        return ArmTruth(self.arm.time_s, self.arm.q, self.arm.qdot, self._tau_drive.copy(),
-                        self._tau_dist.copy(), tuple(d.state for d in self.drives))
+        return ArmTruth(
+            self.arm.time_s,
+            self.arm.q,
+            self.arm.qdot,
+            self._tau_drive.copy(),
+            self._tau_dist.copy(),
+            tuple(d.state for d in self.drives),
+        )
 
     @property
     def states(self) -> tuple[DriveState, ...]:
@@ -159,8 +168,9 @@ class VirtualArm:
             node = getattr(frame, "node", None)
             if node is not None and self.faults.silent(node, t_s):
                 continue
-            msg = self.faults.filter(can.Message(arbitration_id=frame.arbitration_id, data=frame.encode(),
-                                                 is_extended_id=False), "tx", t_s)
+            msg = self.faults.filter(
+                can.Message(arbitration_id=frame.arbitration_id, data=frame.encode(), is_extended_id=False), "tx", t_s
+            )
             if msg is not None:
                 out.append(msg)
         out += self.faults.due("tx", t_s)
@@ -191,8 +201,10 @@ class VirtualArm:
         qd = self.arm.data.qvel
         self.sampled_q_rad[:] = q
         self.sampled_qdot_rad_s[:] = qd
-        frames: list[Frame] = [d.on_sync(t_s, self.faults.position(d.node, t_s, float(q[i])), float(qd[i]))
-                               for i, d in enumerate(self.drives)]
+        frames: list[Frame] = [
+            d.on_sync(t_s, self.faults.position(d.node, t_s, float(q[i])), float(qd[i]))
+            for i, d in enumerate(self.drives)
+        ]
         self._flush(t_s, frames)
 
     def _flush(self, t_s: float, frames: list[Frame] | None = None) -> None:
@@ -220,8 +232,7 @@ class VirtualArm:
             self._tau_drive[i] = d.torque(t, float(qd[i]))
         dist = self.config.disturbance
         if dist is not None and dist.active and t >= dist.start_s:
-            self._tau_dist[:] = self._dist_rng.normal(dist.mean_nm, math.sqrt(dist.variance_nm2),
-                                                     len(self.drives))
+            self._tau_dist[:] = self._dist_rng.normal(dist.mean_nm, math.sqrt(dist.variance_nm2), len(self.drives))
         self.arm.step(self._tau_drive + self._tau_dist)
         if self._recorder is not None:
             self._recorder.append(self.truth(), time.monotonic_ns())

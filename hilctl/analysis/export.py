@@ -27,12 +27,23 @@ from hilctl.recorder.writer import CAN_FD_TOPIC, CAN_TOPIC, CYCLE_TOPIC, EVENTS_
 SUFFIXES = {"csv": ".csv", "parquet": ".parquet", "candump": ".log", "asc": ".asc", "blf": ".blf"}
 #: python-can writer per CAN format
 _CAN_WRITERS: dict[str, type[can.io.generic.MessageWriter]] = {
-    "candump": can.CanutilsLogWriter, "asc": can.ASCWriter, "blf": can.BLFWriter,
+    "candump": can.CanutilsLogWriter,
+    "asc": can.ASCWriter,
+    "blf": can.BLFWriter,
 }
 #: unit suffix of per-joint fields (fields not listed are unitless or carry the unit already)
 UNITS = {
-    "q": "rad", "q_filt": "rad", "q_d": "rad", "qdot_d": "rad_s", "e": "rad", "r": "rad_s",
-    "tau_cmd": "nm", "tau_applied": "nm", "tau_meas": "nm", "q_true": "rad", "qdot_true": "rad_s",
+    "q": "rad",
+    "q_filt": "rad",
+    "q_d": "rad",
+    "qdot_d": "rad_s",
+    "e": "rad",
+    "r": "rad_s",
+    "tau_cmd": "nm",
+    "tau_applied": "nm",
+    "tau_meas": "nm",
+    "q_true": "rad",
+    "qdot_true": "rad_s",
 }
 #: per-joint state vectors stored joint-major: the unit of each component
 STATE_UNITS = {"xhat": ("rad", "rad_s", "")}  # observer position, velocity, scaled disturbance
@@ -103,14 +114,25 @@ def write_can(frames: np.ndarray, path: Path, fmt: str) -> None:
     writer = _CAN_WRITERS[fmt](path)
     try:
         for t_ns, ident, ext, fd, rx, length, data in zip(
-            frames["t_ns"].tolist(), frames["arbitration_id"].tolist(),
-            frames["is_extended"].tolist(), frames["is_fd"].tolist(), frames["is_rx"].tolist(),
-            frames["length"].tolist(), frames["data"],
+            frames["t_ns"].tolist(),
+            frames["arbitration_id"].tolist(),
+            frames["is_extended"].tolist(),
+            frames["is_fd"].tolist(),
+            frames["is_rx"].tolist(),
+            frames["length"].tolist(),
+            frames["data"],
         ):
-            writer.on_message_received(can.Message(
-                timestamp=t_ns / 1e9, arbitration_id=ident, is_extended_id=bool(ext),
-                is_fd=bool(fd), is_rx=bool(rx), dlc=length, data=data[:length].tobytes(),
-            ))
+            writer.on_message_received(
+                can.Message(
+                    timestamp=t_ns / 1e9,
+                    arbitration_id=ident,
+                    is_extended_id=bool(ext),
+                    is_fd=bool(fd),
+                    is_rx=bool(rx),
+                    dlc=length,
+                    data=data[:length].tobytes(),
+                )
+            )
     finally:
         writer.stop()
 
@@ -124,8 +146,7 @@ def _one_table(log: RunLog, topics: Sequence[str]) -> dict[str, np.ndarray]:
 
 def _selected_frames(log: RunLog, topics: Sequence[str]) -> np.ndarray:
     if log.can_frames is None:
-        raise ExportError(f"{log.path}: no {CAN_TOPIC} channel (CAN frames are recorded only with "
-                          "recorder.can: true)")
+        raise ExportError(f"{log.path}: no {CAN_TOPIC} channel (CAN frames are recorded only with recorder.can: true)")
     wanted = {CAN_TOPIC: 0, CAN_FD_TOPIC: 1}
     unknown = set(topics) - wanted.keys()
     if unknown:
@@ -134,9 +155,7 @@ def _selected_frames(log: RunLog, topics: Sequence[str]) -> np.ndarray:
     return frames[np.isin(frames["is_fd"], [wanted[t] for t in topics])]
 
 
-def export(
-    log_path: Path, fmt: str, *, out: Path | None = None, topics: Sequence[str] | None = None
-) -> Path:
+def export(log_path: Path, fmt: str, *, out: Path | None = None, topics: Sequence[str] | None = None) -> Path:
     """Write ``log_path`` (a file or a rotated run) as ``fmt``; returns the file written."""
     if fmt not in SUFFIXES:
         raise ValueError(f"format {fmt!r}: expected one of {', '.join(SUFFIXES)}")

@@ -83,7 +83,7 @@ def summarize(log: RunLog, settle_s: float = 2.0) -> dict[str, Any]:
 
     out: dict[str, Any] = {
         "log": str(log.path),
-        "cycles": int(len(c)),
+        "cycles": len(c),
         "duration_s": duration,
         "rate_hz": rate,
         "joints": joints if joints is not None else [f"joint{i + 1}" for i in range(n)],
@@ -108,7 +108,9 @@ def summarize(log: RunLog, settle_s: float = 2.0) -> dict[str, Any]:
         "time_at_limit_s": _time_at_limit(c["tau_applied"], limit, period),
         "nn_norm_final": float(c["nn_norm"][-1]) if len(c) else None,
         "velocity_error_rmse_rad_s": _velocity_error_rmse(c),
-        "compute_p99_s": float(np.nanpercentile(c["compute_s"], 99)) if len(c) and np.isfinite(c["compute_s"]).any() else None,
+        "compute_p99_s": float(np.nanpercentile(c["compute_s"], 99))
+        if len(c) and np.isfinite(c["compute_s"]).any()
+        else None,
         "events": len(log.events),
         "link_events": _link_events(log.events),
         "driver": _driver_counters(log.events, result),

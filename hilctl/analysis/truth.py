@@ -36,15 +36,21 @@ def with_truth(log: RunLog) -> RunLog:
     c = log.cycles
     meta = log.metadata.get("hilctl", {})
     path = truth_file(log)
-    if (len(c) == 0 or np.isfinite(c["qdot_true"]).any() or path is None
-            or "clock_anchor_monotonic_ns" not in meta or "clock_anchor_epoch_ns" not in meta):
+    if (
+        len(c) == 0
+        or np.isfinite(c["qdot_true"]).any()
+        or path is None
+        or "clock_anchor_monotonic_ns" not in meta
+        or "clock_anchor_epoch_ns" not in meta
+    ):
         return log
     truth = load_truth(path)
     if "mono_ns" not in truth or len(truth["mono_ns"]) == 0:
         return log
     t_mono = truth["mono_ns"].astype(np.int64)
-    sample_mono = (c["t_ns"].astype(np.int64) - int(meta["clock_anchor_epoch_ns"])
-                   + int(meta["clock_anchor_monotonic_ns"]))
+    sample_mono = (
+        c["t_ns"].astype(np.int64) - int(meta["clock_anchor_epoch_ns"]) + int(meta["clock_anchor_monotonic_ns"])
+    )
     idx = np.searchsorted(t_mono, sample_mono, side="right") - 1
     ok = idx >= 0
     ok[ok] = sample_mono[ok] - t_mono[idx[ok]] <= MAX_GAP_NS

@@ -4,5 +4,14 @@ from hilctl.config.loader import LoadedProfile, list_profiles, load_profile, pro
 from hilctl.config.profile import LOCKSTEP_OVERRIDES, Profile
 from hilctl.config.validate import ValidationReport, check_profile, validate
 
-__all__ = ["LOCKSTEP_OVERRIDES", "LoadedProfile", "Profile", "ValidationReport", "check_profile",
-           "list_profiles", "load_profile", "profile_yaml", "validate"]
+__all__ = [
+    "LOCKSTEP_OVERRIDES",
+    "LoadedProfile",
+    "Profile",
+    "ValidationReport",
+    "check_profile",
+    "list_profiles",
+    "load_profile",
+    "profile_yaml",
+    "validate",
+]

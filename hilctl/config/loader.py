@@ -53,8 +53,9 @@ def resolve(name_or_path: str) -> tuple[Path, str]:
     path = Path(name_or_path)
     if path.is_file():
         return path, path.stem
-    raise ProfileError(f"{name_or_path}: no such profile file or shipped profile "
-                       f"(shipped: {', '.join(shipped_names())})")
+    raise ProfileError(
+        f"{name_or_path}: no such profile file or shipped profile (shipped: {', '.join(shipped_names())})"
+    )
 
 
 def _yaml_problem(e: yaml.YAMLError) -> str:
@@ -79,8 +80,10 @@ def _read_text(path: Path) -> str:
         return raw.decode("utf-8")
     except UnicodeDecodeError as e:
         line = raw.count(b"\n", 0, e.start) + 1
-        raise ProfileError(f"{path}: line {line}: not UTF-8 text (byte 0x{raw[e.start]:02x} at offset "
-                           f"{e.start}); save the profile as UTF-8") from None
+        raise ProfileError(
+            f"{path}: line {line}: not UTF-8 text (byte 0x{raw[e.start]:02x} at offset "
+            f"{e.start}); save the profile as UTF-8"
+        ) from None
 
 
 def _read_yaml(path: Path) -> dict[str, Any]:

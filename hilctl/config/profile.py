@@ -12,7 +12,7 @@ from __future__ import annotations
 import ipaddress
 import re
 import socket
-from typing import Annotated, Any, Literal, Union
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, field_validator, model_validator
 
@@ -66,10 +66,11 @@ class JointConfig(_Section):
     velocity_limit_rad_s: FiniteFloat = Field(gt=0, le=1000)
 
     @model_validator(mode="after")
-    def _ordered(self) -> "JointConfig":
+    def _ordered(self) -> JointConfig:
         if not self.position_min_rad < self.position_max_rad:
-            raise ValueError(f"position_min_rad ({self.position_min_rad}) must be < position_max_rad "
-                             f"({self.position_max_rad})")
+            raise ValueError(
+                f"position_min_rad ({self.position_min_rad}) must be < position_max_rad ({self.position_max_rad})"
+            )
         return self
 
 
@@ -82,15 +83,17 @@ class ArmConfig(_Section):
     model: TwoLinkModelConfig = TwoLinkModelConfig()
 
     @model_validator(mode="after")
-    def _consistent(self) -> "ArmConfig":
+    def _consistent(self) -> ArmConfig:
         problems = []
         for attr in ("name", "node_id"):
             values = [getattr(j, attr) for j in self.joints]
             if len(set(values)) != len(values):
                 problems.append(f"joints: {attr} must be unique, got {values}")
         if self.model.n_joints != len(self.joints):
-            problems.append(f"model: a {self.model.kind} model has {self.model.n_joints} joints, "
-                            f"arm.joints lists {len(self.joints)}")
+            problems.append(
+                f"model: a {self.model.kind} model has {self.model.n_joints} joints, "
+                f"arm.joints lists {len(self.joints)}"
+            )
         if problems:
             raise ValueError("; ".join(problems))
         return self
@@ -115,7 +118,7 @@ class TrajectoryConfig(_Section):
     offset_rad: tuple[FiniteFloat, ...] = Field(min_length=1, max_length=7)
 
     @model_validator(mode="after")
-    def _same_length(self) -> "TrajectoryConfig":
+    def _same_length(self) -> TrajectoryConfig:
         lengths = {len(self.amplitude_rad), len(self.omega_rad_s), len(self.phase_rad), len(self.offset_rad)}
         if len(lengths) != 1:
             raise ValueError("amplitude_rad, omega_rad_s, phase_rad and offset_rad need one entry per joint")
@@ -167,11 +170,13 @@ def check_endpoint(endpoint: str) -> str:
     if addr is None:
         return endpoint  # a host name: resolved by Zenoh
     if addr.is_unspecified:
-        raise ValueError(f"{endpoint!r} binds every interface ({addr}); name an explicit address "
-                         "(127.0.0.1 by default)")
+        raise ValueError(
+            f"{endpoint!r} binds every interface ({addr}); name an explicit address (127.0.0.1 by default)"
+        )
     if addr.is_multicast or addr == ipaddress.IPv4Address("255.255.255.255"):
-        raise ValueError(f"{endpoint!r} is a multicast or broadcast address ({addr}); hilctl never "
-                         "enables Zenoh multicast")
+        raise ValueError(
+            f"{endpoint!r} is a multicast or broadcast address ({addr}); hilctl never enables Zenoh multicast"
+        )
     return endpoint
 
 
@@ -233,8 +238,10 @@ class DriverConfig(_Section):
     @model_validator(mode="after")
     def _stale_after_silent(self) -> DriverConfig:
         if self.stale_feedback_cycles < self.feedback_timeout_cycles:
-            raise ValueError(f"stale_feedback_cycles ({self.stale_feedback_cycles}) must be at least "
-                             f"feedback_timeout_cycles ({self.feedback_timeout_cycles})")
+            raise ValueError(
+                f"stale_feedback_cycles ({self.stale_feedback_cycles}) must be at least "
+                f"feedback_timeout_cycles ({self.feedback_timeout_cycles})"
+            )
         return self
 
 
@@ -289,8 +296,10 @@ def _link_tag(value: Any) -> str:
 
 
 LinkConfig = Annotated[
-    Union[Annotated[CanLinkConfig, Tag("can")], Annotated[SimInProcessLinkConfig, Tag("sim-in-process")],
-          Annotated[SimOwnProcessLinkConfig, Tag("sim-own-process")], Annotated[PluginLinkConfig, Tag("plugin")]],
+    Annotated[CanLinkConfig, Tag("can")]
+    | Annotated[SimInProcessLinkConfig, Tag("sim-in-process")]
+    | Annotated[SimOwnProcessLinkConfig, Tag("sim-own-process")]
+    | Annotated[PluginLinkConfig, Tag("plugin")],
     Discriminator(_link_tag),
 ]
 """What sits behind the bus, picked by ``link.kind`` (``hilctl.drivers.link``)."""
@@ -421,12 +430,11 @@ class Profile(_Section):
     sim: SimConfig | None = None
 
     @model_validator(mode="after")
-    def _cross_checks(self) -> "Profile":
+    def _cross_checks(self) -> Profile:
         n = len(self.arm.joints)
         problems: list[str] = []
         if self.trajectory.n_joints != n:
-            problems.append(f"trajectory: has {self.trajectory.n_joints} entries per list, "
-                            f"arm.joints lists {n}")
+            problems.append(f"trajectory: has {self.trajectory.n_joints} entries per list, arm.joints lists {n}")
         for field, values in _per_joint_gains(self.controller):
             if len(values) != n:
                 problems.append(f"controller.{field}: has {len(values)} entries, arm.joints lists {n}")
@@ -438,27 +446,39 @@ class Profile(_Section):
         if kind not in SIM_LINK_KINDS and self.sim is not None:
             problems.append(f"sim: link.kind {kind} is a real arm; remove the sim section")
         if isinstance(self.link, CanLinkConfig) and self.link.bus.fd:
-            problems.append("link.bus.fd: the broadcast CAN FD COMMAND frame is not implemented; "
-                            "use classic CAN (fd: false) at a rate the bus carries")
+            problems.append(
+                "link.bus.fd: the broadcast CAN FD COMMAND frame is not implemented; "
+                "use classic CAN (fd: false) at a rate the bus carries"
+            )
         if self.sim is not None and steps_per_period(self.deployment.period_s, self.sim.timestep_s) is None:
-            problems.append(f"deployment.rate_hz: {self.deployment.rate_hz:g} Hz gives a period of "
-                            f"{self.deployment.period_s:g} s, not a whole number of the virtual arm's "
-                            f"{self.sim.timestep_s:g} s physics steps (sim.timestep_s)")
+            problems.append(
+                f"deployment.rate_hz: {self.deployment.rate_hz:g} Hz gives a period of "
+                f"{self.deployment.period_s:g} s, not a whole number of the virtual arm's "
+                f"{self.sim.timestep_s:g} s physics steps (sim.timestep_s)"
+            )
         if self.sim is not None:
             nodes = {j.node_id for j in self.arm.joints}
             f = self.sim.faults
-            for kind, items in (("frames", f.frames), ("silent", f.silent), ("stuck_encoder", f.stuck_encoder),
-                                ("drive_faults", f.drive_faults), ("outliers", f.outliers)):
+            for kind, items in (
+                ("frames", f.frames),
+                ("silent", f.silent),
+                ("stuck_encoder", f.stuck_encoder),
+                ("drive_faults", f.drive_faults),
+                ("outliers", f.outliers),
+            ):
                 for i, item in enumerate(items):
                     node = getattr(item, "node", None)
                     if node is not None and node not in nodes:
-                        problems.append(f"sim.faults.{kind}.{i}.node: node {node} is not one of the arm's "
-                                        f"node ids {sorted(nodes)}")
+                        problems.append(
+                            f"sim.faults.{kind}.{i}.node: node {node} is not one of the arm's node ids {sorted(nodes)}"
+                        )
         period_s = self.deployment.period_s
         if self.driver.heartbeat_timeout_s < HEARTBEAT_TIMEOUT_PERIODS * period_s:
-            problems.append(f"driver.heartbeat_timeout_s: {self.driver.heartbeat_timeout_s:g} s is under "
-                            f"{HEARTBEAT_TIMEOUT_PERIODS} periods ({HEARTBEAT_TIMEOUT_PERIODS * period_s:g} s): "
-                            "the host could not tell a silent drive from its own cycle")
+            problems.append(
+                f"driver.heartbeat_timeout_s: {self.driver.heartbeat_timeout_s:g} s is under "
+                f"{HEARTBEAT_TIMEOUT_PERIODS} periods ({HEARTBEAT_TIMEOUT_PERIODS * period_s:g} s): "
+                "the host could not tell a silent drive from its own cycle"
+            )
         if problems:
             raise ValueError("\n".join(problems))
         return self
@@ -487,7 +507,9 @@ LOCKSTEP_OVERRIDES: tuple[str, ...] = ("link={kind: sim-in-process}",)
 """``--set`` overrides that turn a sim profile into its lock-step twin (the CLI's ``--lockstep``)."""
 
 
-def _per_joint_gains(params: EsoRbfParams | PidParams | RobustAdaptiveParams) -> list[tuple[str, tuple[FiniteFloat, ...]]]:
+def _per_joint_gains(
+    params: EsoRbfParams | PidParams | RobustAdaptiveParams,
+) -> list[tuple[str, tuple[FiniteFloat, ...]]]:
     """The controller's per-joint tuples (their lengths must match the arm)."""
     return [(name, value) for name, value in params if isinstance(value, tuple) and name in _PER_JOINT]
 

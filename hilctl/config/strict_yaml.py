@@ -29,7 +29,7 @@ MAX_BYTES = 1024 * 1024
 _BOOL_12 = re.compile(r"^(?:true|True|TRUE|false|False|FALSE)$")
 
 
-class LimitError(yaml.YAMLError):  # type: ignore[misc]  # PyYAML ships no types
+class LimitError(yaml.YAMLError):  # PyYAML ships no types
     """A document beyond one of the limits above; ``problem_mark`` says where."""
 
     def __init__(self, problem: str, mark: yaml.Mark | None) -> None:
@@ -38,7 +38,7 @@ class LimitError(yaml.YAMLError):  # type: ignore[misc]  # PyYAML ships no types
         self.problem_mark = mark
 
 
-class StrictLoader(yaml.SafeLoader):  # type: ignore[misc]
+class StrictLoader(yaml.SafeLoader):
     """``SafeLoader`` with the rules of the module docstring."""
 
     def __init__(self, stream: str) -> None:
@@ -46,15 +46,18 @@ class StrictLoader(yaml.SafeLoader):  # type: ignore[misc]
         self._aliases = 0
         self._depth = 0
 
+    def _mark(self) -> yaml.Mark | None:
+        mark: yaml.Mark | None = self.peek_event().start_mark  # type: ignore[no-untyped-call]
+        return mark
+
     def compose_node(self, parent: Node | None, index: Any) -> Node | None:
         if self.check_event(yaml.AliasEvent):
             self._aliases += 1
             if self._aliases > MAX_ALIASES:
-                raise LimitError(f"more than {MAX_ALIASES} aliases (*name) in one document",
-                                 self.peek_event().start_mark)
+                raise LimitError(f"more than {MAX_ALIASES} aliases (*name) in one document", self._mark())
         elif self.check_event(yaml.SequenceStartEvent, yaml.MappingStartEvent):
             if self._depth >= MAX_DEPTH:
-                raise LimitError(f"nested deeper than {MAX_DEPTH} levels", self.peek_event().start_mark)
+                raise LimitError(f"nested deeper than {MAX_DEPTH} levels", self._mark())
             self._depth += 1
             try:
                 return super().compose_node(parent, index)
@@ -75,15 +78,22 @@ class StrictLoader(yaml.SafeLoader):  # type: ignore[misc]
             try:
                 first = seen.get(key)
             except TypeError:
-                raise ConstructorError("while constructing a mapping", node.start_mark,
-                                       "a mapping key must be a scalar", key_node.start_mark) from None
+                raise ConstructorError(
+                    "while constructing a mapping",
+                    node.start_mark,
+                    "a mapping key must be a scalar",
+                    key_node.start_mark,
+                ) from None
             if first is not None:
                 raise ConstructorError(
-                    None, None,
+                    None,
+                    None,
                     f"duplicate key {key!r} (first at line {first.start_mark.line + 1}); "
-                    "a repeated key would silently override the first", key_node.start_mark)
+                    "a repeated key would silently override the first",
+                    key_node.start_mark,
+                )
             seen[key] = key_node
-        return super().construct_mapping(node, deep=deep)  # type: ignore[no-any-return]
+        return super().construct_mapping(node, deep=deep)
 
 
 def _check_expanded_size(root: Node) -> None:
@@ -101,8 +111,9 @@ def _check_expanded_size(root: Node) -> None:
         elif isinstance(node, MappingNode):
             total += sum(size(k) + size(v) for k, v in node.value)
         if total > MAX_NODES:  # raised at the innermost node that crosses the limit
-            raise LimitError(f"more than {MAX_NODES} values once aliases are expanded (an alias bomb?)",
-                             node.start_mark)
+            raise LimitError(
+                f"more than {MAX_NODES} values once aliases are expanded (an alias bomb?)", node.start_mark
+            )
         sizes[id(node)] = total
         return total
 

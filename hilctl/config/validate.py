@@ -35,8 +35,8 @@ from hilctl.control.conditions import gain_conditions, model_bounds, torque_budg
 from hilctl.control.eso import linear_poles, substeps_for
 from hilctl.control.model import TwoLinkModel
 from hilctl.control.params import EsoRbfParams, RobustAdaptiveParams
-from hilctl.exceptions import ProfileError
 from hilctl.drivers.busload import bus_load
+from hilctl.exceptions import ProfileError
 
 Level = Literal["error", "warning"]
 
@@ -88,15 +88,19 @@ class ValidationReport:
     def add(self, level: Level, path: str, message: str) -> None:
         (self.errors if level == "error" else self.warnings).append(Issue(level, path, message))
 
-    def margin(self, name: str, value: float, relation: str, bound: float, level: Level, path: str,
-               why: str = "") -> MarginItem:
+    def margin(
+        self, name: str, value: float, relation: str, bound: float, level: Level, path: str, why: str = ""
+    ) -> MarginItem:
         """Record an inequality; a failing one is also added as an error or warning."""
         ok = {">": value > bound, ">=": value >= bound, "<=": value <= bound, "<": value < bound}[relation]
         item = MarginItem(name, float(value), relation, float(bound), bool(ok), level, path)
         self.margins.append(item)
         if not ok:
-            self.add(level, path, f"{name} fails: {value:.4g} {relation} {bound:.4g} does not hold"
-                     + (f"; {why}" if why else ""))
+            self.add(
+                level,
+                path,
+                f"{name} fails: {value:.4g} {relation} {bound:.4g} does not hold" + (f"; {why}" if why else ""),
+            )
         return item
 
     def lines(self, level: Level) -> list[str]:
@@ -111,8 +115,10 @@ class ValidationReport:
 
     def format(self) -> str:
         """Human-readable report: errors, warnings, then every margin."""
-        out = [f"{self.source}: {'valid' if self.ok else 'INVALID'} "
-               f"({len(self.errors)} errors, {len(self.warnings)} warnings)"]
+        out = [
+            f"{self.source}: {'valid' if self.ok else 'INVALID'} "
+            f"({len(self.errors)} errors, {len(self.warnings)} warnings)"
+        ]
         out += [f"error: {line}" for line in self.lines("error")]
         out += [f"warning: {line}" for line in self.lines("warning")]
         if self.margins:
@@ -125,7 +131,8 @@ class ValidationReport:
     def to_dict(self) -> dict[str, object]:
         """JSON-ready form (``hilctl validate --json``)."""
         return {
-            "source": self.source, "ok": self.ok,
+            "source": self.source,
+            "ok": self.ok,
             "errors": [asdict(i) for i in self.errors],
             "warnings": [asdict(i) for i in self.warnings],
             "margins": [{**asdict(m), "margin": m.margin} for m in self.margins],
@@ -157,16 +164,44 @@ def _trajectory(p: Profile, report: ValidationReport) -> None:
     peaks = trajectory_torque(TwoLinkModel(p.nominal_params()), traj, horizon, 1.0, dt_s=5e-3).peak_nm
     bv, _ = traj.bounds()
     for i, j in enumerate(p.arm.joints):
-        report.margin(f"nominal torque along q_d, {j.name}", peaks[i], "<=", j.torque_limit_nm, "error",
-                      f"arm.joints.{i}.torque_limit_nm", "no controller can track q_d within tau_N")
+        report.margin(
+            f"nominal torque along q_d, {j.name}",
+            peaks[i],
+            "<=",
+            j.torque_limit_nm,
+            "error",
+            f"arm.joints.{i}.torque_limit_nm",
+            "no controller can track q_d within tau_N",
+        )
         lo = p.trajectory.offset_rad[i] - abs(p.trajectory.amplitude_rad[i])
         hi = p.trajectory.offset_rad[i] + abs(p.trajectory.amplitude_rad[i])
-        report.margin(f"q_d min, {j.name}", lo, ">=", j.position_min_rad, "error", f"trajectory.offset_rad.{i}",
-                      "q_d leaves the joint's position range")
-        report.margin(f"q_d max, {j.name}", hi, "<=", j.position_max_rad, "error", f"trajectory.offset_rad.{i}",
-                      "q_d leaves the joint's position range")
-        report.margin(f"|qdot_d| max, {j.name}", float(bv[i]), "<=", j.velocity_limit_rad_s, "error",
-                      f"trajectory.omega_rad_s.{i}", "q_d is faster than the joint's velocity limit")
+        report.margin(
+            f"q_d min, {j.name}",
+            lo,
+            ">=",
+            j.position_min_rad,
+            "error",
+            f"trajectory.offset_rad.{i}",
+            "q_d leaves the joint's position range",
+        )
+        report.margin(
+            f"q_d max, {j.name}",
+            hi,
+            "<=",
+            j.position_max_rad,
+            "error",
+            f"trajectory.offset_rad.{i}",
+            "q_d leaves the joint's position range",
+        )
+        report.margin(
+            f"|qdot_d| max, {j.name}",
+            float(bv[i]),
+            "<=",
+            j.velocity_limit_rad_s,
+            "error",
+            f"trajectory.omega_rad_s.{i}",
+            "q_d is faster than the joint's velocity limit",
+        )
 
 
 def _controller(p: Profile, report: ValidationReport) -> None:
@@ -183,22 +218,50 @@ def _controller(p: Profile, report: ValidationReport) -> None:
         report.margin(m.name, m.value, m.relation, m.bound, "warning", path, why)
     budget = torque_budget(c, traj, bounds)
     for i, m in enumerate(budget.per_joint):
-        report.margin(m.name, m.value, m.relation, m.bound, "warning", f"controller.iota.{i}",
-                      "the torque bound of Theorem 3 is not guaranteed; the final saturation to tau_N "
-                      "still holds (SPEC 3 item 12)")
+        report.margin(
+            m.name,
+            m.value,
+            m.relation,
+            m.bound,
+            "warning",
+            f"controller.iota.{i}",
+            "the torque bound of Theorem 3 is not guaranteed; the final saturation to tau_N "
+            "still holds (SPEC 3 item 12)",
+        )
     limit = min(p.arm.torque_limits_nm)
-    report.margin("controller tau_n_nm <= smallest joint torque limit", c.tau_n_nm, "<=", limit, "warning",
-                  "controller.tau_n_nm", "the NN budget iota * tau_N assumes more torque than the drives get")
+    report.margin(
+        "controller tau_n_nm <= smallest joint torque limit",
+        c.tau_n_nm,
+        "<=",
+        limit,
+        "warning",
+        "controller.tau_n_nm",
+        "the NN budget iota * tau_N assumes more torque than the drives get",
+    )
 
 
 def _eso_integration(c: EsoRbfParams | RobustAdaptiveParams, period_s: float, report: ValidationReport) -> None:
     lam = float(np.abs(linear_poles(c)).max())
     n_sub = substeps_for(c, period_s)
-    report.margin("ESO RK4 step |lambda| h", lam * period_s / n_sub, "<=", _RK4_REAL_AXIS_LIMIT, "error",
-                  "controller.substeps", f"the observer diverges at this rate with {n_sub} sub-steps "
-                  f"(l = {c.l:g}); use substeps: auto or more sub-steps")
-    report.margin("ESO RK4 sub-steps per cycle", n_sub, "<=", _MAX_SUBSTEPS_BEFORE_WARNING, "warning",
-                  "controller.l", "the observer costs many sub-steps per cycle; the loop may overrun")
+    report.margin(
+        "ESO RK4 step |lambda| h",
+        lam * period_s / n_sub,
+        "<=",
+        _RK4_REAL_AXIS_LIMIT,
+        "error",
+        "controller.substeps",
+        f"the observer diverges at this rate with {n_sub} sub-steps "
+        f"(l = {c.l:g}); use substeps: auto or more sub-steps",
+    )
+    report.margin(
+        "ESO RK4 sub-steps per cycle",
+        n_sub,
+        "<=",
+        _MAX_SUBSTEPS_BEFORE_WARNING,
+        "warning",
+        "controller.l",
+        "the observer costs many sub-steps per cycle; the loop may overrun",
+    )
 
 
 def _bus(p: Profile, report: ValidationReport) -> None:
@@ -206,10 +269,19 @@ def _bus(p: Profile, report: ValidationReport) -> None:
     bus = p.link.bus if isinstance(p.link, CanLinkConfig) else BusConfig(interface="virtual")
     field = "link.bus" if isinstance(p.link, CanLinkConfig) else "deployment.rate_hz"
     load = bus_load(p.n_joints, p.deployment.rate_hz, bus.bitrate, bus.fd)
-    where = (f"{p.n_joints} joints at {p.deployment.rate_hz:g} Hz on classic CAN at {bus.bitrate / 1e6:g} Mbit/s "
-             f"({p.link.kind} link)")
-    item = report.margin("bus load", load, "<=", _BUS_ERROR, "error", field,
-                         f"{where}: the bus cannot carry the rate; lower deployment.rate_hz")
+    where = (
+        f"{p.n_joints} joints at {p.deployment.rate_hz:g} Hz on classic CAN at {bus.bitrate / 1e6:g} Mbit/s "
+        f"({p.link.kind} link)"
+    )
+    item = report.margin(
+        "bus load",
+        load,
+        "<=",
+        _BUS_ERROR,
+        "error",
+        field,
+        f"{where}: the bus cannot carry the rate; lower deployment.rate_hz",
+    )
     if item.ok and load > _BUS_WARN:
         report.add("warning", field, f"bus load {load:.0%} for {where} is above 80 %")
 
@@ -223,37 +295,56 @@ def _sim(p: Profile, report: ValidationReport) -> None:
     wd = p.watchdogs.tracking_error
     for i, j in enumerate(p.arm.joints):
         if not j.position_min_rad <= q0[i] <= j.position_max_rad:
-            report.add("error", f"sim.q0_rad.{i}", f"{q0[i]:g} rad is outside {j.name}'s position limits "
-                       f"[{j.position_min_rad:g}, {j.position_max_rad:g}]")
+            report.add(
+                "error",
+                f"sim.q0_rad.{i}",
+                f"{q0[i]:g} rad is outside {j.name}'s position limits [{j.position_min_rad:g}, {j.position_max_rad:g}]",
+            )
         if wd.policy == "trip" and abs(e0[i]) > wd.tracking_error_rad:
-            report.add("error", f"sim.q0_rad.{i}", f"the initial tracking error {e0[i]:g} rad exceeds "
-                       f"watchdogs.tracking_error.tracking_error_rad ({wd.tracking_error_rad:g}): trips in cycle 0")
+            report.add(
+                "error",
+                f"sim.q0_rad.{i}",
+                f"the initial tracking error {e0[i]:g} rad exceeds "
+                f"watchdogs.tracking_error.tracking_error_rad ({wd.tracking_error_rad:g}): trips in cycle 0",
+            )
     if p.true_params() != p.nominal_params():
         peaks = trajectory_torque(TwoLinkModel(p.true_params()), traj, _horizon_s(p), 1.0, dt_s=5e-3).peak_nm
         for i, j in enumerate(p.arm.joints):
-            report.margin(f"true-plant torque along q_d, {j.name}", peaks[i], "<=", j.torque_limit_nm, "warning",
-                          "sim.mass_scale", "the simulated plant cannot track q_d within tau_N (SPEC 3 item 13)")
+            report.margin(
+                f"true-plant torque along q_d, {j.name}",
+                peaks[i],
+                "<=",
+                j.torque_limit_nm,
+                "warning",
+                "sim.mass_scale",
+                "the simulated plant cannot track q_d within tau_N (SPEC 3 item 13)",
+            )
 
 
 def _watchdogs_and_network(p: Profile, report: ValidationReport) -> None:
     if p.watchdogs.torque_bound.policy == "off":
-        report.add("warning", "watchdogs.torque_bound.policy",
-                   "off only hides the flag: torque is still saturated to tau_N")
+        report.add(
+            "warning", "watchdogs.torque_bound.policy", "off only hides the flag: torque is still saturated to tau_N"
+        )
     groups: list[tuple[str, tuple[str, ...]]] = []
     if isinstance(p.link, CanLinkConfig) and p.link.bus.interface == "zenoh":
-        groups = [("link.bus.zenoh.listen", p.link.bus.zenoh.listen), ("link.bus.zenoh.connect", p.link.bus.zenoh.connect)]
+        groups = [
+            ("link.bus.zenoh.listen", p.link.bus.zenoh.listen),
+            ("link.bus.zenoh.connect", p.link.bus.zenoh.connect),
+        ]
     elif isinstance(p.link, SimOwnProcessLinkConfig) and p.link.listen is not None:
         groups = [("link.listen", p.link.listen)]
     for kind, endpoints in groups:
-            for i, ep in enumerate(endpoints):
-                host = ep.split("/", 1)[1].rsplit(":", 1)[0].strip("[]")
-                try:
-                    remote = not ipaddress.ip_address(host).is_loopback
-                except ValueError:
-                    remote = host != "localhost"
-                if remote:
-                    report.add("warning", f"{kind}.{i}",
-                               f"{ep} is not loopback: remote operation is reachable from the network")
+        for i, ep in enumerate(endpoints):
+            host = ep.split("/", 1)[1].rsplit(":", 1)[0].strip("[]")
+            try:
+                remote = not ipaddress.ip_address(host).is_loopback
+            except ValueError:
+                remote = host != "localhost"
+            if remote:
+                report.add(
+                    "warning", f"{kind}.{i}", f"{ep} is not loopback: remote operation is reachable from the network"
+                )
 
 
 def check_profile(name_or_path: str, overrides: tuple[str, ...] = ()) -> tuple[LoadedProfile, ValidationReport]:

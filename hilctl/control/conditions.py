@@ -121,9 +121,7 @@ def _s_total(params: EsoRbfParams, n: int) -> float:
     return ellipsoid(params)[1] * math.sqrt(n)
 
 
-def gain_conditions(
-    params: EsoRbfParams, trajectory: Sinusoid, bounds: ModelBounds
-) -> GainConditions:
+def gain_conditions(params: EsoRbfParams, trajectory: Sinusoid, bounds: ModelBounds) -> GainConditions:
     """Evaluate (33)-(36) for the paper's controller with this reference and model."""
     bp = 2.0 * params.beta
     a = params.alpha / (1.0 + bp)
@@ -132,22 +130,20 @@ def gain_conditions(
     b_ov = _s_total(params, trajectory.n) + bv
     return GainConditions(
         c33_alpha=Margin.check("(33) alpha > (5 + 5 beta')/4", params.alpha, ">", (5 + 5 * bp) / 4),
-        c34_k1=Margin.check(
-            "(34) lambda_min(K1) > 1/(2 alpha m)", k1min, ">", 1.0 / (2 * params.alpha * bounds.m_min)
-        ),
+        c34_k1=Margin.check("(34) lambda_min(K1) > 1/(2 alpha m)", k1min, ">", 1.0 / (2 * params.alpha * bounds.m_min)),
         c35_k2=Margin.check("(35) lambda_min(K2) > 0", k2min, ">", 0.0),
         c36_k2_chi_bound=Margin.check(
             "(36) lambda_min(K2) >= lambda_max(K1)(B_ov + alpha/(1+beta')) + (1 - lambda_min(K1)) alpha",
-            k2min, ">=", k1max * (b_ov + a) + (1 - k1min) * params.alpha,
+            k2min,
+            ">=",
+            k1max * (b_ov + a) + (1 - k1min) * params.alpha,
         ),
         b_ov_rad_s=b_ov,
         b_ov_max_rad_s=(k2min - (1 - k1min) * params.alpha) / k1max - a,
     )
 
 
-def torque_budget(
-    params: EsoRbfParams, trajectory: Sinusoid, bounds: ModelBounds
-) -> TorqueBudget:
+def torque_budget(params: EsoRbfParams, trajectory: Sinusoid, bounds: ModelBounds) -> TorqueBudget:
     """Evaluate (37) with g1 (A21) and g2 (A22); m_max bounds the inertia there."""
     bp = 2.0 * params.beta
     a = params.alpha / (1.0 + bp)
@@ -159,12 +155,12 @@ def torque_budget(
     inner = a * S + al * k2n + al * al + (a + al) ** 2
     g1 = [abs(k1) + m * inner for k1 in params.K1]
     zc = bounds.zeta_c
-    g2v = (m * ba + (zc + zc * zc / (4 * m)) * bv**2 + (m * a + bounds.zeta_fd) * bv
-           + bounds.zeta_fs + bounds.zeta_g)
+    g2v = m * ba + (zc + zc * zc / (4 * m)) * bv**2 + (m * a + bounds.zeta_fd) * bv + bounds.zeta_fs + bounds.zeta_g
     g2 = [g2v] * trajectory.n
     per = [
-        Margin.check(f"(37) iota_{i + 1} <= 1 - (g1 + g2)/tau_N", params.iota[i], "<=",
-                     1.0 - (g1[i] + g2[i]) / params.tau_n_nm)
+        Margin.check(
+            f"(37) iota_{i + 1} <= 1 - (g1 + g2)/tau_N", params.iota[i], "<=", 1.0 - (g1[i] + g2[i]) / params.tau_n_nm
+        )
         for i in range(trajectory.n)
     ]
     return TorqueBudget(g1, g2, per)

@@ -138,8 +138,9 @@ class EsoRbfController(Controller):
             l2, c1, th1 = self.eso.l2, self.eso.c1, self.eso.th[0]
             ed = [x2[i] + c1 * fal(l2 * (qf[i] - x1[i]), th1) - vd[i] for i in range(n)]
         r = [ed[i] + a * th[i] + alpha * chi[i] for i in range(n)]
-        vm = [a * (1.0 - th[i] * th[i]) * ed[i] - alpha * K2[i] * chi[i] + alpha * alpha * th[i] - ad[i]
-              for i in range(n)]
+        vm = [
+            a * (1.0 - th[i] * th[i]) * ed[i] - alpha * K2[i] * chi[i] + alpha * alpha * th[i] - ad[i] for i in range(n)
+        ]
         vc = [-vd[i] + a * th[i] + alpha * chi[i] for i in range(n)]
         Mo, Co, Fo, Go = model_terms(self.model, qd, vd)
         # z = [1, x1, x2, q_d, qdot_d, qddot_d]: the reference part of sum(z) and |z|^2 is held
@@ -156,8 +157,19 @@ class EsoRbfController(Controller):
             Mi, Ci = Mo[i], Co[i]
             h = sum(Mi[j] * vm[j] + Ci[j] * vc[j] for j in range(n)) - Fo[i] - Go[i]
             tau[i] = self.K1[i] * chi[i] - h - nn[i]
-        self._last = {"qf": qf, "qd": qd, "vd": vd, "e": e, "th": th, "r": r, "nn": nn,
-                      "x1": list(x1), "x2": list(x2), "x3": list(self.x3), "chi": list(chi)}
+        self._last = {
+            "qf": qf,
+            "qd": qd,
+            "vd": vd,
+            "e": e,
+            "th": th,
+            "r": r,
+            "nn": nn,
+            "x1": list(x1),
+            "x2": list(x2),
+            "x3": list(self.x3),
+            "chi": list(chi),
+        }
         self._pending = True
         return np.array(tau)
 
@@ -253,11 +265,25 @@ class EsoRbfController(Controller):
             return ControlTelemetry.zeros(self._n)
         n, b_f = self._n, self.eso.b_f
         # one array for every field (views into it): the daemon calls this every cycle
-        flat = np.array(last["qd"] + last["vd"] + last["e"] + last["qf"] + last["r"] + last["chi"]
-                        + last["x1"] + last["x2"] + [b_f * v for v in last["x3"]])
-        xhat = flat[6 * n:].reshape(3, n).T
+        flat = np.array(
+            last["qd"]
+            + last["vd"]
+            + last["e"]
+            + last["qf"]
+            + last["r"]
+            + last["chi"]
+            + last["x1"]
+            + last["x2"]
+            + [b_f * v for v in last["x3"]]
+        )
+        xhat = flat[6 * n :].reshape(3, n).T
         return ControlTelemetry(
-            q_d=flat[0:n], qdot_d=flat[n:2 * n], e=flat[2 * n:3 * n], q_filt=flat[3 * n:4 * n],
-            xhat=xhat, r=flat[4 * n:5 * n], chi=flat[5 * n:6 * n],
+            q_d=flat[0:n],
+            qdot_d=flat[n : 2 * n],
+            e=flat[2 * n : 3 * n],
+            q_filt=flat[3 * n : 4 * n],
+            xhat=xhat,
+            r=flat[4 * n : 5 * n],
+            chi=flat[5 * n : 6 * n],
             nn_norm=math.sqrt(float(np.einsum("ij,ij->", self.W, self.W))),
         )

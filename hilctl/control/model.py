@@ -62,8 +62,12 @@ class TwoLinkParams:
     def scaled(self, mass: float = 1.0, length: float = 1.0) -> TwoLinkParams:
         """The paper's mismatch cases: every mass times ``mass``, every length times ``length``."""
         return TwoLinkParams(
-            self.m1_kg * mass, self.m2_kg * mass, self.l1_m * length, self.l2_m * length,
-            self.g_m_s2, self.viscous_nms,
+            self.m1_kg * mass,
+            self.m2_kg * mass,
+            self.l1_m * length,
+            self.l2_m * length,
+            self.g_m_s2,
+            self.viscous_nms,
         )
 
 

@@ -141,6 +141,4 @@ class RobustAdaptiveParams(_EsoFields):
     velocity_source: Literal["eso", "kalman"] = "eso"
 
 
-ControllerParams = Annotated[
-    EsoRbfParams | PidParams | RobustAdaptiveParams, Field(discriminator="kind")
-]
+ControllerParams = Annotated[EsoRbfParams | PidParams | RobustAdaptiveParams, Field(discriminator="kind")]

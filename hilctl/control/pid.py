@@ -22,7 +22,11 @@ class PidController(Controller):
     label = "pid"
 
     def __init__(
-        self, params: PidParams, model: ArmModel, trajectory: Sinusoid, period_s: float,
+        self,
+        params: PidParams,
+        model: ArmModel,
+        trajectory: Sinusoid,
+        period_s: float,
         kalman: KalmanParams,
     ) -> None:
         if trajectory.n != model.n:
@@ -54,9 +58,14 @@ class PidController(Controller):
             tau = tau + self.model.G(np.array(qf))
         self._e = e.tolist()
         self._tel = ControlTelemetry(
-            q_d=qd, qdot_d=vd, e=-e, q_filt=np.array(qf),
-            xhat=np.column_stack([qf, vf, np.zeros(self._n)]), r=np.zeros(self._n),
-            chi=np.zeros(self._n), nn_norm=0.0,
+            q_d=qd,
+            qdot_d=vd,
+            e=-e,
+            q_filt=np.array(qf),
+            xhat=np.column_stack([qf, vf, np.zeros(self._n)]),
+            r=np.zeros(self._n),
+            chi=np.zeros(self._n),
+            nn_norm=0.0,
         )
         return tau
 

@@ -32,8 +32,7 @@ def regressor(q: list[float], qd: list[float], vr: list[float], ar: list[float])
     c2, s2 = math.cos(q[1]), math.sin(q[1])
     c12 = math.cos(q[0] + q[1])
     return [
-        [ar[0], ar[1], (2 * ar[0] + ar[1]) * c2 - s2 * (qd[1] * vr[0] + (qd[0] + qd[1]) * vr[1]),
-         math.cos(q[0]), c12],
+        [ar[0], ar[1], (2 * ar[0] + ar[1]) * c2 - s2 * (qd[1] * vr[0] + (qd[0] + qd[1]) * vr[1]), math.cos(q[0]), c12],
         [0.0, ar[0] + ar[1], ar[0] * c2 + s2 * qd[0] * vr[0], 0.0, c12],
     ]
 
@@ -50,8 +49,9 @@ def nominal_theta(model: TwoLinkModel) -> list[float]:
     ]
 
 
-def check_inputs(params: RobustAdaptiveParams, model: ArmModel, trajectory: Sinusoid,
-                 kalman: KalmanParams) -> TwoLinkModel:
+def check_inputs(
+    params: RobustAdaptiveParams, model: ArmModel, trajectory: Sinusoid, kalman: KalmanParams
+) -> TwoLinkModel:
     """The model as a 2-link one, after checking the reference and the filter the law needs."""
     if not isinstance(model, TwoLinkModel):
         raise TypeError("the robust-adaptive stand-in needs the 2-link regressor (a TwoLinkModel)")
@@ -68,7 +68,11 @@ class RobustAdaptiveController(Controller):
     label = "robust-adaptive (stand-in for ref. 38)"
 
     def __init__(
-        self, params: RobustAdaptiveParams, model: ArmModel, trajectory: Sinusoid, period_s: float,
+        self,
+        params: RobustAdaptiveParams,
+        model: ArmModel,
+        trajectory: Sinusoid,
+        period_s: float,
         kalman: KalmanParams,
     ) -> None:
         model = check_inputs(params, model, trajectory, kalman)
@@ -120,14 +124,23 @@ class RobustAdaptiveController(Controller):
         qd, vd, _ = self._ref
         Fv = self.model.F(np.array(v)).tolist()
         tau = [
-            sum(y * th for y, th in zip(Y[i], self.theta)) + Fv[i] - p.kp * (qf[i] - qd[i])
-            - p.kd * (v[i] - vd[i]) - self.beta_hat * math.tanh(s[i] / p.kr) - self.z[i]
+            sum(y * th for y, th in zip(Y[i], self.theta))
+            + Fv[i]
+            - p.kp * (qf[i] - qd[i])
+            - p.kd * (v[i] - vd[i])
+            - self.beta_hat * math.tanh(s[i] / p.kr)
+            - self.z[i]
             for i in range(2)
         ]
         self._tel = ControlTelemetry(
-            q_d=qd_a, qdot_d=vd_a, e=np.array(qf) - qd_a, q_filt=np.array(qf),
+            q_d=qd_a,
+            qdot_d=vd_a,
+            e=np.array(qf) - qd_a,
+            q_filt=np.array(qf),
             xhat=np.column_stack([self.x1, v, [self.eso.b_f * x for x in self.x3]]),
-            r=np.array(s), chi=np.zeros(2), nn_norm=0.0,
+            r=np.array(s),
+            chi=np.zeros(2),
+            nn_norm=0.0,
         )
         return np.array(tau)
 

@@ -25,8 +25,9 @@ class RecordingBus(can.BusABC):
         super().__init__(channel=getattr(inner, "channel_info", "tap"), **kwargs)
 
     def _tap(self, msg: can.Message, rx: bool) -> None:
-        self._recorder.can_frame(self._now_ns(), msg.arbitration_id, bytes(msg.data), rx=rx,
-                                 is_extended=msg.is_extended_id, is_fd=msg.is_fd)
+        self._recorder.can_frame(
+            self._now_ns(), msg.arbitration_id, bytes(msg.data), rx=rx, is_extended=msg.is_extended_id, is_fd=msg.is_fd
+        )
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         self._inner.send(msg, timeout)

@@ -28,7 +28,8 @@ class Console:
         self._next = now + 0.25
         self._err.print(
             f"[bold]{t_s:7.2f}[/] / {duration_s:.1f} s  cycles {cycles:>8}  |e|max {worst_error_rad:.2e} rad",
-            end="\r", highlight=False,
+            end="\r",
+            highlight=False,
         )
 
     def summary(self, s: dict[str, Any]) -> None:
@@ -56,8 +57,7 @@ class Console:
             f"torque limit {s.get('torque_limit_nm')} Nm",
             f"lateness p50 {_us(loop.get('lateness_p50_s'))}  p99 {_us(loop.get('lateness_p99_s'))}  "
             f"max {_us(loop.get('lateness_max_s'))}  overruns {loop.get('overruns')}",
-            f"records dropped {s.get('records_dropped')}  recovered {s.get('recovered')}  "
-            f"watchdog {fired or 'quiet'}",
+            f"records dropped {s.get('records_dropped')}  recovered {s.get('recovered')}  watchdog {fired or 'quiet'}",
         ]
         if s.get("exit_reason"):
             lines.append(f"exit: {s['exit_reason']}")

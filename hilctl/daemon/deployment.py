@@ -13,7 +13,7 @@ import os
 import threading
 import time
 from collections.abc import Callable
-from contextlib import ExitStack
+from contextlib import ExitStack, suppress
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -32,11 +32,11 @@ from hilctl.daemon.timer import CycleTimer
 from hilctl.drivers.base import DriverState, JointInfo
 from hilctl.drivers.can_driver import CanArmDriver
 from hilctl.drivers.link import ArmLink, LinkContext, open_link
-from hilctl.stop_signals import stop_on_signals
 from hilctl.exceptions import CommLossError, DriveFaultError
 from hilctl.exit_codes import EXIT_ERROR, EXIT_FAULT, EXIT_OK
 from hilctl.recorder.process import Recorder
 from hilctl.recorder.reader import read_log
+from hilctl.stop_signals import stop_on_signals
 from hilctl.watchdogs import Watchdogs
 
 ESTOP_HOST_FAULT = 1
@@ -60,8 +60,10 @@ class RunOutcome:
 
 
 def joints_of(profile: Profile) -> tuple[JointInfo, ...]:
-    return tuple(JointInfo(j.name, j.node_id, j.torque_limit_nm, j.position_min_rad, j.position_max_rad)
-                 for j in profile.arm.joints)
+    return tuple(
+        JointInfo(j.name, j.node_id, j.torque_limit_nm, j.position_min_rad, j.position_max_rad)
+        for j in profile.arm.joints
+    )
 
 
 class _StatusPublisher:
@@ -96,12 +98,17 @@ def _metadata(loaded: LoadedProfile, joints: tuple[JointInfo, ...]) -> dict[str,
     profile = loaded.profile
     dep = profile.deployment
     return {
-        "profile_name": loaded.name, "profile_source": str(loaded.source_path),
-        "overrides": json.dumps(list(loaded.overrides)), "rate_hz": repr(dep.rate_hz),
-        "period_s": repr(dep.period_s), "torque_limit_nm": repr(min(j.torque_limit_nm for j in joints)),
-        "clock": "lockstep" if profile.lockstep else "realtime", "link": profile.link.kind,
+        "profile_name": loaded.name,
+        "profile_source": str(loaded.source_path),
+        "overrides": json.dumps(list(loaded.overrides)),
+        "rate_hz": repr(dep.rate_hz),
+        "period_s": repr(dep.period_s),
+        "torque_limit_nm": repr(min(j.torque_limit_nm for j in joints)),
+        "clock": "lockstep" if profile.lockstep else "realtime",
+        "link": profile.link.kind,
         "joints": json.dumps([j.name for j in joints]),
-        "controller": profile.controller.kind, "duration_s": repr(dep.duration_s),
+        "controller": profile.controller.kind,
+        "duration_s": repr(dep.duration_s),
     }
 
 
@@ -111,19 +118,28 @@ def _end_state(exit_code: int, reason: str) -> str:
     return "fault" if exit_code == EXIT_FAULT else "error"
 
 
-def run_deployment(loaded: LoadedProfile, options: RunOptions = RunOptions(),
-                   progress: Progress | None = None) -> RunOutcome:
+def run_deployment(
+    loaded: LoadedProfile, options: RunOptions = RunOptions(), progress: Progress | None = None
+) -> RunOutcome:
     """Run the profile's deployment to its end (duration, stop signal or fault) and summarise it."""
     profile = loaded.profile
-    dep = profile.deployment
     dep_id = options.deployment_id or registry.new_deployment_id(loaded.name)
     out_dir = Path(profile.recorder.out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     joints = joints_of(profile)
-    recorder = Recorder(out_dir, dep_id, len(joints), metadata=_metadata(loaded, joints),
-                        profile_yaml=profile_yaml(profile), options=profile.recorder)
-    publisher = _StatusPublisher(registry.DeploymentStatus(
-        id=dep_id, profile=loaded.name, state="running", pid=os.getpid(), log=str(recorder.log_path)))
+    recorder = Recorder(
+        out_dir,
+        dep_id,
+        len(joints),
+        metadata=_metadata(loaded, joints),
+        profile_yaml=profile_yaml(profile),
+        options=profile.recorder,
+    )
+    publisher = _StatusPublisher(
+        registry.DeploymentStatus(
+            id=dep_id, profile=loaded.name, state="running", pid=os.getpid(), log=str(recorder.log_path)
+        )
+    )
     stop = threading.Event()
     exit_code, reason = EXIT_ERROR, "error: did not start"
     publisher.start()
@@ -142,8 +158,15 @@ def run_deployment(loaded: LoadedProfile, options: RunOptions = RunOptions(),
     return RunOutcome(exit_code, summary)
 
 
-def _run(loaded: LoadedProfile, dep_id: str, out_dir: Path, recorder: Recorder, publisher: _StatusPublisher,
-         stop: threading.Event, progress: Progress | None) -> tuple[int, str]:
+def _run(
+    loaded: LoadedProfile,
+    dep_id: str,
+    out_dir: Path,
+    recorder: Recorder,
+    publisher: _StatusPublisher,
+    stop: threading.Event,
+    progress: Progress | None,
+) -> tuple[int, str]:
     """Build, enable and run; every exit path leaves the drives disabled or ESTOPped and watched."""
     profile = loaded.profile
     dep = profile.deployment
@@ -165,20 +188,33 @@ def _run(loaded: LoadedProfile, dep_id: str, out_dir: Path, recorder: Recorder, 
             if recorder.can_enabled:
                 bus = RecordingBus(link.bus, recorder)
                 stack.callback(bus.shutdown)
-            driver = CanArmDriver(bus, joints_of(profile), clock_ns=link.clock_ns,
-                                  feedback_timeout_s=FEEDBACK_WAIT_FRACTION * dep.period_s,
-                                  missing_limit=profile.driver.feedback_timeout_cycles,
-                                  stale_limit=profile.driver.stale_feedback_cycles,
-                                  seq_lag_limit=profile.driver.max_seq_lag,
-                                  heartbeat_timeout_s=profile.driver.heartbeat_timeout_s)
+            driver = CanArmDriver(
+                bus,
+                joints_of(profile),
+                clock_ns=link.clock_ns,
+                feedback_timeout_s=FEEDBACK_WAIT_FRACTION * dep.period_s,
+                missing_limit=profile.driver.feedback_timeout_cycles,
+                stale_limit=profile.driver.stale_feedback_cycles,
+                seq_lag_limit=profile.driver.max_seq_lag,
+                heartbeat_timeout_s=profile.driver.heartbeat_timeout_s,
+            )
             stack.callback(_record_counters, recorder, driver)  # after close: its disable is counted
             stack.callback(driver.close)
             t0 = time.perf_counter()
-            controller = build_controller(profile.controller, TwoLinkModel(profile.arm.model.params()),
-                                          profile.trajectory.sinusoid(), dep.period_s, profile.filter)
+            controller = build_controller(
+                profile.controller,
+                TwoLinkModel(profile.arm.model.params()),
+                profile.trajectory.sinusoid(),
+                dep.period_s,
+                profile.filter,
+            )
             # a compiled core compiles (or loads its cache) here, never inside the loop
-            recorder.event("info", message=f"controller {controller.label} ready", core=profile.controller.core,
-                           build_s=time.perf_counter() - t0)
+            recorder.event(
+                "info",
+                message=f"controller {controller.label} ready",
+                core=profile.controller.core,
+                build_s=time.perf_counter() - t0,
+            )
             watchdogs = Watchdogs.from_profile(profile)
             timer = link.timer(dep.period_s)
             driver.open()
@@ -195,9 +231,17 @@ def _run(loaded: LoadedProfile, dep_id: str, out_dir: Path, recorder: Recorder, 
                 # enable last: from here on the drive watchdogs expect a command every cycle
                 driver.enable()
                 recorder.event("state", state="enabled", deployment=dep_id, profile=loaded.name)
-                result = run_loop(driver, controller, watchdogs, recorder, timer,
-                                  round(dep.duration_s * dep.rate_hz), stop, truth=link.truth,
-                                  progress=on_cycle)
+                result = run_loop(
+                    driver,
+                    controller,
+                    watchdogs,
+                    recorder,
+                    timer,
+                    round(dep.duration_s * dep.rate_hz),
+                    stop,
+                    truth=link.truth,
+                    progress=on_cycle,
+                )
             publisher.cycles = result.cycles
             if not result.fault:
                 recorder.event("state", state=result.reason)
@@ -205,19 +249,24 @@ def _run(loaded: LoadedProfile, dep_id: str, out_dir: Path, recorder: Recorder, 
             hold_safe(driver, recorder, timer, listen_cycles, ESTOP_HOST_FAULT, link.true_states)
             return EXIT_FAULT, result.reason
         except (CommLossError, DriveFaultError) as exc:
-            recorder.event("fault", cause=str(exc), check="link_loss" if isinstance(exc, CommLossError)
-                           else "drive_fault")
+            recorder.event(
+                "fault", cause=str(exc), check="link_loss" if isinstance(exc, CommLossError) else "drive_fault"
+            )
             if driver is not None and driver.state is not DriverState.CLOSED and link is not None:
-                hold_safe(driver, recorder, timer or link.timer(dep.period_s), listen_cycles, ESTOP_HOST_FAULT,
-                          link.true_states)
+                hold_safe(
+                    driver,
+                    recorder,
+                    timer or link.timer(dep.period_s),
+                    listen_cycles,
+                    ESTOP_HOST_FAULT,
+                    link.true_states,
+                )
             return EXIT_FAULT, f"fault: {exc}"
         except BaseException as exc:
             recorder.event("fault", cause=f"{type(exc).__name__}: {exc}")
             if driver is not None:
-                try:
+                with suppress(Exception):
                     driver.estop(ESTOP_HOST_FAULT)
-                except Exception:  # noqa: BLE001 - the bus may be what failed; close() disables after
-                    pass
             raise
 
 

@@ -41,8 +41,14 @@ class LoopEvents:
         for ev in events:
             fields = dataclasses.asdict(ev) if dataclasses.is_dataclass(ev) and not isinstance(ev, type) else {}
             t_ns = fields.pop("t_ns", None)
-            self._recorder.event("link", cycle=cycle, t_s=t_s, type=_snake(type(ev).__name__),
-                                 t_ns=None if t_ns is None else clock.from_source_ns(int(t_ns)), **fields)
+            self._recorder.event(
+                "link",
+                cycle=cycle,
+                t_s=t_s,
+                type=_snake(type(ev).__name__),
+                t_ns=None if t_ns is None else clock.from_source_ns(int(t_ns)),
+                **fields,
+            )
             self.link_events += 1
 
     def watchdog(self, verdict: Verdict, cycle: int, t_s: float) -> None:
@@ -60,21 +66,31 @@ class LoopEvents:
                 cycles, start, last = episode
                 cycles += 1
                 if t_s - last >= EPISODE_SUMMARY_S:
-                    self._emit(check, "firing", cycle, t_s, cycles, verdict.messages.get(check, ""),
-                               since_s=start)
+                    self._emit(check, "firing", cycle, t_s, cycles, verdict.messages.get(check, ""), since_s=start)
                     last = t_s
                 self._active[check] = (cycles, start, last)
             elif episode is not None:
                 del self._active[check]
                 self._emit(check, "cleared", cycle, t_s, episode[0], "", since_s=episode[1])
         if verdict.trip is not None:
-            self._recorder.event("fault", cycle=cycle, t_s=t_s, cause=verdict.cause,
-                                 **{k: v for k, v in verdict.trip.to_dict().items() if k != "cycle"})
+            self._recorder.event(
+                "fault",
+                cycle=cycle,
+                t_s=t_s,
+                cause=verdict.cause,
+                **{k: v for k, v in verdict.trip.to_dict().items() if k != "cycle"},
+            )
 
-    def _emit(self, check: Check, state: str, cycle: int, t_s: float, cycles: int, message: str,
-              since_s: float | None = None) -> None:
-        fields: dict[str, Any] = {"check": check.key, "state": state, "cycles": cycles,
-                                  "policy": self._watchdogs.policy(check), "message": message}
+    def _emit(
+        self, check: Check, state: str, cycle: int, t_s: float, cycles: int, message: str, since_s: float | None = None
+    ) -> None:
+        fields: dict[str, Any] = {
+            "check": check.key,
+            "state": state,
+            "cycles": cycles,
+            "policy": self._watchdogs.policy(check),
+            "message": message,
+        }
         if since_s is not None:
             fields["since_s"] = since_s
         self._recorder.event("watchdog", cycle=cycle, t_s=t_s, **fields)

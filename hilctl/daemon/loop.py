@@ -96,8 +96,14 @@ def run_loop(
             controller.reset(t, q)
         tau_cmd = controller.compute(t, q)
         tel = controller.telemetry()
-        verdict = watchdogs.check(q=q, tau_cmd=tau_cmd, qdot_est=tel.xhat[:, 1], error=tel.e, sample=sample,
-                                  overruns_in_a_row=timer.overruns_in_a_row)
+        verdict = watchdogs.check(
+            q=q,
+            tau_cmd=tau_cmd,
+            qdot_est=tel.xhat[:, 1],
+            error=tel.e,
+            sample=sample,
+            overruns_in_a_row=timer.overruns_in_a_row,
+        )
         timer.section(COMPUTE)
         driver.write(verdict.tau_nm)
         timer.section(WRITE)
@@ -153,8 +159,14 @@ def run_loop(
     return LoopResult(cycle, reason, fault)
 
 
-def hold_safe(driver: ArmDriver, recorder: Recorder, timer: CycleTimer, listen_cycles: int, reason: int,
-              true_states: Callable[[], tuple[DriveState, ...] | None] = lambda: None) -> None:
+def hold_safe(
+    driver: ArmDriver,
+    recorder: Recorder,
+    timer: CycleTimer,
+    listen_cycles: int,
+    reason: int,
+    true_states: Callable[[], tuple[DriveState, ...] | None] = lambda: None,
+) -> None:
     """ESTOP, then keep listening for ``listen_cycles`` periods of the link's timer so the log shows
     the safe state reached (a lock-step timer moves the simulated arm meanwhile).
 
@@ -166,8 +178,11 @@ def hold_safe(driver: ArmDriver, recorder: Recorder, timer: CycleTimer, listen_c
     for _ in range(listen_cycles):
         sample = driver.read()
         timer.wait()
-    seen = [] if sample is None else [s.name.lower() if fresh else "unknown"
-                                      for s, fresh in zip(sample.states, sample.fresh)]
+    seen = (
+        []
+        if sample is None
+        else [s.name.lower() if fresh else "unknown" for s, fresh in zip(sample.states, sample.fresh)]
+    )
     fields: dict[str, Any] = {"drive_states": seen}
     states = true_states()
     if states is not None:

@@ -18,6 +18,7 @@ into it):
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import re
@@ -60,8 +61,10 @@ def state_dir() -> Path:
 def check_id(deployment_id: str) -> str:
     """``deployment_id`` unchanged, or ``DeploymentIdError`` (before any path is built from it)."""
     if not ID_PATTERN.fullmatch(deployment_id):
-        raise DeploymentIdError(f"{deployment_id!r} is not a deployment id (letters, digits, '_', '.', '-'; "
-                                "no path separators, no leading dot, at most 128 characters)")
+        raise DeploymentIdError(
+            f"{deployment_id!r} is not a deployment id (letters, digits, '_', '.', '-'; "
+            "no path separators, no leading dot, at most 128 characters)"
+        )
     return deployment_id
 
 
@@ -189,10 +192,8 @@ def _path(deployment_id: str) -> Path:
 
 def _fill_create_time(status: DeploymentStatus) -> None:
     if status.pid_create_time is None:
-        try:
+        with contextlib.suppress(psutil.Error):  # already gone: the file will read as dead
             status.pid_create_time = psutil.Process(status.pid).create_time()
-        except psutil.Error:
-            pass  # already gone: the file will read as dead
 
 
 def _write_temp(folder: Path, status: DeploymentStatus) -> str:

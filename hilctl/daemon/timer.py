@@ -84,9 +84,14 @@ class CycleTimer(ABC):
 class LoopTimer(CycleTimer):
     """Realtime pacing: sleep until ``spin_s`` before the deadline, then spin on the clock."""
 
-    def __init__(self, period_s: float, *, spin_s: float = 200e-6,
-                 clock_ns: Callable[[], int] = time.perf_counter_ns,
-                 sleep: Callable[[float], None] = time.sleep) -> None:
+    def __init__(
+        self,
+        period_s: float,
+        *,
+        spin_s: float = 200e-6,
+        clock_ns: Callable[[], int] = time.perf_counter_ns,
+        sleep: Callable[[float], None] = time.sleep,
+    ) -> None:
         super().__init__(period_s)
         if not 0 <= spin_s < period_s:
             raise ValueError(f"spin_s must be in [0, period_s), got {spin_s}")

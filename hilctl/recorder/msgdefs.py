@@ -141,10 +141,24 @@ uint8[<=64] data
 
 #: the regex rosbag2 uses to find field types in a ``.msg`` file
 _FIELD_TYPE_RE = re.compile(r"(?:^|\n)\s*([a-zA-Z0-9_/]+)(?:\[[^\]]*\])?\s+")
-_PRIMITIVES = frozenset((
-    "bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16", "int32",
-    "uint32", "int64", "uint64", "string",
-))
+_PRIMITIVES = frozenset(
+    (
+        "bool",
+        "byte",
+        "char",
+        "float32",
+        "float64",
+        "int8",
+        "uint8",
+        "int16",
+        "uint16",
+        "int32",
+        "uint32",
+        "int64",
+        "uint64",
+        "string",
+    )
+)
 _DELIMITER = "=" * 80 + "\n"
 
 

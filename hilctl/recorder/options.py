@@ -46,11 +46,10 @@ class RecorderOptions(BaseModel):
     finish_timeout_s: FiniteFloat = Field(60.0, gt=0.0, le=3600.0)
 
     @model_validator(mode="after")
-    def _flush_before_rotation(self) -> "RecorderOptions":
+    def _flush_before_rotation(self) -> RecorderOptions:
         if self.segment_max_s is not None and self.segment_max_s < self.flush_interval_s:
             raise ValueError(
-                f"segment_max_s ({self.segment_max_s}) must be >= flush_interval_s "
-                f"({self.flush_interval_s})"
+                f"segment_max_s ({self.segment_max_s}) must be >= flush_interval_s ({self.flush_interval_s})"
             )
         if self.segment_max_bytes is not None and self.segment_max_bytes < self.chunk_size_bytes:
             raise ValueError(

@@ -18,7 +18,7 @@ import socket
 import sys
 import time
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -35,8 +35,18 @@ from hilctl.recorder.writer import WriterSpec, event_dtype, segment_path, writer
 _ID_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$")
 #: keys the recorder itself writes into the "hilctl" metadata record
 RESERVED_METADATA = (
-    "version", "deployment_id", "n_joints", "hostname", "platform", "python", "pid",
-    "cpu_count", "started_at", "clock_anchor_epoch_ns", "clock_anchor_monotonic_ns", "segment",
+    "version",
+    "deployment_id",
+    "n_joints",
+    "hostname",
+    "platform",
+    "python",
+    "pid",
+    "cpu_count",
+    "started_at",
+    "clock_anchor_epoch_ns",
+    "clock_anchor_monotonic_ns",
+    "segment",
 )
 
 
@@ -84,8 +94,7 @@ class Recorder:
     ) -> None:
         if not _ID_RE.match(deployment_id):
             raise ValueError(
-                f"deployment_id {deployment_id!r}: use letters, digits, '.', '_' or '-' "
-                "(it names the log file)"
+                f"deployment_id {deployment_id!r}: use letters, digits, '.', '_' or '-' (it names the log file)"
             )
         for key, value in metadata.items():
             if not isinstance(key, str) or not isinstance(value, str):
@@ -132,7 +141,7 @@ class Recorder:
             "python": sys.version.split()[0],
             "pid": str(os.getpid()),
             "cpu_count": str(os.cpu_count() or 0),
-            "started_at": datetime.now(timezone.utc).isoformat(),
+            "started_at": datetime.now(UTC).isoformat(),
             "clock_anchor_epoch_ns": str(self.clock.anchor_epoch_ns),
             "clock_anchor_monotonic_ns": str(self.clock.anchor_monotonic_ns),
         }
@@ -167,7 +176,9 @@ class Recorder:
             # spawn: a fresh interpreter, safe from a parent that runs threads (Zenoh, rich)
             ctx = multiprocessing.get_context("spawn")
             self._proc = ctx.Process(
-                target=writer_main, args=(spec,), name=f"hilctl-recorder-{self.deployment_id}",
+                target=writer_main,
+                args=(spec,),
+                name=f"hilctl-recorder-{self.deployment_id}",
                 daemon=True,
             )
             self._proc.start()
@@ -175,8 +186,7 @@ class Recorder:
             while not self._cycles.ready:
                 if not self._proc.is_alive():
                     raise RecorderError(
-                        f"recorder writer exited with code {self._proc.exitcode} before opening "
-                        f"{self.log_path}"
+                        f"recorder writer exited with code {self._proc.exitcode} before opening {self.log_path}"
                     )
                 if time.monotonic() > deadline:
                     raise RecorderError(f"recorder writer not ready after {opts.start_timeout_s} s")
@@ -238,7 +248,7 @@ class Recorder:
             return [self.log_path] if self.log_path.exists() else []
         return sorted(self.out_dir.glob(f"{self.deployment_id}-[0-9][0-9][0-9].mcap"))
 
-    def __enter__(self) -> "Recorder":
+    def __enter__(self) -> Recorder:
         self.start()
         return self
 
@@ -275,7 +285,8 @@ class Recorder:
             cycle = int(last["cycle"]) if last is not None else 0
         text = json.dumps(
             {"t_ns": int(t_ns), "cycle": int(cycle), "kind": kind, **_jsonable(fields)},
-            allow_nan=False, separators=(",", ":"),
+            allow_nan=False,
+            separators=(",", ":"),
         ).encode()
         if len(text) > EVENT_JSON_MAX:
             raise ValueError(f"event {kind!r} is {len(text)} bytes of JSON; limit {EVENT_JSON_MAX}")
@@ -284,8 +295,14 @@ class Recorder:
         return ring.push(buf)
 
     def can_frame(
-        self, t_ns: int, arbitration_id: int, data: bytes, *, rx: bool = True,
-        is_extended: bool = False, is_fd: bool = False,
+        self,
+        t_ns: int,
+        arbitration_id: int,
+        data: bytes,
+        *,
+        rx: bool = True,
+        is_extended: bool = False,
+        is_fd: bool = False,
     ) -> bool:
         """Queue one raw CAN frame for ``/hil/can``; False when disabled or the ring was full."""
         ring = self._frames
@@ -301,4 +318,3 @@ class Recorder:
         d[:n] = np.frombuffer(data, np.uint8)
         d[n:] = 0
         return ring.push(buf)
-

@@ -120,8 +120,10 @@ def _decompress(chunk: Chunk, path: Path) -> bytes:
     """The chunk's records, with the declared size capped before any byte is inflated (zstd bombs)."""
     size, packed = chunk.uncompressed_size, len(chunk.data)
     if size > MAX_CHUNK_BYTES or size > MAX_CHUNK_RATIO * packed + 65536:
-        raise RecorderError(f"{path}: a chunk declares {size} bytes from {packed} compressed (limits "
-                            f"{MAX_CHUNK_BYTES} bytes, ratio {MAX_CHUNK_RATIO}): refused as a decompression bomb")
+        raise RecorderError(
+            f"{path}: a chunk declares {size} bytes from {packed} compressed (limits "
+            f"{MAX_CHUNK_BYTES} bytes, ratio {MAX_CHUNK_RATIO}): refused as a decompression bomb"
+        )
     if chunk.compression == "zstd":
         data = zstandard.ZstdDecompressor().decompress(chunk.data, max_output_size=size)
     elif chunk.compression == "":
@@ -381,7 +383,7 @@ def _events(content: _FileContent) -> list[dict[str, Any]]:
             for payload in _payloads(content, ch.id):
                 try:
                     log = decode(payload)
-                except Exception:  # noqa: BLE001 - a damaged message of a chunk without a CRC
+                except Exception:
                     content.damaged_records += 1
                     continue
                 if log.name.startswith("hilctl."):

@@ -10,6 +10,7 @@ re-reads ``tail`` only when its cached copy says the ring is full.
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 from multiprocessing import shared_memory
 
@@ -41,14 +42,12 @@ class ShmRing:
         self._head_word = ctypes.c_int64.from_buffer(buf, _W_HEAD * 8)
         self._tail_word = ctypes.c_int64.from_buffer(buf, _W_TAIL * 8)
         self.capacity = int(self._hdr[_W_CAPACITY])
-        self._slots: NDArray[np.void] = np.ndarray(
-            (self.capacity,), dtype, buffer=shm.buf, offset=_HEADER_WORDS * 8
-        )
+        self._slots: NDArray[np.void] = np.ndarray((self.capacity,), dtype, buffer=shm.buf, offset=_HEADER_WORDS * 8)
         self._head = int(self._hdr[_W_HEAD])  # producer's private copy of what it published
         self._tail_seen = int(self._hdr[_W_TAIL])  # producer's last look at the consumer's tail
 
     @classmethod
-    def create(cls, dtype: np.dtype, capacity: int) -> "ShmRing":
+    def create(cls, dtype: np.dtype, capacity: int) -> ShmRing:
         """Allocate a fresh ring (the producer side)."""
         if capacity < 2:
             raise ValueError(f"ring capacity must be >= 2, got {capacity}")
@@ -68,7 +67,7 @@ class ShmRing:
             raise
 
     @classmethod
-    def attach(cls, name: str, dtype: np.dtype) -> "ShmRing":
+    def attach(cls, name: str, dtype: np.dtype) -> ShmRing:
         """Open an existing ring by name (the consumer side); checks it holds ``dtype`` records."""
         shm = shared_memory.SharedMemory(name=name)
         hdr = np.ndarray((_HEADER_WORDS,), np.int64, buffer=shm.buf)
@@ -170,12 +169,10 @@ class ShmRing:
         if self._unlinked:
             return
         self._unlinked = True
-        try:
+        with contextlib.suppress(FileNotFoundError):
             self._shm.unlink()
-        except FileNotFoundError:
-            pass
 
-    def __enter__(self) -> "ShmRing":
+    def __enter__(self) -> ShmRing:
         return self
 
     def __exit__(self, *exc: object) -> None:

@@ -42,9 +42,7 @@ LOG_LEVELS = {"state": 20, "info": 20, "link": 30, "watchdog": 30, "fault": 40}
 _INFINITE = (9223372036, 854775807)  # RMW_DURATION_INFINITE as rosbag2 writes it
 
 
-def qos_profiles(
-    *, depth: int = 10, durability: str = "volatile", lifespan: tuple[int, int] = _INFINITE
-) -> str:
+def qos_profiles(*, depth: int = 10, durability: str = "volatile", lifespan: tuple[int, int] = _INFINITE) -> str:
     """``offered_qos_profiles`` channel metadata: one reliable keep-last publisher, in the YAML
     form rosbag2 (QoS serialisation version 9, Jazzy) writes; rosbag2 uses it to re-create the
     publisher on ``ros2 bag play``."""
@@ -54,8 +52,10 @@ def qos_profiles(
 
     return (
         f"- history: keep_last\n  depth: {depth}\n  reliability: reliable\n"
-        f"  durability: {durability}\n" + duration("deadline", _INFINITE)
-        + duration("lifespan", lifespan) + "  liveliness: automatic\n"
+        f"  durability: {durability}\n"
+        + duration("deadline", _INFINITE)
+        + duration("lifespan", lifespan)
+        + "  liveliness: automatic\n"
         + duration("liveliness_lease_duration", _INFINITE)
         + "  avoid_ros_namespace_conventions: false"
     )
@@ -108,9 +108,7 @@ class Cdr:
 
     def layout(self) -> FixedLayout:
         names, formats, offsets = zip(*self.fields)
-        dtype = np.dtype(
-            {"names": names, "formats": formats, "offsets": offsets, "itemsize": len(self.buf)}
-        )
+        dtype = np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": len(self.buf)})
         return FixedLayout(np.frombuffer(bytes(self.buf), np.uint8), dtype)
 
 
@@ -195,8 +193,12 @@ def can_frame_columns(frames: NDArray[np.void]) -> dict[str, Any]:
     return {
         **stamps(frames["t_ns"]),
         "frame_id": np.where(frames["is_rx"] != 0, FRAME_ID_RX.encode(), FRAME_ID_TX.encode()),
-        "id": frames["arbitration_id"], "is_rtr": 0, "is_extended": frames["is_extended"],
-        "is_error": 0, "dlc": frames["length"], "data": frames["data"][:, :CLASSIC_DATA_MAX],
+        "id": frames["arbitration_id"],
+        "is_rtr": 0,
+        "is_extended": frames["is_extended"],
+        "is_error": 0,
+        "dlc": frames["length"],
+        "data": frames["data"][:, :CLASSIC_DATA_MAX],
     }
 
 
@@ -225,4 +227,3 @@ def joint_names(metadata: Mapping[str, str], n: int) -> tuple[str, ...]:
     if isinstance(names, list) and len(names) == n and all(isinstance(x, str) for x in names):
         return tuple(names)
     return tuple(f"joint{i + 1}" for i in range(n))
-

@@ -8,6 +8,7 @@ because the control process owns Ctrl-C and will ask.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -110,7 +111,7 @@ class _SegmentWriter:
         self.joint_state = ros2.joint_state_layout(ros2.joint_names(spec.metadata, spec.n_joints))
         self.topics = {  # topic -> (message type, QoS)
             CYCLE_TOPIC: (self.cycle_layout.schema_name, ros2.DEFAULT_QOS),
-            **{t: (ros2.JOINT_STATE, ros2.DEFAULT_QOS) for t in ros2.JOINT_STATE_TOPICS},
+            **dict.fromkeys(ros2.JOINT_STATE_TOPICS, (ros2.JOINT_STATE, ros2.DEFAULT_QOS)),
             EVENTS_TOPIC: (ros2.LOG, ros2.ROSOUT_QOS),
         }
         if spec.can_ring:
@@ -160,14 +161,8 @@ class _SegmentWriter:
         if seg.first_t_ns is None:
             seg.first_t_ns = t_ns
             return
-        too_old = (
-            self.opts.segment_max_s is not None
-            and t_ns - seg.first_t_ns >= self.opts.segment_max_s * 1e9
-        )
-        too_big = (
-            self.opts.segment_max_bytes is not None
-            and seg.stream.tell() >= self.opts.segment_max_bytes
-        )
+        too_old = self.opts.segment_max_s is not None and t_ns - seg.first_t_ns >= self.opts.segment_max_s * 1e9
+        too_big = self.opts.segment_max_bytes is not None and seg.stream.tell() >= self.opts.segment_max_bytes
         if too_old or too_big:
             self._close(seg, final=None)
             self.seg = self._open(len(self.state.segments) + 1)
@@ -205,7 +200,10 @@ class _SegmentWriter:
                 self.state.driver_json = text.decode()
             data = ros2.encode_log(t_ns, json.loads(text)["kind"], text.decode())
             self.seg.mcap.add_message(
-                self.seg.channels[EVENTS_TOPIC], log_time=t_ns, data=data, publish_time=t_ns,
+                self.seg.channels[EVENTS_TOPIC],
+                log_time=t_ns,
+                data=data,
+                publish_time=t_ns,
                 sequence=cyc & 0xFFFFFFFF,
             )
         self.state.events += len(evs)
@@ -250,10 +248,8 @@ def writer_main(spec: WriterSpec) -> None:
 
     signal.signal(signal.SIGTERM, _on_term)
     if spec.options.writer_nice:
-        try:
+        with contextlib.suppress(OSError):
             os.nice(spec.options.writer_nice)
-        except OSError:
-            pass
     cycles = ShmRing.attach(spec.cycle_ring, cycle_layout(spec.n_joints).dtype)
     events = ShmRing.attach(spec.event_ring, event_dtype(spec.event_json_max))
     frames = ShmRing.attach(spec.can_ring, can_dtype()) if spec.can_ring else None

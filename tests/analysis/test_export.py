@@ -32,8 +32,15 @@ def test_csv_header_names_units_and_values(log_path: tuple[Path, np.ndarray], tm
         rows = list(csv.reader(f))
     header = rows[0]
     assert header[:3] == ["t_ns", "cycle", "t_s"]
-    for name in ("q_shoulder_rad", "q_elbow_rad", "tau_cmd_elbow_nm", "xhat2_shoulder_rad_s",
-                 "qdot_true_elbow_rad_s", "drive_state_elbow", "watchdog_flags"):
+    for name in (
+        "q_shoulder_rad",
+        "q_elbow_rad",
+        "tau_cmd_elbow_nm",
+        "xhat2_shoulder_rad_s",
+        "qdot_true_elbow_rad_s",
+        "drive_state_elbow",
+        "watchdog_flags",
+    ):
         assert name in header
     assert len(rows) == N + 1
     col = [float(r[header.index("q_shoulder_rad")]) for r in rows[1:]]
@@ -65,8 +72,11 @@ def test_candump_replays_with_can_player(log_path: tuple[Path, np.ndarray], tmp_
     out = tmp_path / "frames.log"
     assert main(["export", str(log_path[0]), "--format", "candump", "--out", str(out)]) == EXIT_OK
     proc = subprocess.run(
-        [sys.executable, "-m", "can.player", "-i", "virtual", "-c", "x", "--ignore-timestamps", "-v",
-         str(out)], capture_output=True, text=True, timeout=120, check=False,
+        [sys.executable, "-m", "can.player", "-i", "virtual", "-c", "x", "--ignore-timestamps", "-v", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
     )
     assert proc.returncode == 0, proc.stderr
     printed = [line for line in proc.stdout.splitlines() if "ID:" in line]

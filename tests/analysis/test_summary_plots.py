@@ -16,9 +16,23 @@ from hilctl.recorder.process import Recorder
 from hilctl.recorder.reader import RunLog, read_log
 from hilctl.recorder.record import cycle_dtype
 
-CONTRACT = {"log", "cycles", "duration_s", "rate_hz", "joints", "rmse_rad", "steady_rmse_rad",
-            "max_abs_error_rad", "max_abs_torque_nm", "torque_limit_nm", "watchdog", "faults", "loop",
-            "records_dropped", "recovered"}
+CONTRACT = {
+    "log",
+    "cycles",
+    "duration_s",
+    "rate_hz",
+    "joints",
+    "rmse_rad",
+    "steady_rmse_rad",
+    "max_abs_error_rad",
+    "max_abs_torque_nm",
+    "torque_limit_nm",
+    "watchdog",
+    "faults",
+    "loop",
+    "records_dropped",
+    "recovered",
+}
 N = 5000  # 5 s at 1 kHz
 
 
@@ -43,16 +57,28 @@ def _synthetic() -> np.ndarray:
 
 
 def _log(cycles: np.ndarray, **meta: str) -> RunLog:
-    run = {"rate_hz": "1000", "period_s": "0.001", "torque_limit_nm": "40", "joints": '["shoulder","elbow"]',
-           "controller": "eso-rbf", "profile_name": "sim-nominal", "deployment_id": "d1"}
+    run = {
+        "rate_hz": "1000",
+        "period_s": "0.001",
+        "torque_limit_nm": "40",
+        "joints": '["shoulder","elbow"]',
+        "controller": "eso-rbf",
+        "profile_name": "sim-nominal",
+        "deployment_id": "d1",
+    }
     fault = {"t_ns": 1, "cycle": 4000, "kind": "fault", "check": "torque_bound"}
-    return RunLog([Path("logs/d1.mcap")], cycles, [{"kind": "state", "t_ns": 0, "cycle": 0}, fault],
-                  {"hilctl": run, **({"hilctl.result": meta} if meta else {})}, {})
+    return RunLog(
+        [Path("logs/d1.mcap")],
+        cycles,
+        [{"kind": "state", "t_ns": 0, "cycle": 0}, fault],
+        {"hilctl": run, **({"hilctl.result": meta} if meta else {})},
+        {},
+    )
 
 
 def test_summary_known_values_and_json_ready() -> None:
     s = summarize(_log(_synthetic()), settle_s=2.0)
-    assert CONTRACT <= s.keys()
+    assert s.keys() >= CONTRACT
     assert s["cycles"] == N and s["duration_s"] == pytest.approx(5.0) and s["rate_hz"] == 1000
     assert s["joints"] == ["shoulder", "elbow"] and s["torque_limit_nm"] == 40
     assert s["rmse_rad"][0] == pytest.approx(0.1)
@@ -96,8 +122,9 @@ def test_plots_from_a_recorded_file(tmp_path: Path) -> None:
     assert summarize(log)["steady_rmse_rad"] == pytest.approx([np.sqrt(np.mean(c["e"][2000:, 0] ** 2)), 0.01])
     paths = write_plots(log, tmp_path / "fig")
     names = sorted(p.name for p in paths)
-    assert names == sorted(["tracking_error.png", "joint_error.png", "torque.png", "nn_norm.png",
-                            "velocity_error.png", "lateness.png"])
+    assert names == sorted(
+        ["tracking_error.png", "joint_error.png", "torque.png", "nn_norm.png", "velocity_error.png", "lateness.png"]
+    )
     for p in paths:
         data = p.read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000

@@ -11,12 +11,19 @@ import yaml
 from hilctl.checks import Check
 from hilctl.config import LOCKSTEP_OVERRIDES, check_profile, list_profiles, load_profile, profile_yaml, validate
 from hilctl.config.profile import CanLinkConfig, SimOwnProcessLinkConfig, WatchdogsConfig
-from hilctl.drivers.busload import bus_load
 from hilctl.control.params import EsoRbfParams, PidParams
+from hilctl.drivers.busload import bus_load
 from hilctl.exceptions import ProfileError
 
-SHIPPED = ["kinova-gen2", "sim-nominal", "sim-pid", "sim-pid-100hz", "sim-robust", "sim-uncertain",
-           "sim-uncertain-mass"]
+SHIPPED = [
+    "kinova-gen2",
+    "sim-nominal",
+    "sim-pid",
+    "sim-pid-100hz",
+    "sim-robust",
+    "sim-uncertain",
+    "sim-uncertain-mass",
+]
 
 
 def test_list_profiles_names_every_shipped_file_with_a_description() -> None:
@@ -64,14 +71,23 @@ def test_paper_cases_carry_the_papers_numbers() -> None:
     assert m.sim is not None and (m.sim.mass_scale, m.sim.length_scale) == (1.5, 1.0)
     e = load_profile("sim-pid-100hz").profile
     assert e.deployment.rate_hz == 100 and e.trajectory.offset_rad == (1.5, 0.0)
-    assert isinstance(e.controller, PidParams) and (e.controller.kp, e.controller.ki, e.controller.kd) == (3.5, 0.5, 4.1)
+    assert isinstance(e.controller, PidParams) and (e.controller.kp, e.controller.ki, e.controller.kd) == (
+        3.5,
+        0.5,
+        4.1,
+    )
     assert e.filter.enabled and e.sim is not None and e.sim.sensor_noise.position_std_rad > 0
     k = load_profile("kinova-gen2").profile
     assert isinstance(k.link, CanLinkConfig) and k.sim is None
     assert k.link.bus.interface == "socketcan" and k.link.bus.channel == "can0"
     assert isinstance(k.controller, EsoRbfParams)
     assert (k.controller.K1, k.controller.K2, k.controller.alpha, k.controller.beta, k.controller.l) == (
-        (2.0, 2.0), (6.0, 6.0), 3, 9, 200)
+        (2.0, 2.0),
+        (6.0, 6.0),
+        3,
+        9,
+        200,
+    )
 
 
 def test_known_paper_violations_are_warnings_not_errors() -> None:
@@ -119,9 +135,12 @@ def test_wrong_type_and_out_of_range_listed_together(tmp_path: Path) -> None:
     path = write(tmp_path, data)
     with pytest.raises(ProfileError) as ei:
         load_profile(path)
-    assert_profile_error(ei.value, f"{path}: deployment.rate_hz: Input should be a valid number",
-                         f"{path}: arm.joints.1.node_id: Input should be less than or equal to 7",
-                         f"{path}: controller.alpha: Input should be greater than 0")  # no 'eso-rbf' tag
+    assert_profile_error(
+        ei.value,
+        f"{path}: deployment.rate_hz: Input should be a valid number",
+        f"{path}: arm.joints.1.node_id: Input should be less than or equal to 7",
+        f"{path}: controller.alpha: Input should be greater than 0",
+    )  # no 'eso-rbf' tag
     assert str(ei.value).count("\n") == 2
 
 
@@ -140,15 +159,24 @@ def test_unknown_profile_name_lists_the_shipped_ones() -> None:
 def test_cross_section_lengths_are_checked(tmp_path: Path) -> None:
     with pytest.raises(ProfileError) as ei:
         load_profile("sim-nominal", ["controller.K1=[1.8, 1.8, 1.8]", "sim.q0_rad=[0.5]"])
-    assert_profile_error(ei.value, "controller.K1: has 3 entries, arm.joints lists 2",
-                         "sim.q0_rad: has 1 entries, arm.joints lists 2")
+    assert_profile_error(
+        ei.value, "controller.K1: has 3 entries, arm.joints lists 2", "sim.q0_rad: has 1 entries, arm.joints lists 2"
+    )
 
 
 def test_set_overrides_reach_nested_fields_and_list_items() -> None:
-    loaded = load_profile("sim-nominal", ["deployment.rate_hz=500", "arm.joints.0.torque_limit_nm=30",
-                                          "controller.K1=[2.0, 2.5]", "watchdogs.overrun.policy=trip",
-                                          "sim.disturbance.mean_nm=1.0", "sim.disturbance.variance_nm2=2",
-                                          "recorder.can=true"])
+    loaded = load_profile(
+        "sim-nominal",
+        [
+            "deployment.rate_hz=500",
+            "arm.joints.0.torque_limit_nm=30",
+            "controller.K1=[2.0, 2.5]",
+            "watchdogs.overrun.policy=trip",
+            "sim.disturbance.mean_nm=1.0",
+            "sim.disturbance.variance_nm2=2",
+            "recorder.can=true",
+        ],
+    )
     p = loaded.profile
     assert p.deployment.rate_hz == 500 and p.arm.joints[0].torque_limit_nm == 30
     assert isinstance(p.controller, EsoRbfParams)
@@ -168,7 +196,7 @@ def test_lockstep_overrides_make_a_valid_lockstep_profile() -> None:
 
 def test_a_rate_that_is_not_whole_physics_steps_is_refused_naming_the_field() -> None:
     with pytest.raises(ProfileError, match=r"deployment.rate_hz: 2000 Hz .* physics steps \(sim.timestep_s\)"):
-        load_profile("sim-nominal", LOCKSTEP_OVERRIDES + ("deployment.rate_hz=2000",))
+        load_profile("sim-nominal", (*LOCKSTEP_OVERRIDES, "deployment.rate_hz=2000"))
 
 
 def test_can_fd_is_refused_until_the_broadcast_command_exists() -> None:
@@ -176,18 +204,23 @@ def test_can_fd_is_refused_until_the_broadcast_command_exists() -> None:
         load_profile("kinova-gen2", ["link.bus.fd=true"])
 
 
-@pytest.mark.parametrize("override, expected", [
-    ("arm.joints.7.name=x", "--set arm.joints.7.name=x: arm.joints has 2 entries; index 7 is out of range"),
-    ("deployment.rate_hz.x=1", "--set deployment.rate_hz.x=1: deployment.rate_hz is a value (1000)"),
-    ("arm.joints.first=1", "--set arm.joints.first=1: arm.joints is a list; 'first' is not an index"),
-    ("rate_hz", "--set rate_hz: expected key.path=value"),
-    ("deployment.rate_hz=[1", "is not a YAML scalar or list"),
-    ("deployment.rate_hz=-5", "deployment.rate_hz: Input should be greater than 0"),
-    ("deploymnt.rate_hz=5", "deploymnt: unknown field"),
-    ("deployment.rate_hz=2", "driver.heartbeat_timeout_s: 0.35 s is under 3 periods (1.5 s)"),
-    ("driver.stale_feedback_cycles=4",
-     "driver: stale_feedback_cycles (4) must be at least feedback_timeout_cycles (15)"),
-])
+@pytest.mark.parametrize(
+    "override, expected",
+    [
+        ("arm.joints.7.name=x", "--set arm.joints.7.name=x: arm.joints has 2 entries; index 7 is out of range"),
+        ("deployment.rate_hz.x=1", "--set deployment.rate_hz.x=1: deployment.rate_hz is a value (1000)"),
+        ("arm.joints.first=1", "--set arm.joints.first=1: arm.joints is a list; 'first' is not an index"),
+        ("rate_hz", "--set rate_hz: expected key.path=value"),
+        ("deployment.rate_hz=[1", "is not a YAML scalar or list"),
+        ("deployment.rate_hz=-5", "deployment.rate_hz: Input should be greater than 0"),
+        ("deploymnt.rate_hz=5", "deploymnt: unknown field"),
+        ("deployment.rate_hz=2", "driver.heartbeat_timeout_s: 0.35 s is under 3 periods (1.5 s)"),
+        (
+            "driver.stale_feedback_cycles=4",
+            "driver: stale_feedback_cycles (4) must be at least feedback_timeout_cycles (15)",
+        ),
+    ],
+)
 def test_bad_overrides_name_the_path(override: str, expected: str) -> None:
     with pytest.raises(ProfileError) as ei:
         load_profile("sim-nominal", [override])

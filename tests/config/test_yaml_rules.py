@@ -56,12 +56,15 @@ def test_duplicate_key_in_a_flow_mapping(tmp_path: Path) -> None:
 def test_policy_off_unquoted_is_the_policy(tmp_path: Path, word: str) -> None:
     text = BASE.replace("velocity_limit: {policy: warn}", f"velocity_limit: {{policy: {word.lower()}}}")
     assert load_profile(str(_write(tmp_path, text))).profile.watchdogs.velocity_limit.policy == "off"
-    assert load_profile("sim-nominal", ["watchdogs.velocity_limit.policy=off"]
-                        ).profile.watchdogs.velocity_limit.policy == "off"
+    assert (
+        load_profile("sim-nominal", ["watchdogs.velocity_limit.policy=off"]).profile.watchdogs.velocity_limit.policy
+        == "off"
+    )
 
 
-@pytest.mark.parametrize("word, value", [("yes", True), ("no", False), ("on", True), ("off", False),
-                                         ("true", True), ("False", False)])
+@pytest.mark.parametrize(
+    "word, value", [("yes", True), ("no", False), ("on", True), ("off", False), ("true", True), ("False", False)]
+)
 def test_bool_fields_still_read_yaml_11_words(word: str, value: bool) -> None:
     assert load_profile("sim-nominal", [f"realtime.mlockall={word}"]).profile.realtime.mlockall is value
 
@@ -111,26 +114,32 @@ def test_a_fifo_profile_is_not_read(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert rc == EXIT_INPUT
 
 
-@pytest.mark.parametrize("override, field", [
-    ("controller.l=1e300", "controller.l: magnitude above"),
-    ("controller.l=1.0e300", "controller.l: magnitude above"),
-    ("controller.gamma=.inf", "controller.gamma: must be a finite number"),
-    ("controller.b_f=.nan", "controller.b_f: "),
-    ("controller.n_neurons=100000000", "controller.n_neurons: must be at most 10000"),
-    ("trajectory.amplitude_rad=[.inf, 1.0]", "trajectory.amplitude_rad.0: Input should be a finite number"),
-    ("trajectory.offset_rad.1=-.inf", "trajectory.offset_rad.1: Input should be a finite number"),
-    ("trajectory.omega_rad_s=[.nan, 1]", "trajectory.omega_rad_s.0: Input should be a finite number"),
-    ("watchdogs.torque_slew.torque_slew_nm_per_s=.inf", "watchdogs.torque_slew.torque_slew_nm_per_s: "),
-    ("watchdogs.torque_slew.torque_slew_nm_per_s=1e12", "watchdogs.torque_slew.torque_slew_nm_per_s: "),
-    ("sim.q0_rad=[1e300, 0]", "sim.q0_rad.0: Input should be less than or equal to 1000000"),
-    ("sim.disturbance={kind: gaussian, mean_nm: 0, variance_nm2: 1, start_s: .inf}",
-     "sim.disturbance.start_s: Input should be a finite number"),
-    ("recorder.finish_timeout_s=.inf", "recorder.finish_timeout_s: Input should be a finite number"),
-    ("sim.faults.outliers=[{node: 1, rate: 0.5, magnitude_rad: 1e300}]", "sim.faults.outliers.0.magnitude_rad: "),
-    ("deployment.duration_s=.inf", "deployment.duration_s: "),
-])
-def test_non_finite_and_huge_numbers_name_the_field(override: str, field: str,
-                                                    capsys: pytest.CaptureFixture[str]) -> None:
+@pytest.mark.parametrize(
+    "override, field",
+    [
+        ("controller.l=1e300", "controller.l: magnitude above"),
+        ("controller.l=1.0e300", "controller.l: magnitude above"),
+        ("controller.gamma=.inf", "controller.gamma: must be a finite number"),
+        ("controller.b_f=.nan", "controller.b_f: "),
+        ("controller.n_neurons=100000000", "controller.n_neurons: must be at most 10000"),
+        ("trajectory.amplitude_rad=[.inf, 1.0]", "trajectory.amplitude_rad.0: Input should be a finite number"),
+        ("trajectory.offset_rad.1=-.inf", "trajectory.offset_rad.1: Input should be a finite number"),
+        ("trajectory.omega_rad_s=[.nan, 1]", "trajectory.omega_rad_s.0: Input should be a finite number"),
+        ("watchdogs.torque_slew.torque_slew_nm_per_s=.inf", "watchdogs.torque_slew.torque_slew_nm_per_s: "),
+        ("watchdogs.torque_slew.torque_slew_nm_per_s=1e12", "watchdogs.torque_slew.torque_slew_nm_per_s: "),
+        ("sim.q0_rad=[1e300, 0]", "sim.q0_rad.0: Input should be less than or equal to 1000000"),
+        (
+            "sim.disturbance={kind: gaussian, mean_nm: 0, variance_nm2: 1, start_s: .inf}",
+            "sim.disturbance.start_s: Input should be a finite number",
+        ),
+        ("recorder.finish_timeout_s=.inf", "recorder.finish_timeout_s: Input should be a finite number"),
+        ("sim.faults.outliers=[{node: 1, rate: 0.5, magnitude_rad: 1e300}]", "sim.faults.outliers.0.magnitude_rad: "),
+        ("deployment.duration_s=.inf", "deployment.duration_s: "),
+    ],
+)
+def test_non_finite_and_huge_numbers_name_the_field(
+    override: str, field: str, capsys: pytest.CaptureFixture[str]
+) -> None:
     rc, err = _validate("sim-nominal", capsys, "--set", override)
     assert rc == EXIT_INPUT
     assert f"sim-nominal.yaml: {field}" in err, err

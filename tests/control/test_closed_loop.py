@@ -5,25 +5,30 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from hilctl.config.plant import PAPER_TORQUE_NOISE as PAPER_NOISE
+from hilctl.config.plant import GaussianTorqueNoise
 from hilctl.control.factory import build_controller
 from hilctl.control.model import TwoLinkModel
 from hilctl.control.params import (
-    ControllerParams, EsoRbfParams, KalmanParams, PidParams, RobustAdaptiveParams,
+    ControllerParams,
+    EsoRbfParams,
+    KalmanParams,
+    PidParams,
+    RobustAdaptiveParams,
 )
 from hilctl.control.trajectory import Sinusoid
-from hilctl.config.plant import PAPER_TORQUE_NOISE as PAPER_NOISE
-from hilctl.config.plant import GaussianTorqueNoise
 from hilctl.sim.closed_loop import ClosedLoopResult, Scenario, run_closed_loop
 
 OFF = KalmanParams(enabled=False)
 PAPER_REF = Sinusoid()
 EXPERIMENT_REF = Sinusoid(phase_rad=(0.0, 0.0), offset_rad=(1.5, 0.0))
-EXPERIMENT = dict(rate_hz=100.0, q0=(1.5, 0.0), sensor_noise_std_rad=1e-3, saturation_nm=40.0)
-NON_IDEAL = dict(saturation_nm=40.0, disturbance=PAPER_NOISE)
+EXPERIMENT = {"rate_hz": 100.0, "q0": (1.5, 0.0), "sensor_noise_std_rad": 1e-3, "saturation_nm": 40.0}
+NON_IDEAL = {"saturation_nm": 40.0, "disturbance": PAPER_NOISE}
 
 
-def run(params: ControllerParams, scenario: Scenario, ref: Sinusoid = PAPER_REF,
-        kalman: KalmanParams = OFF) -> ClosedLoopResult:
+def run(
+    params: ControllerParams, scenario: Scenario, ref: Sinusoid = PAPER_REF, kalman: KalmanParams = OFF
+) -> ClosedLoopResult:
     ctrl = build_controller(params, TwoLinkModel(), ref, 1.0 / scenario.rate_hz, kalman)
     return run_closed_loop(ctrl, scenario)
 
@@ -67,8 +72,9 @@ def test_nominal_robust_stand_in_tracks() -> None:
     assert np.abs(r.e[r.t >= 15.0]).max() < 0.01
 
 
-@pytest.mark.parametrize("params", [EsoRbfParams(b_f=200.0), RobustAdaptiveParams(b_f=200.0)],
-                         ids=["eso-rbf", "robust-adaptive"])
+@pytest.mark.parametrize(
+    "params", [EsoRbfParams(b_f=200.0), RobustAdaptiveParams(b_f=200.0)], ids=["eso-rbf", "robust-adaptive"]
+)
 def test_non_ideal_as_written_saturates_but_never_exceeds_40(params: ControllerParams) -> None:
     """SPEC item 13: m and l x1.5 need more than 40 Nm; nobody tracks, the actuator limit holds."""
     r = run(params, Scenario(duration_s=20.0, mass_scale=1.5, length_scale=1.5, **NON_IDEAL))
@@ -123,8 +129,14 @@ def test_scenario_rejects_a_rate_that_does_not_fit_the_physics_step() -> None:
 
 
 def test_harness_is_seeded_and_saturates_after_the_controller() -> None:
-    scen = Scenario(duration_s=2.0, rate_hz=100.0, sensor_noise_std_rad=1e-3, saturation_nm=5.0,
-                    disturbance=GaussianTorqueNoise(mean_nm=5.0, variance_nm2=5.0, start_s=1.0), seed=3)
+    scen = Scenario(
+        duration_s=2.0,
+        rate_hz=100.0,
+        sensor_noise_std_rad=1e-3,
+        saturation_nm=5.0,
+        disturbance=GaussianTorqueNoise(mean_nm=5.0, variance_nm2=5.0, start_s=1.0),
+        seed=3,
+    )
     a, b = run(PidParams(), scen), run(PidParams(), scen)
     np.testing.assert_array_equal(a.q, b.q)
     c = run(PidParams(), scen.model_copy(update={"seed": 4}))

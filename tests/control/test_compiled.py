@@ -11,9 +11,8 @@ from typing import Any
 
 import numpy as np
 import pytest
-from hilctl.config.plant import PAPER_TORQUE_NOISE
-from hilctl.sim.closed_loop import Scenario, run_closed_loop
 
+from hilctl.config.plant import PAPER_TORQUE_NOISE
 from hilctl.control.base import Controller, ControlTelemetry, Vec
 from hilctl.control.compiled import (
     CompiledEsoRbfController,
@@ -35,15 +34,14 @@ from hilctl.control.params import (
 from hilctl.control.pid import PidController
 from hilctl.control.robust_adaptive import RobustAdaptiveController
 from hilctl.control.trajectory import Sinusoid
+from hilctl.sim.closed_loop import Scenario, run_closed_loop
 
 TOL = 1e-12
 OFF, ON = KalmanParams(enabled=False), KalmanParams()
 PAPER_REF = Sinusoid()
 EXPERIMENT_REF = Sinusoid(phase_rad=(0.0, 0.0), offset_rad=(1.5, 0.0))
-EXPERIMENT: dict[str, Any] = {"rate_hz": 100.0, "q0": (1.5, 0.0), "sensor_noise_std_rad": 1e-3,
-                              "saturation_nm": 40.0}
-NON_IDEAL: dict[str, Any] = {"saturation_nm": 40.0,
-                             "disturbance": PAPER_TORQUE_NOISE}
+EXPERIMENT: dict[str, Any] = {"rate_hz": 100.0, "q0": (1.5, 0.0), "sensor_noise_std_rad": 1e-3, "saturation_nm": 40.0}
+NON_IDEAL: dict[str, Any] = {"saturation_nm": 40.0, "disturbance": PAPER_TORQUE_NOISE}
 
 
 def states(ctrl: Controller) -> Vec:
@@ -53,11 +51,11 @@ def states(ctrl: Controller) -> Vec:
         return np.concatenate([ctrl.x1, ctrl.x2, ctrl.x3, ctrl.chi, kf._pos, kf._vel, ctrl.W.ravel()])
     if isinstance(ctrl, CompiledEsoRbfController):
         x = ctrl.x
-        return np.concatenate([x[K.X_X1], x[K.X_X2], x[K.X_X3], x[K.X_CHI], x[K.K_POS], x[K.K_VEL],
-                               ctrl.W.ravel()])
+        return np.concatenate([x[K.X_X1], x[K.X_X2], x[K.X_X3], x[K.X_CHI], x[K.K_POS], x[K.K_VEL], ctrl.W.ravel()])
     if isinstance(ctrl, RobustAdaptiveController):
-        return np.concatenate([ctrl.x1, ctrl.x2, ctrl.x3, ctrl.theta, [ctrl.beta_hat], ctrl.z,
-                               ctrl.kf._pos, ctrl.kf._vel])
+        return np.concatenate(
+            [ctrl.x1, ctrl.x2, ctrl.x3, ctrl.theta, [ctrl.beta_hat], ctrl.z, ctrl.kf._pos, ctrl.kf._vel]
+        )
     if isinstance(ctrl, CompiledRobustAdaptiveController):
         return np.concatenate([ctrl.y, ctrl.x[K.K_POS], ctrl.x[K.K_VEL]])
     if isinstance(ctrl, PidController):
@@ -108,11 +106,13 @@ class Twin(Controller):
         return tel
 
 
-def twin_run(params: ControllerParams, scenario: Scenario, ref: Sinusoid = PAPER_REF,
-             kalman: KalmanParams = OFF) -> Twin:
+def twin_run(
+    params: ControllerParams, scenario: Scenario, ref: Sinusoid = PAPER_REF, kalman: KalmanParams = OFF
+) -> Twin:
     def build(core: str) -> Controller:
-        return build_controller(params.model_copy(update={"core": core}), TwoLinkModel(), ref,
-                                1.0 / scenario.rate_hz, kalman)
+        return build_controller(
+            params.model_copy(update={"core": core}), TwoLinkModel(), ref, 1.0 / scenario.rate_hz, kalman
+        )
 
     twin = Twin(build("reference"), build("compiled"))
     result = run_closed_loop(twin, scenario)
@@ -122,21 +122,33 @@ def twin_run(params: ControllerParams, scenario: Scenario, ref: Sinusoid = PAPER
 
 SCENARIOS: dict[str, tuple[ControllerParams, Scenario, Sinusoid, KalmanParams]] = {
     "eso-rbf nominal": (EsoRbfParams(), Scenario(duration_s=20.0), PAPER_REF, OFF),
-    "eso-rbf observer_init zero": (EsoRbfParams(observer_init="zero"), Scenario(duration_s=20.0),
-                                   PAPER_REF, OFF),
-    "eso-rbf non-ideal m, l x1.5": (EsoRbfParams(b_f=200.0),
-                                    Scenario(duration_s=20.0, mass_scale=1.5, length_scale=1.5, **NON_IDEAL),
-                                    PAPER_REF, OFF),
-    "eso-rbf masses-only x1.5": (EsoRbfParams(b_f=200.0),
-                                 Scenario(duration_s=20.0, mass_scale=1.5, **NON_IDEAL), PAPER_REF, OFF),
-    "eso-rbf + KF, sensor noise": (EsoRbfParams(), Scenario(duration_s=20.0, sensor_noise_std_rad=1e-3),
-                                   PAPER_REF, ON),
-    "eso-rbf + KF, 100 Hz l=200 (sub-steps)": (EsoRbfParams(l=200.0), Scenario(duration_s=60.0, **EXPERIMENT),
-                                               EXPERIMENT_REF, ON),
+    "eso-rbf observer_init zero": (EsoRbfParams(observer_init="zero"), Scenario(duration_s=20.0), PAPER_REF, OFF),
+    "eso-rbf non-ideal m, l x1.5": (
+        EsoRbfParams(b_f=200.0),
+        Scenario(duration_s=20.0, mass_scale=1.5, length_scale=1.5, **NON_IDEAL),
+        PAPER_REF,
+        OFF,
+    ),
+    "eso-rbf masses-only x1.5": (
+        EsoRbfParams(b_f=200.0),
+        Scenario(duration_s=20.0, mass_scale=1.5, **NON_IDEAL),
+        PAPER_REF,
+        OFF,
+    ),
+    "eso-rbf + KF, sensor noise": (EsoRbfParams(), Scenario(duration_s=20.0, sensor_noise_std_rad=1e-3), PAPER_REF, ON),
+    "eso-rbf + KF, 100 Hz l=200 (sub-steps)": (
+        EsoRbfParams(l=200.0),
+        Scenario(duration_s=60.0, **EXPERIMENT),
+        EXPERIMENT_REF,
+        ON,
+    ),
     "robust-adaptive nominal": (RobustAdaptiveParams(), Scenario(duration_s=20.0), PAPER_REF, OFF),
-    "robust-adaptive non-ideal m, l x1.5": (RobustAdaptiveParams(b_f=200.0),
-                                            Scenario(duration_s=20.0, mass_scale=1.5, length_scale=1.5,
-                                                     **NON_IDEAL), PAPER_REF, OFF),
+    "robust-adaptive non-ideal m, l x1.5": (
+        RobustAdaptiveParams(b_f=200.0),
+        Scenario(duration_s=20.0, mass_scale=1.5, length_scale=1.5, **NON_IDEAL),
+        PAPER_REF,
+        OFF,
+    ),
     "pid + KF 100 Hz": (PidParams(), Scenario(duration_s=200.0, **EXPERIMENT), EXPERIMENT_REF, ON),
 }
 
@@ -170,8 +182,10 @@ def test_compiled_equals_reference_for_each_option(name: str) -> None:
 def test_observer_projection_is_exercised_and_equal() -> None:
     """A large start error drives the observer onto its ellipsoid, so the projection branch runs."""
     p = EsoRbfParams(observer_init="zero", l=30.0, b_f=1.0)
-    ctrls = [build_controller(p.model_copy(update={"core": c}), TwoLinkModel(), PAPER_REF, 1e-3, OFF)
-             for c in ("reference", "compiled")]
+    ctrls = [
+        build_controller(p.model_copy(update={"core": c}), TwoLinkModel(), PAPER_REF, 1e-3, OFF)
+        for c in ("reference", "compiled")
+    ]
     twin = Twin(*ctrls)
     twin.reset(0.0, np.array([2.5, -2.0]))
     ref = ctrls[0]
@@ -190,8 +204,10 @@ def test_observer_projection_is_exercised_and_equal() -> None:
 def test_independent_closed_loops_match() -> None:
     """Each core in its own loop (own plant): the recorded runs agree, the compiled torque is bounded."""
     scen = Scenario(duration_s=5.0, sensor_noise_std_rad=1e-3, saturation_nm=40.0)
-    runs = [run_closed_loop(build_controller(EsoRbfParams(core=c), TwoLinkModel(), PAPER_REF, 1e-3, ON), scen)
-            for c in ("reference", "compiled")]
+    runs = [
+        run_closed_loop(build_controller(EsoRbfParams(core=c), TwoLinkModel(), PAPER_REF, 1e-3, ON), scen)
+        for c in ("reference", "compiled")
+    ]
     for name in ("q", "tau_cmd", "tau_applied", "nn_norm", "vel_est_error"):
         np.testing.assert_allclose(getattr(runs[1], name), getattr(runs[0], name), rtol=0, atol=1e-10)
 
@@ -199,8 +215,7 @@ def test_independent_closed_loops_match() -> None:
 def test_factory_picks_the_core() -> None:
     m = TwoLinkModel()
     assert isinstance(build_controller(EsoRbfParams(), m, PAPER_REF, 1e-3, OFF), CompiledEsoRbfController)
-    assert isinstance(build_controller(EsoRbfParams(core="reference"), m, PAPER_REF, 1e-3, OFF),
-                      EsoRbfController)
+    assert isinstance(build_controller(EsoRbfParams(core="reference"), m, PAPER_REF, 1e-3, OFF), EsoRbfController)
     assert isinstance(build_controller(PidParams(), m, PAPER_REF, 1e-3, OFF), CompiledPidController)
     ra = build_controller(RobustAdaptiveParams(), m, PAPER_REF, 1e-3, OFF)
     assert isinstance(ra, CompiledRobustAdaptiveController)
@@ -240,8 +255,9 @@ def test_warm_up_reports_and_forbids_compiling_in_the_loop() -> None:
 
 
 def _python(code: str, **env: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
-                          env={**os.environ, **env}, check=True)
+    return subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=300, env={**os.environ, **env}, check=True
+    )
 
 
 @pytest.mark.slow
@@ -255,8 +271,10 @@ def test_cold_cache_compiles_then_later_processes_load(tmp_path: object) -> None
 @pytest.mark.slow
 def test_no_writable_cache_anywhere_still_works() -> None:
     """A read-only install with no writable cache directory: a warning, then per-process compiles."""
-    code = ("import warnings; warnings.simplefilter('always')\n"
-            "from hilctl.control.compiled import warm_up; print(warm_up(['pid']))")
+    code = (
+        "import warnings; warnings.simplefilter('always')\n"
+        "from hilctl.control.compiled import warm_up; print(warm_up(['pid']))"
+    )
     out = _python(code, NUMBA_CACHE_DIR="/dev/null/numba", NUMBA_CACHE_LOCATOR_CLASSES="UserProvidedCacheLocator")
     assert float(out.stdout) > 0
     assert "numba cache unavailable" in out.stderr

@@ -15,7 +15,11 @@ from hilctl.control.factory import REGISTRY, build_controller
 from hilctl.control.kalman import KalmanFrontEnd, make_joint_filter
 from hilctl.control.model import TwoLinkModel, TwoLinkParams
 from hilctl.control.params import (
-    ControllerParams, EsoRbfParams, KalmanParams, PidParams, RobustAdaptiveParams,
+    ControllerParams,
+    EsoRbfParams,
+    KalmanParams,
+    PidParams,
+    RobustAdaptiveParams,
 )
 from hilctl.control.trajectory import Sinusoid
 from hilctl.exceptions import ControllerStateError
@@ -35,7 +39,7 @@ def test_fal_linear_zone_power_outside_and_continuous() -> None:
 def test_eso_design_matches_spec_item5() -> None:
     A, S = ellipsoid(EsoRbfParams())
     assert math.sqrt(np.linalg.eigvalsh(A).max()) == pytest.approx(0.018, rel=0.01)
-    assert S == pytest.approx(0.065, rel=0.01)
+    assert pytest.approx(0.065, rel=0.01) == S
     half_axes = S * np.sqrt(np.diag(np.linalg.inv(A)))
     np.testing.assert_allclose(half_axes, [1100, 8.5, 6.5], rtol=0.01)
     np.testing.assert_allclose(linear_poles(EsoRbfParams()), -130.0, rtol=1e-3)
@@ -235,6 +239,6 @@ def test_mujoco_plant_equals_two_link_model(scale: tuple[float, float]) -> None:
         arm.set_state(q, qd)
         np.testing.assert_allclose(arm.mass_matrix(), model.M(q), atol=1e-12)
         np.testing.assert_allclose(arm.bias_forces(), model.C(q, qd) @ qd + model.G(q), atol=1e-12)
-        M, C, F, G = model.terms(q, qd)
+        M, C, _F, G = model.terms(q, qd)
         np.testing.assert_allclose(M, model.M(q), atol=1e-15)
         np.testing.assert_allclose(np.array(C) @ qd + G, arm.bias_forces(), atol=1e-12)

@@ -21,8 +21,14 @@ def hil_env(tmp_path: Path) -> dict[str, str]:
 
 
 def hilctl(*args: str, env: dict[str, str] | None = None, timeout: float = 300) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "hilctl", *args], capture_output=True, text=True,
-                          env=env, timeout=timeout, stdin=subprocess.DEVNULL)
+    return subprocess.run(
+        [sys.executable, "-m", "hilctl", *args],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=timeout,
+        stdin=subprocess.DEVNULL,
+    )
 
 
 def summary_of(proc: subprocess.CompletedProcess[str]) -> dict[str, Any]:

@@ -12,8 +12,7 @@ CASES = {
     "unknown key": (["--set", "deployment.speed=3"], "deployment.speed"),
     "wrong type": (["--set", "deployment.rate_hz=fast"], "deployment.rate_hz"),
     "infeasible gains": (["--set", "controller.l=5000", "--set", "controller.substeps=1"], "controller"),
-    "bus cannot carry the rate": (["--set", "deployment.rate_hz=5000", "--set", "sim.timestep_s=0.0002"],
-                                  "bus load"),
+    "bus cannot carry the rate": (["--set", "deployment.rate_hz=5000", "--set", "sim.timestep_s=0.0002"], "bus load"),
     "rate not whole physics steps": (["--set", "deployment.rate_hz=2000"], "deployment.rate_hz"),
 }
 
@@ -40,7 +39,14 @@ def test_run_refuses_a_bad_profile_before_touching_anything(tmp_path: Path, hil_
 
 def test_every_shipped_profile_validates(hil_env: dict[str, str]) -> None:
     names = [line.split()[0] for line in hilctl("profiles", env=hil_env).stdout.splitlines()]
-    assert {"sim-nominal", "sim-uncertain", "sim-uncertain-mass", "sim-robust", "sim-pid", "sim-pid-100hz",
-            "kinova-gen2"} <= set(names)
+    assert {
+        "sim-nominal",
+        "sim-uncertain",
+        "sim-uncertain-mass",
+        "sim-robust",
+        "sim-pid",
+        "sim-pid-100hz",
+        "kinova-gen2",
+    } <= set(names)
     proc = hilctl("validate", *names, env=hil_env)
     assert proc.returncode == 0, proc.stdout + proc.stderr

@@ -20,17 +20,35 @@ from hilctl.recorder.reader import RunLog, read_log
 from .conftest import hilctl, summary_of
 
 #: record fields that measure the host's wall time, not the simulation
-WALL_FIELDS = {"t_ns", "wall_ns", "lateness_s", "compute_s", "sync_s", "advance_s", "collect_s", "write_s",
-               "record_s"}
+WALL_FIELDS = {"t_ns", "wall_ns", "lateness_s", "compute_s", "sync_s", "advance_s", "collect_s", "write_s", "record_s"}
 #: the noisy case: encoder noise, the torque disturbance from 0.5 s, the Kalman filter
-NOISY = ("--set", "sim.sensor_noise.position_std_rad=0.0002", "--set", "sim.disturbance.start_s=0.5",
-         "--set", "filter.enabled=true", "--set", "sim.seed=7")
+NOISY = (
+    "--set",
+    "sim.sensor_noise.position_std_rad=0.0002",
+    "--set",
+    "sim.disturbance.start_s=0.5",
+    "--set",
+    "filter.enabled=true",
+    "--set",
+    "sim.seed=7",
+)
 DURATION = "2.5"
 
 
 def _run(out: Path, env: dict[str, str], *extra: str) -> tuple[subprocess.CompletedProcess[str], RunLog]:
-    proc = hilctl("run", "sim-uncertain-mass", "--lockstep", "--duration", DURATION, "--out", str(out), "--json",
-                  *NOISY, *extra, env=env)
+    proc = hilctl(
+        "run",
+        "sim-uncertain-mass",
+        "--lockstep",
+        "--duration",
+        DURATION,
+        "--out",
+        str(out),
+        "--json",
+        *NOISY,
+        *extra,
+        env=env,
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
     return proc, read_log(summary_of(proc)["log"])
 
@@ -45,8 +63,9 @@ def _assert_same_run(a: RunLog, b: RunLog) -> None:
     assert np.array_equal(ca["t_ns"] - ca["t_ns"][0], cb["t_ns"] - cb["t_ns"][0])
     # events too, but for the deployment's name and the wall time it took to build the controller
     wall = ("t_ns", "deployment", "build_s")
-    assert [{k: v for k, v in e.items() if k not in wall} for e in a.events] == \
-        [{k: v for k, v in e.items() if k not in wall} for e in b.events]
+    assert [{k: v for k, v in e.items() if k not in wall} for e in a.events] == [
+        {k: v for k, v in e.items() if k not in wall} for e in b.events
+    ]
 
 
 def test_two_lockstep_runs_give_identical_records(tmp_path: Path, hil_env: dict[str, str]) -> None:
@@ -58,14 +77,26 @@ def test_two_lockstep_runs_give_identical_records(tmp_path: Path, hil_env: dict[
     assert np.std(c["q"][:, 0] - c["q_true"][:, 0]) > 1e-4
 
 
-def test_a_lockstep_run_stopped_for_a_second_equals_an_undisturbed_one(
-        tmp_path: Path, hil_env: dict[str, str]) -> None:
+def test_a_lockstep_run_stopped_for_a_second_equals_an_undisturbed_one(tmp_path: Path, hil_env: dict[str, str]) -> None:
     _, undisturbed = _run(tmp_path / "a", hil_env)
     out = tmp_path / "b"
-    argv = [sys.executable, "-m", "hilctl", "run", "sim-uncertain-mass", "--lockstep", "--duration", DURATION,
-            "--out", str(out), "--json", *NOISY]
-    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=hil_env,
-                            stdin=subprocess.DEVNULL)
+    argv = [
+        sys.executable,
+        "-m",
+        "hilctl",
+        "run",
+        "sim-uncertain-mass",
+        "--lockstep",
+        "--duration",
+        DURATION,
+        "--out",
+        str(out),
+        "--json",
+        *NOISY,
+    ]
+    proc = subprocess.Popen(
+        argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=hil_env, stdin=subprocess.DEVNULL
+    )
     try:
         deadline = time.monotonic() + 120
         while not list(out.glob("*.mcap")) and time.monotonic() < deadline and proc.poll() is None:
@@ -86,10 +117,8 @@ def test_a_lockstep_run_stopped_for_a_second_equals_an_undisturbed_one(
     _assert_same_run(undisturbed, stopped)
 
 
-def test_lockstep_truth_is_the_sampled_state_and_time_starts_at_rest(
-        tmp_path: Path, hil_env: dict[str, str]) -> None:
-    proc = hilctl("run", "sim-nominal", "--lockstep", "--duration", "1", "--out", str(tmp_path), "--json",
-                  env=hil_env)
+def test_lockstep_truth_is_the_sampled_state_and_time_starts_at_rest(tmp_path: Path, hil_env: dict[str, str]) -> None:
+    proc = hilctl("run", "sim-nominal", "--lockstep", "--duration", "1", "--out", str(tmp_path), "--json", env=hil_env)
     assert proc.returncode == 0, proc.stderr[-2000:]
     log = read_log(summary_of(proc)["log"])
     c = log.cycles

@@ -11,8 +11,21 @@ from mcap_ros2.decoder import DecoderFactory
 from tests.daemon.conftest import hilctl, summary_of
 
 CONTRACT_KEYS = {
-    "log", "cycles", "duration_s", "rate_hz", "joints", "rmse_rad", "steady_rmse_rad", "max_abs_error_rad",
-    "max_abs_torque_nm", "torque_limit_nm", "watchdog", "faults", "loop", "records_dropped", "recovered",
+    "log",
+    "cycles",
+    "duration_s",
+    "rate_hz",
+    "joints",
+    "rmse_rad",
+    "steady_rmse_rad",
+    "max_abs_error_rad",
+    "max_abs_torque_nm",
+    "torque_limit_nm",
+    "watchdog",
+    "faults",
+    "loop",
+    "records_dropped",
+    "recovered",
 }
 
 
@@ -20,7 +33,7 @@ def test_lockstep_nominal_20s_through_the_whole_stack(tmp_path: Path, hil_env: d
     proc = hilctl("run", "sim-nominal", "--lockstep", "--json", "--out", str(tmp_path), env=hil_env)
     assert proc.returncode == 0, proc.stderr[-3000:]
     s = summary_of(proc)
-    assert CONTRACT_KEYS <= s.keys()
+    assert s.keys() >= CONTRACT_KEYS
     assert s["cycles"] == 20000
     assert s["records_dropped"] == 0 and s["recovered"] is False
     assert s["torque_limit_nm"] == 40

@@ -45,8 +45,9 @@ def _plant(folder: Path, dep_id: str, **fields: object) -> Path:
     return path
 
 
-def test_planted_status_never_signals_an_unrelated_process(state: Path, bystander: subprocess.Popen[bytes],
-                                                           capsys: pytest.CaptureFixture[str]) -> None:
+def test_planted_status_never_signals_an_unrelated_process(
+    state: Path, bystander: subprocess.Popen[bytes], capsys: pytest.CaptureFixture[str]
+) -> None:
     created = psutil.Process(bystander.pid).create_time()
     # every field an attacker can know, the start time included: the command line still tells
     _plant(state, "evil-1", pid=bystander.pid, started_unix_s=created, pid_create_time=created)
@@ -57,7 +58,7 @@ def test_planted_status_never_signals_an_unrelated_process(state: Path, bystande
     assert bystander.poll() is None, "stop signalled a process that is not a deployment"
     assert main(["status", "--json"]) == EXIT_OK
     out = capsys.readouterr().out
-    assert {s["state"] for s in json.loads(out[out.rindex("[\n"):])} == {"dead"}
+    assert {s["state"] for s in json.loads(out[out.rindex("[\n") :])} == {"dead"}
 
 
 def test_a_reused_pid_is_not_the_deployment(state: Path) -> None:
@@ -69,14 +70,17 @@ def test_a_reused_pid_is_not_the_deployment(state: Path) -> None:
     assert registry.read_status("me-2").state == "dead"
 
 
-@pytest.mark.parametrize("cmdline, ok", [
-    (["/usr/bin/python3", "-m", "hilctl", "run", "p.yaml", "--id", "d-1", "--json"], True),
-    (["/usr/bin/python3", "-m", "hilctl", "run", "p.yaml", "--id", "d-2"], False),
-    (["/venv/bin/python", "/venv/bin/hilctl", "run"], True),
-    (["/venv/bin/hilctl", "status"], False),
-    (["/usr/bin/sleep", "hilctl", "run"], False),
-    (["python3", "-c", "hilctl run --id d-1"], False),
-])
+@pytest.mark.parametrize(
+    "cmdline, ok",
+    [
+        (["/usr/bin/python3", "-m", "hilctl", "run", "p.yaml", "--id", "d-1", "--json"], True),
+        (["/usr/bin/python3", "-m", "hilctl", "run", "p.yaml", "--id", "d-2"], False),
+        (["/venv/bin/python", "/venv/bin/hilctl", "run"], True),
+        (["/venv/bin/hilctl", "status"], False),
+        (["/usr/bin/sleep", "hilctl", "run"], False),
+        (["python3", "-c", "hilctl run --id d-1"], False),
+    ],
+)
 def test_command_line_must_be_this_deployments_run(cmdline: list[str], ok: bool) -> None:
     assert registry._is_hilctl_run(cmdline, "d-1") is ok
 
@@ -118,10 +122,13 @@ def test_symlinks_at_temp_and_status_names_are_not_followed(state: Path, tmp_pat
     registry.write_status(status)
     assert victim.read_text() == "precious"
     (state / "sym-2.json").symlink_to(victim)
-    assert registry.create_status(registry.DeploymentStatus(id="sym-2", profile="p", state="starting",
-                                                            pid=os.getpid(), log="")) is False
-    registry.write_status(registry.DeploymentStatus(id="sym-2", profile="p", state="running",
-                                                    pid=os.getpid(), log=""))
+    assert (
+        registry.create_status(
+            registry.DeploymentStatus(id="sym-2", profile="p", state="starting", pid=os.getpid(), log="")
+        )
+        is False
+    )
+    registry.write_status(registry.DeploymentStatus(id="sym-2", profile="p", state="running", pid=os.getpid(), log=""))
     assert victim.read_text() == "precious"
     assert not (state / "sym-2.json").is_symlink()
 
@@ -134,17 +141,21 @@ def test_a_symlinked_status_file_is_skipped(state: Path, tmp_path: Path) -> None
     assert statuses == [] and len(skipped) == 1 and "symlink" in skipped[0]
 
 
-@pytest.mark.parametrize("body", [
-    "{not json", "[]", '{"id": "bad-1"}', json.dumps({"id": "bad-1", "profile": "p", "state": "running",
-                                                       "pid": "12", "log": ""}),
-    json.dumps({"id": "bad-1", "profile": "p", "state": "running", "pid": 12, "log": "", "extra": 1}),
-    json.dumps({"id": "other", "profile": "p", "state": "running", "pid": 12, "log": ""}),
-    json.dumps({"id": "bad-1", "profile": "p", "state": "running", "pid": -1, "log": ""}),
-    json.dumps({"id": "bad-1", "profile": "p", "state": "exploded", "pid": 12, "log": ""}),
-    "x" * (registry.STATUS_MAX_BYTES + 10),
-])
-def test_one_malformed_file_is_skipped_not_fatal(state: Path, body: str,
-                                                 capsys: pytest.CaptureFixture[str]) -> None:
+@pytest.mark.parametrize(
+    "body",
+    [
+        "{not json",
+        "[]",
+        '{"id": "bad-1"}',
+        json.dumps({"id": "bad-1", "profile": "p", "state": "running", "pid": "12", "log": ""}),
+        json.dumps({"id": "bad-1", "profile": "p", "state": "running", "pid": 12, "log": "", "extra": 1}),
+        json.dumps({"id": "other", "profile": "p", "state": "running", "pid": 12, "log": ""}),
+        json.dumps({"id": "bad-1", "profile": "p", "state": "running", "pid": -1, "log": ""}),
+        json.dumps({"id": "bad-1", "profile": "p", "state": "exploded", "pid": 12, "log": ""}),
+        "x" * (registry.STATUS_MAX_BYTES + 10),
+    ],
+)
+def test_one_malformed_file_is_skipped_not_fatal(state: Path, body: str, capsys: pytest.CaptureFixture[str]) -> None:
     registry.write_status(registry.DeploymentStatus(id="good-1", profile="p", state="finished", pid=1, log=""))
     (state / "bad-1.json").write_text(body)
     (state / "bad-1.json").chmod(0o600)
@@ -182,7 +193,8 @@ def test_new_ids_are_safe_from_odd_profile_names() -> None:
 
 
 def test_a_long_end_reason_is_cut_not_fatal(state: Path) -> None:
-    status = registry.DeploymentStatus(id="long-1", profile="p", state="error", pid=1, log="",
-                                       reason="error: " + "x" * 10_000)
+    status = registry.DeploymentStatus(
+        id="long-1", profile="p", state="error", pid=1, log="", reason="error: " + "x" * 10_000
+    )
     registry.write_status(status)
     assert len(registry.read_status("long-1").reason) == registry.REASON_MAX_CHARS

@@ -23,16 +23,26 @@ BURST_S = (load_profile("sim-nominal").profile.driver.feedback_timeout_cycles + 
 CASES: dict[str, tuple[list[str], set[str]]] = {
     "silent drive": (['sim.faults.silent=[{"node": 2, "start_s": 1.0}]'], {"link_loss"}),
     "feedback burst lost": (
-        ['sim.faults.frames=[{"action": "drop", "direction": "tx", "frame": "feedback", "node": 1, '
-         f'"start_s": 1.0, "duration_s": {BURST_S}}}]'], {"link_loss"}),
+        [
+            'sim.faults.frames=[{"action": "drop", "direction": "tx", "frame": "feedback", "node": 1, '
+            f'"start_s": 1.0, "duration_s": {BURST_S}}}]'
+        ],
+        {"link_loss"},
+    ),
     "drive fault (EMCY overcurrent)": (['sim.faults.drive_faults=[{"node": 1, "at_s": 1.0}]'], {"drive_fault"}),
-    "sensor outlier": (['sim.faults.outliers=[{"node": 1, "start_s": 1.0, "rate": 1.0, "magnitude_rad": 1.5}]'],
-                       {"tracking_error", "joint_limit"}),
+    "sensor outlier": (
+        ['sim.faults.outliers=[{"node": 1, "start_s": 1.0, "rate": 1.0, "magnitude_rad": 1.5}]'],
+        {"tracking_error", "joint_limit"},
+    ),
     "stuck encoder": (['sim.faults.stuck_encoder=[{"node": 2, "start_s": 1.0}]'], {"tracking_error"}),
-    "torque slew": (["watchdogs.torque_slew.policy=trip", "watchdogs.torque_slew.torque_slew_nm_per_s=100"],
-                    {"torque_slew"}),
-    "velocity limit": (["watchdogs.velocity_limit.policy=trip", "arm.joints.0.velocity_limit_rad_s=0.6"],
-                       {"velocity_limit"}),
+    "torque slew": (
+        ["watchdogs.torque_slew.policy=trip", "watchdogs.torque_slew.torque_slew_nm_per_s=100"],
+        {"torque_slew"},
+    ),
+    "velocity limit": (
+        ["watchdogs.velocity_limit.policy=trip", "arm.joints.0.velocity_limit_rad_s=0.6"],
+        {"velocity_limit"},
+    ),
 }
 
 
@@ -53,7 +63,7 @@ def test_trip_ends_in_the_safe_state(case: str, tmp_path: Path, hil_env: dict[st
     log = read_log(Path(s["log"]))
     assert np.abs(log.cycles["tau_applied"]).max() <= 40.0
     safe = [e for e in log.events if e.get("kind") == "state" and e.get("state") == "safe"]
-    assert safe, [e for e in log.events][:10]
+    assert safe, list(log.events)[:10]
     # what the host saw (a silent drive is "unknown") and what the in-process drives really are
     assert set(safe[-1]["drive_states"]) <= SAFE | {"unknown"}, safe[-1]
     assert set(safe[-1]["drive_states"]) & SAFE, safe[-1]

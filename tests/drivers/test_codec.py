@@ -10,8 +10,7 @@ import pytest
 
 from hilctl.drivers import codec
 from hilctl.drivers.base import DriveState
-from hilctl.drivers.codec import (Command, Decoder, Emcy, Estop, Feedback, Heartbeat, RejectReason,
-                                  Status, Sync)
+from hilctl.drivers.codec import Command, Decoder, Emcy, Estop, Feedback, Heartbeat, RejectReason, Status, Sync
 
 N = 300
 
@@ -33,14 +32,39 @@ def _random_frames(rng: np.random.Generator) -> list[codec.Frame]:
         frames += [
             Estop(int(rng.integers(256))),
             Sync(int(rng.integers(256))),
-            Emcy(n, int(rng.integers(65536)), int(rng.integers(256)), _state(rng), int(rng.integers(65536)),
-                 int(rng.integers(65536))),
-            Feedback(n, _state(rng), int(rng.integers(16)), int(rng.integers(-2**23, 2**23)) * 1e-6,
-                     int(rng.integers(-2**15, 2**15)) * 1e-3, int(rng.integers(-2**15, 2**15)) * 0.01),
-            Command(n, int(rng.integers(-2**15, 2**15)) * 0.01, bool(rng.integers(2)), bool(rng.integers(2)),
-                    int(rng.integers(256)), int(rng.integers(65536)) * 1e-3, int(rng.integers(4))),
-            Status(n, int(rng.integers(65536)), int(rng.integers(65536)), int(rng.integers(-40, 216)),
-                   int(rng.integers(-40, 216)), int(rng.integers(65536)) * 0.01),
+            Emcy(
+                n,
+                int(rng.integers(65536)),
+                int(rng.integers(256)),
+                _state(rng),
+                int(rng.integers(65536)),
+                int(rng.integers(65536)),
+            ),
+            Feedback(
+                n,
+                _state(rng),
+                int(rng.integers(16)),
+                int(rng.integers(-(2**23), 2**23)) * 1e-6,
+                int(rng.integers(-(2**15), 2**15)) * 1e-3,
+                int(rng.integers(-(2**15), 2**15)) * 0.01,
+            ),
+            Command(
+                n,
+                int(rng.integers(-(2**15), 2**15)) * 0.01,
+                bool(rng.integers(2)),
+                bool(rng.integers(2)),
+                int(rng.integers(256)),
+                int(rng.integers(65536)) * 1e-3,
+                int(rng.integers(4)),
+            ),
+            Status(
+                n,
+                int(rng.integers(65536)),
+                int(rng.integers(65536)),
+                int(rng.integers(-40, 216)),
+                int(rng.integers(-40, 216)),
+                int(rng.integers(65536)) * 0.01,
+            ),
             Heartbeat(n, _state(rng)),
         ]
     return frames
@@ -50,14 +74,35 @@ def _random_frames(rng: np.random.Generator) -> list[codec.Frame]:
 SIGNALS = {
     Estop: {"reason": "reason"},
     Sync: {"counter": "counter"},
-    Emcy: {"code": "code", "error_register": "error_register", "state": "state", "fault_bits": "fault_bits",
-           "stamp_ms": "stamp_ms"},
-    Feedback: {"state": "state", "seq_echo": "seq_echo", "position_rad": "position",
-               "velocity_rad_s": "velocity", "torque_nm": "torque"},
-    Command: {"torque_nm": "torque", "enable": "enable", "fault_reset": "fault_reset", "seq": "seq",
-              "damping_nms": "damping", "mode": "mode"},
-    Status: {"fault_bits": "fault_bits", "warning_bits": "warning_bits", "temp_motor_c": "temp_motor",
-             "temp_drive_c": "temp_drive", "bus_voltage_v": "bus_voltage"},
+    Emcy: {
+        "code": "code",
+        "error_register": "error_register",
+        "state": "state",
+        "fault_bits": "fault_bits",
+        "stamp_ms": "stamp_ms",
+    },
+    Feedback: {
+        "state": "state",
+        "seq_echo": "seq_echo",
+        "position_rad": "position",
+        "velocity_rad_s": "velocity",
+        "torque_nm": "torque",
+    },
+    Command: {
+        "torque_nm": "torque",
+        "enable": "enable",
+        "fault_reset": "fault_reset",
+        "seq": "seq",
+        "damping_nms": "damping",
+        "mode": "mode",
+    },
+    Status: {
+        "fault_bits": "fault_bits",
+        "warning_bits": "warning_bits",
+        "temp_motor_c": "temp_motor",
+        "temp_drive_c": "temp_drive",
+        "bus_voltage_v": "bus_voltage",
+    },
     Heartbeat: {"state": "state"},
 }
 
@@ -96,8 +141,13 @@ def test_codec_ids_and_lengths_are_the_dbcs(db: cantools.database.Database) -> N
     ids = {m.frame_id: m.length for m in db.messages}
     assert len(ids) == 2 + 5 * 7
     for n in codec.NODE_IDS:
-        for frame in (Emcy(n, 0, 0, DriveState.DISABLED, 0, 0), Feedback(n, DriveState.DISABLED, 0, 0, 0, 0),
-                      Command(n, 0, False, False, 0), Status(n, 0, 0, 0, 0, 0), Heartbeat(n, DriveState.DISABLED)):
+        for frame in (
+            Emcy(n, 0, 0, DriveState.DISABLED, 0, 0),
+            Feedback(n, DriveState.DISABLED, 0, 0, 0, 0),
+            Command(n, 0, False, False, 0),
+            Status(n, 0, 0, 0, 0, 0),
+            Heartbeat(n, DriveState.DISABLED),
+        ):
             assert ids[frame.arbitration_id] == len(frame.encode())
 
 
@@ -106,7 +156,7 @@ def test_encode_saturates_instead_of_wrapping() -> None:
     fb = d.decode(0x181, Feedback(1, DriveState.ENABLED, 0, 100.0, -100.0, 1e6).encode())
     assert isinstance(fb, Feedback)
     assert fb.position_rad == pytest.approx((2**23 - 1) * 1e-6)
-    assert fb.velocity_rad_s == pytest.approx(-2**15 * 1e-3)
+    assert fb.velocity_rad_s == pytest.approx(-(2**15) * 1e-3)
     assert fb.torque_nm == pytest.approx((2**15 - 1) * 0.01)
 
 
@@ -114,18 +164,21 @@ def _cmd(seq: int, tau: float = 1.0) -> bytes:
     return Command(1, tau, True, False, seq).encode()
 
 
-@pytest.mark.parametrize(("fid", "data", "reason"), [
-    (0x201, _cmd(1)[:7] + bytes([_cmd(1)[7] ^ 0x01]), RejectReason.BAD_CRC),
-    (0x201, bytes([_cmd(1)[0] ^ 0x80]) + _cmd(1)[1:], RejectReason.BAD_CRC),
-    (0x202, _cmd(1), RejectReason.BAD_CRC),  # CRC covers the id: node 1's frame replayed on node 2
-    (0x201, _cmd(1)[:6], RejectReason.WRONG_LENGTH),
-    (0x181, bytes(7), RejectReason.WRONG_LENGTH),
-    (0x080, bytes(2), RejectReason.WRONG_LENGTH),
-    (0x123, bytes(8), RejectReason.UNKNOWN_ID),
-    (0x188, bytes(8), RejectReason.UNKNOWN_ID),  # node 8 does not exist
-    (0x181, bytes([0x0F]) + bytes(7), RejectReason.BAD_VALUE),  # state 15 is not a drive state
-    (0x001, bytes([0x00, 0x01]), RejectReason.BAD_VALUE),  # ESTOP without its magic
-])
+@pytest.mark.parametrize(
+    ("fid", "data", "reason"),
+    [
+        (0x201, _cmd(1)[:7] + bytes([_cmd(1)[7] ^ 0x01]), RejectReason.BAD_CRC),
+        (0x201, bytes([_cmd(1)[0] ^ 0x80]) + _cmd(1)[1:], RejectReason.BAD_CRC),
+        (0x202, _cmd(1), RejectReason.BAD_CRC),  # CRC covers the id: node 1's frame replayed on node 2
+        (0x201, _cmd(1)[:6], RejectReason.WRONG_LENGTH),
+        (0x181, bytes(7), RejectReason.WRONG_LENGTH),
+        (0x080, bytes(2), RejectReason.WRONG_LENGTH),
+        (0x123, bytes(8), RejectReason.UNKNOWN_ID),
+        (0x188, bytes(8), RejectReason.UNKNOWN_ID),  # node 8 does not exist
+        (0x181, bytes([0x0F]) + bytes(7), RejectReason.BAD_VALUE),  # state 15 is not a drive state
+        (0x001, bytes([0x00, 0x01]), RejectReason.BAD_VALUE),  # ESTOP without its magic
+    ],
+)
 def test_bad_frames_are_rejected_and_counted(fid: int, data: bytes, reason: RejectReason) -> None:
     d = Decoder()
     assert d.decode(fid, data) is None

@@ -16,8 +16,7 @@ def test_in_step_answers_are_current() -> None:
 
 def test_a_stuck_echo_ages_past_the_wrap_and_recovers_when_it_moves() -> None:
     t = EchoTracker()
-    lags = _follow(t, [(10, 10, True)] + [(10, 10 + k, True) for k in range(1, 41)]
-                   + [(51, 51, True), (52, 52, True)])
+    lags = _follow(t, [(10, 10, True)] + [(10, 10 + k, True) for k in range(1, 41)] + [(51, 51, True), (52, 52, True)])
     assert lags[1:41] == list(range(1, 41))  # 16 and 32 commands on it is not taken for current
     # moving again: by the least advance first (32 behind), re-anchored by the second on-time match
     assert t.stuck is False and lags[-2:] == [32, 0]

@@ -19,7 +19,9 @@ from hilctl.sim.virtual_arm import VirtualArm, VirtualArmConfig
 
 
 @pytest.fixture
-def gateway(endpoint: str, request: pytest.FixtureRequest) -> Iterator[tuple[can.BusABC, can.BusABC, list[tuple[int, int]]]]:
+def gateway(
+    endpoint: str, request: pytest.FixtureRequest
+) -> Iterator[tuple[can.BusABC, can.BusABC, list[tuple[int, int]]]]:
     """(device bus on the local CAN, client bus on Zenoh); a bridge runs in between."""
     channel = f"gw-{request.node.name}"
     local = can.Bus(interface="virtual", channel=channel)
@@ -57,7 +59,7 @@ def test_frames_cross_the_gateway_both_ways(gateway: tuple[can.BusABC, can.BusAB
 
 
 def test_driver_runs_an_arm_behind_the_gateway(gateway: tuple[can.BusABC, can.BusABC, list[tuple[int, int]]]) -> None:
-    device, client, counts = gateway
+    device, client, _counts = gateway
     cfg = VirtualArmConfig(drive={"watchdog_timeout_s": 0.5})
     arm = VirtualArm(cfg, device)
     stop = threading.Event()
@@ -81,9 +83,21 @@ def test_driver_runs_an_arm_behind_the_gateway(gateway: tuple[can.BusABC, can.Bu
 
 
 def test_gateway_main_runs_and_stops_on_sigterm(endpoint: str) -> None:
-    proc = subprocess.Popen([sys.executable, "-m", "hilctl.drivers.gateway", "--interface", "virtual",
-                             "--channel", "gw-main", "--zenoh-listen", endpoint],
-                            stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "hilctl.drivers.gateway",
+            "--interface",
+            "virtual",
+            "--channel",
+            "gw-main",
+            "--zenoh-listen",
+            endpoint,
+        ],
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         assert proc.stderr is not None
         assert "gateway:" in proc.stderr.readline()

@@ -23,15 +23,20 @@ def _signal(s: cantools.database.can.Signal) -> str:
 def frame_table() -> list[str]:
     """The markdown frame table rendered from ``protocol.dbc`` (node 1 stands for node n)."""
     db = cantools.database.load_file(str(resources.files("hilctl.drivers") / "protocol.dbc"))
-    rows = ["| id | frame | from | bytes | signals (start\\|length bits, s = signed, scale, unit) |",
-            "|---|---|---|---|---|"]
+    rows = [
+        "| id | frame | from | bytes | signals (start\\|length bits, s = signed, scale, unit) |",
+        "|---|---|---|---|---|",
+    ]
     for m in sorted(db.messages, key=lambda m: m.frame_id):
         base, _, node = m.name.partition("_")
         if node and node != "1":
             continue
         fid = f"0x{PER_NODE[base]:03X}+n" if node else f"0x{m.frame_id:03X}"
-        rows.append(f"| {fid} | {base} | {m.senders[0].lower()} | {m.length} | "
-                    + ", ".join(_signal(s) for s in m.signals) + " |")
+        rows.append(
+            f"| {fid} | {base} | {m.senders[0].lower()} | {m.length} | "
+            + ", ".join(_signal(s) for s in m.signals)
+            + " |"
+        )
     return rows
 
 
@@ -39,4 +44,4 @@ def test_doc_table_matches_dbc() -> None:
     lines = DOC.read_text().splitlines()
     table = frame_table()
     start = lines.index(table[0])
-    assert lines[start:start + len(table)] == table
+    assert lines[start : start + len(table)] == table

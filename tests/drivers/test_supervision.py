@@ -7,8 +7,9 @@ from hilctl.drivers.supervision import CommLoss, CommRestored, HeartbeatLost, La
 MS = 1_000_000
 
 
-def _cycle(sup: LinkSupervisor, t_ns: int, *, fresh: bool = True, heard: bool = True, lag: int = 0,
-           stuck: bool = False) -> list[object]:
+def _cycle(
+    sup: LinkSupervisor, t_ns: int, *, fresh: bool = True, heard: bool = True, lag: int = 0, stuck: bool = False
+) -> list[object]:
     sup.listen(t_ns)
     return list(sup.end_cycle([fresh], [heard], [lag], [stuck], t_ns))
 
@@ -27,8 +28,7 @@ def test_a_pause_of_the_host_itself_restarts_the_heartbeat_age() -> None:
     # ... then the host does not read for 0.5 s (say, mlockall of its memory): no verdict on the drive
     assert _cycle(sup, 500 * MS) == []
     # but a drive that stays silent once the host listens again is lost 0.35 s later
-    lost = [t for t in range(501 * MS, 900 * MS, MS)
-            if any(isinstance(e, HeartbeatLost) for e in _cycle(sup, t))]
+    lost = [t for t in range(501 * MS, 900 * MS, MS) if any(isinstance(e, HeartbeatLost) for e in _cycle(sup, t))]
     assert lost == [851 * MS]
 
 

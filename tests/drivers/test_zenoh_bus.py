@@ -76,8 +76,10 @@ def test_other_channel_is_not_heard(endpoint: str) -> None:
 
 
 def test_wire_format_round_trip_and_truncation() -> None:
-    msgs = [can.Message(arbitration_id=0x201, data=b"\x01\x02\x03", is_extended_id=False),
-            can.Message(arbitration_id=0x80, data=b"", is_extended_id=False)]
+    msgs = [
+        can.Message(arbitration_id=0x201, data=b"\x01\x02\x03", is_extended_id=False),
+        can.Message(arbitration_id=0x80, data=b"", is_extended_id=False),
+    ]
     payload = pack_frames(msgs)
     back = unpack_frames(payload, "c", 1.0)
     assert [(m.arbitration_id, bytes(m.data)) for m in back] == [(0x201, b"\x01\x02\x03"), (0x80, b"")]

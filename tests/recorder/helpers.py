@@ -52,8 +52,14 @@ def record_run(
     7th), with ``can`` one classic frame per cycle (rx on even cycles) plus a 12-byte extended
     CAN FD frame and a watchdog event every 100 cycles."""
     recs = random_records(len(joints), count)
-    rec = Recorder(out_dir, "run", len(joints), metadata={"rate_hz": "1000", "joints": json.dumps(list(joints))},
-                   profile_yaml="", options=RecorderOptions(can=can))
+    rec = Recorder(
+        out_dir,
+        "run",
+        len(joints),
+        metadata={"rate_hz": "1000", "joints": json.dumps(list(joints))},
+        profile_yaml="",
+        options=RecorderOptions(can=can),
+    )
     with rec:
         for i, r in enumerate(recs):
             rec.record(r)

@@ -22,11 +22,36 @@ from hilctl.recorder.record import (
 )
 from tests.recorder.helpers import random_records
 
-FIELDS = (
-    "t_ns cycle t_s q q_filt xhat q_d qdot_d e r chi tau_cmd tau_applied tau_meas q_true qdot_true "
-    "nn_norm lateness_s compute_s overrun watchdog_flags drive_state wall_ns sync_s advance_s collect_s write_s "
-    "record_s"
-).split()
+FIELDS = [
+    "t_ns",
+    "cycle",
+    "t_s",
+    "q",
+    "q_filt",
+    "xhat",
+    "q_d",
+    "qdot_d",
+    "e",
+    "r",
+    "chi",
+    "tau_cmd",
+    "tau_applied",
+    "tau_meas",
+    "q_true",
+    "qdot_true",
+    "nn_norm",
+    "lateness_s",
+    "compute_s",
+    "overrun",
+    "watchdog_flags",
+    "drive_state",
+    "wall_ns",
+    "sync_s",
+    "advance_s",
+    "collect_s",
+    "write_s",
+    "record_s",
+]
 
 
 def test_dtype_fields_in_contract_order() -> None:

@@ -26,8 +26,9 @@ META = {"rate_hz": "1000", "period_s": "0.001", "torque_limit_nm": "40", "joints
 
 
 def _record(folder: Path, name: str, count: int) -> Path:
-    rec = Recorder(folder, name, 2, metadata=META, profile_yaml="p: 1\n",
-                   options=RecorderOptions(chunk_size_bytes=4096))
+    rec = Recorder(
+        folder, name, 2, metadata=META, profile_yaml="p: 1\n", options=RecorderOptions(chunk_size_bytes=4096)
+    )
     with rec:
         for r in random_records(2, count, seed=7):
             rec.record(r)
@@ -56,12 +57,16 @@ def _analyze(path: Path, capsys: pytest.CaptureFixture[str]) -> tuple[int, dict[
     return rc, (json.loads(out) if rc == EXIT_OK else None), err
 
 
-@pytest.mark.parametrize("declared, payload", [
-    (2**40, 64 * 1024),  # a 64 KiB chunk that claims a terabyte
-    (64 * 1024 * 1024, 64 * 1024 * 1024),  # honest size, ratio of ~30000
-])
-def test_decompression_bomb_is_refused_fast(tmp_path: Path, capsys: pytest.CaptureFixture[str],
-                                            declared: int, payload: int) -> None:
+@pytest.mark.parametrize(
+    "declared, payload",
+    [
+        (2**40, 64 * 1024),  # a 64 KiB chunk that claims a terabyte
+        (64 * 1024 * 1024, 64 * 1024 * 1024),  # honest size, ratio of ~30000
+    ],
+)
+def test_decompression_bomb_is_refused_fast(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], declared: int, payload: int
+) -> None:
     path = tmp_path / "bomb.mcap"
     path.write_bytes(MAGIC + _chunk_record(bytes(payload), declared))
     t0 = time.perf_counter()
@@ -122,8 +127,9 @@ def test_one_flipped_bit_loses_one_chunk_not_the_rest(tmp_path: Path, logs: dict
 
 def test_broken_length_field_resynchronises(tmp_path: Path, logs: dict[str, Path]) -> None:
     data = bytearray(logs["full"].read_bytes())
-    starts = [i for i in range(8, len(data) // 2) if data[i] == 0x06
-              and struct.unpack_from("<Q", data, i + 1)[0] < 10_000][:3]
+    starts = [
+        i for i in range(8, len(data) // 2) if data[i] == 0x06 and struct.unpack_from("<Q", data, i + 1)[0] < 10_000
+    ][:3]
     pos = starts[-1]
     data[pos + 8] ^= 0x40  # the length's top byte: the framing itself is broken
     cut = bytes(data[: len(data) - 200])  # and no summary to lean on

@@ -16,7 +16,7 @@ def test_log_is_0640_and_never_follows_a_symlink(tmp_path: Path) -> None:
     rec = Recorder(tmp_path, "sym", 2, metadata={}, profile_yaml="")
     try:
         rec.start()  # may fail: refusing to open is the point (the writer reports it)
-    except Exception as exc:  # noqa: BLE001
+    except Exception as exc:
         assert "sym" in str(exc) or str(exc) is not None
     finally:
         rec.finish()

@@ -24,8 +24,9 @@ from tests.recorder.helpers import random_records
 
 
 def _record(tmp_path: Path, name: str, recs: np.ndarray, **opts: object) -> list[Path]:
-    rec = Recorder(tmp_path, name, 2, metadata={"rate_hz": "1000"}, profile_yaml="p: 1\n",
-                   options=RecorderOptions(**opts))  # type: ignore[arg-type]
+    rec = Recorder(
+        tmp_path, name, 2, metadata={"rate_hz": "1000"}, profile_yaml="p: 1\n", options=RecorderOptions(**opts)
+    )  # type: ignore[arg-type]
     with rec:
         for i, r in enumerate(recs):
             rec.record(r)
@@ -140,7 +141,9 @@ def test_sigkill_of_control_process_writer_finalises(tmp_path: Path) -> None:
     assert (log.cycles["q"][:, 0] == np.arange(n)).all()
 
 
-@pytest.mark.parametrize("opts", [{"segment_max_s": 1.0, "flush_interval_s": 0.5}, {"segment_max_bytes": 65536, "chunk_size_bytes": 16384}])
+@pytest.mark.parametrize(
+    "opts", [{"segment_max_s": 1.0, "flush_interval_s": 0.5}, {"segment_max_bytes": 65536, "chunk_size_bytes": 16384}]
+)
 def test_rotation_into_segments_reads_back_as_one_run(tmp_path: Path, opts: dict[str, float]) -> None:
     recs = random_records(2, 3500, seed=5)  # 3.5 s of log time at 1 kHz
     paths = _record(tmp_path, "long", recs, **opts)

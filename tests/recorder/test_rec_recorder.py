@@ -17,14 +17,26 @@ from hilctl.recorder.process import Recorder
 from hilctl.recorder.record import cycle_layout
 from tests.recorder.helpers import random_records
 
-META = {"rate_hz": "1000", "period_s": "0.001", "torque_limit_nm": "40", "joints": '["j1","j2"]',
-        "controller": "eso-rbf", "profile_name": "sim-nominal"}
+META = {
+    "rate_hz": "1000",
+    "period_s": "0.001",
+    "torque_limit_nm": "40",
+    "joints": '["j1","j2"]',
+    "controller": "eso-rbf",
+    "profile_name": "sim-nominal",
+}
 
 
 def test_round_trip_with_events_can_metadata_attachment(tmp_path: Path) -> None:
     recs = random_records(2, 3000)
-    rec = Recorder(tmp_path, "run-1", 2, metadata=META, profile_yaml="deployment:\n  rate_hz: 1000\n",
-                   options=RecorderOptions(can=True))
+    rec = Recorder(
+        tmp_path,
+        "run-1",
+        2,
+        metadata=META,
+        profile_yaml="deployment:\n  rate_hz: 1000\n",
+        options=RecorderOptions(can=True),
+    )
     rec.start()
     for i, r in enumerate(recs):
         assert rec.record(r)
@@ -42,7 +54,7 @@ def test_round_trip_with_events_can_metadata_attachment(tmp_path: Path) -> None:
     with open(result.paths[0], "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         payloads, seqs, times = [], [], []
-        for _, channel, msg in reader.iter_messages(topics=["/hil/cycle"]):
+        for _, _channel, msg in reader.iter_messages(topics=["/hil/cycle"]):
             payloads.append(msg.data)
             seqs.append(msg.sequence)
             times.append(msg.log_time)
@@ -70,8 +82,7 @@ def test_round_trip_with_events_can_metadata_attachment(tmp_path: Path) -> None:
 
 
 def test_small_ring_drops_and_counts(tmp_path: Path) -> None:
-    rec = Recorder(tmp_path, "tiny", 2, metadata={}, profile_yaml="",
-                   options=RecorderOptions(ring_capacity=16))
+    rec = Recorder(tmp_path, "tiny", 2, metadata={}, profile_yaml="", options=RecorderOptions(ring_capacity=16))
     rec.start()
     recs = random_records(2, 5000)
     accepted = sum(rec.record(r) for r in recs)  # far faster than the writer's 2 ms polling

@@ -33,8 +33,13 @@ def test_rosbags_decodes_every_channel(tmp_path: Path) -> None:
     known = ~np.isnan(recs["q_true"]).any(axis=1)
     counts = {topic: len(msgs) for topic, msgs in decoded.items()}
     assert counts == {
-        "/hil/cycle": N, "/joint_states": N, "/hil/joint_states/desired": N,
-        "/hil/joint_states/true": int(known.sum()), "/hil/can": N, "/hil/can_fd": 5, "/rosout": 5,
+        "/hil/cycle": N,
+        "/joint_states": N,
+        "/hil/joint_states/desired": N,
+        "/hil/joint_states/true": int(known.sum()),
+        "/hil/can": N,
+        "/hil/can_fd": 5,
+        "/rosout": 5,
     }
     js = decoded["/joint_states"][42]
     assert js.name == JOINTS and js.header.frame_id == ""  # type: ignore[attr-defined]
@@ -78,11 +83,15 @@ def test_joint_state_encoder_matches_mcap_ros2() -> None:
     for r, payload in zip(recs, ours):
         t = int(r["t_ns"])
         stamp = {"sec": t // 1_000_000_000, "nanosec": t % 1_000_000_000}
-        assert payload == encode({
-            "header": {"stamp": stamp, "frame_id": ""}, "name": list(names),
-            "position": r["q"].tolist(), "velocity": r["xhat"][1::3].tolist(),
-            "effort": r["tau_meas"].tolist(),
-        })
+        assert payload == encode(
+            {
+                "header": {"stamp": stamp, "frame_id": ""},
+                "name": list(names),
+                "position": r["q"].tolist(),
+                "velocity": r["xhat"][1::3].tolist(),
+                "effort": r["tau_meas"].tolist(),
+            }
+        )
 
 
 def test_full_text_follows_rosbag2() -> None:

@@ -23,22 +23,80 @@ from hilctl.recorder.options import RecorderOptions
 from hilctl.recorder.process import Recorder
 from tests.recorder.helpers import random_records
 
-FUZZ = settings(max_examples=40, derandomize=True, deadline=None, database=None,
-                suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+FUZZ = settings(
+    max_examples=40,
+    derandomize=True,
+    deadline=None,
+    database=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
+)
 BASE_LINES = resolve("sim-nominal")[0].read_text().splitlines(keepends=True)
 FIELDS = [
-    "deployment.rate_hz", "deployment.duration_s", "deployment.name", "deployment.clock",
-    "arm.joints.0.torque_limit_nm", "arm.joints.1.position_min_rad", "arm.joints", "arm.model.l1_m",
-    "trajectory.amplitude_rad", "trajectory.omega_rad_s.1", "driver.bus.interface", "driver.bus.zenoh.connect",
-    "driver.feedback_timeout_cycles", "controller.l", "controller.kind", "controller.K1", "controller.n_neurons",
-    "controller.substeps", "filter.enabled", "watchdogs.torque_bound.policy", "recorder.chunk_size_bytes",
-    "recorder.out_dir", "realtime.cpu_affinity", "sim.q0_rad", "sim.faults.frames", "sim.disturbance", "nosuch.key",
+    "deployment.rate_hz",
+    "deployment.duration_s",
+    "deployment.name",
+    "deployment.clock",
+    "arm.joints.0.torque_limit_nm",
+    "arm.joints.1.position_min_rad",
+    "arm.joints",
+    "arm.model.l1_m",
+    "trajectory.amplitude_rad",
+    "trajectory.omega_rad_s.1",
+    "driver.bus.interface",
+    "driver.bus.zenoh.connect",
+    "driver.feedback_timeout_cycles",
+    "controller.l",
+    "controller.kind",
+    "controller.K1",
+    "controller.n_neurons",
+    "controller.substeps",
+    "filter.enabled",
+    "watchdogs.torque_bound.policy",
+    "recorder.chunk_size_bytes",
+    "recorder.out_dir",
+    "realtime.cpu_affinity",
+    "sim.q0_rad",
+    "sim.faults.frames",
+    "sim.disturbance",
+    "nosuch.key",
 ]
 VALUES = st.one_of(
-    st.sampled_from(["off", "on", "yes", "no", "null", "~", ".inf", "-.inf", ".nan", "1e300", "-1e300", "0",
-                     "-1", "[]", "{}", "[1, 2]", "[.inf, 0]", "&a [*a]", "*x", "'", "[[[[[[", "tcp/0x0:1",
-                     "0x10", "1_000", "2026-01-01", "!!binary aGk=", "!!python/object:os.system {}",
-                     "{kind: pid}", "[{node: 9}]", "\u00e9", "\x00", "a: b: c"]),
+    st.sampled_from(
+        [
+            "off",
+            "on",
+            "yes",
+            "no",
+            "null",
+            "~",
+            ".inf",
+            "-.inf",
+            ".nan",
+            "1e300",
+            "-1e300",
+            "0",
+            "-1",
+            "[]",
+            "{}",
+            "[1, 2]",
+            "[.inf, 0]",
+            "&a [*a]",
+            "*x",
+            "'",
+            "[[[[[[",
+            "tcp/0x0:1",
+            "0x10",
+            "1_000",
+            "2026-01-01",
+            "!!binary aGk=",
+            "!!python/object:os.system {}",
+            "{kind: pid}",
+            "[{node: 9}]",
+            "\u00e9",
+            "\x00",
+            "a: b: c",
+        ]
+    ),
     st.floats(allow_nan=True, allow_infinity=True).map(repr),
     st.integers(min_value=-(2**70), max_value=2**70).map(str),
     st.text(max_size=30),
@@ -82,14 +140,15 @@ def mutated_profile(draw: st.DrawFn) -> bytes:
     data = "".join(lines).encode("utf-8", "surrogatepass")
     if draw(st.booleans()):  # a raw byte here and there: non-UTF-8 files too
         pos = draw(st.integers(0, max(0, len(data) - 1)))
-        data = data[:pos] + bytes([draw(st.integers(0, 255))]) + data[pos + 1:]
+        data = data[:pos] + bytes([draw(st.integers(0, 255))]) + data[pos + 1 :]
     return data
 
 
 @FUZZ
 @given(text=mutated_profile())
-def test_mutated_profiles_exit_0_or_1_naming_the_file(text: bytes, workdir: Path,
-                                                      capsys: pytest.CaptureFixture[str]) -> None:
+def test_mutated_profiles_exit_0_or_1_naming_the_file(
+    text: bytes, workdir: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     path = workdir / "fuzzed.yaml"
     path.write_bytes(text)
     rc = main(["validate", str(path)])
@@ -98,8 +157,9 @@ def test_mutated_profiles_exit_0_or_1_naming_the_file(text: bytes, workdir: Path
 
 @FUZZ
 @given(overrides=st.lists(st.tuples(st.sampled_from(FIELDS), VALUES), min_size=1, max_size=3))
-def test_set_overrides_exit_0_or_1_naming_the_file(overrides: list[tuple[str, str]],
-                                                   capsys: pytest.CaptureFixture[str]) -> None:
+def test_set_overrides_exit_0_or_1_naming_the_file(
+    overrides: list[tuple[str, str]], capsys: pytest.CaptureFixture[str]
+) -> None:
     args = ["validate", "sim-nominal"]
     for key, value in overrides:
         args += ["--set", f"{key}={value}"]
@@ -109,8 +169,14 @@ def test_set_overrides_exit_0_or_1_naming_the_file(overrides: list[tuple[str, st
 
 @pytest.fixture(scope="module")
 def small_log(workdir: Path) -> bytes:
-    rec = Recorder(workdir, "small", 2, metadata={"rate_hz": "1000", "joints": '["a","b"]'},
-                   profile_yaml="p: 1\n", options=RecorderOptions(chunk_size_bytes=4096))
+    rec = Recorder(
+        workdir,
+        "small",
+        2,
+        metadata={"rate_hz": "1000", "joints": '["a","b"]'},
+        profile_yaml="p: 1\n",
+        options=RecorderOptions(chunk_size_bytes=4096),
+    )
     with rec:
         for i, r in enumerate(random_records(2, 300, seed=11)):
             rec.record(r)
@@ -135,14 +201,15 @@ def damaged_log(draw: st.DrawFn, original: bytes) -> bytes:
         elif op == "truncate":
             del data[pos:]
         else:
-            data[pos:pos + 64] = bytes(len(data[pos:pos + 64]))
+            data[pos : pos + 64] = bytes(len(data[pos : pos + 64]))
     return bytes(data)
 
 
 @FUZZ
 @given(seed_data=st.data())
-def test_damaged_logs_exit_0_or_1_naming_the_file(seed_data: st.DataObject, small_log: bytes, workdir: Path,
-                                                  capsys: pytest.CaptureFixture[str]) -> None:
+def test_damaged_logs_exit_0_or_1_naming_the_file(
+    seed_data: st.DataObject, small_log: bytes, workdir: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     path = workdir / "fuzzed.mcap"
     path.write_bytes(seed_data.draw(damaged_log(small_log)))
     rc = main(["analyze", str(path), "--json"])

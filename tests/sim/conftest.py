@@ -48,8 +48,7 @@ def lockstep() -> Iterator[Callable[..., Rig]]:
 
     def make(driver_options: dict[str, Any] | None = None, **cfg: Any) -> Rig:
         link = InProcessSimLink(VirtualArmConfig(**cfg))
-        driver = CanArmDriver(link.bus, link.arm.config.joint_infos(), clock_ns=link.clock_ns,
-                              **(driver_options or {}))
+        driver = CanArmDriver(link.bus, link.arm.config.joint_infos(), clock_ns=link.clock_ns, **(driver_options or {}))
         rig = Rig(link, driver, link.timer(link.arm.config.period_s))
         rigs.append(rig)
         return rig

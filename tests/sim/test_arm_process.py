@@ -34,9 +34,22 @@ def arm_process(tmp_path: Path) -> Iterator[tuple[subprocess.Popen[str], str, Vi
     cfg_file.write_text(cfg.model_dump_json())
     endpoint = free_loopback_endpoint()
     truth = tmp_path / "truth.npz"
-    proc = subprocess.Popen([sys.executable, "-m", "hilctl.sim.arm_process", "--config", str(cfg_file),
-                             "--zenoh-listen", endpoint, "--record", str(truth)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "hilctl.sim.arm_process",
+            "--config",
+            str(cfg_file),
+            "--zenoh-listen",
+            endpoint,
+            "--record",
+            str(truth),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"
         yield proc, endpoint, cfg, truth
@@ -59,7 +72,8 @@ def _linked(bus: ZenohBus, proc: subprocess.Popen[str]) -> None:
 
 
 def test_cross_process_1khz_every_cycle_gets_its_feedback(
-        arm_process: tuple[subprocess.Popen[str], str, VirtualArmConfig, Path]) -> None:
+    arm_process: tuple[subprocess.Popen[str], str, VirtualArmConfig, Path],
+) -> None:
     proc, endpoint, cfg, truth_path = arm_process
     bus = ZenohBus("hil0", connect=[endpoint])
     _linked(bus, proc)
@@ -87,8 +101,10 @@ def test_cross_process_1khz_every_cycle_gets_its_feedback(
     proc.send_signal(signal.SIGTERM)
     assert proc.wait(20) == 0
     assert proc.stderr is not None and "stopped" in proc.stderr.read()
-    print(f"\nzenoh cross-process SYNC->feedback round trip over {CYCLES} cycles: "
-          f"median {np.median(rtt_us):.0f} us, p99 {np.percentile(rtt_us, 99):.0f} us, max {rtt_us.max():.0f} us")
+    print(
+        f"\nzenoh cross-process SYNC->feedback round trip over {CYCLES} cycles: "
+        f"median {np.median(rtt_us):.0f} us, p99 {np.percentile(rtt_us, 99):.0f} us, max {rtt_us.max():.0f} us"
+    )
     assert fresh == CYCLES
     assert not [e for e in events if isinstance(e, (CommLoss, SeqGap))]
     # every reported position is one the arm really had (ground truth), within the protocol's 1 urad
@@ -113,14 +129,19 @@ def test_a_stalled_arm_process_pauses_its_simulation_instead_of_tripping_its_dri
     cfg_file = tmp_path / "arm.json"
     cfg_file.write_text(cfg.model_dump_json())
     endpoint = free_loopback_endpoint()
-    proc = subprocess.Popen([sys.executable, "-m", "hilctl.sim.arm_process", "--config", str(cfg_file),
-                             "--zenoh-listen", endpoint], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "hilctl.sim.arm_process", "--config", str(cfg_file), "--zenoh-listen", endpoint],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"
         bus = ZenohBus("hil0", connect=[endpoint])
         _linked(bus, proc)
-        drv = CanArmDriver(bus, cfg.joint_infos(), feedback_timeout_s=0.0007, own_bus=True,
-                           missing_limit=15, stale_limit=15)  # link events are not this test
+        drv = CanArmDriver(
+            bus, cfg.joint_infos(), feedback_timeout_s=0.0007, own_bus=True, missing_limit=15, stale_limit=15
+        )  # link events are not this test
         model = TwoLinkModel()
         states = []
         with drv:

@@ -47,8 +47,9 @@ def _events(samples: list[JointSample], kind: type) -> list[Any]:
 
 
 def test_dropped_commands_trip_only_that_drives_watchdog(lockstep: RigFactory) -> None:
-    rig = lockstep(faults={"frames": [{"action": "drop", "frame": "command", "node": 1,
-                                       "start_s": 0.1, "duration_s": 0.05}]})
+    rig = lockstep(
+        faults={"frames": [{"action": "drop", "frame": "command", "node": 1, "start_s": 0.1, "duration_s": 0.05}]}
+    )
     samples, _ = _run(rig, 300)
     assert [(e.node, e.name) for e in _events(samples, DriveFault)] == [(1, "watchdog")]
     assert rig.arm.states[0] in (DriveState.SAFE_HOLD, DriveState.TORQUE_OFF)
@@ -57,8 +58,9 @@ def test_dropped_commands_trip_only_that_drives_watchdog(lockstep: RigFactory) -
 
 
 def test_dropped_feedback_is_not_fresh(lockstep: RigFactory) -> None:
-    rig = lockstep(faults={"frames": [{"action": "drop", "direction": "tx", "frame": "feedback", "node": 1,
-                                       "rate": 0.3}]})
+    rig = lockstep(
+        faults={"frames": [{"action": "drop", "direction": "tx", "frame": "feedback", "node": 1, "rate": 0.3}]}
+    )
     samples, _ = _run(rig, 1000)
     stale = np.array([not s.fresh[0] for s in samples])
     assert 0.2 < stale.mean() < 0.4
@@ -66,8 +68,21 @@ def test_dropped_feedback_is_not_fresh(lockstep: RigFactory) -> None:
 
 
 def test_delayed_feedback_arrives_late_and_is_not_used(lockstep: RigFactory) -> None:
-    rig = lockstep(faults={"frames": [{"action": "delay", "direction": "tx", "frame": "feedback", "node": 2,
-                                       "delay_s": 0.0025, "start_s": 0.1, "duration_s": 0.02}]})
+    rig = lockstep(
+        faults={
+            "frames": [
+                {
+                    "action": "delay",
+                    "direction": "tx",
+                    "frame": "feedback",
+                    "node": 2,
+                    "delay_s": 0.0025,
+                    "start_s": 0.1,
+                    "duration_s": 0.02,
+                }
+            ]
+        }
+    )
     samples, _ = _run(rig, 200)
     # the first three SYNCs of the window get nothing (a silent drive: comm loss); then each SYNC
     # gets the frame of 3 SYNCs ago, which only its seq echo betrays: not fresh (its values are 3
@@ -81,8 +96,20 @@ def test_delayed_feedback_arrives_late_and_is_not_used(lockstep: RigFactory) -> 
 
 
 def test_lost_commands_show_as_a_stuck_seq_echo(lockstep: RigFactory) -> None:
-    rig = lockstep(faults={"frames": [{"action": "drop", "direction": "rx", "frame": "command", "node": 1,
-                                       "start_s": 0.1, "duration_s": 0.008}]})
+    rig = lockstep(
+        faults={
+            "frames": [
+                {
+                    "action": "drop",
+                    "direction": "rx",
+                    "frame": "command",
+                    "node": 1,
+                    "start_s": 0.1,
+                    "duration_s": 0.008,
+                }
+            ]
+        }
+    )
     samples, _ = _run(rig, 200)
     # the drive answers every SYNC on time, echoing the last command it got: lag 1, 2, 3 > 2 -> a gap
     assert [(e.node, e.lag) for e in _events(samples, SeqGap)] == [(1, 3)]
@@ -92,8 +119,13 @@ def test_lost_commands_show_as_a_stuck_seq_echo(lockstep: RigFactory) -> None:
 
 def test_a_stuck_echo_never_passes_for_fresh_when_its_4_bits_wrap(lockstep: RigFactory) -> None:
     # 40 commands lost: the stuck echo equals the last command's low 4 bits again at 16 and 32
-    rig = lockstep(faults={"frames": [{"action": "drop", "direction": "rx", "frame": "command", "node": 1,
-                                       "start_s": 0.1, "duration_s": 0.04}]})
+    rig = lockstep(
+        faults={
+            "frames": [
+                {"action": "drop", "direction": "rx", "frame": "command", "node": 1, "start_s": 0.1, "duration_s": 0.04}
+            ]
+        }
+    )
     samples, _ = _run(rig, 300)
     stale = [i for i, s in enumerate(samples) if not s.fresh[0]]
     # 40 lost, plus the first answer after: it moves by the least its bits allow (still 32 behind)
@@ -105,8 +137,9 @@ def test_a_stuck_echo_never_passes_for_fresh_when_its_4_bits_wrap(lockstep: RigF
 
 
 def test_corrupted_commands_are_rejected_by_crc(lockstep: RigFactory) -> None:
-    rig = lockstep(faults={"frames": [{"action": "corrupt", "frame": "command", "node": 1,
-                                       "start_s": 0.1, "duration_s": 0.1}]})
+    rig = lockstep(
+        faults={"frames": [{"action": "corrupt", "frame": "command", "node": 1, "start_s": 0.1, "duration_s": 0.1}]}
+    )
     samples, _ = _run(rig, 300)
     assert rig.arm.decoder.rejected[RejectReason.BAD_CRC] == rig.arm.faults.counts["corrupt"] >= 90
     assert [(e.node, e.name) for e in _events(samples, DriveFault)] == [(1, "watchdog")]
@@ -150,8 +183,7 @@ def test_encoder_noise_has_its_deviation(lockstep: RigFactory) -> None:
 
 
 def test_paper_disturbance_added_after_saturation(lockstep: RigFactory) -> None:
-    rig = lockstep(drive={"torque_limit_nm": 40.0},
-                   disturbance={"mean_nm": 5.0, "variance_nm2": 5.0, "start_s": 0.5})
+    rig = lockstep(drive={"torque_limit_nm": 40.0}, disturbance={"mean_nm": 5.0, "variance_nm2": 5.0, "start_s": 0.5})
     samples, truth = _run(rig, 1500)
     w = np.array([t.tau_disturbance_nm for t in truth])
     t_s = np.array([t.t_s for t in truth])
@@ -164,8 +196,11 @@ def test_paper_disturbance_added_after_saturation(lockstep: RigFactory) -> None:
 
 
 def test_lockstep_is_deterministic(lockstep: RigFactory) -> None:
-    cfg: dict[str, Any] = dict(seed=7, drive={"encoder_noise_rad": 1e-4},
-                               faults={"frames": [{"action": "drop", "direction": "tx", "rate": 0.1}]})
+    cfg: dict[str, Any] = {
+        "seed": 7,
+        "drive": {"encoder_noise_rad": 1e-4},
+        "faults": {"frames": [{"action": "drop", "direction": "tx", "rate": 0.1}]},
+    }
     a, _ = _run(lockstep(**cfg), 300)
     b, _ = _run(lockstep(**cfg), 300)
     assert np.array_equal(np.array([s.q_rad for s in a]), np.array([s.q_rad for s in b]))
@@ -185,13 +220,16 @@ def test_fault_reset_clears_with_emcy_zero(lockstep: RigFactory) -> None:
     assert [e.node for e in _events(samples, FaultCleared)] == [1]  # seen during enable(), handed on
 
 
-@pytest.mark.parametrize(("cfg", "field"), [
-    ({"period_s": 0.0015}, "period_s"),
-    ({"q0_rad": (0.0,)}, "q0_rad"),
-    ({"node_ids": (1, 1)}, "node_ids"),
-    ({"drive": {"torque_limit_nm": -1}}, "torque_limit_nm"),
-    ({"bogus": 1}, "bogus"),
-])
+@pytest.mark.parametrize(
+    ("cfg", "field"),
+    [
+        ({"period_s": 0.0015}, "period_s"),
+        ({"q0_rad": (0.0,)}, "q0_rad"),
+        ({"node_ids": (1, 1)}, "node_ids"),
+        ({"drive": {"torque_limit_nm": -1}}, "torque_limit_nm"),
+        ({"bogus": 1}, "bogus"),
+    ],
+)
 def test_bad_arm_config_names_the_field(cfg: dict[str, Any], field: str) -> None:
     with pytest.raises(ValidationError, match=field):
         VirtualArmConfig(**cfg)

@@ -44,8 +44,14 @@ def rigs() -> Iterator[Callable[..., ManualRig]]:
 
     def make(seq_lag_limit: int = 0) -> ManualRig:
         link = InProcessSimLink(VirtualArmConfig())
-        driver = CanArmDriver(link.bus, link.arm.config.joint_infos(), clock_ns=link.clock_ns,
-                              missing_limit=3, stale_limit=10, seq_lag_limit=seq_lag_limit)
+        driver = CanArmDriver(
+            link.bus,
+            link.arm.config.joint_infos(),
+            clock_ns=link.clock_ns,
+            missing_limit=3,
+            stale_limit=10,
+            seq_lag_limit=seq_lag_limit,
+        )
         rig = ManualRig(link, driver)
         made.append(rig)
         driver.open()
@@ -70,7 +76,7 @@ def _events(samples: list[JointSample], kind: type) -> list:
 
 
 def test_the_answer_with_the_current_echo_wins_over_a_late_one(manual: ManualRig) -> None:
-    drv, arm = manual.driver, manual.arm
+    drv, _arm = manual.driver, manual.arm
     missed = drv.read()  # nobody answers this SYNC in time
     assert not missed.fresh.any()
     drv.write(np.array([1.0, -1.0]))
@@ -89,7 +95,7 @@ def test_the_answer_with_the_current_echo_wins_over_a_late_one(manual: ManualRig
 def test_an_arm_that_answers_one_cycle_late_is_late_not_lost_and_its_data_follows(manual: ManualRig) -> None:
     drv, arm = manual.driver, manual.arm
     samples, truth = [], []
-    for k in range(40):
+    for _k in range(40):
         samples.append(drv.read())
         drv.write(10.0 * np.ones(2))  # the arm moves: frozen data would show
         manual.service()  # answers after the host stopped waiting: the next read() drains it as late
@@ -115,7 +121,7 @@ def test_a_silent_arm_is_lost_after_three_syncs(manual: ManualRig) -> None:
 
 
 def test_a_burst_of_answers_twenty_syncs_late_never_looks_newer_than_it_is(manual: ManualRig) -> None:
-    drv, arm = manual.driver, manual.arm
+    drv, _arm = manual.driver, manual.arm
     samples = []
     for _ in range(20):  # the arm is stalled: 20 SYNCs and commands queue up unanswered
         samples.append(drv.read())
@@ -127,5 +133,5 @@ def test_a_burst_of_answers_twenty_syncs_late_never_looks_newer_than_it_is(manua
     assert not after.fresh.any()
     # the newest answer echoes the command before the 20th SYNC: one command old, exactly
     assert [drv._cmds - e.echoed for e in drv._echoes] == [1, 1]
-    lost = [e for s in samples + [after] for e in s.events if isinstance(e, CommLoss)]
+    lost = [e for s in [*samples, after] for e in s.events if isinstance(e, CommLoss)]
     assert sorted((e.node, e.late) for e in lost) == [(1, False), (2, False)]  # silent from the 3rd SYNC

@@ -74,8 +74,9 @@ def test_torque_never_exceeds_limit(lockstep: RigFactory) -> None:
         assert np.all(np.abs(arm.truth().tau_applied_nm) <= 10.0)
     assert drv.counts.clamped_commands == 3
     # the drive's own limit holds against a host that does not clamp: a raw frame of 300 Nm
-    rig.host_bus.send(can.Message(arbitration_id=0x201, data=Command(1, 300.0, True, False, 200).encode(),
-                                  is_extended_id=False))
+    rig.host_bus.send(
+        can.Message(arbitration_id=0x201, data=Command(1, 300.0, True, False, 200).encode(), is_extended_id=False)
+    )
     rig.read()
     assert abs(arm.truth().tau_applied_nm[0]) == pytest.approx(10.0)
 
@@ -101,7 +102,11 @@ def test_bad_frames_to_the_arm_are_counted_and_never_applied(lockstep: RigFactor
     rig.read()
     assert arm.truth().tau_applied_nm[0] == pytest.approx(2.0)
     assert {r.value: c for r, c in arm.decoder.rejected.items()} == {
-        "bad_crc": 1, "stale_seq": 1, "wrong_length": 1, "unknown_id": 1}
+        "bad_crc": 1,
+        "stale_seq": 1,
+        "wrong_length": 1,
+        "unknown_id": 1,
+    }
 
 
 def test_lifecycle_guards(lockstep: RigFactory) -> None:
@@ -120,8 +125,9 @@ def test_lifecycle_guards(lockstep: RigFactory) -> None:
 
 
 def test_host_stops_sending_watchdog_safe_hold_torque_off_then_recover(lockstep: RigFactory) -> None:
-    rig = lockstep(q0_rad=(0.4, 0.1), drive={"watchdog_timeout_s": 0.02, "safe_hold_time_s": 0.2,
-                                             "safe_hold_torque_cap_nm": 4.0})
+    rig = lockstep(
+        q0_rad=(0.4, 0.1), drive={"watchdog_timeout_s": 0.02, "safe_hold_time_s": 0.2, "safe_hold_torque_cap_nm": 4.0}
+    )
     drv, arm = rig.driver, rig.arm
     model = TwoLinkModel()
     drv.open()
@@ -164,7 +170,7 @@ def test_host_stops_sending_watchdog_safe_hold_torque_off_then_recover(lockstep:
 
 def test_silent_drive_detected_within_3_cycles(lockstep: RigFactory) -> None:
     rig = lockstep(faults={"silent": [{"node": 2, "start_s": 0.1}]})
-    drv, arm = rig.driver, rig.arm
+    drv, _arm = rig.driver, rig.arm
     drv.open()
     drv.enable()
     first_missing = None
@@ -218,7 +224,8 @@ def test_clamp_limit_is_on_the_codec_grid_so_rounding_never_exceeds_it(lockstep:
 
 @pytest.mark.parametrize("last_echo", [1, 9])
 def test_a_second_host_enables_a_drive_that_still_echoes_the_first_ones_seq(
-        lockstep: RigFactory, last_echo: int) -> None:
+    lockstep: RigFactory, last_echo: int
+) -> None:
     rig = lockstep()
     first = rig.driver
     first.open()
@@ -228,8 +235,7 @@ def test_a_second_host_enables_a_drive_that_still_echoes_the_first_ones_seq(
         first.write(np.zeros(2))
     first.close()
     assert [d._echo for d in rig.arm.drives] == [last_echo] * 2
-    second = CanArmDriver(rig.host_bus, rig.arm.config.joint_infos(), clock_ns=rig.link.clock_ns,
-                          enable_timeout_s=0.3)
+    second = CanArmDriver(rig.host_bus, rig.arm.config.joint_infos(), clock_ns=rig.link.clock_ns, enable_timeout_s=0.3)
     second.open()
     second.enable()  # the old echo names none of its commands: provisional, re-anchored when it moves
     s = second.read()

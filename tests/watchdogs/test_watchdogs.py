@@ -19,10 +19,12 @@ from hilctl.watchdogs import Verdict, Watchdogs
 
 PERIOD = 0.001
 JOINTS = (
-    JointConfig(name="a", node_id=1, torque_limit_nm=40, position_min_rad=-1, position_max_rad=1,
-                velocity_limit_rad_s=2),
-    JointConfig(name="b", node_id=2, torque_limit_nm=10, position_min_rad=-2, position_max_rad=2,
-                velocity_limit_rad_s=3),
+    JointConfig(
+        name="a", node_id=1, torque_limit_nm=40, position_min_rad=-1, position_max_rad=1, velocity_limit_rad_s=2
+    ),
+    JointConfig(
+        name="b", node_id=2, torque_limit_nm=10, position_min_rad=-2, position_max_rad=2, velocity_limit_rad_s=3
+    ),
 )
 Z = np.zeros(2)
 
@@ -34,16 +36,33 @@ def dogs(**sections: dict[str, Any]) -> Watchdogs:
     return Watchdogs(WatchdogsConfig.model_validate(off), JOINTS, PERIOD)
 
 
-def sample(events: tuple[object, ...] = (), states: tuple[DriveState, ...] = (DriveState.ENABLED,) * 2,
-           ) -> JointSample:
-    return JointSample(t_ns=0, seq=0, q_rad=Z, qdot_rad_s=Z, tau_nm=Z, states=states,
-                       fresh=np.ones(2, dtype=bool), events=list(events))
+def sample(
+    events: tuple[object, ...] = (),
+    states: tuple[DriveState, ...] = (DriveState.ENABLED,) * 2,
+) -> JointSample:
+    return JointSample(
+        t_ns=0, seq=0, q_rad=Z, qdot_rad_s=Z, tau_nm=Z, states=states, fresh=np.ones(2, dtype=bool), events=list(events)
+    )
 
 
-def run(w: Watchdogs, q: Any = Z, qdot: Any = Z, e: Any = Z, tau: Any = Z, events: tuple[object, ...] = (),
-        states: tuple[DriveState, ...] = (DriveState.ENABLED,) * 2, overruns: int = 0) -> Verdict:
-    return w.check(q=np.asarray(q, float), tau_cmd=np.asarray(tau, float), qdot_est=np.asarray(qdot, float),
-                   error=np.asarray(e, float), sample=sample(events, states), overruns_in_a_row=overruns)
+def run(
+    w: Watchdogs,
+    q: Any = Z,
+    qdot: Any = Z,
+    e: Any = Z,
+    tau: Any = Z,
+    events: tuple[object, ...] = (),
+    states: tuple[DriveState, ...] = (DriveState.ENABLED,) * 2,
+    overruns: int = 0,
+) -> Verdict:
+    return w.check(
+        q=np.asarray(q, float),
+        tau_cmd=np.asarray(tau, float),
+        qdot_est=np.asarray(qdot, float),
+        error=np.asarray(e, float),
+        sample=sample(events, states),
+        overruns_in_a_row=overruns,
+    )
 
 
 def test_config_has_one_entry_per_check() -> None:
@@ -195,21 +214,47 @@ def test_wrong_length_input_trips() -> None:
     assert v.trip is not None and v.trip.check is Check.NON_FINITE and "3 values" in v.trip.detail
 
 
-finite_or_not = st.one_of(st.floats(allow_nan=True, allow_infinity=True, width=64),
-                          st.sampled_from([math.nan, math.inf, -math.inf, 1e308, -1e308, 0.0]))
+finite_or_not = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True, width=64),
+    st.sampled_from([math.nan, math.inf, -math.inf, 1e308, -1e308, 0.0]),
+)
 vec = st.lists(finite_or_not, min_size=2, max_size=2)
 any_policy = st.sampled_from(["off", "warn", "clamp", "trip"])
 flag_policy = st.sampled_from(["off", "warn", "trip"])
 
 
 @settings(max_examples=300, deadline=None)
-@given(q=vec, qdot=vec, e=vec, taus=st.lists(vec, min_size=1, max_size=5), bound=any_policy,
-       slew=any_policy, joint=any_policy, vel=any_policy, track=flag_policy, overrun=st.booleans())
+@given(
+    q=vec,
+    qdot=vec,
+    e=vec,
+    taus=st.lists(vec, min_size=1, max_size=5),
+    bound=any_policy,
+    slew=any_policy,
+    joint=any_policy,
+    vel=any_policy,
+    track=flag_policy,
+    overrun=st.booleans(),
+)
 def test_output_is_finite_and_within_limits_whatever_comes_in(
-        q: list[float], qdot: list[float], e: list[float], taus: list[list[float]], bound: str,
-        slew: str, joint: str, vel: str, track: str, overrun: bool) -> None:
-    w = dogs(torque_bound={"policy": bound}, torque_slew={"policy": slew}, joint_limit={"policy": joint},
-             velocity_limit={"policy": vel}, tracking_error={"policy": track})
+    q: list[float],
+    qdot: list[float],
+    e: list[float],
+    taus: list[list[float]],
+    bound: str,
+    slew: str,
+    joint: str,
+    vel: str,
+    track: str,
+    overrun: bool,
+) -> None:
+    w = dogs(
+        torque_bound={"policy": bound},
+        torque_slew={"policy": slew},
+        joint_limit={"policy": joint},
+        velocity_limit={"policy": vel},
+        tracking_error={"policy": track},
+    )
     limit = np.array([40.0, 10.0])
     for tau in taus:
         v = run(w, q=q, qdot=qdot, e=e, tau=tau, overruns=10 if overrun else 0)

@@ -15,6 +15,10 @@ from hilctl.control.compiled.controllers import (
 )
 
 __all__ = [
-    "COMPILED", "CompiledController", "CompiledEsoRbfController", "CompiledPidController",
-    "CompiledRobustAdaptiveController", "warm_up",
+    "COMPILED",
+    "CompiledController",
+    "CompiledEsoRbfController",
+    "CompiledPidController",
+    "CompiledRobustAdaptiveController",
+    "warm_up",
 ]

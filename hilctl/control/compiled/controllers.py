@@ -45,8 +45,9 @@ _READY: dict[str, float] = {}
 
 def _two_link(model: ArmModel) -> TwoLinkModel:
     if not isinstance(model, TwoLinkModel):
-        raise TypeError("the compiled core implements the 2-link model (TwoLinkModel); "
-                        "use core='reference' for another ArmModel")
+        raise TypeError(
+            "the compiled core implements the 2-link model (TwoLinkModel); use core='reference' for another ArmModel"
+        )
     return model
 
 
@@ -57,18 +58,31 @@ class CompiledController(Controller):
     #: the kernels this class calls (compilation is disabled on them once warmed)
     kernels: ClassVar[tuple[Any, ...]]
 
-    def __init__(self, model: TwoLinkModel, trajectory: Sinusoid, period_s: float, kalman: KalmanParams,
-                 p_len: int, pj_rows: int, x_rows: int) -> None:
+    def __init__(
+        self,
+        model: TwoLinkModel,
+        trajectory: Sinusoid,
+        period_s: float,
+        kalman: KalmanParams,
+        p_len: int,
+        pj_rows: int,
+        x_rows: int,
+    ) -> None:
         n = model.n
         self._n, self.period_s = n, period_s
         self.p = np.zeros(p_len)
         self.p[K.P_KF_ON] = 1.0 if kalman.enabled else 0.0
-        self.p[K.P_MA:K.P_VISC + 1] = model.coefficients
+        self.p[K.P_MA : K.P_VISC + 1] = model.coefficients
         self.pj = np.zeros((pj_rows, n))
-        self.pj[K.J_AMP:K.J_OFFSET + 1] = [trajectory.amplitude_rad, trajectory.omega_rad_s,
-                                           trajectory.phase_rad, trajectory.offset_rad]
-        self.kg = np.array(gain_schedule(kalman, period_s) if kalman.enabled else np.zeros((0, 2)),
-                           dtype=np.float64).reshape(-1, 2)
+        self.pj[K.J_AMP : K.J_OFFSET + 1] = [
+            trajectory.amplitude_rad,
+            trajectory.omega_rad_s,
+            trajectory.phase_rad,
+            trajectory.offset_rad,
+        ]
+        self.kg = np.array(
+            gain_schedule(kalman, period_s) if kalman.enabled else np.zeros((0, 2)), dtype=np.float64
+        ).reshape(-1, 2)
         self.x = np.zeros((x_rows, n))
         self.s = np.zeros(K.S_LEN)
         self.s[K.S_KDT] = period_s
@@ -77,8 +91,16 @@ class CompiledController(Controller):
         self._q = np.zeros(n)
         self._tau_a = np.zeros(n)
         w = self.work
-        self._tel = ControlTelemetry(q_d=w[K.W_QD], qdot_d=w[K.W_VD], e=w[K.W_E], q_filt=w[K.W_QF],
-                                     xhat=w[K.W_XH:K.W_XH + 3].T, r=w[K.W_R], chi=w[K.W_CHI], nn_norm=0.0)
+        self._tel = ControlTelemetry(
+            q_d=w[K.W_QD],
+            qdot_d=w[K.W_VD],
+            e=w[K.W_E],
+            q_filt=w[K.W_QF],
+            xhat=w[K.W_XH : K.W_XH + 3].T,
+            r=w[K.W_R],
+            chi=w[K.W_CHI],
+            nn_norm=0.0,
+        )
         self._pending = False
         self._dt = -1.0
 
@@ -149,10 +171,10 @@ class CompiledController(Controller):
 def _fill_eso(p: np.ndarray, params: _EsoFields, n: int) -> None:
     """The fal-ESO block of p, from the reference observer's own constants."""
     eso = FalEso(params, n)
-    p[K.P_L2:K.P_TH3 + 1] = [eso.l2, eso.c1, eso.c2, eso.c3, eso.b_f, *eso.th]
+    p[K.P_L2 : K.P_TH3 + 1] = [eso.l2, eso.c1, eso.c2, eso.c3, eso.b_f, *eso.th]
     a = eso.A
-    p[K.P_A00:K.P_A22 + 1] = [a[0, 0], a[0, 1], a[0, 2], a[1, 1], a[1, 2], a[2, 2]]
-    p[K.P_S:K.P_RESCALE + 1] = [eso.S, eso.S2, eso.r2_inside, float(eso.project), float(params.eso_rescale)]
+    p[K.P_A00 : K.P_A22 + 1] = [a[0, 0], a[0, 1], a[0, 2], a[1, 1], a[1, 2], a[2, 2]]
+    p[K.P_S : K.P_RESCALE + 1] = [eso.S, eso.S2, eso.r2_inside, float(eso.project), float(params.eso_rescale)]
 
 
 class CompiledEsoRbfController(CompiledController):
@@ -162,8 +184,9 @@ class CompiledEsoRbfController(CompiledController):
     kind = "eso-rbf"
     kernels = (K.eso_rbf_compute, K.eso_rbf_advance)
 
-    def __init__(self, params: EsoRbfParams, model: ArmModel, trajectory: Sinusoid, period_s: float,
-                 kalman: KalmanParams) -> None:
+    def __init__(
+        self, params: EsoRbfParams, model: ArmModel, trajectory: Sinusoid, period_s: float, kalman: KalmanParams
+    ) -> None:
         check_dimensions(params, model, trajectory)
         super().__init__(_two_link(model), trajectory, period_s, kalman, K.P_ESO_RBF, K.J_NNB + 1, K.X_CHI + 1)
         self.params = params
@@ -197,11 +220,10 @@ class CompiledEsoRbfController(CompiledController):
     def _set_dt(self, dt: float) -> None:
         nsub, decay, bw = rk4_weights(self.params, dt, self._chi_rate)
         self.p[K.P_NSUB], self.p[K.P_DECAY] = nsub, decay
-        self.p[K.P_BW:K.P_BW + 4] = bw
+        self.p[K.P_BW : K.P_BW + 4] = bw
 
     def _compute(self, t: float) -> None:
-        K.eso_rbf_compute(t, self._q, self.p, self.pj, self.kg, self.x, self.s, self.W, self.rbf,
-                          self.work, self.tau)
+        K.eso_rbf_compute(t, self._q, self.p, self.pj, self.kg, self.x, self.s, self.W, self.rbf, self.work, self.tau)
 
     def _advance(self, dt: float) -> None:
         K.eso_rbf_advance(self._tau_a, dt, self.p, self.pj, self.x, self.s, self.W, self.rbf, self.work)
@@ -214,15 +236,23 @@ class CompiledRobustAdaptiveController(CompiledController):
     kind = "robust-adaptive"
     kernels = (K.robust_compute, K.robust_advance)
 
-    def __init__(self, params: RobustAdaptiveParams, model: ArmModel, trajectory: Sinusoid,
-                 period_s: float, kalman: KalmanParams) -> None:
+    def __init__(
+        self, params: RobustAdaptiveParams, model: ArmModel, trajectory: Sinusoid, period_s: float, kalman: KalmanParams
+    ) -> None:
         two = check_inputs(params, model, trajectory, kalman)
         super().__init__(two, trajectory, period_s, kalman, K.P_ROBUST, K.J_OFFSET + 1, K.K_LAST + 1)
         self.params = params
         p = self.p
         _fill_eso(p, params, 2)
-        p[K.P_LAM:K.P_GZ + 1] = [params.kp / params.kd, params.kp, params.kd, params.kr, params.k_beta,
-                                 params.gamma_q, params.gamma_z]
+        p[K.P_LAM : K.P_GZ + 1] = [
+            params.kp / params.kd,
+            params.kp,
+            params.kd,
+            params.kr,
+            params.k_beta,
+            params.gamma_q,
+            params.gamma_z,
+        ]
         p[K.P_VESO] = 1.0 if params.velocity_source == "eso" else 0.0
         self.theta0 = nominal_theta(two)
         self.y = np.zeros(K.Y_LEN)
@@ -236,7 +266,7 @@ class CompiledRobustAdaptiveController(CompiledController):
         self.y[:] = 0.0
         if self.params.observer_init == "first-measurement":
             self.y[0:2] = q
-        self.y[K.Y_TH:K.Y_TH + 5] = self.theta0
+        self.y[K.Y_TH : K.Y_TH + 5] = self.theta0
 
     def _set_dt(self, dt: float) -> None:
         self.p[K.P_NSUB] = substeps_for(self.params, dt)
@@ -254,14 +284,15 @@ class CompiledPidController(CompiledController):
     kind = "pid"
     kernels = (K.pid_compute, K.pid_advance)
 
-    def __init__(self, params: PidParams, model: ArmModel, trajectory: Sinusoid, period_s: float,
-                 kalman: KalmanParams) -> None:
+    def __init__(
+        self, params: PidParams, model: ArmModel, trajectory: Sinusoid, period_s: float, kalman: KalmanParams
+    ) -> None:
         if trajectory.n != model.n:
             raise ValueError(f"trajectory has {trajectory.n} joints, model has {model.n}")
         super().__init__(_two_link(model), trajectory, period_s, kalman, K.P_PID, K.J_OFFSET + 1, K.X_INT + 1)
         self.params = params
         self.label = "pid+gravity" if params.gravity_compensation else "pid"
-        self.p[K.P_PKP:K.P_GRAV + 1] = [params.kp, params.ki, params.kd, float(params.gravity_compensation)]
+        self.p[K.P_PKP : K.P_GRAV + 1] = [params.kp, params.ki, params.kd, float(params.gravity_compensation)]
         self.reset(0.0, np.zeros(self._n))
         self._ensure_compiled()
 
@@ -280,7 +311,9 @@ COMPILED: dict[str, Callable[..., CompiledController]] = {
 }
 
 _DEFAULTS: dict[str, Callable[[], Any]] = {
-    "eso-rbf": EsoRbfParams, "pid": PidParams, "robust-adaptive": RobustAdaptiveParams,
+    "eso-rbf": EsoRbfParams,
+    "pid": PidParams,
+    "robust-adaptive": RobustAdaptiveParams,
 }
 
 

@@ -191,8 +191,12 @@ def _eso_rescale(p: Arr, x1: Arr, x2: Arr, x3: Arr) -> None:
     """FalEso.rescale: pull each joint's observer back onto the ellipsoid (in place)."""
     for i in range(x1.shape[0]):
         x, y, z = x1[i], x2[i], x3[i]
-        v = (p[P_A00] * x * x + p[P_A11] * y * y + p[P_A22] * z * z
-             + 2 * (p[P_A01] * x * y + p[P_A02] * x * z + p[P_A12] * y * z))
+        v = (
+            p[P_A00] * x * x
+            + p[P_A11] * y * y
+            + p[P_A22] * z * z
+            + 2 * (p[P_A01] * x * y + p[P_A02] * x * z + p[P_A12] * y * z)
+        )
         lev = math.sqrt(max(v, 0.0))
         if lev > p[P_S]:
             f = p[P_S] / lev
@@ -212,8 +216,9 @@ def _sigma(rbf: Arr, row: int, zsum: float, zsq: float) -> None:
 
 
 @_jit
-def eso_rbf_compute(t: float, q: Arr, p: Arr, pj: Arr, kg: Arr, x: Arr, s: Arr, W: Arr, rbf: Arr,
-                    work: Arr, tau: Arr) -> None:
+def eso_rbf_compute(
+    t: float, q: Arr, p: Arr, pj: Arr, kg: Arr, x: Arr, s: Arr, W: Arr, rbf: Arr, work: Arr, tau: Arr
+) -> None:
     """EsoRbfController.compute (+ the Kalman filter's posterior) into tau and the work rows."""
     n = q.shape[0]
     _kalman_filter(q, p, kg, x, s)
@@ -273,8 +278,7 @@ def eso_rbf_compute(t: float, q: Arr, p: Arr, pj: Arr, kg: Arr, x: Arr, s: Arr, 
 
 
 @_jit
-def eso_rbf_advance(tau_a: Arr, dt: float, p: Arr, pj: Arr, x: Arr, s: Arr, W: Arr, rbf: Arr,
-                    work: Arr) -> None:
+def eso_rbf_advance(tau_a: Arr, dt: float, p: Arr, pj: Arr, x: Arr, s: Arr, W: Arr, rbf: Arr, work: Arr) -> None:
     """EsoRbfController.advance: RK4 sub-steps of (x-hat, chi), W's quadrature, then the filter."""
     n = tau_a.shape[0]
     N = rbf.shape[1]
@@ -348,8 +352,9 @@ def eso_rbf_advance(tau_a: Arr, dt: float, p: Arr, pj: Arr, x: Arr, s: Arr, W: A
 
 
 @_jit
-def _ra_signals(p: Arr, work: Arr, qf: Arr, v0: float, v1: float) -> tuple[
-        float, float, float, float, float, float, float, float, float, float]:
+def _ra_signals(
+    p: Arr, work: Arr, qf: Arr, v0: float, v1: float
+) -> tuple[float, float, float, float, float, float, float, float, float, float]:
     """s (2) and the regressor Y's non-zero entries (Y00..Y04, Y11, Y12, Y14), reference held."""
     lam = p[P_LAM]
     e0, e1 = qf[0] - work[W_QD, 0], qf[1] - work[W_QD, 1]
@@ -359,14 +364,22 @@ def _ra_signals(p: Arr, work: Arr, qf: Arr, v0: float, v1: float) -> tuple[
     ar0, ar1 = work[W_AD, 0] - lam * ed0, work[W_AD, 1] - lam * ed1
     c2, s2 = math.cos(qf[1]), math.sin(qf[1])
     c12 = math.cos(qf[0] + qf[1])
-    return (s0, s1,
-            ar0, ar1, (2 * ar0 + ar1) * c2 - s2 * (v1 * vr0 + (v0 + v1) * vr1), math.cos(qf[0]), c12,
-            ar0 + ar1, ar0 * c2 + s2 * v0 * vr0, c12)
+    return (
+        s0,
+        s1,
+        ar0,
+        ar1,
+        (2 * ar0 + ar1) * c2 - s2 * (v1 * vr0 + (v0 + v1) * vr1),
+        math.cos(qf[0]),
+        c12,
+        ar0 + ar1,
+        ar0 * c2 + s2 * v0 * vr0,
+        c12,
+    )
 
 
 @_jit
-def robust_compute(t: float, q: Arr, p: Arr, pj: Arr, kg: Arr, x: Arr, s: Arr, y: Arr, work: Arr,
-                   tau: Arr) -> None:
+def robust_compute(t: float, q: Arr, p: Arr, pj: Arr, kg: Arr, x: Arr, s: Arr, y: Arr, work: Arr, tau: Arr) -> None:
     """RobustAdaptiveController.compute (+ the Kalman filter's posterior)."""
     _kalman_filter(q, p, kg, x, s)
     _reference(t, pj, work)
@@ -375,14 +388,26 @@ def robust_compute(t: float, q: Arr, p: Arr, pj: Arr, kg: Arr, x: Arr, s: Arr, y
     v0 = y[2] if veso else x[K_PVEL, 0]
     v1 = y[3] if veso else x[K_PVEL, 1]
     s0, s1, y00, y01, y02, y03, y04, y11, y12, y14 = _ra_signals(p, work, qf, v0, v1)
-    th = y[Y_TH:Y_TH + 5]
+    th = y[Y_TH : Y_TH + 5]
     sum0 = (((y00 * th[0] + y01 * th[1]) + y02 * th[2]) + y03 * th[3]) + y04 * th[4]
     sum1 = (((0.0 * th[0] + y11 * th[1]) + y12 * th[2]) + 0.0 * th[3]) + y14 * th[4]
     kp, kd, kr, beta = p[P_KP], p[P_KD], p[P_KR], y[Y_BETA]
-    tau[0] = (sum0 + p[P_VISC] * v0 - kp * (qf[0] - work[W_QD, 0]) - kd * (v0 - work[W_VD, 0])
-              - beta * math.tanh(s0 / kr) - y[Y_Z])
-    tau[1] = (sum1 + p[P_VISC] * v1 - kp * (qf[1] - work[W_QD, 1]) - kd * (v1 - work[W_VD, 1])
-              - beta * math.tanh(s1 / kr) - y[Y_Z + 1])
+    tau[0] = (
+        sum0
+        + p[P_VISC] * v0
+        - kp * (qf[0] - work[W_QD, 0])
+        - kd * (v0 - work[W_VD, 0])
+        - beta * math.tanh(s0 / kr)
+        - y[Y_Z]
+    )
+    tau[1] = (
+        sum1
+        + p[P_VISC] * v1
+        - kp * (qf[1] - work[W_QD, 1])
+        - kd * (v1 - work[W_VD, 1])
+        - beta * math.tanh(s1 / kr)
+        - y[Y_Z + 1]
+    )
     for i in range(2):
         work[W_E, i] = qf[i] - work[W_QD, i]
         work[W_QF, i] = qf[i]
@@ -415,8 +440,7 @@ def _ra_deriv(p: Arr, x: Arr, work: Arr, ys: Arr, out: Arr) -> None:
 
 
 @_jit
-def robust_advance(tau_a: Arr, dt: float, p: Arr, x: Arr, s: Arr, y: Arr, scratch: Arr,
-                   work: Arr) -> None:
+def robust_advance(tau_a: Arr, dt: float, p: Arr, x: Arr, s: Arr, y: Arr, scratch: Arr, work: Arr) -> None:
     """RobustAdaptiveController.advance: classic RK4 of y in sub-steps, then the filter."""
     _observer_input(p, x[K_PPOS], tau_a, work)
     nsub = int(p[P_NSUB])
@@ -445,8 +469,7 @@ def robust_advance(tau_a: Arr, dt: float, p: Arr, x: Arr, s: Arr, y: Arr, scratc
 
 
 @_jit
-def pid_compute(t: float, q: Arr, p: Arr, pj: Arr, kg: Arr, x: Arr, s: Arr, work: Arr,
-                tau: Arr) -> None:
+def pid_compute(t: float, q: Arr, p: Arr, pj: Arr, kg: Arr, x: Arr, s: Arr, work: Arr, tau: Arr) -> None:
     """PidController.compute (+ the Kalman filter's posterior)."""
     _kalman_filter(q, p, kg, x, s)
     _reference(t, pj, work)
