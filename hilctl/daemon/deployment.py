@@ -18,6 +18,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import can
+
 from hilctl.analysis.summary import summarize
 from hilctl.analysis.truth import with_truth
 from hilctl.config.loader import LoadedProfile, profile_yaml
@@ -112,6 +114,22 @@ def _metadata(loaded: LoadedProfile, joints: tuple[JointInfo, ...]) -> dict[str,
     }
 
 
+def driver_for(profile: Profile, link: ArmLink, bus: can.BusABC | None = None) -> CanArmDriver:
+    """The daemon's driver on ``link`` (or on ``bus``, a tap of the link's): the profile's joints and
+    supervision thresholds, the link's clock."""
+    period_s = profile.deployment.period_s
+    return CanArmDriver(
+        link.bus if bus is None else bus,
+        joints_of(profile),
+        clock_ns=link.clock_ns,
+        feedback_timeout_s=FEEDBACK_WAIT_FRACTION * period_s,
+        missing_limit=profile.driver.feedback_timeout_cycles,
+        stale_limit=profile.driver.stale_feedback_cycles,
+        seq_lag_limit=profile.driver.max_seq_lag,
+        heartbeat_timeout_s=profile.driver.heartbeat_timeout_s,
+    )
+
+
 def _end_state(exit_code: int, reason: str) -> str:
     if exit_code == EXIT_OK:
         return "stopped" if reason == "stopped" else "finished"
@@ -188,16 +206,7 @@ def _run(
             if recorder.can_enabled:
                 bus = RecordingBus(link.bus, recorder)
                 stack.callback(bus.shutdown)
-            driver = CanArmDriver(
-                bus,
-                joints_of(profile),
-                clock_ns=link.clock_ns,
-                feedback_timeout_s=FEEDBACK_WAIT_FRACTION * dep.period_s,
-                missing_limit=profile.driver.feedback_timeout_cycles,
-                stale_limit=profile.driver.stale_feedback_cycles,
-                seq_lag_limit=profile.driver.max_seq_lag,
-                heartbeat_timeout_s=profile.driver.heartbeat_timeout_s,
-            )
+            driver = driver_for(profile, link, bus)
             stack.callback(_record_counters, recorder, driver)  # after close: its disable is counted
             stack.callback(driver.close)
             t0 = time.perf_counter()
