@@ -77,6 +77,7 @@ def test_two_lockstep_runs_give_identical_records(tmp_path: Path, hil_env: dict[
     assert np.std(c["q"][:, 0] - c["q_true"][:, 0]) > 1e-4
 
 
+@pytest.mark.slow
 def test_a_lockstep_run_stopped_for_a_second_equals_an_undisturbed_one(tmp_path: Path, hil_env: dict[str, str]) -> None:
     _, undisturbed = _run(tmp_path / "a", hil_env)
     out = tmp_path / "b"

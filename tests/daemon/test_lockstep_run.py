@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
@@ -29,6 +30,7 @@ CONTRACT_KEYS = {
 }
 
 
+@pytest.mark.slow
 def test_lockstep_nominal_20s_through_the_whole_stack(tmp_path: Path, hil_env: dict[str, str]) -> None:
     proc = hilctl("run", "sim-nominal", "--lockstep", "--json", "--out", str(tmp_path), env=hil_env)
     assert proc.returncode == 0, proc.stderr[-3000:]
