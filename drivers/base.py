@@ -62,7 +62,8 @@ class JointSample:
     """One synchronous sample of every joint, taken at one SYNC.
 
     Arrays have one entry per joint. ``fresh`` is False for a joint whose feedback did not
-    arrive for this SYNC (its values are then the last ones received).
+    arrive for this SYNC (its values are then the last ones received); ``heard`` is True for a joint
+    that answered anything since the previous SYNC, late answers to an earlier SYNC included.
     """
 
     t_ns: int
@@ -73,6 +74,7 @@ class JointSample:
     states: tuple[DriveState, ...]
     fresh: NDArray[np.bool_]
     events: list[object] = field(default_factory=list)
+    heard: NDArray[np.bool_] | None = None  # None: the backend cannot tell (read fresh instead)
 
 
 @dataclass
@@ -117,6 +119,11 @@ class ArmDriver(ABC):
     @property
     def state(self) -> DriverState:
         return self._state
+
+    @property
+    def last_command_nm(self) -> tuple[float, ...]:
+        """The torques last written (after the clamp): what the drives hold until the next command."""
+        return tuple(self._tau_out)
 
     @property
     def torque_limits_nm(self) -> tuple[float, ...]:

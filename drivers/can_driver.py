@@ -183,6 +183,7 @@ class CanArmDriver(ArmDriver):
             self._carried = []
         finally:
             self._collecting = False
+            answered = np.array(heard, dtype=bool)
             for i in range(len(heard)):
                 heard[i] = False
         return JointSample(
@@ -194,6 +195,7 @@ class CanArmDriver(ArmDriver):
             states=tuple(self._states),
             fresh=np.array(fresh, dtype=bool),
             events=events,
+            heard=answered,
         )
 
     def _write(self, tau_nm: list[float]) -> None:

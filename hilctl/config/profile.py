@@ -35,14 +35,26 @@ class _Section(BaseModel):
 
 
 class DeploymentConfig(_Section):
-    """The loop: how fast, on which clock, for how long."""
+    """The loop: how fast and for how long (the clock follows from ``link.kind``)."""
 
     # names the run in logs and in ``hilctl status``
     name: str = Field(pattern=r"^[A-Za-z0-9_.-]+$", min_length=1, max_length=64)
     # control rate; every cycle reads, computes, checks and writes once
     rate_hz: FiniteFloat = Field(gt=0, le=10_000)
-    # run length; the CLI's --duration overrides it
+    # run length; the CLI's --duration overrides it; at least one cycle
     duration_s: FiniteFloat = Field(gt=0, le=7 * 24 * 3600)
+    # after a fault: how long the host keeps listening so the log shows the drives reach safe-hold
+    # and torque-off (the drives hold 0.5 s before torque-off)
+    safe_listen_s: FiniteFloat = Field(0.6, ge=0, le=60)
+
+    @model_validator(mode="after")
+    def _at_least_one_cycle(self) -> DeploymentConfig:
+        if round(self.duration_s * self.rate_hz) < 1:
+            raise ValueError(
+                f"duration_s: {self.duration_s:g} s is under one period at {self.rate_hz:g} Hz: "
+                "the run would have no cycle"
+            )
+        return self
 
     @property
     def period_s(self) -> float:

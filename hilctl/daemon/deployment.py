@@ -28,14 +28,15 @@ from hilctl.control.factory import build_controller
 from hilctl.control.model import TwoLinkModel
 from hilctl.daemon import registry
 from hilctl.daemon.can_tap import RecordingBus
-from hilctl.daemon.loop import hold_safe, run_loop
+from hilctl.daemon.endings import hold_safe, ramp_down_and_disable
+from hilctl.daemon.loop import run_loop
 from hilctl.daemon.realtime import realtime_section
 from hilctl.daemon.timer import CycleTimer
 from hilctl.drivers.base import DriverState, JointInfo
 from hilctl.drivers.can_driver import CanArmDriver
 from hilctl.drivers.link import ArmLink, LinkContext, open_link
 from hilctl.exceptions import CommLossError, DriveFaultError
-from hilctl.exit_codes import EXIT_ERROR, EXIT_FAULT, EXIT_OK
+from hilctl.exit_codes import EXIT_ERROR, EXIT_FAULT, EXIT_OK, EXIT_UNSAFE
 from hilctl.recorder.process import Recorder
 from hilctl.recorder.reader import read_log
 from hilctl.stop_signals import stop_on_signals
@@ -43,7 +44,6 @@ from hilctl.watchdogs import Watchdogs
 
 ESTOP_HOST_FAULT = 1
 FEEDBACK_WAIT_FRACTION = 0.7  # of the period: the longest read() waits for a joint's feedback
-SAFE_HOLD_S = 0.6  # listen this long after ESTOP: the drives reach safe-hold, then torque-off (0.5 s)
 
 Progress = Callable[[int, float, float, float], None]
 
@@ -133,7 +133,7 @@ def driver_for(profile: Profile, link: ArmLink, bus: can.BusABC | None = None) -
 def _end_state(exit_code: int, reason: str) -> str:
     if exit_code == EXIT_OK:
         return "stopped" if reason == "stopped" else "finished"
-    return "fault" if exit_code == EXIT_FAULT else "error"
+    return "fault" if exit_code in (EXIT_FAULT, EXIT_UNSAFE) else "error"
 
 
 def run_deployment(
@@ -188,7 +188,7 @@ def _run(
     """Build, enable and run; every exit path leaves the drives disabled or ESTOPped and watched."""
     profile = loaded.profile
     dep = profile.deployment
-    listen_cycles = round(SAFE_HOLD_S / dep.period_s)
+    listen_cycles = round(dep.safe_listen_s / dep.period_s)
     driver: CanArmDriver | None = None
     link: ArmLink | None = None
     timer: CycleTimer | None = None
@@ -251,18 +251,23 @@ def _run(
                     truth=link.truth,
                     progress=on_cycle,
                 )
+                # at once, still on the loop's cadence: the drive watchdogs expect a command every cycle
+                if result.fault:
+                    code = hold_safe(driver, recorder, timer, listen_cycles, ESTOP_HOST_FAULT, link.true_states)
+                else:
+                    recorder.event("state", state=result.reason)
+                    code = ramp_down_and_disable(driver, recorder, timer, dep.period_s)
             publisher.cycles = result.cycles
-            if not result.fault:
-                recorder.event("state", state=result.reason)
-                return EXIT_OK, result.reason
-            hold_safe(driver, recorder, timer, listen_cycles, ESTOP_HOST_FAULT, link.true_states)
-            return EXIT_FAULT, result.reason
+            if code != EXIT_OK and not result.fault:
+                return code, f"fault: {result.reason}, but the drives did not disable on command"
+            return code, result.reason
         except (CommLossError, DriveFaultError) as exc:
             recorder.event(
                 "fault", cause=str(exc), check="link_loss" if isinstance(exc, CommLossError) else "drive_fault"
             )
+            code = EXIT_FAULT
             if driver is not None and driver.state is not DriverState.CLOSED and link is not None:
-                hold_safe(
+                code = hold_safe(
                     driver,
                     recorder,
                     timer or link.timer(dep.period_s),
@@ -270,7 +275,7 @@ def _run(
                     ESTOP_HOST_FAULT,
                     link.true_states,
                 )
-            return EXIT_FAULT, f"fault: {exc}"
+            return code, f"fault: {exc}"
         except BaseException as exc:
             recorder.event("fault", cause=f"{type(exc).__name__}: {exc}")
             if driver is not None:

@@ -18,14 +18,13 @@ import math
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
 from hilctl.control.base import Controller
 from hilctl.daemon.events import LoopEvents
 from hilctl.daemon.timer import ADVANCE, COLLECT, COMPUTE, RECORD, SYNC, WRITE, CycleTimer
-from hilctl.drivers.base import ArmDriver, DriveState, JointSample
+from hilctl.drivers.base import ArmDriver, JointSample
 from hilctl.drivers.link import Truth
 from hilctl.recorder.process import Recorder
 from hilctl.watchdogs import Watchdogs
@@ -157,34 +156,3 @@ def run_loop(
         # integer ns: every period gives the same dt, so the controller's step constants are reused
         held, dt_s = verdict.tau_nm, (timer.t_ns - t_ns) * 1e-9
     return LoopResult(cycle, reason, fault)
-
-
-def hold_safe(
-    driver: ArmDriver,
-    recorder: Recorder,
-    timer: CycleTimer,
-    listen_cycles: int,
-    reason: int,
-    true_states: Callable[[], tuple[DriveState, ...] | None] = lambda: None,
-) -> None:
-    """ESTOP, then keep listening for ``listen_cycles`` periods of the link's timer so the log shows
-    the safe state reached (a lock-step timer moves the simulated arm meanwhile).
-
-    A joint whose feedback stopped is reported "unknown" (its last state is stale); a simulated arm
-    also reports what its drives really are.
-    """
-    driver.estop(reason)
-    sample: JointSample | None = None
-    for _ in range(listen_cycles):
-        sample = driver.read()
-        timer.wait()
-    seen = (
-        []
-        if sample is None
-        else [s.name.lower() if fresh else "unknown" for s, fresh in zip(sample.states, sample.fresh)]
-    )
-    fields: dict[str, Any] = {"drive_states": seen}
-    states = true_states()
-    if states is not None:
-        fields["true_drive_states"] = [s.name.lower() for s in states]
-    recorder.event("state", state="safe", **fields)

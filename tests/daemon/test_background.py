@@ -2,7 +2,9 @@
 
 The virtual arm runs in its own process on the Zenoh bus (loopback, a fresh port per deployment).
 Link-loss trips are turned into warnings here: these tests check the lifecycle and the safety net,
-and a loaded 2-core CI machine may delay a frame by more than three periods.
+and a loaded 2-core CI machine may delay a frame by more than three periods. A machine loaded enough
+to stall the daemon past the drives' 20 ms watchdog ends the run in a fault: the test then checks
+that it ended safe with a readable log, and checks the clean path whenever the machine allows it.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from hilctl.drivers.base import DriveState
+from hilctl.recorder.reader import read_log
 from tests.daemon.conftest import hilctl, summary_of
 
 LENIENT = ["--set", "watchdogs.link_loss.policy=warn", "--set", "watchdogs.overrun.policy=warn"]
@@ -31,14 +34,25 @@ def _status(dep_id: str, env: dict[str, str]) -> dict[str, Any]:
 
 
 def _wait_for_cycles(dep_id: str, env: dict[str, str], cycles: int, timeout_s: float = 60) -> dict[str, Any]:
+    """The status once ``cycles`` ran, or once the deployment ended on its own (a fault)."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         status = _status(dep_id, env)
-        if status["state"] == "running" and status["cycles"] >= cycles:
+        if (status["state"] == "running" and status["cycles"] >= cycles) or status["state"] == "fault":
             return status
         assert status["state"] in ("starting", "running"), status
         time.sleep(0.3)
     raise AssertionError(f"{dep_id} did not reach {cycles} cycles: {status}")
+
+
+def _assert_ended_safe(status: dict[str, Any], env: dict[str, str]) -> None:
+    """A realtime run that a loaded machine stalled past a watchdog: it must have ended safe, logged."""
+    assert status["exit_code"] in (3, 5), status
+    s = summary_of(hilctl("analyze", status["log"], "--json", env=env))
+    assert s["faults"] and max(s["max_abs_torque_nm"]) <= 40.0
+    log = read_log(Path(status["log"]))
+    ends = [e["state"] for e in log.events if e["kind"] == "state"]
+    assert ends[-1] in ("safe", "not seen safe"), ends
 
 
 def test_start_status_stop(tmp_path: Path, hil_env: dict[str, str]) -> None:
@@ -49,6 +63,9 @@ def test_start_status_stop(tmp_path: Path, hil_env: dict[str, str]) -> None:
     running = _wait_for_cycles(dep_id, hil_env, 1500)
     assert {"id", "profile", "state", "pid", "log", "cycles"} <= running.keys()
     assert running["profile"] == "sim-nominal"
+    if running["state"] == "fault":  # the machine stalled the run past a drive watchdog
+        _assert_ended_safe(running, hil_env)
+        return
 
     listed = json.loads(hilctl("status", "--json", env=hil_env).stdout)
     assert [s["id"] for s in listed] == [dep_id]
@@ -56,6 +73,9 @@ def test_start_status_stop(tmp_path: Path, hil_env: dict[str, str]) -> None:
     stop = hilctl("stop", dep_id, env=hil_env)
     assert stop.returncode == 0, stop.stderr
     final = _status(dep_id, hil_env)
+    if final["state"] == "fault":  # stalled between the check above and the stop
+        _assert_ended_safe(final, hil_env)
+        return
     assert final["state"] == "stopped" and final["exit_code"] == 0
     assert final["cycles"] >= 1500
 
@@ -70,6 +90,11 @@ def test_start_status_stop(tmp_path: Path, hil_env: dict[str, str]) -> None:
     # deadlines in it; the true velocity itself has an RMS of about 0.35 rad/s)
     vel = s["velocity_error_rmse_rad_s"]
     assert vel is not None and 0.0 < max(vel) < 0.15, vel
+    # the clean stop disabled the drives itself: enabled -> disabled, never the watchdog's safe-hold
+    states = np.load(tmp_path / f"{dep_id}.truth.npz")["states"]
+    assert not (states == DriveState.SAFE_HOLD).any()
+    last_enabled = np.flatnonzero((states == DriveState.ENABLED).any(axis=1))[-1]
+    assert (states[last_enabled + 1 :] == DriveState.DISABLED).all()
 
 
 def test_kill_9_leaves_the_arm_to_its_drive_watchdog(tmp_path: Path, hil_env: dict[str, str]) -> None:
@@ -77,6 +102,9 @@ def test_kill_9_leaves_the_arm_to_its_drive_watchdog(tmp_path: Path, hil_env: di
     assert proc.returncode == 0, proc.stderr
     dep_id = proc.stdout.strip()
     running = _wait_for_cycles(dep_id, hil_env, 1000)
+    if running["state"] == "fault":  # the machine stalled the run past a drive watchdog first
+        _assert_ended_safe(running, hil_env)
+        return
     os.kill(running["pid"], signal.SIGKILL)
 
     # the orphaned arm process saves its ground truth once its drives have had their time

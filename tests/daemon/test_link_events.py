@@ -59,3 +59,16 @@ def test_run_refuses_a_rate_the_virtual_arm_cannot_step(tmp_path: Path, hil_env:
     assert proc.returncode == 1
     assert "deployment.rate_hz" in proc.stderr and "Traceback" not in proc.stderr
     assert not any(tmp_path.iterdir())  # refused before anything ran
+
+
+def test_a_clean_end_ramps_down_and_disables_before_any_watchdog(tmp_path: Path, hil_env: dict[str, str]) -> None:
+    proc = hilctl(
+        "run", "sim-nominal", "--lockstep", "--duration", "0.5", "--out", str(tmp_path), "--json", env=hil_env
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    log = read_log(summary_of(proc)["log"])
+    states = [e for e in log.events if e["kind"] == "state"]
+    assert [e["state"] for e in states] == ["enabled", "completed", "disabled"]
+    assert states[-1]["drive_states"] == ["disabled", "disabled"]
+    # no drive fell back on its watchdog (EMCY 0x8130) at the end
+    assert not [e for e in log.events if e["kind"] == "link" and e["type"] == "drive_fault"]

@@ -53,7 +53,8 @@ def test_trip_ends_in_the_safe_state(case: str, tmp_path: Path, hil_env: dict[st
     for o in overrides:
         args += ["--set", o]
     proc = hilctl(*args, env=hil_env)
-    assert proc.returncode == 3, proc.stderr[-3000:]
+    # a drive that went silent cannot be seen reach its safe state: the exit status says so
+    assert proc.returncode == (5 if case == "silent drive" else 3), proc.stderr[-3000:]
     s = summary_of(proc)
     assert s["faults"], s
     assert s["faults"][0]["check"] in expected, s["faults"]
@@ -62,7 +63,8 @@ def test_trip_ends_in_the_safe_state(case: str, tmp_path: Path, hil_env: dict[st
 
     log = read_log(Path(s["log"]))
     assert np.abs(log.cycles["tau_applied"]).max() <= 40.0
-    safe = [e for e in log.events if e.get("kind") == "state" and e.get("state") == "safe"]
+    final = "not seen safe" if case == "silent drive" else "safe"
+    safe = [e for e in log.events if e.get("kind") == "state" and e.get("state") == final]
     assert safe, list(log.events)[:10]
     # what the host saw (a silent drive is "unknown") and what the in-process drives really are
     assert set(safe[-1]["drive_states"]) <= SAFE | {"unknown"}, safe[-1]

@@ -1,0 +1,92 @@
+"""How a run ends with the arm safe, and what the log says about it.
+
+- A clean end (the duration ran out, ``hilctl stop``, Ctrl-C) ramps the last command down to zero
+  over ``RAMP_S`` on the loop's own cadence, then disables every drive explicitly: the drives never
+  wait for their watchdog (which would put them in safe-hold and raise EMCY 0x8130).
+- A fault ESTOPs the drives and listens for the profile's ``deployment.safe_listen_s`` on the
+  link's timer, so the log shows the drives reach safe-hold / torque-off. What was observed decides
+  the exit status: safe drives give ``EXIT_FAULT``; a drive still reported enabled, or not heard at
+  all since the ESTOP ("unknown": its last state is stale), gives ``EXIT_UNSAFE``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+from hilctl.daemon.timer import CycleTimer
+from hilctl.drivers.base import ArmDriver, DriveState, JointSample
+from hilctl.exit_codes import EXIT_FAULT, EXIT_OK, EXIT_UNSAFE
+from hilctl.recorder.process import Recorder
+
+#: a clean end takes the torque from its last value to zero over this long
+RAMP_S = 0.05
+#: cycles a clean end waits for every drive to report DISABLED
+DISABLE_CHECKS = 5
+SAFE_STATES = frozenset({DriveState.SAFE_HOLD, DriveState.TORQUE_OFF, DriveState.FAULT, DriveState.DISABLED})
+
+
+def ramp_down_and_disable(driver: ArmDriver, recorder: Recorder, timer: CycleTimer, period_s: float) -> int:
+    """Ramp the held torque to zero, disable the drives and log what they report.
+
+    Returns ``EXIT_OK`` when every drive reports DISABLED; ``EXIT_FAULT`` (a logged fault) when a
+    drive is safe but got there on its own (its watchdog fired: the host stalled); ``EXIT_UNSAFE``
+    when a drive still reports ENABLED.
+    """
+    start = list(driver.last_command_nm)
+    steps = max(1, round(RAMP_S / period_s))
+    for k in range(steps - 1, -1, -1):
+        driver.read()
+        driver.write([v * k / steps for v in start])
+        timer.wait()
+    driver.disable()
+    states: tuple[DriveState, ...] = ()
+    for _ in range(DISABLE_CHECKS):  # late answers (a loaded host) count: they are newer than any before
+        states = driver.read().states
+        timer.wait()
+        if all(s is DriveState.DISABLED for s in states):
+            break
+    names = [s.name.lower() for s in states]
+    if states and all(s is DriveState.DISABLED for s in states):
+        recorder.event("state", state="disabled", drive_states=names, ramp_s=steps * period_s)
+        return EXIT_OK
+    safe = bool(states) and all(s in SAFE_STATES for s in states)
+    recorder.event(
+        "fault",
+        cause="the drives did not disable on the host's command at the end"
+        + (" (they reached their safe state on their own: the host stalled)" if safe else ""),
+        check="drive_fault",
+        drive_states=names,
+    )
+    recorder.event("state", state="safe" if safe else "not seen safe", drive_states=names)
+    return EXIT_FAULT if safe else EXIT_UNSAFE
+
+
+def hold_safe(
+    driver: ArmDriver,
+    recorder: Recorder,
+    timer: CycleTimer,
+    listen_cycles: int,
+    reason: int,
+    true_states: Callable[[], tuple[DriveState, ...] | None] = lambda: None,
+) -> int:
+    """ESTOP, then listen ``listen_cycles`` periods of the link's timer (a lock-step timer moves the
+    simulated arm meanwhile); return the exit status the observed drive states call for."""
+    driver.estop(reason)
+    sample: JointSample | None = None
+    # answered since the ESTOP: the drives latch no command any more, so their answers stay "late"
+    # against the last one sent; any answer after the ESTOP reports the drive's state since
+    heard = [False] * len(driver.joints)
+    for _ in range(listen_cycles):
+        sample = driver.read()
+        answered = sample.fresh if sample.heard is None else sample.heard
+        heard = [h or bool(a) for h, a in zip(heard, answered)]
+        timer.wait()
+    seen = [] if sample is None else [s.name.lower() if h else "unknown" for s, h in zip(sample.states, heard)]
+    safe = bool(seen) and all(h and s in SAFE_STATES for s, h in zip(sample.states if sample else (), heard))
+    fields: dict[str, Any] = {"drive_states": seen, "listened_s": listen_cycles * timer.period_s}
+    states = true_states()
+    if states is not None:
+        fields["true_drive_states"] = [s.name.lower() for s in states]
+    recorder.event("state", state="safe" if safe else "not seen safe", **fields)
+    return EXIT_FAULT if safe else EXIT_UNSAFE
