@@ -32,7 +32,8 @@ import numpy as np
 from hilctl.config.loader import LoadedProfile, load_profile
 from hilctl.config.profile import BusConfig, CanLinkConfig, Profile, SimOwnProcessLinkConfig
 from hilctl.control.conditions import gain_conditions, model_bounds, torque_budget, trajectory_torque
-from hilctl.control.eso import linear_poles, substeps_for
+from hilctl.control.eso import linear_poles
+from hilctl.control.eso_rbf import cycle_substeps
 from hilctl.control.model import TwoLinkModel
 from hilctl.control.params import EsoRbfParams, RobustAdaptiveParams
 from hilctl.drivers.busload import bus_load
@@ -151,6 +152,20 @@ def validate(loaded: LoadedProfile) -> ValidationReport:
     return report
 
 
+#: wall time of one RK4 sub-step of the controller's integration, per core: measured with
+#: ``bench/bench_control.py``'s setup on this project's 2-core VM under load (quiet: about 4x less)
+SUBSTEP_COST_S = {"compiled": 6e-6, "reference": 70e-6}
+#: share of the period the controller's integration may take before the profile is refused
+CYCLE_COST_BUDGET = 0.5
+#: the feasibility sweep along q_d takes at most this many samples, whatever the duration
+MAX_TRAJECTORY_SAMPLES = 100_000
+
+
+def _trajectory_step_s(horizon_s: float) -> float:
+    """5 ms, or coarser so a long horizon stays within ``MAX_TRAJECTORY_SAMPLES`` (bounded time)."""
+    return max(5e-3, horizon_s / MAX_TRAJECTORY_SAMPLES)
+
+
 def _horizon_s(p: Profile) -> float:
     """Enough of q_d to see its peaks: the run, at most one period of the slowest sinusoid."""
     omegas = [w for w in p.trajectory.omega_rad_s if w > 0]
@@ -161,7 +176,9 @@ def _horizon_s(p: Profile) -> float:
 def _trajectory(p: Profile, report: ValidationReport) -> None:
     traj = p.trajectory.sinusoid()
     horizon = _horizon_s(p)
-    peaks = trajectory_torque(TwoLinkModel(p.nominal_params()), traj, horizon, 1.0, dt_s=5e-3).peak_nm
+    peaks = trajectory_torque(
+        TwoLinkModel(p.nominal_params()), traj, horizon, 1.0, dt_s=_trajectory_step_s(horizon)
+    ).peak_nm
     bv, _ = traj.bounds()
     for i, j in enumerate(p.arm.joints):
         report.margin(
@@ -242,7 +259,7 @@ def _controller(p: Profile, report: ValidationReport) -> None:
 
 def _eso_integration(c: EsoRbfParams | RobustAdaptiveParams, period_s: float, report: ValidationReport) -> None:
     lam = float(np.abs(linear_poles(c)).max())
-    n_sub = substeps_for(c, period_s)
+    n_sub = cycle_substeps(c, period_s)  # the runtime's own count (chi's rate included)
     report.margin(
         "ESO RK4 step |lambda| h",
         lam * period_s / n_sub,
@@ -261,6 +278,21 @@ def _eso_integration(c: EsoRbfParams | RobustAdaptiveParams, period_s: float, re
         "warning",
         "controller.l",
         "the observer costs many sub-steps per cycle; the loop may overrun",
+    )
+    cost_s = n_sub * SUBSTEP_COST_S[c.core]
+    report.margin(
+        "controller cost per cycle (s), estimated",
+        cost_s,
+        "<=",
+        CYCLE_COST_BUDGET * period_s,
+        "error",
+        "controller.substeps"
+        if c.substeps != "auto"
+        else "controller.K2"
+        if isinstance(c, EsoRbfParams)
+        else "controller.l",
+        f"{n_sub} RK4 sub-steps per cycle cost about {cost_s * 1e3:.3g} ms with the {c.core} core, over "
+        f"{CYCLE_COST_BUDGET:.0%} of the {period_s * 1e3:g} ms period: the loop could never keep its rate",
     )
 
 
@@ -308,7 +340,10 @@ def _sim(p: Profile, report: ValidationReport) -> None:
                 f"watchdogs.tracking_error.tracking_error_rad ({wd.tracking_error_rad:g}): trips in cycle 0",
             )
     if p.true_params() != p.nominal_params():
-        peaks = trajectory_torque(TwoLinkModel(p.true_params()), traj, _horizon_s(p), 1.0, dt_s=5e-3).peak_nm
+        horizon = _horizon_s(p)
+        peaks = trajectory_torque(
+            TwoLinkModel(p.true_params()), traj, horizon, 1.0, dt_s=_trajectory_step_s(horizon)
+        ).peak_nm
         for i, j in enumerate(p.arm.joints):
             report.margin(
                 f"true-plant torque along q_d, {j.name}",

@@ -25,7 +25,7 @@ from hilctl.control.base import Controller, ControlTelemetry, Vec
 from hilctl.control.eso import FalEso, fal, observer_input, substeps_for
 from hilctl.control.kalman import KalmanFrontEnd
 from hilctl.control.model import ArmModel, model_terms
-from hilctl.control.params import EsoRbfParams, KalmanParams
+from hilctl.control.params import EsoRbfParams, KalmanParams, RobustAdaptiveParams
 from hilctl.control.trajectory import Sinusoid
 from hilctl.exceptions import ControllerStateError
 
@@ -47,6 +47,11 @@ def check_dimensions(params: EsoRbfParams, model: ArmModel, trajectory: Sinusoid
 def chi_rate(params: EsoRbfParams) -> float:
     """chi's fastest linear rate K1 alpha + K2, which the sub-step count must also resolve."""
     return max(k1 * params.alpha + k2 for k1, k2 in zip(params.K1, params.K2))
+
+
+def cycle_substeps(params: EsoRbfParams | RobustAdaptiveParams, dt: float) -> int:
+    """RK4 sub-steps one sample of ``params``' controller takes: the one rule for the runtime and ``validate``."""
+    return substeps_for(params, dt, chi_rate(params) if isinstance(params, EsoRbfParams) else 0.0)
 
 
 def rk4_weights(params: EsoRbfParams, dt: float, chi_rate: float) -> tuple[int, float, list[float]]:
