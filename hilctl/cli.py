@@ -92,6 +92,12 @@ def _parser() -> argparse.ArgumentParser:
         help="tables: /hil/cycle (default) or /rosout; CAN: /hil/can and/or /hil/can_fd",
     )
 
+    p = sub.add_parser("reproduce", help="rerun every paper case: metrics.json, figures, report.md of its claims")
+    p.add_argument("--out", type=Path, default=Path("logs/reproduce"), metavar="DIR")
+    p.add_argument("--duration", type=float, default=30.0, metavar="S", help="simulated seconds per run")
+    p.add_argument("--jobs", type=int, metavar="N", help="worker processes (default: the CPUs available)")
+    p.add_argument("--json", action="store_true", help="print the claims and file paths as one JSON object")
+
     p = sub.add_parser("sim-arm", help="run the virtual arm as its own process on the Zenoh bus")
     p.add_argument("args", nargs=argparse.REMAINDER)
 
@@ -280,6 +286,23 @@ def cmd_profiles(a: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_reproduce(a: argparse.Namespace) -> int:
+    from hilctl.campaign.cases import load_cases
+    from hilctl.campaign.progress import progress_bar
+    from hilctl.campaign.report import claims_table
+    from hilctl.campaign.reproduce import READINGS, reproduce
+
+    total = len(load_cases().run_keys()) * len(READINGS)
+    with progress_bar(total, "reproduce", enabled=not a.json) as advance:
+        result = reproduce(a.out, a.duration, a.jobs, on_result=advance)
+    if a.json:
+        _print_json(result.to_dict())
+    else:
+        print("\n".join(claims_table(result.claims, READINGS)))
+        print(f"\nreport: {result.report}")
+    return EXIT_OK
+
+
 def cmd_sim_arm(a: argparse.Namespace) -> int:
     from hilctl.sim import arm_process
 
@@ -301,6 +324,7 @@ COMMANDS = {
     "analyze": cmd_analyze,
     "export": cmd_export,
     "profiles": cmd_profiles,
+    "reproduce": cmd_reproduce,
     "sim-arm": cmd_sim_arm,
     "gateway": cmd_gateway,
 }

@@ -18,6 +18,7 @@
     |   +-- UnknownDeploymentError (LookupError)    no status file for that id (exit 1)
     |   +-- StatusFileError                         a status file is malformed or not ours (skipped)
     +-- ControllerStateError                        a controller method called out of order
+    +-- CampaignError                               a sweep spec, case or claim is invalid, or a cluster is unreachable
 
 Bad arguments to a function stay plain ``ValueError``/``TypeError``.
 """
@@ -87,3 +88,7 @@ class StatusFileError(DeploymentError):
 
 class ControllerStateError(HilError):
     """A controller method was called out of order (e.g. ``advance`` before ``compute``)."""
+
+
+class CampaignError(HilError):
+    """A campaign cannot run as asked: bad sweep spec, case or claim data, or no cluster to run it on."""

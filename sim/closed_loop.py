@@ -181,7 +181,7 @@ def run_closed_loop(
                 for j in range(k_sub):
                     tj = t + j * scenario.physics_dt_s
                     w = rng.normal(dist.mean_nm, np.sqrt(dist.variance_nm2), n) if tj >= dist.start_s else 0.0
-                    plant.step(tau_a + w, 1)
+                    plant.step(tau_a + dist.factor * w, 1)
             else:
                 plant.step(tau_a, k_sub)
             state = np.concatenate([plant.q, plant.qdot])

@@ -232,7 +232,8 @@ class VirtualArm:
             self._tau_drive[i] = d.torque(t, float(qd[i]))
         dist = self.config.disturbance
         if dist is not None and dist.active and t >= dist.start_s:
-            self._tau_dist[:] = self._dist_rng.normal(dist.mean_nm, math.sqrt(dist.variance_nm2), len(self.drives))
+            w = self._dist_rng.normal(dist.mean_nm, math.sqrt(dist.variance_nm2), len(self.drives))
+            self._tau_dist[:] = dist.factor * w
         self.arm.step(self._tau_drive + self._tau_dist)
         if self._recorder is not None:
             self._recorder.append(self.truth(), time.monotonic_ns())

@@ -60,10 +60,18 @@ class GaussianTorqueNoise(_Section):
     variance_nm2: FiniteFloat = Field(ge=0, le=1e6)
     # w is zero before this time (the paper's 15 s)
     start_s: FiniteFloat = Field(0.0, ge=0)
+    # how w enters: "add" (SPEC 3.16: tau_plant = sat(tau) + w, the default) or "subtract" (eq. 4 reads
+    # T_d on the left of M qddot + ... + T_d = tau: tau_plant = sat(tau) - w); the readings disagree
+    sign: Literal["add", "subtract"] = "add"
 
     @property
     def active(self) -> bool:
         return self.mean_nm != 0.0 or self.variance_nm2 > 0.0
+
+    @property
+    def factor(self) -> float:
+        """+1 or -1: what a draw of w is multiplied by before it reaches the plant."""
+        return 1.0 if self.sign == "add" else -1.0
 
 
 class SensorNoise(_Section):

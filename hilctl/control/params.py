@@ -83,8 +83,9 @@ class EsoRbfParams(_EsoFields):
     K2: PerJoint = (49.8, 49.8)
     # alpha of eqs. (20)-(21): tracking-error weight
     alpha: float = Field(11.0, gt=0)
-    # NN output share iota_i of tau_N: |NN_i| <= iota_i * tau_N (eq. 37)
-    iota: tuple[Annotated[float, Field(gt=0, le=1)], ...] = (0.5, 0.5)
+    # NN output share iota_i of tau_N: |NN_i| <= iota_i * tau_N (eq. 37); 0 = no NN term, the paper's
+    # model-based special case (the projection holds W at 0 and the clip makes the output exactly 0)
+    iota: tuple[Annotated[float, Field(ge=0, le=1)], ...] = (0.5, 0.5)
     # actuator limit tau_N used in the NN bound (the plant/watchdog saturates separately)
     tau_n_nm: float = Field(40.0, gt=0)
     # adaptation gain, Gamma = gamma * I
