@@ -16,7 +16,14 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from hilctl.exceptions import DeploymentError, DeploymentIdError, ProfileError, RecorderError, UnknownDeploymentError
+from hilctl.exceptions import (
+    CampaignError,
+    DeploymentError,
+    DeploymentIdError,
+    ProfileError,
+    RecorderError,
+    UnknownDeploymentError,
+)
 from hilctl.exit_codes import EXIT_ERROR, EXIT_INPUT, EXIT_OK
 
 DEFAULT_PROFILE = "sim-nominal"
@@ -97,6 +104,15 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=30.0, metavar="S", help="simulated seconds per run")
     p.add_argument("--jobs", type=int, metavar="N", help="worker processes (default: the CPUs available)")
     p.add_argument("--json", action="store_true", help="print the claims and file paths as one JSON object")
+
+    p = sub.add_parser("sweep", help="run a campaign over profile fields and seeds: results table, maps, gain search")
+    p.add_argument("spec", type=Path, metavar="SWEEP.yaml")
+    p.add_argument("--jobs", type=int, metavar="N", help="local worker processes (default: the CPUs available)")
+    p.add_argument(
+        "--cluster", metavar="ADDRESS|local", help="a Dask scheduler address, or 'local' for a loopback cluster"
+    )
+    p.add_argument("--out", type=Path, metavar="DIR", help="output folder (default: logs/sweeps/NAME)")
+    p.add_argument("--json", action="store_true", help="print the outcome and file paths as one JSON object")
 
     p = sub.add_parser("sim-arm", help="run the virtual arm as its own process on the Zenoh bus")
     p.add_argument("args", nargs=argparse.REMAINDER)
@@ -303,6 +319,31 @@ def cmd_reproduce(a: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_sweep(a: argparse.Namespace) -> int:
+    from contextlib import ExitStack
+
+    from hilctl.campaign.progress import progress_bar
+    from hilctl.campaign.sweep import run_sweep
+    from hilctl.campaign.sweep_spec import load_spec
+
+    spec = load_spec(a.spec)
+    out = a.out or Path("logs/sweeps") / spec.name
+    with ExitStack() as stack:
+        advance: list[Any] = []
+
+        def on_plan(todo: int) -> None:
+            advance.append(stack.enter_context(progress_bar(todo, f"sweep {spec.name}", enabled=not a.json)))
+
+        result = run_sweep(spec, out, a.jobs, a.cluster, on_result=lambda r: advance[0](r), on_plan=on_plan)
+    if a.json:
+        _print_json(result.to_dict())
+    else:
+        print(f"{len(result.rows)} points: {result.ran} ran, {result.reused} already done, {result.skipped} skipped")
+        for path in result.files.values():
+            print(path)
+    return EXIT_OK
+
+
 def cmd_sim_arm(a: argparse.Namespace) -> int:
     from hilctl.sim import arm_process
 
@@ -325,6 +366,7 @@ COMMANDS = {
     "export": cmd_export,
     "profiles": cmd_profiles,
     "reproduce": cmd_reproduce,
+    "sweep": cmd_sweep,
     "sim-arm": cmd_sim_arm,
     "gateway": cmd_gateway,
 }
@@ -340,7 +382,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (RecorderError, FileNotFoundError, IsADirectoryError) as exc:
         _err(str(exc))
         return EXIT_INPUT if a.command == "analyze" else EXIT_ERROR
-    except (DeploymentIdError, UnknownDeploymentError) as exc:
+    except (DeploymentIdError, UnknownDeploymentError, CampaignError) as exc:
         _err(str(exc))
         return EXIT_INPUT
     except DeploymentError as exc:

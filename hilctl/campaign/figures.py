@@ -7,9 +7,11 @@ A figure is named after the paper's figure number(s) it redraws (``fig02_error.p
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
+import numpy as np
 from matplotlib.figure import Figure
 
 from hilctl.campaign.cases import FigureSpec, Quantity
@@ -71,3 +73,38 @@ def overlay(
     fig.tight_layout()
     fig.savefig(path, dpi=_DPI)
     return path
+
+
+def heatmap(path: Path, rows: Sequence[Mapping[str, Any]], x: str, y: str, metric: str, title: str) -> Path:
+    """``metric`` over two parameters: the mean over rows (seeds, other parameters) of each cell."""
+    xs = sorted({r.get(x) for r in rows}, key=_order)
+    ys = sorted({r.get(y) for r in rows}, key=_order)
+    grid = np.full((len(ys), len(xs)), np.nan)
+    for j, yv in enumerate(ys):
+        for i, xv in enumerate(xs):
+            vals = [r[metric] for r in rows if r.get(x) == xv and r.get(y) == yv and r.get(metric) is not None]
+            if vals:
+                grid[j, i] = float(np.mean(vals))
+    fig = Figure(figsize=(1.6 * len(xs) + 2.6, 1.0 * len(ys) + 1.8))
+    ax = fig.subplots()
+    image = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis")
+    fig.colorbar(image, ax=ax, label=metric)
+    for j in range(len(ys)):
+        for i in range(len(xs)):
+            if np.isfinite(grid[j, i]):
+                ax.text(i, j, f"{grid[j, i]:.3g}", ha="center", va="center", color="w", fontsize=8)
+    ax.set_xticks(range(len(xs)), [str(v) for v in xs])
+    ax.set_yticks(range(len(ys)), [str(v) for v in ys])
+    ax.set_xlabel(x)
+    ax.set_ylabel(y)
+    ax.set_title(f"{title}: {metric} (mean over seeds)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=_DPI)
+    return path
+
+
+def _order(v: Any) -> tuple[int, float, str]:
+    """Numbers first, in value order; then anything else by its text."""
+    if isinstance(v, (int, float)) and not isinstance(v, bool):
+        return (0, float(v), "")
+    return (1, 0.0, str(v))
