@@ -36,6 +36,22 @@ from hilctl.sim.link import virtual_arm_config
 
 Reading = Literal["sampled", "continuous"]
 
+#: the summary metrics that depend on simulated time only (no wall clock): a sweep's table columns
+SIM_TIME_METRICS = (
+    "cycles",
+    "duration_s",
+    "exit_code",
+    "rmse_rad",
+    "steady_rmse_rad",
+    "max_abs_error_rad",
+    "max_abs_torque_nm",
+    "max_abs_applied_torque_nm",
+    "time_at_limit_s",
+    "nn_norm_final",
+    "velocity_error_rmse_rad_s",
+    "records_dropped",
+)
+
 
 @dataclass(frozen=True)
 class Point:

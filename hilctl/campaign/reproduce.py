@@ -18,25 +18,13 @@ from hilctl.campaign.claims import ClaimResult, evaluate
 from hilctl.campaign.executor import OnResult, execute
 from hilctl.campaign.figures import figure_name, overlay
 from hilctl.campaign.metrics import windowed
-from hilctl.campaign.points import PointResult, Reading
+from hilctl.campaign.points import SIM_TIME_METRICS, PointResult, Reading
 from hilctl.campaign.report import write_report
 from hilctl.campaign.series import Series
 
 READINGS: tuple[Reading, ...] = ("sampled", "continuous")
 READINGS_RUN = "nominal/proposed-x0"  # the run whose two readings share one figure
-SUMMARY_KEYS = (
-    "log",
-    "exit_code",
-    "exit_reason",
-    "duration_s",
-    "rmse_rad",
-    "steady_rmse_rad",
-    "max_abs_error_rad",
-    "max_abs_torque_nm",
-    "max_abs_applied_torque_nm",
-    "nn_norm_final",
-    "watchdog",
-)
+SUMMARY_KEYS = ("log", "exit_reason", *SIM_TIME_METRICS, "watchdog")
 
 
 @dataclass(frozen=True)

@@ -22,28 +22,12 @@ import pyarrow.parquet as pq
 
 from hilctl.campaign.executor import execute
 from hilctl.campaign.figures import heatmap
-from hilctl.campaign.points import Point, PointResult, content_hash, load_point
+from hilctl.campaign.points import SIM_TIME_METRICS, Point, PointResult, content_hash, load_point
 from hilctl.campaign.sweep_spec import SweepSpec, cell
 from hilctl.config.loader import LoadedProfile
 from hilctl.control.conditions import gain_conditions, model_bounds, torque_budget
 from hilctl.control.model import TwoLinkModel
 from hilctl.control.params import EsoRbfParams
-
-#: summary metrics of the table (per joint lists become one column per joint plus ".max")
-TABLE_METRICS = (
-    "cycles",
-    "duration_s",
-    "exit_code",
-    "rmse_rad",
-    "steady_rmse_rad",
-    "max_abs_error_rad",
-    "max_abs_torque_nm",
-    "max_abs_applied_torque_nm",
-    "time_at_limit_s",
-    "nn_norm_final",
-    "velocity_error_rmse_rad_s",
-    "records_dropped",
-)
 
 
 @dataclass(frozen=True)
@@ -162,7 +146,7 @@ def _row(pp: PlannedPoint, summary: dict[str, Any] | None) -> dict[str, Any]:
     row["ran"] = summary is not None
     s = summary or {}
     joints = [str(j) for j in s.get("joints") or []]
-    for name in TABLE_METRICS:
+    for name in SIM_TIME_METRICS:
         value = s.get(name)
         if isinstance(value, list):
             for i, v in enumerate(value):
