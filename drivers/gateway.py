@@ -1,8 +1,12 @@
 """CAN <-> Zenoh gateway: put a real arm's local bus (e.g. socketcan ``can0``) on the Zenoh bus.
 
     python -m hilctl.drivers.gateway --interface socketcan --channel can0 \\
-        --zenoh-listen tcp/127.0.0.1:7447
+        --zenoh-listen tls/HOST_IP:7447 --tls-ca ca.pem --tls-cert drives.pem --tls-key drives.key
 
+The gateway is the bus's ``drives`` role, with the operator's own CA and certificates: mutual TLS,
+and Zenoh access control lets only the peer whose certificate carries ``--tls-peer-cn`` (default
+``hilctl-host``) send commands to the arm or hear its feedback. Without ``--tls-*`` it refuses to
+start unless told ``--no-auth`` (then anyone who reaches the endpoint commands the arm).
 Frames are forwarded both ways unchanged; neither bus echoes its own frames, so nothing loops.
 Stops cleanly on SIGTERM/SIGINT.
 """
@@ -17,8 +21,9 @@ from collections.abc import Sequence
 import can
 
 from hilctl.drivers.bus import open_bus
+from hilctl.drivers.tls import HOST_CN, add_tls_arguments, tls_from_args
 from hilctl.drivers.zenoh_bus import ZenohBus
-from hilctl.exceptions import DriverNotAvailableError
+from hilctl.exceptions import CredentialsError, DriverNotAvailableError
 from hilctl.stop_signals import stop_on_signals
 
 
@@ -49,9 +54,11 @@ def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m hilctl.drivers.gateway", description=__doc__.split("\n")[0])
     p.add_argument("--interface", required=True, help="python-can interface of the local bus (socketcan, ...)")
     p.add_argument("--channel", required=True, help="local channel (can0, ...)")
-    p.add_argument("--zenoh-channel", default="hil0", help="Zenoh bus channel (key hilctl/can/<channel>)")
+    p.add_argument("--zenoh-channel", default="hil0", help="Zenoh bus channel (hilctl/can/<channel>/...)")
     p.add_argument("--zenoh-listen", action="append", default=[], help="endpoint to listen on (repeatable)")
     p.add_argument("--zenoh-connect", action="append", default=[], help="endpoint to connect to (repeatable)")
+    add_tls_arguments(p, peer_cn=HOST_CN)
+    p.add_argument("--no-auth", action="store_true", help="run without TLS: anyone who reaches the endpoint commands")
     return p
 
 
@@ -59,6 +66,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     if not args.zenoh_listen and not args.zenoh_connect:
         print("gateway: give --zenoh-listen and/or --zenoh-connect", file=sys.stderr)
+        return 2
+    if args.tls_ca is None and not args.no_auth:
+        print("gateway: give --tls-ca, --tls-cert and --tls-key (or --no-auth for an open bus)", file=sys.stderr)
         return 2
     stop = threading.Event()
     with stop_on_signals(stop):
@@ -72,8 +82,11 @@ def _serve(args: argparse.Namespace, stop: threading.Event) -> int:
         print(f"gateway: {e}", file=sys.stderr)
         return 1
     try:
-        remote = ZenohBus(args.zenoh_channel, listen=args.zenoh_listen, connect=args.zenoh_connect)
-    except can.CanError as e:
+        tls = tls_from_args(args)
+        remote = ZenohBus(
+            args.zenoh_channel, listen=args.zenoh_listen, connect=args.zenoh_connect, role="drives", tls=tls
+        )
+    except (can.CanError, CredentialsError) as e:
         local.shutdown()
         print(f"gateway: {e}", file=sys.stderr)
         return 1

@@ -32,6 +32,7 @@ from numpy.typing import NDArray
 
 from hilctl.drivers.base import DriveState
 from hilctl.drivers.bus import open_bus
+from hilctl.drivers.tls import TlsFiles
 from hilctl.exceptions import DriverNotAvailableError
 
 if TYPE_CHECKING:
@@ -130,7 +131,12 @@ class CanLink(ArmLink):
         bus_cfg = link.bus
         kwargs: dict[str, object] = {"bitrate": bus_cfg.bitrate, "fd": bus_cfg.fd}
         if bus_cfg.interface == "zenoh":
-            kwargs = {"connect": list(bus_cfg.zenoh.connect), "listen": list(bus_cfg.zenoh.listen)}
+            z = bus_cfg.zenoh
+            kwargs = {"connect": list(z.connect), "listen": list(z.listen), "role": "host"}
+            if z.tls is not None:
+                t = z.tls
+                paths = (Path(t.root_ca_certificate), Path(t.certificate), Path(t.private_key))
+                kwargs["tls"] = TlsFiles(*paths, peer_cn=t.peer_common_name)
         elif bus_cfg.interface == "socketcand":
             kwargs.update(host=bus_cfg.host, port=bus_cfg.port)
         return cls(open_bus(bus_cfg.interface, bus_cfg.channel, **kwargs))

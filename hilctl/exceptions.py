@@ -9,6 +9,7 @@
     |   +-- DriverStateError                        a lifecycle method called in the wrong state
     |   +-- CommLossError (ConnectionError)         feedback timeout / sequence gap beyond limit
     |   +-- DriveFaultError                         a drive reported an EMCY fault
+    |   +-- CredentialsError (PermissionError)      TLS credentials of the bus missing, unsafe or not creatable
     +-- FrameError (ValueError)                     a CAN frame failed decoding (CRC, length, id, seq)
     +-- WatchdogTrip                                a host watchdog with policy ``trip`` fired
     +-- RecorderError                               the recorder process failed or a log is unreadable
@@ -51,6 +52,10 @@ class CommLossError(DriverError, ConnectionError):
 
 class DriveFaultError(DriverError):
     """A drive reported a fault (EMCY)."""
+
+
+class CredentialsError(DriverError, PermissionError):
+    """The bus's TLS credentials are missing, readable by others, or cannot be created."""
 
 
 class FrameError(HilError, ValueError):

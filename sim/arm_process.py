@@ -1,11 +1,15 @@
 """Run the virtual arm as its own process on the Zenoh bus, paced by its own realtime clock.
 
-    python -m hilctl.sim.arm_process --config arm.json --zenoh-listen tcp/127.0.0.1:7447 \\
+    python -m hilctl.sim.arm_process --config arm.json --zenoh-listen tls/127.0.0.1:7447 \\
+        --tls-ca ca.pem --tls-cert drives.pem --tls-key drives.key \\
         [--zenoh-connect ...] [--channel hil0] [--record truth.npz] [--duration S]
 
 ``--config`` is a ``VirtualArmConfig`` as JSON or YAML. Prints ``ready`` on stdout once the
 bus is up; stops cleanly on SIGTERM/SIGINT (or after ``--duration``) and then writes the ground
 truth to ``--record`` (or the config's ``record_path``) so a realtime run can be compared to it.
+The arm is the bus's ``drives`` role: with ``--tls-*`` only the peer whose certificate carries
+``--tls-peer-cn`` (the daemon, ``hilctl-host``) can command it; without them the bus is
+unauthenticated (tests and benchmarks on loopback), which it says on stderr.
 """
 
 from __future__ import annotations
@@ -23,7 +27,9 @@ import yaml
 from pydantic import ValidationError
 
 from hilctl.daemon.realtime import LOOP_SWITCH_INTERVAL_S
+from hilctl.drivers.tls import HOST_CN, add_tls_arguments, tls_from_args
 from hilctl.drivers.zenoh_bus import ZenohBus
+from hilctl.exceptions import CredentialsError
 from hilctl.sim.virtual_arm import VirtualArm, VirtualArmConfig
 from hilctl.stop_signals import stop_on_signals
 
@@ -56,6 +62,7 @@ def _parser() -> argparse.ArgumentParser:
         default=2.0,
         help="time left to the drive watchdogs after the host died (safe-hold, torque-off)",
     )
+    add_tls_arguments(p, peer_cn=HOST_CN)
     return p
 
 
@@ -89,10 +96,13 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def _serve(args: argparse.Namespace, config: VirtualArmConfig, stop: threading.Event) -> int:
     try:
-        bus = ZenohBus(args.channel, listen=args.zenoh_listen, connect=args.zenoh_connect)
-    except can.CanError as e:
+        tls = tls_from_args(args)
+        bus = ZenohBus(args.channel, listen=args.zenoh_listen, connect=args.zenoh_connect, role="drives", tls=tls)
+    except (can.CanError, CredentialsError) as e:
         print(f"arm_process: {e}", file=sys.stderr)
         return 1
+    if tls is None:
+        print("arm_process: warning: unauthenticated bus: anyone who reaches it commands the arm", file=sys.stderr)
     timer = threading.Timer(args.duration, stop.set) if args.duration else None
     if args.host_pid is not None:
         threading.Thread(

@@ -5,13 +5,15 @@
   simulated time is the only clock (supervision, stamps, the log), so runs are deterministic and a
   stalled process changes nothing but wall time.
 - ``sim-own-process``: ``python -m hilctl.sim.arm_process`` on its own realtime clock, listening on
-  ``link.listen`` (or a free loopback port), the daemon connecting over the Zenoh CAN bus; the
-  arm saves its ground truth (monotonic stamps) next to the log when it stops.
+  ``link.listen`` (or a free loopback port), the daemon connecting over the Zenoh CAN bus with
+  mutual TLS (a CA per deployment); the arm saves its ground truth (monotonic stamps) next to the
+  log when it stops.
 """
 
 from __future__ import annotations
 
 import os
+import shutil
 import socket
 import subprocess
 import sys
@@ -27,6 +29,7 @@ from hilctl.drivers.base import DriveState
 from hilctl.drivers.bus import open_bus
 from hilctl.drivers.inproc_bus import InProcessBus
 from hilctl.drivers.link import ArmLink, LinkContext, Truth
+from hilctl.drivers.tls import LOOPBACK_NAMES, create_deployment_credentials, tls_arguments
 from hilctl.exceptions import DriverError
 from hilctl.sim.drive import DriveConfig
 from hilctl.sim.virtual_arm import VirtualArm, VirtualArmConfig
@@ -105,51 +108,50 @@ class InProcessSimLink(ArmLink):
 
 
 class OwnProcessSimLink(ArmLink):
-    """The virtual arm as its own process on the Zenoh CAN bus, paced by its own clock."""
+    """The virtual arm as its own process on the Zenoh CAN bus, paced by its own clock.
 
-    def __init__(self, bus: can.BusABC, proc: subprocess.Popen[bytes], config_file: Path) -> None:
+    The bus is mutual TLS with a CA made for this deployment (``hilctl.drivers.tls``), kept with
+    the arm's config in a 0700 directory that ``close`` removes: only this daemon commands the arm
+    and only the arm's feedback is heard.
+    """
+
+    def __init__(self, bus: can.BusABC, proc: subprocess.Popen[bytes], private_dir: Path) -> None:
         super().__init__(bus)
         self._proc = proc
-        self._config_file = config_file
+        self._private_dir = private_dir
 
     @classmethod
     def open(cls, profile: Profile, context: LinkContext) -> OwnProcessSimLink:
         link = profile.link
         assert isinstance(link, SimOwnProcessLinkConfig)
-        listen = list(link.listen) if link.listen is not None else [f"tcp/127.0.0.1:{free_port()}"]
-        truth_path = context.out_dir / f"{context.deployment_id}.truth.npz"
-        cfg = virtual_arm_config(profile, record_path=str(truth_path))
-        fd, name = tempfile.mkstemp(prefix=f"hilctl-arm-{context.deployment_id}-", suffix=".json")
-        cfg_file = Path(name)
-        with os.fdopen(fd, "w") as f:
-            f.write(cfg.model_dump_json())
-        argv = [
-            sys.executable,
-            "-m",
-            "hilctl.sim.arm_process",
-            "--config",
-            str(cfg_file),
-            "--channel",
-            link.channel,
-            "--host-pid",
-            str(os.getpid()),
-        ]
-        for endpoint in listen:
-            argv += ["--zenoh-listen", endpoint]
-        proc = subprocess.Popen(
-            argv,
-            stdin=subprocess.DEVNULL,
-            stdout=subprocess.DEVNULL,
-            stderr=None,
-            env={**os.environ, "PYTHONUNBUFFERED": "1"},
-        )
+        listen = list(link.listen) if link.listen is not None else [f"tls/127.0.0.1:{free_port()}"]
+        private_dir = Path(tempfile.mkdtemp(prefix=f"hilctl-{context.deployment_id}-"))  # 0700
         try:
-            bus = open_bus("zenoh", link.channel, connect=[listen[0]])
+            creds = create_deployment_credentials(private_dir / "tls", names=_listen_names(listen))
+            cfg_file = private_dir / "arm.json"
+            cfg = virtual_arm_config(profile, record_path=str(context.out_dir / f"{context.deployment_id}.truth.npz"))
+            cfg_file.write_text(cfg.model_dump_json())
+            argv = [sys.executable, "-m", "hilctl.sim.arm_process", "--config", str(cfg_file)]
+            argv += ["--channel", link.channel, "--host-pid", str(os.getpid()), *tls_arguments(creds.drives)]
+            for endpoint in listen:
+                argv += ["--zenoh-listen", endpoint]
+            proc = subprocess.Popen(
+                argv,
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.DEVNULL,
+                stderr=None,
+                env={**os.environ, "PYTHONUNBUFFERED": "1"},
+            )
+        except BaseException:
+            shutil.rmtree(private_dir, ignore_errors=True)
+            raise
+        try:
+            bus = open_bus("zenoh", link.channel, connect=[listen[0]], role="host", tls=creds.host)
         except BaseException:
             _stop_process(proc)
-            cfg_file.unlink(missing_ok=True)
+            shutil.rmtree(private_dir, ignore_errors=True)
             raise
-        self = cls(bus, proc, cfg_file)
+        self = cls(bus, proc, private_dir)
         try:
             _await_heartbeat(bus, proc, ARM_START_TIMEOUT_S)
         except BaseException:
@@ -158,14 +160,20 @@ class OwnProcessSimLink(ArmLink):
         return self
 
     def info(self) -> dict[str, object]:
-        return {"arm_pid": self._proc.pid}
+        return {"arm_pid": self._proc.pid, "bus_auth": "mtls"}
 
     def _close(self) -> None:
         try:
             self.bus.shutdown()
         finally:
             _stop_process(self._proc)
-            self._config_file.unlink(missing_ok=True)
+            shutil.rmtree(self._private_dir, ignore_errors=True)
+
+
+def _listen_names(listen: list[str]) -> tuple[str, ...]:
+    """The names the arm's certificate must be valid for: loopback plus each listen endpoint's host."""
+    hosts = (e.split("/", 1)[1].rsplit(":", 1)[0].strip("[]") for e in listen)
+    return tuple(dict.fromkeys((*LOOPBACK_NAMES, *hosts)))
 
 
 def _await_heartbeat(bus: can.BusABC, proc: subprocess.Popen[bytes], timeout_s: float) -> None:

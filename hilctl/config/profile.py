@@ -183,6 +183,26 @@ def check_endpoint(endpoint: str) -> str:
 Endpoint = Annotated[str, Field(min_length=1)]
 
 
+class ZenohTlsConfig(_Section):
+    """The daemon's own mutual-TLS credentials for a gateway's bus (docs/safety.md: the bus and who drives the arm)."""
+
+    # CA certificate (PEM) the gateway's certificate must chain to
+    root_ca_certificate: str = Field(min_length=1)
+    # the daemon's certificate (PEM), signed by that CA
+    certificate: str = Field(min_length=1)
+    # the daemon's private key (PEM); must not be readable by group or others
+    private_key: str = Field(min_length=1)
+    # common name of the gateway's certificate: the only identity whose feedback is accepted
+    peer_common_name: str = Field("hilctl-drives", min_length=1, max_length=256)
+
+
+def _check_tls_scheme(endpoints: tuple[str, ...], tls: bool) -> None:
+    """A mutual-TLS bus uses only ``tls/`` endpoints, an unauthenticated one none."""
+    for e in endpoints:
+        if e.startswith("tls/") != tls:
+            raise ValueError(f"{e!r}: " + ("give a tls/ endpoint" if tls else "tls/ endpoints need the tls section"))
+
+
 class ZenohConfig(_Section):
     """Where the Zenoh CAN bus session listens and connects (multicast scouting is always off)."""
 
@@ -190,11 +210,19 @@ class ZenohConfig(_Section):
     listen: tuple[Endpoint, ...] = ()
     # endpoints this side connects to; loopback by default
     connect: tuple[Endpoint, ...] = ("tcp/127.0.0.1:7447",)
+    # mutual TLS + access control with these credentials; null: unauthenticated (anyone who
+    # reaches the endpoints drives the arm)
+    tls: ZenohTlsConfig | None = None
 
     @field_validator("listen", "connect")
     @classmethod
     def _endpoints(cls, v: tuple[str, ...]) -> tuple[str, ...]:
         return tuple(check_endpoint(e) for e in v)
+
+    @model_validator(mode="after")
+    def _tls_endpoints(self) -> ZenohConfig:
+        _check_tls_scheme(self.listen + self.connect, self.tls is not None)
+        return self
 
 
 class BusConfig(_Section):
@@ -265,8 +293,9 @@ class SimOwnProcessLinkConfig(_Section):
     kind: Literal["sim-own-process"]
     # Zenoh channel (key prefix) of the bus
     channel: str = Field("hil0", min_length=1, max_length=64)
-    # endpoints the arm listens on (the daemon connects to the first); None: a free loopback port
-    # chosen per deployment, so parallel deployments never meet
+    # tls/ endpoints the arm listens on (the daemon connects to the first); None: a free loopback
+    # port chosen per deployment, so parallel deployments never meet. The bus is always mutual
+    # TLS with a CA made for the deployment (hilctl.drivers.tls)
     listen: tuple[Endpoint, ...] | None = None
 
     @field_validator("listen")
@@ -274,7 +303,11 @@ class SimOwnProcessLinkConfig(_Section):
     def _endpoints(cls, v: tuple[str, ...] | None) -> tuple[str, ...] | None:
         if v is not None and not v:
             raise ValueError("give at least one endpoint, or null for a free loopback port")
-        return None if v is None else tuple(check_endpoint(e) for e in v)
+        if v is None:
+            return None
+        checked = tuple(check_endpoint(e) for e in v)
+        _check_tls_scheme(checked, tls=True)
+        return checked
 
 
 class PluginLinkConfig(_Section):

@@ -26,7 +26,7 @@ def gateway(
     channel = f"gw-{request.node.name}"
     local = can.Bus(interface="virtual", channel=channel)
     device = can.Bus(interface="virtual", channel=channel)
-    remote = ZenohBus("hil0", listen=[endpoint])
+    remote = ZenohBus("hil0", listen=[endpoint], role="drives")
     client = ZenohBus("hil0", connect=[endpoint])
     stop = threading.Event()
     counts: list[tuple[int, int]] = []
@@ -94,6 +94,7 @@ def test_gateway_main_runs_and_stops_on_sigterm(endpoint: str) -> None:
             "gw-main",
             "--zenoh-listen",
             endpoint,
+            "--no-auth",
         ],
         stderr=subprocess.PIPE,
         text=True,
@@ -111,6 +112,11 @@ def test_gateway_main_runs_and_stops_on_sigterm(endpoint: str) -> None:
 
 
 def test_gateway_main_reports_unavailable_bus(endpoint: str, capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["--interface", "no-such-interface", "--channel", "x", "--zenoh-listen", endpoint]) == 1
+    assert main(["--interface", "no-such-interface", "--channel", "x", "--zenoh-listen", endpoint, "--no-auth"]) == 1
     assert "not available" in capsys.readouterr().err
-    assert main(["--interface", "virtual", "--channel", "x"]) == 2
+    assert main(["--interface", "virtual", "--channel", "x", "--no-auth"]) == 2
+
+
+def test_gateway_main_refuses_an_open_bus_unless_told(endpoint: str, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["--interface", "virtual", "--channel", "x", "--zenoh-listen", endpoint]) == 2
+    assert "--tls-ca" in capsys.readouterr().err

@@ -1,14 +1,15 @@
-"""The Zenoh python-can bus on loopback: frames both ways, no echo, batches, clean shutdown."""
+"""The Zenoh python-can bus on loopback: frames both ways between roles, no echo, batches, timed waits, shutdown."""
 
 from __future__ import annotations
 
+import time
 from collections.abc import Iterator
 
 import can
 import pytest
 
 from hilctl.drivers.bus import open_bus
-from hilctl.drivers.zenoh_bus import ZenohBus, pack_frames, unpack_frames
+from hilctl.drivers.zenoh_bus import ZenohBus, bus_key, pack_frames, unpack_frames
 from hilctl.exceptions import DriverNotAvailableError
 
 
@@ -25,8 +26,8 @@ def _wait_linked(a: can.BusABC, b: can.BusABC) -> None:
 
 @pytest.fixture
 def pair(endpoint: str) -> Iterator[tuple[can.BusABC, can.BusABC]]:
-    a = can.Bus(interface="zenoh", channel="t", listen=[endpoint])  # through the entry point
-    b = open_bus("zenoh", "t", connect=[endpoint])
+    a = can.Bus(interface="zenoh", channel="t", listen=[endpoint], role="drives")  # through the entry point
+    b = open_bus("zenoh", "t", connect=[endpoint])  # role host by default
     try:
         _wait_linked(a, b)
         yield a, b
@@ -61,8 +62,38 @@ def test_batch_is_one_sample_and_keeps_every_frame(pair: tuple[can.BusABC, can.B
     assert [b.recv(2.0).arbitration_id for _ in batch] == [0x181, 0x182, 0x183]  # type: ignore[union-attr]
 
 
+def test_keys_split_by_direction() -> None:
+    assert bus_key("hil0", "host") == "hilctl/can/hil0/host"
+    assert bus_key("hil0", "drives") == "hilctl/can/hil0/drives"
+    with pytest.raises(ValueError, match="role"):
+        ZenohBus("t", listen=["tcp/127.0.0.1:1"], role="monitor")  # type: ignore[arg-type]
+
+
+def test_a_role_does_not_hear_its_own_role(endpoint: str) -> None:
+    """Two hosts on one bus: a command reaches the drives, never the other host."""
+    drives = ZenohBus("t", listen=[endpoint], role="drives")
+    h1, h2 = ZenohBus("t", connect=[endpoint]), ZenohBus("t", connect=[endpoint])
+    try:
+        _wait_linked(drives, h1)
+        _wait_linked(drives, h2)
+        h1.send(can.Message(arbitration_id=0x201, data=bytes(8), is_extended_id=False))
+        assert drives.recv(2.0) is not None
+        assert h2.recv(0.2) is None
+    finally:
+        for x in (drives, h1, h2):
+            x.shutdown()
+
+
+def test_timed_wait_ends_at_its_deadline(pair: tuple[can.BusABC, can.BusABC]) -> None:
+    a, _ = pair
+    for timeout in (0.0, 0.005, 0.05):
+        t0 = time.monotonic()
+        assert a.recv(timeout) is None
+        assert timeout <= time.monotonic() - t0 < timeout + 0.05
+
+
 def test_other_channel_is_not_heard(endpoint: str) -> None:
-    a = ZenohBus("x", listen=[endpoint])
+    a = ZenohBus("x", listen=[endpoint], role="drives")
     b = ZenohBus("y", connect=[endpoint])
     c = ZenohBus("x", connect=[endpoint])
     try:
