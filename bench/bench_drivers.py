@@ -7,21 +7,26 @@ Run: python bench/bench_drivers.py [--frames N] [--cycles N]
 from __future__ import annotations
 
 import argparse
+import contextlib
+import queue
 import signal
 import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
+import can
 import numpy as np
+import zenoh
 
 from hilctl.drivers.base import DriveState
 from hilctl.drivers.busload import bus_load, bus_load_breakdown
 from hilctl.drivers.can_driver import CanArmDriver
 from hilctl.drivers.codec import Command, Decoder, Feedback, Sync
-from hilctl.drivers.zenoh_bus import ZenohBus, free_loopback_endpoint
+from hilctl.drivers.tls import TlsFiles, create_deployment_credentials, tls_arguments
+from hilctl.drivers.zenoh_bus import ZenohBus, bus_key, free_loopback_endpoint, unpack_frames
 from hilctl.sim.link import InProcessSimLink
 from hilctl.sim.virtual_arm import VirtualArmConfig
 
@@ -120,6 +125,78 @@ def bench_zenoh(cycles: int) -> None:
     print(f"  {_stats(us)}")
 
 
+class _CallbackQueueBus(ZenohBus):
+    """The receive path before RingChannel: a Python callback on Zenoh's thread into a queue.Queue."""
+
+    def __init__(self, *args: object, **kwargs: object) -> None:
+        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
+        self._sub.undeclare()  # type: ignore[no-untyped-call]
+        self._queue: queue.Queue[can.Message] = queue.Queue()
+        assert self._session is not None
+        self._sub = self._session.declare_subscriber(
+            bus_key(self.channel, "drives"), zenoh.handlers.Callback(self._on_sample, indirect=False)
+        )
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        for msg in unpack_frames(sample.payload.to_bytes(), self.channel, time.time()):
+            self._queue.put(msg)
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        try:
+            if timeout is not None and timeout <= 0:
+                return self._queue.get_nowait(), False
+            return self._queue.get(timeout=timeout), False
+        except queue.Empty:
+            return None, False
+
+
+@contextlib.contextmanager
+def _arm(tmp: Path, cfg: VirtualArmConfig, endpoint: str, tls: TlsFiles | None) -> Iterator[None]:
+    cfg_file = tmp / f"arm-{endpoint.rsplit(':', 1)[1]}.json"
+    cfg_file.write_text(cfg.model_dump_json())
+    argv = [sys.executable, "-m", "hilctl.sim.arm_process", "--config", str(cfg_file), "--zenoh-listen", endpoint]
+    proc = subprocess.Popen(argv + (tls_arguments(tls) if tls else []), stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"
+        yield
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(20)
+
+
+def bench_zenoh_receive(cycles: int, rounds: int = 6) -> dict[str, np.ndarray]:
+    """The 1 kHz cycle over Zenoh with the host's receive path before (callback + queue.Queue) and
+    after (RingChannel polled by recv), and after over mutual TLS + ACL: interleaved blocks of
+    ``cycles`` in one run, so the machine's load hits every variant alike."""
+    cfg = VirtualArmConfig(drive={"watchdog_timeout_s": 0.2})
+    plain, secure = free_loopback_endpoint(), free_loopback_endpoint().replace("tcp/", "tls/")
+    out: dict[str, list[np.ndarray]] = {"callback+queue (before)": [], "ring (after)": [], "ring, mTLS+ACL": []}
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        creds = create_deployment_credentials(Path(tmp) / "tls")
+        creds_ms = (time.perf_counter() - t0) * 1e3
+        with _arm(Path(tmp), cfg, plain, None), _arm(Path(tmp), cfg, secure, creds.drives):
+            buses: dict[str, Callable[[], ZenohBus]] = {
+                "callback+queue (before)": lambda: _CallbackQueueBus("hil0", connect=[plain]),
+                "ring (after)": lambda: ZenohBus("hil0", connect=[plain]),
+                "ring, mTLS+ACL": lambda: ZenohBus("hil0", connect=[secure], tls=creds.host),
+            }
+            for _ in range(rounds):
+                for name, make in buses.items():
+                    bus = make()
+                    deadline = time.monotonic() + 20
+                    while bus.recv(0.1) is None and time.monotonic() < deadline:
+                        pass
+                    drv = CanArmDriver(bus, cfg.joint_infos(), feedback_timeout_s=0.1, own_bus=True)
+                    out[name].append(_cycle_times(drv, cycles, 1e-3))
+    print(f"\nZenoh receive path, 2-joint cycle at 1 kHz, {rounds} interleaved blocks of {cycles} cycles:")
+    result = {name: np.concatenate(v) for name, v in out.items()}
+    for name, us in result.items():
+        print(f"  {name:24s} {_stats(us)}")
+    print(f"  deployment CA + 2 leaf certificates: {creds_ms:.1f} ms")
+    return result
+
+
 def bench_bus_load() -> None:
     print("\nworst-case bus load (classic CAN 1 Mbit/s | CAN FD 1/5 Mbit/s, broadcast command):")
     print("  joints  rate_hz   classic      FD")
@@ -142,6 +219,7 @@ def main() -> None:
     bench_codec(args.frames)
     bench_lockstep(args.cycles)
     bench_zenoh(args.cycles)
+    bench_zenoh_receive(max(args.cycles // 6, 100))
     bench_bus_load()
 
 
