@@ -62,7 +62,9 @@ class JointSample:
     """One synchronous sample of every joint, taken at one SYNC.
 
     Arrays have one entry per joint. ``fresh`` is False for a joint whose feedback did not
-    arrive for this SYNC (its values are then the last ones received).
+    arrive for this SYNC (its values are then the last ones received). The sample ``collect()``
+    returns is the driver's buffer, refilled by the next one (no allocation in the loop): ``copy()``
+    it to keep it; ``read()`` returns a copy.
     """
 
     t_ns: int
@@ -73,6 +75,19 @@ class JointSample:
     states: tuple[DriveState, ...]
     fresh: NDArray[np.bool_]
     events: list[object] = field(default_factory=list)
+
+    def copy(self) -> JointSample:
+        """A sample that owns its arrays."""
+        return JointSample(
+            self.t_ns,
+            self.seq,
+            self.q_rad.copy(),
+            self.qdot_rad_s.copy(),
+            self.tau_nm.copy(),
+            self.states,
+            self.fresh.copy(),
+            list(self.events),
+        )
 
 
 @dataclass
@@ -161,9 +176,9 @@ class ArmDriver(ABC):
         return sample
 
     def read(self) -> JointSample:
-        """``sync()`` then ``collect()``: one sample, for callers with nothing to overlap."""
+        """``sync()`` then ``collect()``: one sample of its own, for callers with nothing to overlap."""
         self.sync()
-        return self.collect()
+        return self.collect().copy()
 
     def write(self, tau_nm: Sequence[float] | NDArray[np.float64]) -> None:
         """Send one torque command per joint, latched by the drives on the next SYNC (realtime).

@@ -31,7 +31,17 @@ from numpy.typing import NDArray
 
 from hilctl.drivers.base import ArmDriver, DriveState, JointInfo, JointSample
 from hilctl.drivers.bus import send_all
-from hilctl.drivers.codec import TORQUE_NM_PER_LSB, Command, Decoder, Emcy, Estop, Feedback, Heartbeat, Status, Sync
+from hilctl.drivers.codec import (
+    FEEDBACK_BASE,
+    TORQUE_NM_PER_LSB,
+    CommandEncoder,
+    Decoder,
+    Emcy,
+    Estop,
+    Heartbeat,
+    Status,
+    Sync,
+)
 from hilctl.drivers.echo import EchoTracker
 from hilctl.drivers.supervision import LinkSupervisor
 from hilctl.exceptions import CommLossError, DriveFaultError
@@ -41,7 +51,7 @@ MAX_FRAMES_PER_JOINT = 32
 _NOT_ENABLED_RECOVERABLE = (DriveState.FAULT, DriveState.TORQUE_OFF, DriveState.SAFE_HOLD)
 
 
-def _message(frame: Command | Sync | Estop) -> can.Message:
+def _message(frame: Sync | Estop) -> can.Message:
     return can.Message(arbitration_id=frame.arbitration_id, data=frame.encode(), is_extended_id=False)
 
 
@@ -75,6 +85,8 @@ class CanArmDriver(ArmDriver):
         self._nodes = nodes
         self._index = {n: i for i, n in enumerate(nodes)}
         self._decoder = Decoder(nodes)
+        self._encoder = CommandEncoder(nodes)
+        self._feedback_index = {FEEDBACK_BASE + n: i for i, n in enumerate(nodes)}
         self._supervisor = LinkSupervisor(
             nodes,
             missing_limit=missing_limit,
@@ -98,6 +110,11 @@ class CanArmDriver(ArmDriver):
         self._carried: list[object] = []  # link events seen in enable()/disable(), for the next sample
         self._sync_t_ns = 0
         self._max_frames = MAX_FRAMES_PER_JOINT * n
+        self._no_reset = [False] * n
+        self._lag = [0] * n
+        self._stuck = [False] * n
+        # the loop's sample, refilled in place by every collect() (read() hands out copies)
+        self._sample = JointSample(0, 0, self._q, self._qd, self._tau, tuple(self._states), np.zeros(n, dtype=bool))
         self.status: list[Status | None] = [None] * n
         self.late_feedback = 0
 
@@ -109,29 +126,35 @@ class CanArmDriver(ArmDriver):
     # ------------------------------------------------------------------ frames in
 
     def _handle(self, msg: can.Message, t_ns: int) -> None:
+        i = self._feedback_index.get(msg.arbitration_id)
+        if i is not None and not msg.is_extended_id:  # the hot path: no frame object
+            values = self._decoder.feedback(msg.data)
+            if values is not None:
+                self._on_feedback(i, *values)
+            return
         frame = self._decoder.decode(msg.arbitration_id, msg.data, extended=msg.is_extended_id)
         if frame is None:
             return
-        if isinstance(frame, Feedback):
-            i = self._index[frame.node]
-            self._heard[i] = self._enable_heard[i] = True
-            # answers come in order: each one is the newest, even a second one in this cycle
-            echoed = self._echoes[i].answer(frame.seq_echo, self._cmds, on_time=self._collecting)
-            if self._collecting and echoed == self._cmds:
-                self._fresh[i] = True
-            else:
-                self.late_feedback += 1
-            self._q[i] = frame.position_rad
-            self._qd[i] = frame.velocity_rad_s
-            self._tau[i] = frame.torque_nm
-            self._states[i] = frame.state
-        elif isinstance(frame, Emcy):
+        if isinstance(frame, Emcy):
             self._states[self._index[frame.node]] = frame.state
             self._supervisor.emcy(frame, t_ns)
         elif isinstance(frame, Heartbeat):
             self._supervisor.heartbeat(self._index[frame.node], t_ns)
         elif isinstance(frame, Status):
             self.status[self._index[frame.node]] = frame
+
+    def _on_feedback(self, i: int, state: DriveState, echo: int, q: float, qd: float, tau: float) -> None:
+        self._heard[i] = self._enable_heard[i] = True
+        # answers come in order: each one is the newest, even a second one in this cycle
+        echoed = self._echoes[i].answer(echo, self._cmds, on_time=self._collecting)
+        if self._collecting and echoed == self._cmds:
+            self._fresh[i] = True
+        else:
+            self.late_feedback += 1
+        self._q[i] = q
+        self._qd[i] = qd
+        self._tau[i] = tau
+        self._states[i] = state
 
     def _drain(self, t_ns: int) -> None:
         self._supervisor.listen(t_ns)
@@ -148,7 +171,7 @@ class CanArmDriver(ArmDriver):
         self._sync()
         sample = self._collect(self._timeout_s)
         self._carried += sample.events
-        return sample
+        return sample.copy()
 
     def _sync(self) -> None:
         t_ns = self._sync_t_ns = self._clock_ns()
@@ -175,26 +198,21 @@ class CanArmDriver(ArmDriver):
                 if msg is None:
                     break
                 self._handle(msg, t_ns)
-            lag = [self._cmds - e.echoed for e in self._echoes]
-            events: list[object] = [
-                *self._carried,  # events seen during enable()/disable() are not lost
-                *self._supervisor.end_cycle(fresh, heard, lag, [e.stuck for e in self._echoes], t_ns),
-            ]
-            self._carried = []
+            lag, stuck = self._lag, self._stuck
+            for i, e in enumerate(self._echoes):
+                lag[i], stuck[i] = self._cmds - e.echoed, e.stuck
+            events: list[object] = list(self._supervisor.end_cycle(fresh, heard, lag, stuck, t_ns))
+            if self._carried:  # events seen during enable()/disable() are not lost
+                events, self._carried = [*self._carried, *events], []
         finally:
             self._collecting = False
             for i in range(len(heard)):
                 heard[i] = False
-        return JointSample(
-            t_ns=t_ns,
-            seq=self._sync_counter,
-            q_rad=self._q.copy(),
-            qdot_rad_s=self._qd.copy(),
-            tau_nm=self._tau.copy(),
-            states=tuple(self._states),
-            fresh=np.array(fresh, dtype=bool),
-            events=events,
-        )
+        sample = self._sample
+        sample.t_ns, sample.seq, sample.events = t_ns, self._sync_counter, events
+        sample.states = tuple(self._states)
+        sample.fresh[:] = fresh
+        return sample
 
     def _write(self, tau_nm: list[float]) -> None:
         self._send_commands(tau_nm, enable=self._all_enable)
@@ -224,12 +242,8 @@ class CanArmDriver(ArmDriver):
         self, tau: list[float] | NDArray[np.float64], enable: list[bool], fault_reset: list[bool] | None = None
     ) -> None:
         self._cmds += 1
-        seq = self._cmds & 0xFF
-        reset = fault_reset or [False] * len(self._nodes)
-        send_all(
-            self._bus,
-            [_message(Command(node, float(tau[i]), enable[i], reset[i], seq)) for i, node in enumerate(self._nodes)],
-        )
+        torques = tau.tolist() if isinstance(tau, np.ndarray) else tau
+        send_all(self._bus, self._encoder.encode(torques, enable, fault_reset or self._no_reset, self._cmds))
 
     def _send(self, frame: Sync | Estop) -> None:
         self._bus.send(_message(frame))

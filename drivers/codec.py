@@ -13,8 +13,10 @@ from __future__ import annotations
 import enum
 import struct
 from collections import Counter
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+
+import can
 
 from hilctl.drivers.base import DriveState
 
@@ -91,9 +93,23 @@ def crc8_j1850(data: bytes | bytearray) -> int:
     return crc ^ 0xFF
 
 
+def _crc_after_id(arbitration_id: int) -> int:
+    """The CRC register after the id's 2 little-endian bytes (constant per node: computed once)."""
+    table = _CRC_TABLE
+    return table[table[0xFF ^ (arbitration_id & 0xFF)] ^ (arbitration_id >> 8)]
+
+
+def _crc_body(register: int, body: bytes | bytearray) -> int:
+    """Finish a COMMAND CRC from ``register`` over bytes 0-6 of ``body``."""
+    table = _CRC_TABLE
+    for b in body[:7]:
+        register = table[register ^ b]
+    return register ^ 0xFF
+
+
 def command_crc(arbitration_id: int, body: bytes | bytearray) -> int:
     """The COMMAND CRC: over the 11-bit id as 2 little-endian bytes, then bytes 0-6."""
-    return crc8_j1850(bytes((arbitration_id & 0xFF, arbitration_id >> 8)) + bytes(body[:7]))
+    return _crc_body(_crc_after_id(arbitration_id), body)
 
 
 def _q(value: float, lsb: float, limit: int) -> int:
@@ -236,6 +252,38 @@ class Heartbeat:
 
 
 Frame = Estop | Sync | Emcy | Feedback | Command | Status | Heartbeat
+#: a FEEDBACK's fields as ``Decoder.feedback`` returns them: state, seq echo, rad, rad/s, Nm
+FeedbackValues = tuple[DriveState, int, float, float, float]
+
+
+def messages(frames: Iterable[Frame]) -> list[can.Message]:
+    """Frames as python-can messages, a cycle's worth in one call."""
+    return [can.Message(arbitration_id=f.arbitration_id, data=f.encode(), is_extended_id=False) for f in frames]
+
+
+class CommandEncoder:
+    """The host's COMMAND frames of one cycle, every joint in one call.
+
+    Same bytes as ``Command.encode`` (tested): the CRC register after each node's id is computed
+    once, and no frame objects are built on the hot path.
+    """
+
+    def __init__(self, nodes: Sequence[int]) -> None:
+        self._ids = [COMMAND_BASE + n for n in nodes]
+        self._crc_id = [_crc_after_id(i) for i in self._ids]
+
+    def encode(
+        self, torques_nm: Sequence[float], enable: Sequence[bool], fault_reset: Sequence[bool], seq: int
+    ) -> list[can.Message]:
+        """One message per node, in node order: torque, enable and fault-reset flags, one seq."""
+        pack, seq, out = _COMMAND.pack, seq & 0xFF, []
+        for i, arb in enumerate(self._ids):
+            flags = (FLAG_ENABLE if enable[i] else 0) | (FLAG_FAULT_RESET if fault_reset[i] else 0)
+            body = pack(_q(torques_nm[i], TORQUE_NM_PER_LSB, _I16_MAX), flags, 0, seq, 0, 0)
+            data = body[:7] + bytes((_crc_body(self._crc_id[i], body),))
+            out.append(can.Message(arbitration_id=arb, data=data, is_extended_id=False))
+        return out
+
 
 _STATES: tuple[DriveState | None, ...] = tuple(
     DriveState(v) if v in DriveState._value2member_map_ else None for v in range(256)
@@ -291,6 +339,31 @@ class Decoder:
     def _reject(self, reason: RejectReason) -> None:
         self.rejected[reason] += 1
 
+    def feedback(self, data: bytes | bytearray) -> FeedbackValues | None:
+        """A FEEDBACK frame's fields (state, seq echo, rad, rad/s, Nm) without building a frame:
+        the host's hot path, for an id it knows is a FEEDBACK of one of its nodes."""
+        if len(data) != _FEEDBACK.size:
+            self._reject(RejectReason.WRONG_LENGTH)
+            return None
+        values = self._feedback(data)
+        if values is not None:
+            self.accepted += 1
+        return values
+
+    def _feedback(self, data: bytes | bytearray) -> FeedbackValues | None:
+        head, vel, tau = _FEEDBACK.unpack(data)
+        state = _STATES[head & 0x0F]
+        if state is None:
+            self._reject(RejectReason.BAD_VALUE)
+            return None
+        return (
+            state,
+            (head >> 4) & 0x0F,
+            (head >> 8) * POSITION_RAD_PER_LSB,
+            vel * VELOCITY_RAD_S_PER_LSB,
+            tau * TORQUE_NM_PER_LSB,
+        )
+
     def decode(self, arbitration_id: int, data: bytes | bytearray, *, extended: bool = False) -> Frame | None:
         entry = None if extended else self._table.get(arbitration_id)
         if entry is None:
@@ -307,19 +380,8 @@ class Decoder:
 
     def _decode(self, kind: _Kind, node: int, arbitration_id: int, data: bytes) -> Frame | None:
         if kind is _Kind.FEEDBACK:
-            head, vel, tau = _FEEDBACK.unpack(data)
-            state = _STATES[head & 0x0F]
-            if state is None:
-                self._reject(RejectReason.BAD_VALUE)
-                return None
-            return Feedback(
-                node,
-                state,
-                (head >> 4) & 0x0F,
-                (head >> 8) * POSITION_RAD_PER_LSB,
-                vel * VELOCITY_RAD_S_PER_LSB,
-                tau * TORQUE_NM_PER_LSB,
-            )
+            values = self._feedback(data)
+            return None if values is None else Feedback(node, *values)
         if kind is _Kind.COMMAND:
             if command_crc(arbitration_id, data) != data[7]:
                 self._reject(RejectReason.BAD_CRC)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import heapq
 import itertools
+import math
 from typing import Literal
 
 import can
@@ -135,22 +136,34 @@ def frame_kind(arbitration_id: int) -> tuple[str, int | None]:
 
 
 class FaultInjector:
-    """Applies a ``FaultConfig``; the virtual arm passes every frame and sample through it."""
+    """Applies a ``FaultConfig``; the virtual arm passes every frame and sample through it.
+
+    The ``touches_*`` flags and ``next_drive_fault_s`` say which hooks can change anything, so the
+    arm skips the others: a healthy arm pays nothing per frame or step for faults it does not have.
+    """
 
     def __init__(self, config: FaultConfig, seed: int) -> None:
         self.config = config
+        self._frames = {d: tuple(f for f in config.frames if f.direction == d) for d in ("rx", "tx")}
+        #: a frame host -> arm can be dropped, delayed or corrupted
+        self.touches_rx = bool(self._frames["rx"])
+        #: a frame arm -> host can be dropped, delayed, corrupted or silenced
+        self.touches_tx = bool(self._frames["tx"]) or bool(config.silent)
+        #: a reported position can be frozen or spiked
+        self.touches_position = bool(config.stuck_encoder) or bool(config.outliers)
         self._rng = np.random.default_rng(seed)
         self._delayed: dict[str, list[tuple[float, int, can.Message]]] = {"rx": [], "tx": []}
         self._order = itertools.count()
         self._stuck: dict[int, float] = {}
         self._fired: set[int] = set()
+        self.next_drive_fault_s = min((f.at_s for f in config.drive_faults), default=math.inf)
         self.counts: dict[str, int] = {"drop": 0, "delay": 0, "corrupt": 0, "outlier": 0}
 
     def filter(self, msg: can.Message, direction: str, t_s: float) -> can.Message | None:
         """The frame as it passes now (maybe corrupted), or None if dropped or held back."""
         kind, node = frame_kind(msg.arbitration_id)
-        for f in self.config.frames:
-            if f.direction != direction or not f.active(t_s):
+        for f in self._frames[direction]:
+            if not f.active(t_s):
                 continue
             if (f.frame != "any" and f.frame != kind) or (f.node is not None and f.node != node):
                 continue
@@ -199,10 +212,13 @@ class FaultInjector:
         return q_rad
 
     def drive_faults_due(self, t_s: float) -> list[tuple[int, EmcyCode]]:
-        """Drive faults whose time has come (each fires once)."""
+        """Drive faults whose time has come (each fires once); ``next_drive_fault_s`` says when the
+        next one is due, so callers need not ask before."""
         out = []
         for i, f in enumerate(self.config.drive_faults):
             if i not in self._fired and t_s >= f.at_s:
                 self._fired.add(i)
                 out.append((f.node, EmcyCode[f.code.upper()]))
+        pending = [f.at_s for i, f in enumerate(self.config.drive_faults) if i not in self._fired]
+        self.next_drive_fault_s = min(pending, default=math.inf)
         return out

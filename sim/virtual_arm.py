@@ -28,7 +28,7 @@ from hilctl.config.plant import DEFAULT_TIMESTEP_S, GaussianTorqueNoise, TwoLink
 from hilctl.control.model import TwoLinkParams
 from hilctl.drivers.base import DriveState, JointInfo
 from hilctl.drivers.bus import send_all
-from hilctl.drivers.codec import COMMAND_BASE, Command, Decoder, Estop, Frame, Sync
+from hilctl.drivers.codec import COMMAND_BASE, Command, Decoder, Estop, Frame, Sync, messages
 from hilctl.sim.drive import DriveConfig, JointDrive
 from hilctl.sim.faults import FaultConfig, FaultInjector
 from hilctl.sim.plant import MujocoArm
@@ -132,6 +132,7 @@ class VirtualArm:
         self.decoder = Decoder(config.node_ids)
         self._tau_drive = np.zeros(len(self.drives))
         self._tau_dist = np.zeros(len(self.drives))
+        self._tau_plant = np.zeros(len(self.drives))
         self._recorder = TruthRecorder(len(self.drives)) if config.record_path else None
         self.syncs = 0
         self.overruns = 0
@@ -163,17 +164,22 @@ class VirtualArm:
 
     def _send(self, frames: list[Frame], t_s: float) -> None:
         """Frames of this instant through the silent-drive and frame faults, as one batch."""
+        faults = self.faults
+        if not faults.touches_tx:
+            if frames:
+                send_all(self._bus, messages(frames))
+            return
         out = []
         for frame in frames:
             node = getattr(frame, "node", None)
-            if node is not None and self.faults.silent(node, t_s):
+            if node is not None and faults.silent(node, t_s):
                 continue
-            msg = self.faults.filter(
+            msg = faults.filter(
                 can.Message(arbitration_id=frame.arbitration_id, data=frame.encode(), is_extended_id=False), "tx", t_s
             )
             if msg is not None:
                 out.append(msg)
-        out += self.faults.due("tx", t_s)
+        out += faults.due("tx", t_s)
         if out:
             send_all(self._bus, out)
 
@@ -201,39 +207,50 @@ class VirtualArm:
         qd = self.arm.data.qvel
         self.sampled_q_rad[:] = q
         self.sampled_qdot_rad_s[:] = qd
-        frames: list[Frame] = [
-            d.on_sync(t_s, self.faults.position(d.node, t_s, float(q[i])), float(qd[i]))
-            for i, d in enumerate(self.drives)
-        ]
-        self._flush(t_s, frames)
+        qs, qds = q.tolist(), qd.tolist()
+        if self.faults.touches_position:
+            position = self.faults.position
+            qs = [position(d.node, t_s, qs[i]) for i, d in enumerate(self.drives)]
+        self._flush(t_s, [d.on_sync(t_s, qs[i], qds[i]) for i, d in enumerate(self.drives)])
 
     def _flush(self, t_s: float, frames: list[Frame] | None = None) -> None:
-        frames = frames or []
+        """Send ``frames`` and whatever the drives queued (EMCY, STATUS, HEARTBEAT), if anything."""
+        out: list[Frame] = frames if frames is not None else []
         for d in self.drives:
-            frames += d.outbox
-            d.outbox.clear()
-        self._send(frames, t_s)
+            if d.outbox:
+                out += d.outbox
+                d.outbox.clear()
+        if out or self.faults.touches_tx:  # delayed frames may fall due
+            self._send(out, t_s)
 
     def _drain(self, t_s: float) -> None:
-        for delayed in self.faults.due("rx", t_s):
-            self._on_frame(delayed, t_s)
+        faults = self.faults
+        handle = self._on_frame
+        if faults.touches_rx:
+            for delayed in faults.due("rx", t_s):
+                self._on_frame(delayed, t_s)
+            handle = self._on_message
         recv = self._bus.recv
         while (msg := recv(0.0)) is not None:
-            self._on_message(msg, t_s)
+            handle(msg, t_s)
 
     # ------------------------------------------------------------------ physics
 
     def _step(self) -> None:
         t = self.arm.time_s
-        for node, code in self.faults.drive_faults_due(t):
-            self._by_node[node].inject_fault(code, t)
-        qd = self.arm.data.qvel
+        faults = self.faults
+        if t >= faults.next_drive_fault_s:
+            for node, code in faults.drive_faults_due(t):
+                self._by_node[node].inject_fault(code, t)
+        qd = self.arm.data.qvel.tolist()
+        tau = self._tau_drive
         for i, d in enumerate(self.drives):
-            self._tau_drive[i] = d.torque(t, float(qd[i]))
+            tau[i] = d.torque(t, qd[i])
         dist = self.config.disturbance
         if dist is not None and dist.active and t >= dist.start_s:
             self._tau_dist[:] = self._dist_rng.normal(dist.mean_nm, math.sqrt(dist.variance_nm2), len(self.drives))
-        self.arm.step(self._tau_drive + self._tau_dist)
+        np.add(tau, self._tau_dist, out=self._tau_plant)
+        self.arm.step(self._tau_plant)
         if self._recorder is not None:
             self._recorder.append(self.truth(), time.monotonic_ns())
         self._flush(t)

@@ -209,3 +209,26 @@ def test_extended_id_is_unknown() -> None:
 def test_decoder_nodes_validated() -> None:
     with pytest.raises(ValueError, match="node id"):
         Decoder([0])
+
+
+def test_batch_encoders_give_the_frames_bytes() -> None:
+    """``CommandEncoder`` and ``messages`` (a cycle's frames in one call) encode as the frames do."""
+    rng = np.random.default_rng(3)
+    nodes = [1, 4, 7]
+    enc = codec.CommandEncoder(nodes)
+    for seq in range(300):
+        tau = [float(x) for x in rng.uniform(-400, 400, 3)]
+        enable, reset = [bool(x) for x in rng.integers(2, size=3)], [bool(x) for x in rng.integers(2, size=3)]
+        msgs = enc.encode(tau, enable, reset, seq)
+        frames = [Command(n, tau[i], enable[i], reset[i], seq) for i, n in enumerate(nodes)]
+        assert [(m.arbitration_id, bytes(m.data)) for m in msgs] == [(f.arbitration_id, f.encode()) for f in frames]
+        assert [bytes(m.data) for m in codec.messages(frames)] == [f.encode() for f in frames]
+
+
+def test_feedback_fast_path_counts_as_decode() -> None:
+    d = Decoder([1])
+    fb = Feedback(1, DriveState.ENABLED, 5, 0.25, -1.5, 3.0)
+    assert d.feedback(fb.encode()) == (fb.state, fb.seq_echo, fb.position_rad, fb.velocity_rad_s, fb.torque_nm)
+    assert d.decode(0x181, fb.encode()) == fb
+    assert d.feedback(bytes(7)) is None and d.rejected[RejectReason.WRONG_LENGTH] == 1
+    assert d.accepted == 2

@@ -250,7 +250,7 @@ def test_ground_truth_recorded_per_physics_step(lockstep: RigFactory, tmp_path: 
     z = load_truth(path)
     assert len(z["t_s"]) == 2 * 60  # enabling moves no simulated time
     assert np.allclose(np.diff(z["t_s"]), 1e-3)
-    assert z["q_rad"].shape == (124, 2) and z["states"][-1].tolist() == [1, 1]
+    assert z["q_rad"].shape == (120, 2) and z["states"][-1].tolist() == [1, 1]
     rec = TruthRecorder(2)
     rec.CHUNK_ROWS = 7  # rows across several chunks come back in order
     for _ in range(20):
