@@ -8,18 +8,22 @@ filterpy's step-by-step filter to round-off (tested) at a fraction of its per-ca
 
 Like the controllers, ``filter`` does not move the state and ``advance`` commits it and predicts.
 Disabled, the front end passes positions through and differentiates them for a velocity.
+filterpy (and the scipy.stats it pulls in, about a second of start-up) is imported only when a
+filter is enabled: a deployment with the filter off never loads it.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
-from filterpy.common import Q_discrete_white_noise
-from filterpy.kalman import KalmanFilter
 from numpy.typing import NDArray
 
 from hilctl.control.params import KalmanParams
+
+if TYPE_CHECKING:
+    from filterpy.kalman import KalmanFilter
 
 _MAX_GAIN_STEPS = 100_000
 _GAIN_TOL = 1e-15
@@ -27,6 +31,9 @@ _GAIN_TOL = 1e-15
 
 def make_joint_filter(params: KalmanParams, period_s: float, q0: float = 0.0) -> KalmanFilter:
     """The per-joint filterpy filter of SPEC 5 (state [position, velocity], measured position)."""
+    from filterpy.common import Q_discrete_white_noise
+    from filterpy.kalman import KalmanFilter
+
     kf = KalmanFilter(dim_x=2, dim_z=1)
     kf.F = np.array([[1.0, period_s], [0.0, 1.0]])
     kf.H = np.array([[1.0, 0.0]])
