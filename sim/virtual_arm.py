@@ -8,7 +8,8 @@ It is a drive emulator, not a driver shortcut: the host reaches it only through 
   the loop's lock-step timer. Nothing moves simulated time but ``advance()``, so the enable
   handshake leaves the arm at its q0, at rest, at t = 0.
 - Realtime (``run_realtime(stop)``, e.g. its own process on the Zenoh bus): physics at its
-  timestep paced by absolute deadlines on the monotonic clock; frames handled as they arrive.
+  timestep paced by absolute deadlines on the monotonic clock; a receive thread handles each
+  frame as it arrives (a SYNC is answered at once, not after the physics' next step).
 
 The paper's torque disturbance (Gaussian, from a start time) is added after the drives'
 saturation: tau_plant = sat(tau) + w.
@@ -39,9 +40,8 @@ class _Model(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
-#: frames handled before a physics step at most: a flood of frames cannot stop the physics (and
-#: the drive watchdogs with it); a cycle brings a handful
-MAX_FRAMES_PER_STEP = 64
+#: how often the receive thread of ``run_realtime`` looks at its stop flags while the bus is quiet
+RECEIVE_POLL_S = 0.05
 
 
 class VirtualArmConfig(_Model):
@@ -267,7 +267,12 @@ class VirtualArm:
             self._step()
 
     def run_realtime(self, stop: threading.Event) -> None:
-        """Own clock: one physics step per timestep on absolute deadlines; frames as they arrive.
+        """Own clock: physics one timestep per absolute deadline; every frame answered on arrival.
+
+        A receive thread blocks on the bus and handles each frame as it lands (a SYNC latches,
+        samples and replies at once), so an answer never waits for the physics loop's next turn;
+        the physics thread sleeps to its deadline and steps. One lock keeps a frame and a step
+        apart: a SYNC waits at most for one step in progress (tens of microseconds).
 
         The joints are held at ``q0_rad`` until the first SYNC, so the arm does not fall under
         gravity while the host is still connecting (a real arm sits on its brakes); the drives'
@@ -280,25 +285,42 @@ class VirtualArm:
         the host silent for the whole stall and trip on the simulator's hiccup.
         """
         dt, max_lag = self.config.timestep_s, self.config.lag_limit_s
-        recv = self._bus.recv
         q0 = np.array(self.config.q0_rad, dtype=np.float64)
         zero = np.zeros_like(q0)
-        deadline = time.monotonic()
-        while not stop.is_set():
-            deadline += dt
-            for _ in range(MAX_FRAMES_PER_STEP):  # a late step still handles what has arrived (recv(0))
-                msg = recv(max(deadline - time.monotonic(), 0.0))
-                if msg is None:
-                    break
-                self._on_message(msg, self.arm.time_s)
-            for msg in self.faults.due("rx", self.arm.time_s):
-                self._on_frame(msg, self.arm.time_s)
-            self._step()
-            if not self.syncs:  # brakes on until the host's first SYNC: no fall while it connects
-                self.arm.set_state(q0, zero)
-            if time.monotonic() - deadline > max_lag:
-                self.overruns += 1
-                deadline = time.monotonic()
+        lock = threading.Lock()
+        done = threading.Event()
+        rx = threading.Thread(target=self._receive, args=(stop, done, lock), name="arm-rx", daemon=True)
+        rx.start()
+        try:
+            deadline = time.monotonic()
+            while not stop.is_set() and rx.is_alive():
+                deadline += dt
+                delay = deadline - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+                with lock:
+                    t = self.arm.time_s
+                    if self.faults.touches_rx:
+                        for msg in self.faults.due("rx", t):
+                            self._on_frame(msg, t)
+                    self._step()
+                    if not self.syncs:  # brakes on until the host's first SYNC: no fall while it connects
+                        self.arm.set_state(q0, zero)
+                if time.monotonic() - deadline > max_lag:
+                    self.overruns += 1
+                    deadline = time.monotonic()
+        finally:
+            done.set()
+            rx.join()
+
+    def _receive(self, stop: threading.Event, done: threading.Event, lock: threading.Lock) -> None:
+        """The receive thread of ``run_realtime``: each frame handled the moment it arrives."""
+        recv = self._bus.recv
+        while not (stop.is_set() or done.is_set()):
+            msg = recv(RECEIVE_POLL_S)
+            if msg is not None:
+                with lock:
+                    self._on_message(msg, self.arm.time_s)
 
     def close(self) -> None:
         """Save the ground truth if asked (idempotent); the bus stays the caller's."""
