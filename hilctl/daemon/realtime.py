@@ -4,6 +4,11 @@ Each helper returns ``None`` on success or a warning string when the OS refuses 
 such CPU, not Linux): a deployment on an unprivileged host still runs, it just says what it lacks.
 ``realtime_section`` applies what the profile asks and restores scheduling, affinity and the GC
 afterwards, so tests and the CLI leave the interpreter as they found it.
+
+Linux schedules threads, not processes: a policy or affinity set with pid 0 reaches the calling
+thread only. The feedback path also runs on the bus's own threads (Zenoh's receive and callback
+threads, started when the link opened), so ``realtime_section`` applies the settings to every
+thread of the process (``/proc/self/task``) and restores each one.
 """
 
 from __future__ import annotations
@@ -14,7 +19,7 @@ import gc
 import os
 import sys
 from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from typing import Protocol
 
 _MCL_CURRENT = 1
@@ -37,14 +42,22 @@ class RealtimeSettings(Protocol):
     def cpu_affinity(self) -> Sequence[int] | None: ...
 
 
-def set_sched_fifo(priority: int) -> str | None:
-    """Switch this process to SCHED_FIFO at ``priority`` (1..99)."""
+def threads() -> list[int]:
+    """Kernel ids of this process's threads (Linux), or ``[0]`` (the caller) where they are not listed."""
+    try:
+        return sorted(int(t) for t in os.listdir("/proc/self/task"))
+    except OSError:
+        return [0]
+
+
+def set_sched_fifo(priority: int, tid: int = 0) -> str | None:
+    """Switch thread ``tid`` (0: the caller) to SCHED_FIFO at ``priority`` (1..99)."""
     if not 1 <= priority <= 99:
         raise ValueError(f"SCHED_FIFO priority must be in 1..99, got {priority}")
     if not hasattr(os, "sched_setscheduler"):
         return "SCHED_FIFO is not available on this OS; running with the default scheduler"
     try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
     except OSError as e:
         return f"SCHED_FIFO priority {priority} refused ({e.strerror}); running with the default scheduler"
     return None
@@ -69,12 +82,12 @@ def unlock_memory() -> None:
         ctypes.CDLL(name).munlockall()
 
 
-def set_cpu_affinity(cpus: Sequence[int]) -> str | None:
-    """Pin this process to ``cpus``."""
+def set_cpu_affinity(cpus: Sequence[int], tid: int = 0) -> str | None:
+    """Pin thread ``tid`` (0: the caller) to ``cpus``."""
     if not hasattr(os, "sched_setaffinity"):
         return "CPU affinity is not available on this OS; not pinned"
     try:
-        os.sched_setaffinity(0, set(cpus))
+        os.sched_setaffinity(tid, set(cpus))
     except (OSError, ValueError) as e:
         return f"CPU affinity {sorted(cpus)} refused ({e}); not pinned"
     return None
@@ -116,28 +129,44 @@ def gc_frozen() -> Iterator[None]:
 
 @contextmanager
 def realtime_section(cfg: RealtimeSettings, enabled: bool = True) -> Iterator[list[str]]:
-    """Apply ``cfg`` when ``enabled`` (and always freeze the GC); yield the warnings; restore everything
-    on exit."""
+    """Apply ``cfg`` when ``enabled`` to every thread of the process (and always freeze the GC); yield
+    the warnings; restore everything on exit."""
     warnings: list[str] = []
-    policy = os.sched_getscheduler(0) if hasattr(os, "sched_getscheduler") else None
-    param = os.sched_getparam(0) if hasattr(os, "sched_getparam") else None
-    affinity = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
+    tids = threads() if enabled and (cfg.sched_fifo or cfg.cpu_affinity is not None) else []
+    saved = {tid: _scheduling(tid) for tid in tids}
 
     def applied(warning: str | None) -> bool:
-        if warning is not None:
+        if warning is not None and warning not in warnings:
             warnings.append(warning)
         return warning is None
 
-    fifo = enabled and cfg.sched_fifo and applied(set_sched_fifo(cfg.priority))
+    fifo = [t for t in tids if cfg.sched_fifo and applied(set_sched_fifo(cfg.priority, t))]
     locked = enabled and cfg.mlockall and applied(lock_memory())
-    pinned = enabled and cfg.cpu_affinity is not None and applied(set_cpu_affinity(cfg.cpu_affinity))
+    pinned = [t for t in tids if cfg.cpu_affinity is not None and applied(set_cpu_affinity(cfg.cpu_affinity, t))]
     try:
         with gc_frozen(), short_gil_switch():
             yield warnings
     finally:
-        if fifo and policy is not None and param is not None:
-            os.sched_setscheduler(0, policy, param)
+        for tid in fifo:
+            policy, param, _ = saved[tid]
+            if policy is not None and param is not None:
+                with suppress(OSError):  # the thread may have ended meanwhile
+                    os.sched_setscheduler(tid, policy, param)
         if locked:
             unlock_memory()
-        if pinned and affinity is not None:
-            os.sched_setaffinity(0, affinity)
+        for tid in pinned:
+            affinity = saved[tid][2]
+            if affinity is not None:
+                with suppress(OSError):
+                    os.sched_setaffinity(tid, affinity)
+
+
+def _scheduling(tid: int) -> tuple[int | None, os.sched_param | None, set[int] | None]:
+    """Policy, parameters and affinity of thread ``tid`` (None where the OS cannot say)."""
+    try:
+        policy = os.sched_getscheduler(tid) if hasattr(os, "sched_getscheduler") else None
+        param = os.sched_getparam(tid) if hasattr(os, "sched_getparam") else None
+        affinity = os.sched_getaffinity(tid) if hasattr(os, "sched_getaffinity") else None
+    except OSError:  # ended since it was listed
+        return None, None, None
+    return policy, param, affinity

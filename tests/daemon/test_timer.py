@@ -141,3 +141,31 @@ def test_unknown_cpu_is_a_warning() -> None:
 def test_sched_fifo_priority_is_range_checked() -> None:
     with pytest.raises(ValueError, match="1..99"):
         set_sched_fifo(0)
+
+
+def test_realtime_section_reaches_every_thread() -> None:
+    """Linux schedules threads: a bus thread on the feedback path gets the settings too, then its own back."""
+    import threading
+
+    from hilctl.daemon.realtime import threads
+
+    ready, release, tid = threading.Event(), threading.Event(), []
+
+    def bus_thread() -> None:
+        tid.append(threading.get_native_id())
+        ready.set()
+        release.wait(5.0)
+
+    t = threading.Thread(target=bus_thread, daemon=True)
+    t.start()
+    ready.wait(5.0)
+    try:
+        before = os.sched_getscheduler(tid[0])
+        assert tid[0] in threads()
+        with realtime_section(RealtimeConfig(sched_fifo=True, priority=10, mlockall=False)) as warnings:
+            if not warnings:  # allowed here: both threads run SCHED_FIFO
+                assert os.sched_getscheduler(tid[0]) == os.sched_getscheduler(0) == os.SCHED_FIFO
+        assert os.sched_getscheduler(tid[0]) == before
+    finally:
+        release.set()
+        t.join()
