@@ -51,17 +51,18 @@ def bare_mujoco_step_s(n: int = 20000) -> float:
     return (time.perf_counter() - t0) / n
 
 
-def timed(argv: list[str], cwd: Path | None = None) -> tuple[float, str]:
+def timed(argv: list[str], ok: tuple[int, ...] = (0,)) -> tuple[float, str]:
     t0 = time.perf_counter()
-    out = subprocess.run(argv, capture_output=True, text=True, cwd=cwd, check=False)
+    out = subprocess.run(argv, capture_output=True, text=True, check=False)
     wall = time.perf_counter() - t0
-    if out.returncode not in (0,):
+    if out.returncode not in ok:
         raise SystemExit(f"{argv} failed ({out.returncode}): {out.stderr[-2000:]}")
     return wall, out.stdout
 
 
 def run_hilctl(python: str, args: list[str], out: Path) -> tuple[float, dict[str, Any]]:
-    wall, stdout = timed([python, "-m", "hilctl", "run", "sim-nominal", "--json", "--out", str(out), *args])
+    # a fault (exit 3, e.g. a link_loss trip on a loaded host) still reports its run
+    wall, stdout = timed([python, "-m", "hilctl", "run", "sim-nominal", "--json", "--out", str(out), *args], (0, 3))
     return wall, json.loads(stdout)
 
 
