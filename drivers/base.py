@@ -62,8 +62,10 @@ class JointSample:
     """One synchronous sample of every joint, taken at one SYNC.
 
     Arrays have one entry per joint. ``fresh`` is False for a joint whose feedback did not
-    arrive for this SYNC (its values are then the last ones received); ``heard`` is True for a joint
-    that answered anything since the previous SYNC, late answers to an earlier SYNC included.
+    arrive for this SYNC (its values are then the last ones received). The sample ``collect()``
+    returns is the driver's buffer, refilled by the next one (no allocation in the loop): ``copy()``
+    it to keep it; ``read()`` returns a copy. ``heard`` is True for a joint that answered anything
+    since the previous SYNC, late answers to an earlier SYNC included.
     """
 
     t_ns: int
@@ -75,6 +77,20 @@ class JointSample:
     fresh: NDArray[np.bool_]
     events: list[object] = field(default_factory=list)
     heard: NDArray[np.bool_] | None = None  # None: the backend cannot tell (read fresh instead)
+
+    def copy(self) -> JointSample:
+        """A sample that owns its arrays."""
+        return JointSample(
+            self.t_ns,
+            self.seq,
+            self.q_rad.copy(),
+            self.qdot_rad_s.copy(),
+            self.tau_nm.copy(),
+            self.states,
+            self.fresh.copy(),
+            list(self.events),
+            None if self.heard is None else self.heard.copy(),
+        )
 
 
 @dataclass
@@ -168,9 +184,9 @@ class ArmDriver(ABC):
         return sample
 
     def read(self) -> JointSample:
-        """``sync()`` then ``collect()``: one sample, for callers with nothing to overlap."""
+        """``sync()`` then ``collect()``: one sample of its own, for callers with nothing to overlap."""
         self.sync()
-        return self.collect()
+        return self.collect().copy()
 
     def write(self, tau_nm: Sequence[float] | NDArray[np.float64]) -> None:
         """Send one torque command per joint, latched by the drives on the next SYNC (realtime).

@@ -8,7 +8,8 @@ It is a drive emulator, not a driver shortcut: the host reaches it only through 
   the loop's lock-step timer. Nothing moves simulated time but ``advance()``, so the enable
   handshake leaves the arm at its q0, at rest, at t = 0.
 - Realtime (``run_realtime(stop)``, e.g. its own process on the Zenoh bus): physics at its
-  timestep paced by absolute deadlines on the monotonic clock; frames handled as they arrive.
+  timestep paced by absolute deadlines on the monotonic clock; a receive thread handles each
+  frame as it arrives (a SYNC is answered at once, not after the physics' next step).
 
 The paper's torque disturbance (Gaussian, from a start time) is added after the drives'
 saturation: tau_plant = sat(tau) + w.
@@ -28,7 +29,7 @@ from hilctl.config.plant import DEFAULT_TIMESTEP_S, GaussianTorqueNoise, TwoLink
 from hilctl.control.model import TwoLinkParams
 from hilctl.drivers.base import DriveState, JointInfo
 from hilctl.drivers.bus import send_all
-from hilctl.drivers.codec import COMMAND_BASE, Command, Decoder, Estop, Frame, Sync
+from hilctl.drivers.codec import COMMAND_BASE, Command, Decoder, Estop, Frame, Sync, messages
 from hilctl.sim.drive import DriveConfig, JointDrive
 from hilctl.sim.faults import FaultConfig, FaultInjector
 from hilctl.sim.plant import MujocoArm
@@ -39,9 +40,8 @@ class _Model(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
-#: frames handled before a physics step at most: a flood of frames cannot stop the physics (and
-#: the drive watchdogs with it); a cycle brings a handful
-MAX_FRAMES_PER_STEP = 64
+#: how often the receive thread of ``run_realtime`` looks at its stop flags while the bus is quiet
+RECEIVE_POLL_S = 0.05
 
 
 class VirtualArmConfig(_Model):
@@ -132,6 +132,7 @@ class VirtualArm:
         self.decoder = Decoder(config.node_ids)
         self._tau_drive = np.zeros(len(self.drives))
         self._tau_dist = np.zeros(len(self.drives))
+        self._tau_plant = np.zeros(len(self.drives))
         self._recorder = TruthRecorder(len(self.drives)) if config.record_path else None
         self.syncs = 0
         self.overruns = 0
@@ -163,17 +164,22 @@ class VirtualArm:
 
     def _send(self, frames: list[Frame], t_s: float) -> None:
         """Frames of this instant through the silent-drive and frame faults, as one batch."""
+        faults = self.faults
+        if not faults.touches_tx:
+            if frames:
+                send_all(self._bus, messages(frames))
+            return
         out = []
         for frame in frames:
             node = getattr(frame, "node", None)
-            if node is not None and self.faults.silent(node, t_s):
+            if node is not None and faults.silent(node, t_s):
                 continue
-            msg = self.faults.filter(
+            msg = faults.filter(
                 can.Message(arbitration_id=frame.arbitration_id, data=frame.encode(), is_extended_id=False), "tx", t_s
             )
             if msg is not None:
                 out.append(msg)
-        out += self.faults.due("tx", t_s)
+        out += faults.due("tx", t_s)
         if out:
             send_all(self._bus, out)
 
@@ -201,40 +207,51 @@ class VirtualArm:
         qd = self.arm.data.qvel
         self.sampled_q_rad[:] = q
         self.sampled_qdot_rad_s[:] = qd
-        frames: list[Frame] = [
-            d.on_sync(t_s, self.faults.position(d.node, t_s, float(q[i])), float(qd[i]))
-            for i, d in enumerate(self.drives)
-        ]
-        self._flush(t_s, frames)
+        qs, qds = q.tolist(), qd.tolist()
+        if self.faults.touches_position:
+            position = self.faults.position
+            qs = [position(d.node, t_s, qs[i]) for i, d in enumerate(self.drives)]
+        self._flush(t_s, [d.on_sync(t_s, qs[i], qds[i]) for i, d in enumerate(self.drives)])
 
     def _flush(self, t_s: float, frames: list[Frame] | None = None) -> None:
-        frames = frames or []
+        """Send ``frames`` and whatever the drives queued (EMCY, STATUS, HEARTBEAT), if anything."""
+        out: list[Frame] = frames if frames is not None else []
         for d in self.drives:
-            frames += d.outbox
-            d.outbox.clear()
-        self._send(frames, t_s)
+            if d.outbox:
+                out += d.outbox
+                d.outbox.clear()
+        if out or self.faults.touches_tx:  # delayed frames may fall due
+            self._send(out, t_s)
 
     def _drain(self, t_s: float) -> None:
-        for delayed in self.faults.due("rx", t_s):
-            self._on_frame(delayed, t_s)
+        faults = self.faults
+        handle = self._on_frame
+        if faults.touches_rx:
+            for delayed in faults.due("rx", t_s):
+                self._on_frame(delayed, t_s)
+            handle = self._on_message
         recv = self._bus.recv
         while (msg := recv(0.0)) is not None:
-            self._on_message(msg, t_s)
+            handle(msg, t_s)
 
     # ------------------------------------------------------------------ physics
 
     def _step(self) -> None:
         t = self.arm.time_s
-        for node, code in self.faults.drive_faults_due(t):
-            self._by_node[node].inject_fault(code, t)
-        qd = self.arm.data.qvel
+        faults = self.faults
+        if t >= faults.next_drive_fault_s:
+            for node, code in faults.drive_faults_due(t):
+                self._by_node[node].inject_fault(code, t)
+        qd = self.arm.data.qvel.tolist()
+        tau = self._tau_drive
         for i, d in enumerate(self.drives):
-            self._tau_drive[i] = d.torque(t, float(qd[i]))
+            tau[i] = d.torque(t, qd[i])
         dist = self.config.disturbance
         if dist is not None and dist.active and t >= dist.start_s:
             w = self._dist_rng.normal(dist.mean_nm, math.sqrt(dist.variance_nm2), len(self.drives))
             self._tau_dist[:] = dist.factor * w
-        self.arm.step(self._tau_drive + self._tau_dist)
+        np.add(tau, self._tau_dist, out=self._tau_plant)
+        self.arm.step(self._tau_plant)
         if self._recorder is not None:
             self._recorder.append(self.truth(), time.monotonic_ns())
         self._flush(t)
@@ -251,7 +268,12 @@ class VirtualArm:
             self._step()
 
     def run_realtime(self, stop: threading.Event) -> None:
-        """Own clock: one physics step per timestep on absolute deadlines; frames as they arrive.
+        """Own clock: physics one timestep per absolute deadline; every frame answered on arrival.
+
+        A receive thread blocks on the bus and handles each frame as it lands (a SYNC latches,
+        samples and replies at once), so an answer never waits for the physics loop's next turn;
+        the physics thread sleeps to its deadline and steps. One lock keeps a frame and a step
+        apart: a SYNC waits at most for one step in progress (tens of microseconds).
 
         The joints are held at ``q0_rad`` until the first SYNC, so the arm does not fall under
         gravity while the host is still connecting (a real arm sits on its brakes); the drives'
@@ -264,25 +286,42 @@ class VirtualArm:
         the host silent for the whole stall and trip on the simulator's hiccup.
         """
         dt, max_lag = self.config.timestep_s, self.config.lag_limit_s
-        recv = self._bus.recv
         q0 = np.array(self.config.q0_rad, dtype=np.float64)
         zero = np.zeros_like(q0)
-        deadline = time.monotonic()
-        while not stop.is_set():
-            deadline += dt
-            for _ in range(MAX_FRAMES_PER_STEP):  # a late step still handles what has arrived (recv(0))
-                msg = recv(max(deadline - time.monotonic(), 0.0))
-                if msg is None:
-                    break
-                self._on_message(msg, self.arm.time_s)
-            for msg in self.faults.due("rx", self.arm.time_s):
-                self._on_frame(msg, self.arm.time_s)
-            self._step()
-            if not self.syncs:  # brakes on until the host's first SYNC: no fall while it connects
-                self.arm.set_state(q0, zero)
-            if time.monotonic() - deadline > max_lag:
-                self.overruns += 1
-                deadline = time.monotonic()
+        lock = threading.Lock()
+        done = threading.Event()
+        rx = threading.Thread(target=self._receive, args=(stop, done, lock), name="arm-rx", daemon=True)
+        rx.start()
+        try:
+            deadline = time.monotonic()
+            while not stop.is_set() and rx.is_alive():
+                deadline += dt
+                delay = deadline - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+                with lock:
+                    t = self.arm.time_s
+                    if self.faults.touches_rx:
+                        for msg in self.faults.due("rx", t):
+                            self._on_frame(msg, t)
+                    self._step()
+                    if not self.syncs:  # brakes on until the host's first SYNC: no fall while it connects
+                        self.arm.set_state(q0, zero)
+                if time.monotonic() - deadline > max_lag:
+                    self.overruns += 1
+                    deadline = time.monotonic()
+        finally:
+            done.set()
+            rx.join()
+
+    def _receive(self, stop: threading.Event, done: threading.Event, lock: threading.Lock) -> None:
+        """The receive thread of ``run_realtime``: each frame handled the moment it arrives."""
+        recv = self._bus.recv
+        while not (stop.is_set() or done.is_set()):
+            msg = recv(RECEIVE_POLL_S)
+            if msg is not None:
+                with lock:
+                    self._on_message(msg, self.arm.time_s)
 
     def close(self) -> None:
         """Save the ground truth if asked (idempotent); the bus stays the caller's."""

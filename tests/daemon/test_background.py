@@ -49,7 +49,7 @@ def _assert_ended_safe(status: dict[str, Any], env: dict[str, str]) -> None:
     """A realtime run that a loaded machine stalled past a watchdog: it must have ended safe, logged."""
     assert status["exit_code"] in (3, 5), status
     s = summary_of(hilctl("analyze", status["log"], "--json", env=env))
-    assert s["faults"] and max(s["max_abs_torque_nm"]) <= 40.0
+    assert s["faults"] and max(s["max_abs_applied_torque_nm"]) <= 40.0
     log = read_log(Path(status["log"]))
     ends = [e["state"] for e in log.events if e["kind"] == "state"]
     assert ends[-1] in ("safe", "not seen safe"), ends
@@ -81,7 +81,7 @@ def test_start_status_stop(tmp_path: Path, hil_env: dict[str, str]) -> None:
 
     s = summary_of(hilctl("analyze", final["log"], "--json", env=hil_env))
     assert s["cycles"] >= 1500 and s["recovered"] is False
-    assert max(s["max_abs_torque_nm"]) <= 40.0
+    assert max(s["max_abs_applied_torque_nm"]) <= 40.0  # commanded may exceed it: the clamp holds
     assert s["loop"]["lateness_p50_s"] is not None
     # the arm process's ground truth (saved beside the log) pairs with the cycles by the shared
     # monotonic clock: the observer's velocity estimate is checked against the true velocity

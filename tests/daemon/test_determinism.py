@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from hilctl.daemon.endings import RAMP_S
 from hilctl.recorder.reader import RunLog, read_log
 
 from .conftest import hilctl, summary_of
@@ -133,7 +134,9 @@ def test_lockstep_truth_is_the_sampled_state_and_time_starts_at_rest(tmp_path: P
     assert np.all(np.diff(c["wall_ns"]) >= 0)
     # the driver's counters are in the result metadata and the summary
     summary = summary_of(proc)
-    assert summary["driver"]["commands"] == 1000 and summary["driver"]["rejected_frames"] == {}
+    # one command per cycle, then the clean end's ramp down
+    assert summary["driver"]["commands"] == 1000 + round(RAMP_S * 1000)
+    assert summary["driver"]["rejected_frames"] == {}
     assert summary["driver"]["last_status"]["1"]["bus_voltage_v"] == pytest.approx(48.0)
     # the per-section times are recorded
     assert np.all(c["collect_s"] > 0) and np.all(c["compute_s"] > 0)
