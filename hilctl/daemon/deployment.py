@@ -35,7 +35,7 @@ from hilctl.daemon.timer import CycleTimer
 from hilctl.drivers.base import DriverState, JointInfo
 from hilctl.drivers.can_driver import CanArmDriver
 from hilctl.drivers.link import ArmLink, LinkContext, open_link
-from hilctl.exceptions import CommLossError, DriveFaultError
+from hilctl.exceptions import CommLossError, DriveFaultError, RecorderError
 from hilctl.exit_codes import EXIT_ERROR, EXIT_FAULT, EXIT_OK, EXIT_UNSAFE
 from hilctl.recorder.process import Recorder
 from hilctl.recorder.reader import read_log
@@ -164,8 +164,9 @@ def run_deployment(
     try:
         with stop_on_signals(stop):
             exit_code, reason = _run(loaded, dep_id, out_dir, recorder, publisher, stop, progress)
-            final = recorder.finish()
-            summary = summarize(with_truth(read_log(final.paths if len(final.paths) > 1 else final.paths[0])))
+            summary, failure = _finish_and_summarise(recorder)
+            if failure is not None and exit_code == EXIT_OK:  # the log of a clean run is incomplete
+                exit_code, reason = EXIT_FAULT, f"fault: {failure}"
     except BaseException as exc:
         exit_code, reason = EXIT_ERROR, f"error: {type(exc).__name__}: {exc}"
         raise
@@ -174,6 +175,34 @@ def run_deployment(
         publisher.finish(_end_state(exit_code, reason), exit_code, reason)
     summary.update(deployment_id=dep_id, profile=loaded.name, exit_reason=reason, exit_code=exit_code)
     return RunOutcome(exit_code, summary)
+
+
+def _finish_and_summarise(recorder: Recorder) -> tuple[dict[str, Any], str | None]:
+    """Close the log and summarise what it holds; a writer that died (killed, disk full) left a file
+    the reader recovers, so its failure is reported with the summary, not instead of it."""
+    failure: str | None = None
+    try:
+        final = recorder.finish()
+    except RecorderError as exc:
+        failure = str(exc)
+        final = recorder.finish()  # idempotent: what was written before the writer failed
+    try:
+        if not final.paths:
+            raise RecorderError(f"no log file was written in {recorder.out_dir}")
+        summary = summarize(with_truth(read_log(final.paths if len(final.paths) > 1 else final.paths[0])))
+    except RecorderError as exc:
+        failure = failure or str(exc)
+        summary = {
+            "log": str(recorder.log_path),
+            "cycles": 0,
+            "records_dropped": final.records_dropped,
+            "recovered": False,
+            "faults": [],
+            "unreadable": str(exc),
+        }
+    if failure is not None:
+        summary["recorder_failure"] = failure
+    return summary, failure
 
 
 def _run(
