@@ -20,6 +20,10 @@ from hilctl.exceptions import DeploymentError, DeploymentIdError, ProfileError, 
 from hilctl.exit_codes import EXIT_ERROR, EXIT_INPUT, EXIT_OK
 
 DEFAULT_PROFILE = "sim-nominal"
+#: commands that hand their arguments, unparsed, to a module's own parser (its --help too)
+PASSTHROUGH = ("sim-arm", "gateway")
+#: ``--live`` with no address: loopback only, Foxglove's usual port
+DEFAULT_LIVE = ("127.0.0.1", 8765)
 
 
 def _print_json(obj: Any) -> None:
@@ -43,6 +47,14 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
         help="override one profile field; repeatable",
     )
     p.add_argument("--json", action="store_true", help="print only the summary as one JSON object")
+    p.add_argument(
+        "--live",
+        nargs="?",
+        const=DEFAULT_LIVE,
+        type=_live_address,
+        metavar="HOST:PORT",
+        help="serve a Foxglove WebSocket live view from the recorder process (default 127.0.0.1:8765)",
+    )
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -60,30 +72,37 @@ def _parser() -> argparse.ArgumentParser:
     _add_run_options(p)
 
     p = sub.add_parser("status", help="list deployments (or one)")
-    p.add_argument("id", nargs="?")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("id", nargs="?", help="one deployment id (default: all)")
+    p.add_argument("--json", action="store_true", help="print the status as JSON")
 
     p = sub.add_parser("stop", help="stop a background deployment cleanly and finalise its log")
-    p.add_argument("id", nargs="?")
-    p.add_argument("--all", action="store_true")
+    p.add_argument("id", nargs="?", help="the deployment id `start` printed")
+    p.add_argument("--all", action="store_true", help="stop every running deployment")
     p.add_argument("--timeout", type=float, default=30.0, help=argparse.SUPPRESS)
 
     p = sub.add_parser("validate", help="check profiles: schema, paper gain conditions, torque and bus budgets")
-    p.add_argument("profiles", nargs="+")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("profiles", nargs="+", help="shipped profile names or YAML paths")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY.PATH=VALUE",
+        help="override one profile field before checking; repeatable",
+    )
+    p.add_argument("--json", action="store_true", help="print the reports as JSON (one object, or a list)")
 
     p = sub.add_parser("analyze", help="summarise an MCAP log (and plot it)")
-    p.add_argument("log", type=Path)
-    p.add_argument("--json", action="store_true")
-    p.add_argument("--plots", type=Path, metavar="DIR")
-    p.add_argument("--settle", type=float, default=2.0, metavar="S")
+    p.add_argument("log", type=Path, help="the run's .mcap file (any segment of a rotated run)")
+    p.add_argument("--json", action="store_true", help="print only the summary as one JSON object")
+    p.add_argument("--plots", type=Path, metavar="DIR", help="also write the figures as PNG here (extra 'plot')")
+    p.add_argument("--settle", type=float, default=2.0, metavar="S", help="steady-state metrics after S s (2)")
 
     sub.add_parser("profiles", help="list shipped profiles")
 
     p = sub.add_parser("export", help="write a log as a table (csv, parquet) or its CAN frames (candump, asc, blf)")
-    p.add_argument("log", type=Path)
-    p.add_argument("--format", required=True, choices=["csv", "parquet", "candump", "asc", "blf"])
+    p.add_argument("log", type=Path, help="the run's .mcap file")
+    p.add_argument("--format", required=True, choices=["csv", "parquet", "candump", "asc", "blf"], help="output format")
     p.add_argument("--out", type=Path, metavar="PATH", help="output file (default: the log's path, new suffix)")
     p.add_argument(
         "--topics",
@@ -92,11 +111,12 @@ def _parser() -> argparse.ArgumentParser:
         help="tables: /hil/cycle (default) or /rosout; CAN: /hil/can and/or /hil/can_fd",
     )
 
-    p = sub.add_parser("sim-arm", help="run the virtual arm as its own process on the Zenoh bus")
-    p.add_argument("args", nargs=argparse.REMAINDER)
+    # these two parse their own options (``hilctl sim-arm --help``): see ``main``
+    sub.add_parser("sim-arm", add_help=False, help="run the virtual arm as its own process on the Zenoh bus")
+    sub.add_parser("gateway", add_help=False, help="bridge a local python-can bus to the Zenoh bus")
 
-    p = sub.add_parser("gateway", help="bridge a local python-can bus to the Zenoh bus")
-    p.add_argument("args", nargs=argparse.REMAINDER)
+    p = sub.add_parser("completion", help='print a shell completion script: eval "$(hilctl completion bash)"')
+    p.add_argument("shell", choices=["bash", "zsh", "tcsh"], help="the shell to complete for")
     return parser
 
 
@@ -115,7 +135,19 @@ def _overrides(a: argparse.Namespace) -> list[str]:
         extra.append(f"deployment.duration_s={a.duration!r}")
     if a.out is not None:
         extra.append(f"recorder.out_dir={a.out}")
+    if a.live is not None:
+        host, port = a.live
+        extra += ["recorder.live.enabled=true", f"recorder.live.host={host}", f"recorder.live.port={port}"]
     return [*a.overrides, *extra]
+
+
+def _live_address(text: str) -> tuple[str, int]:
+    """``HOST:PORT`` or ``PORT`` -> (host, port). A bare word is refused: ``run --live sim-pid``
+    would otherwise take the profile for a host name."""
+    host, _, port = text.rpartition(":")
+    if not port.isdigit() or not 0 <= int(port) <= 65535:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected HOST:PORT or PORT (put the profile before --live)")
+    return host.strip("[]") or DEFAULT_LIVE[0], int(port)
 
 
 def _checked_profile(a: argparse.Namespace) -> tuple[Any, list[str]]:
@@ -219,6 +251,7 @@ def cmd_stop(a: argparse.Namespace) -> int:
 def cmd_validate(a: argparse.Namespace) -> int:
     from hilctl.config.loader import load_profile
     from hilctl.config.validate import validate
+    from hilctl.daemon.console import Console
 
     results: list[dict[str, Any]] = []
     status = EXIT_OK
@@ -226,7 +259,10 @@ def cmd_validate(a: argparse.Namespace) -> int:
         try:
             report = validate(load_profile(name, a.overrides))
         except ProfileError as exc:
-            results.append({"profile": name, "valid": False, "errors": str(exc).splitlines()})
+            errors = [{"level": "error", "path": "", "message": line} for line in str(exc).splitlines()]
+            results.append(
+                {"profile": name, "source": name, "valid": False, "errors": errors, "warnings": [], "margins": []}
+            )
             if not a.json:
                 _err(str(exc))
             status = EXIT_INPUT
@@ -235,7 +271,7 @@ def cmd_validate(a: argparse.Namespace) -> int:
         if report.errors:
             status = EXIT_INPUT
         if not a.json:
-            print(report.format())
+            Console().validation(name, report)
     if a.json:
         _print_json(results if len(results) > 1 else results[0])
     return status
@@ -292,6 +328,13 @@ def cmd_gateway(a: argparse.Namespace) -> int:
     return int(gateway.main(a.args) or 0)
 
 
+def cmd_completion(a: argparse.Namespace) -> int:
+    import shtab
+
+    sys.stdout.write(shtab.complete(_parser(), shell=a.shell))
+    return EXIT_OK
+
+
 COMMANDS = {
     "run": cmd_run,
     "start": cmd_start,
@@ -303,11 +346,17 @@ COMMANDS = {
     "profiles": cmd_profiles,
     "sim-arm": cmd_sim_arm,
     "gateway": cmd_gateway,
+    "completion": cmd_completion,
 }
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    a = _parser().parse_args(argv)
+    parser = _parser()
+    a, rest = parser.parse_known_args(argv)
+    if a.command in PASSTHROUGH:
+        a.args = rest
+    elif rest:
+        parser.error(f"unrecognized arguments: {' '.join(rest)}")
     try:
         return COMMANDS[a.command](a)
     except ProfileError as exc:

@@ -7,6 +7,7 @@ text), so ``hilctl validate`` and ``hilctl run`` can print it as is and exit 1.
 from __future__ import annotations
 
 import copy
+import difflib
 import importlib.resources
 import os
 import stat
@@ -53,8 +54,10 @@ def resolve(name_or_path: str) -> tuple[Path, str]:
     path = Path(name_or_path)
     if path.is_file():
         return path, path.stem
+    close = difflib.get_close_matches(name_or_path, shipped_names(), n=1, cutoff=0.6)
+    hint = f"; did you mean {close[0]!r}?" if close else ""
     raise ProfileError(
-        f"{name_or_path}: no such profile file or shipped profile (shipped: {', '.join(shipped_names())})"
+        f"{name_or_path}: no such profile file or shipped profile{hint} (shipped: {', '.join(shipped_names())})"
     )
 
 

@@ -132,7 +132,7 @@ class ValidationReport:
         """JSON-ready form (``hilctl validate --json``)."""
         return {
             "source": self.source,
-            "ok": self.ok,
+            "valid": self.ok,
             "errors": [asdict(i) for i in self.errors],
             "warnings": [asdict(i) for i in self.warnings],
             "margins": [{**asdict(m), "margin": m.margin} for m in self.margins],

@@ -7,10 +7,13 @@ from __future__ import annotations
 
 import sys
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from rich.console import Console as RichConsole
 from rich.table import Table
+
+if TYPE_CHECKING:
+    from hilctl.config.validate import ValidationReport
 
 
 class Console:
@@ -50,21 +53,61 @@ class Console:
         row("max |tau| commanded (Nm)", s.get("max_abs_torque_nm"), "{:.2f}")
         row("max |tau| applied (Nm)", s.get("max_abs_applied_torque_nm"), "{:.2f}")
         self._out.print(table)
-        loop = s.get("loop", {})
+        self._out.print(_pairs("run", _run_rows(s)))
         fired = {k: v for k, v in s.get("watchdog", {}).items() if v}
-        lines = [
-            f"cycles {s.get('cycles')}  duration {s.get('duration_s', 0):.2f} s  rate {s.get('rate_hz')} Hz  "
-            f"torque limit {s.get('torque_limit_nm')} Nm",
-            f"lateness p50 {_us(loop.get('lateness_p50_s'))}  p99 {_us(loop.get('lateness_p99_s'))}  "
-            f"max {_us(loop.get('lateness_max_s'))}  overruns {loop.get('overruns')}",
-            f"records dropped {s.get('records_dropped')}  recovered {s.get('recovered')}  watchdog {fired or 'quiet'}",
-        ]
-        if s.get("exit_reason"):
-            lines.append(f"exit: {s['exit_reason']}")
+        if fired:
+            self._out.print(_pairs("watchdog: cycles fired", [(k, str(v)) for k, v in fired.items()]))
         for fault in s.get("faults", []):
-            lines.append(f"[red]fault[/]: {fault}")
-        for line in lines:
-            self._out.print(line, highlight=False)
+            self._out.print(f"[red]fault[/]: {fault}", highlight=False)
+
+    def validation(self, name: str, report: ValidationReport) -> None:
+        """One profile's report: verdict, its issues and every checked margin, as tables."""
+        verdict = "[green]valid[/]" if report.ok else "[red]INVALID[/]"
+        self._out.print(f"[bold]{name}[/] ({report.source}): {verdict}", highlight=False)
+        issues = report.errors + report.warnings
+        if issues:
+            table = Table("level", "field", "problem", title="issues", title_justify="left")
+            for issue in issues:
+                style = "red" if issue.level == "error" else "yellow"
+                table.add_row(f"[{style}]{issue.level}[/]", issue.path, issue.message)
+            self._out.print(table)
+        if report.margins:
+            table = Table("check", "value", "", "bound", "margin", "", title="margins", title_justify="left")
+            for m in report.margins:
+                mark = "[green]ok[/]" if m.ok else ("[red]FAIL[/]" if m.level == "error" else "[yellow]warn[/]")
+                table.add_row(m.name, f"{m.value:.4g}", m.relation, f"{m.bound:.4g}", f"{m.margin:+.4g}", mark)
+            self._out.print(table)
+
+
+def _run_rows(s: dict[str, Any]) -> list[tuple[str, str]]:
+    loop = s.get("loop", {})
+    rows = [
+        ("cycles", str(s.get("cycles"))),
+        ("duration", f"{s.get('duration_s', 0):.2f} s"),
+        ("rate", f"{s.get('rate_hz')} Hz"),
+        ("torque limit", f"{s.get('torque_limit_nm')} Nm"),
+        (
+            "lateness p50 / p99 / max",
+            " / ".join(_us(loop.get(f"lateness_{q}_s")) for q in ("p50", "p99", "max")),
+        ),
+        ("overruns", str(loop.get("overruns"))),
+        ("records dropped", str(s.get("records_dropped"))),
+        ("recovered", str(s.get("recovered"))),
+    ]
+    if not any(s.get("watchdog", {}).values()):
+        rows.append(("watchdog", "quiet"))
+    if s.get("exit_reason"):
+        rows.append(("exit", str(s["exit_reason"])))
+    return rows
+
+
+def _pairs(title: str, rows: list[tuple[str, str]]) -> Table:
+    table = Table(title=title, title_justify="left", show_header=False, min_width=len(title) + 4)
+    table.add_column("quantity")
+    table.add_column("value", justify="right")
+    for key, value in rows:
+        table.add_row(key, value)
+    return table
 
 
 def _us(value: float | None) -> str:

@@ -36,6 +36,7 @@ from hilctl.exceptions import CommLossError, DriveFaultError
 from hilctl.exit_codes import EXIT_ERROR, EXIT_FAULT, EXIT_OK
 from hilctl.recorder.process import Recorder
 from hilctl.recorder.reader import read_log
+from hilctl.sim.urdf import profile_urdf
 from hilctl.stop_signals import stop_on_signals
 from hilctl.watchdogs import Watchdogs
 
@@ -134,6 +135,7 @@ def run_deployment(
         metadata=_metadata(loaded, joints),
         profile_yaml=profile_yaml(profile),
         options=profile.recorder,
+        urdf=profile_urdf(profile),
     )
     publisher = _StatusPublisher(
         registry.DeploymentStatus(

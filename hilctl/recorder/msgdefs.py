@@ -7,7 +7,7 @@ from the file (Foxglove, ``mcap_ros2``, ``rosbags``) need exactly that text, so 
 are kept here byte for byte: ROS 2 Jazzy ``sensor_msgs``/``std_msgs`` (ros2/common_interfaces) and
 ``builtin_interfaces``/``rcl_interfaces`` (ros2/rcl_interfaces), Apache-2.0; ``can_msgs``
 (ros-industrial/ros_canopen, ROS 2 branch), BSD; ``ros2_socketcan_msgs`` (autowarefoundation/
-ros2_socketcan), Apache-2.0.
+ros2_socketcan), Apache-2.0; ``foxglove_msgs``: the fields of the foxglove-sdk's schemas.
 """
 
 from __future__ import annotations
@@ -136,6 +136,28 @@ bool is_extended
 bool is_error
 uint8 len
 uint8[<=64] data
+""",
+    "std_msgs/String": """\
+# This was originally provided as an example message.
+# It is deprecated as of Foxy
+# It is recommended to create your own semantically meaningful message.
+# However if you would like to continue using this please use the equivalent in example_msgs.
+
+string data
+""",
+    # Foxglove's own schemas in their ROS 2 form (foxglove_msgs, as the foxglove-sdk defines them)
+    "foxglove_msgs/JointStates": """\
+# Joint states of one instant (Foxglove schema foxglove.JointStates)
+builtin_interfaces/Time timestamp
+foxglove_msgs/JointState[] joints
+""",
+    "foxglove_msgs/JointState": """\
+# One revolute or prismatic joint (Foxglove schema foxglove.JointState); NaN = not set
+string name
+float64 position
+float64 velocity
+float64 acceleration
+float64 effort
 """,
 }
 

@@ -15,6 +15,23 @@ EVENT_KINDS = ("state", "watchdog", "fault", "link", "info", "driver")
 EVENT_JSON_MAX = 4064
 
 
+class LiveOptions(BaseModel):
+    """A Foxglove WebSocket live view served by the writer process (``hilctl run --live``)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    # serve the live view; needs the extra 'live' (foxglove-sdk)
+    enabled: bool = False
+    # the address it binds: loopback unless the profile explicitly opens it to a network
+    host: str = Field("127.0.0.1", min_length=1, max_length=253)
+    # TCP port (0 = any free port, printed at start)
+    port: int = Field(8765, ge=0, le=65535)
+    # cycles per second sent to clients (of log time): what a browser's plots can take
+    rate_hz: FiniteFloat = Field(50.0, gt=0.0, le=1000.0)
+    # messages queued per client before its oldest are dropped: a slow client loses data, never the run
+    client_backlog: int = Field(256, ge=8, le=65536)
+
+
 class RecorderOptions(BaseModel):
     """How a run is recorded to MCAP."""
 
@@ -44,6 +61,8 @@ class RecorderOptions(BaseModel):
     start_timeout_s: FiniteFloat = Field(60.0, gt=0.0, le=3600.0)
     # how long finish() waits for the writer to drain and close before terminating it
     finish_timeout_s: FiniteFloat = Field(60.0, gt=0.0, le=3600.0)
+    # the live view (off by default)
+    live: LiveOptions = LiveOptions()
 
     @model_validator(mode="after")
     def _flush_before_rotation(self) -> RecorderOptions:

@@ -91,6 +91,7 @@ class Recorder:
         profile_yaml: str,
         options: RecorderOptions | None = None,
         clock: EpochClock | None = None,
+        urdf: str = "",
     ) -> None:
         if not _ID_RE.match(deployment_id):
             raise ValueError(
@@ -109,6 +110,7 @@ class Recorder:
         self.clock = clock or EpochClock()
         self._metadata = dict(metadata)
         self._profile_yaml = profile_yaml
+        self._urdf = urdf  # the arm's URDF for the log ("" = none)
         self._cycles: ShmRing | None = None
         self._events: ShmRing | None = None
         self._frames: ShmRing | None = None
@@ -172,6 +174,7 @@ class Recorder:
                 event_json_max=EVENT_JSON_MAX,
                 can_ring=self._frames.name if self._frames is not None else None,
                 start_ns=self.clock.now_ns(),
+                urdf=self._urdf,
             )
             # spawn: a fresh interpreter, safe from a parent that runs threads (Zenoh, rich)
             ctx = multiprocessing.get_context("spawn")

@@ -13,7 +13,6 @@ import json
 import os
 import signal
 import time
-from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -23,7 +22,8 @@ from mcap.well_known import MessageEncoding, Profile, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 
 import hilctl
-from hilctl.recorder import ros2
+from hilctl.recorder import native, ros2
+from hilctl.recorder.live import open_live
 from hilctl.recorder.msgdefs import full_text
 from hilctl.recorder.options import RecorderOptions
 from hilctl.recorder.record import WireLayout, can_dtype, cycle_layout
@@ -74,6 +74,12 @@ class WriterSpec:
     event_json_max: int
     can_ring: str | None = None
     start_ns: int = 0
+    #: the arm's URDF: attachment ``robot.urdf`` and ``/robot_description`` ("" = none)
+    urdf: str = ""
+
+
+#: one topic's messages from a batch of records: (topic, rows published or None = all, payloads)
+Encoded = list[tuple[str, list[bool] | None, list[bytes]]]
 
 
 @dataclass
@@ -108,19 +114,24 @@ class _SegmentWriter:
         self.spec = spec
         self.opts = spec.options
         self.cycle_layout: WireLayout = cycle_layout(spec.n_joints)
-        self.joint_state = ros2.joint_state_layout(ros2.joint_names(spec.metadata, spec.n_joints))
+        names = ros2.joint_names(spec.metadata, spec.n_joints)
+        self.joint_state = ros2.joint_state_layout(names)
+        self.joint_states = native.joint_states_layout(names)
         self.topics = {  # topic -> (message type, QoS)
             CYCLE_TOPIC: (self.cycle_layout.schema_name, ros2.DEFAULT_QOS),
             **dict.fromkeys(ros2.JOINT_STATE_TOPICS, (ros2.JOINT_STATE, ros2.DEFAULT_QOS)),
+            native.JOINTS_TOPIC: (native.JOINT_STATES, ros2.DEFAULT_QOS),
             EVENTS_TOPIC: (ros2.LOG, ros2.ROSOUT_QOS),
         }
+        if spec.urdf:
+            self.topics[native.ROBOT_DESCRIPTION_TOPIC] = (native.STRING, native.ROBOT_DESCRIPTION_QOS)
         if spec.can_ring:
             self.topics[CAN_TOPIC] = (ros2.CAN_FRAME, ros2.DEFAULT_QOS)
             self.topics[CAN_FD_TOPIC] = (ros2.CAN_FD_FRAME, ros2.DEFAULT_QOS)
         self.state = _State()
         self.seg = self._open(1)
 
-    def _schema_text(self, type_name: str) -> str:
+    def schema_text(self, type_name: str) -> str:
         if type_name == self.cycle_layout.schema_name:
             return self.cycle_layout.schema_text
         return full_text(type_name)
@@ -138,7 +149,7 @@ class _SegmentWriter:
         channels: dict[str, int] = {}
         for topic, (type_name, qos) in self.topics.items():
             if type_name not in schemas:
-                text = self._schema_text(type_name).encode()
+                text = self.schema_text(type_name).encode()
                 schemas[type_name] = w.register_schema(type_name, SchemaEncoding.ROS2, text)
             channels[topic] = w.register_channel(
                 topic, MessageEncoding.CDR, schemas[type_name], {"offered_qos_profiles": qos}
@@ -152,6 +163,14 @@ class _SegmentWriter:
             media_type="application/yaml",
             data=self.spec.profile_yaml.encode(),
         )
+        if self.spec.urdf:
+            t0 = self.spec.start_ns
+            w.add_attachment(
+                create_time=t0, log_time=t0, name=native.URDF_ATTACHMENT, media_type="application/xml",
+                data=self.spec.urdf.encode(),
+            )  # fmt: skip
+            data = native.encode_string(self.spec.urdf)
+            w.add_message(channels[native.ROBOT_DESCRIPTION_TOPIC], log_time=t0, data=data, publish_time=t0)
         w.flush()  # type: ignore[no-untyped-call]
         self.state.segments.append(path)
         return _Segment(path, stream, w, channels)
@@ -168,33 +187,40 @@ class _SegmentWriter:
             self.seg = self._open(len(self.state.segments) + 1)
             self.seg.first_t_ns = t_ns
 
-    def write_cycles(self, recs: np.ndarray) -> None:
-        """Each record as ``/hil/cycle`` plus its JointState messages, interleaved in time order."""
+    def encode_cycles(self, recs: np.ndarray) -> Encoded:
+        """Every message a batch of records gives: ``/hil/cycle``, ``/hil/joints``, the JointState topics."""
         count = len(recs)
-        derived: list[tuple[str, list[bool] | None, Iterator[bytes]]] = []  # rows None = all
+        encoded: Encoded = [
+            (CYCLE_TOPIC, None, self.cycle_layout.encode_many(recs)),
+            (native.JOINTS_TOPIC, None, self.joint_states.encode_many(count, native.joint_states_columns(recs))),
+        ]
         for topic, (columns, mask) in ros2.joint_state_columns(recs).items():
             if mask.all():
-                derived.append((topic, None, iter(self.joint_state.encode_many(count, columns))))
+                encoded.append((topic, None, self.joint_state.encode_many(count, columns)))
             elif mask.any():
                 sel = {k: v[mask] for k, v in columns.items()}
-                encoded = self.joint_state.encode_many(int(mask.sum()), sel)
-                derived.append((topic, mask.tolist(), iter(encoded)))
-        cycle_payloads = self.cycle_layout.encode_many(recs)
+                encoded.append((topic, mask.tolist(), self.joint_state.encode_many(int(mask.sum()), sel)))
+        return encoded
+
+    def write_cycles(self, recs: np.ndarray) -> None:
+        """Each record's messages (``encode_cycles``), interleaved in time order."""
+        derived = [(topic, rows, iter(payloads)) for topic, rows, payloads in self.encode_cycles(recs)]
         rotating = self.opts.rotating
         add, chs = self.seg.mcap.add_message, self.seg.channels
         seqs = (recs["cycle"] & 0xFFFFFFFF).tolist()
-        for i, (t_ns, seq, data) in enumerate(zip(recs["t_ns"].tolist(), seqs, cycle_payloads)):
+        for i, (t_ns, seq) in enumerate(zip(recs["t_ns"].tolist(), seqs)):
             if rotating:
                 self._maybe_rotate(t_ns)
                 add, chs = self.seg.mcap.add_message, self.seg.channels
-            add(chs[CYCLE_TOPIC], log_time=t_ns, data=data, publish_time=t_ns, sequence=seq)
             for topic, rows, payloads in derived:
                 if rows is None or rows[i]:
                     add(chs[topic], log_time=t_ns, data=next(payloads), publish_time=t_ns, sequence=seq)
-        self.state.cycles += count
+        self.state.cycles += len(recs)
 
-    def write_events(self, evs: np.ndarray) -> None:
-        """Each event as an ``rcl_interfaces/msg/Log`` on ``/rosout``, its JSON text as ``msg``."""
+    def write_events(self, evs: np.ndarray) -> list[tuple[int, bytes]]:
+        """Each event as an ``rcl_interfaces/msg/Log`` on ``/rosout``, its JSON text as ``msg``;
+        returns (log time, payload) of each for the live view."""
+        written = []
         for t_ns, cyc, text in zip(evs["t_ns"].tolist(), evs["cycle"].tolist(), evs["json"].tolist()):
             if DRIVER_EVENT_TAG in text:  # the driver's final counters also go in the result metadata
                 self.state.driver_json = text.decode()
@@ -206,7 +232,9 @@ class _SegmentWriter:
                 publish_time=t_ns,
                 sequence=cyc & 0xFFFFFFFF,
             )
+            written.append((t_ns, data))
         self.state.events += len(evs)
+        return written
 
     def write_frames(self, frames: np.ndarray) -> None:
         """Classic frames in bulk as ``can_msgs/msg/Frame``, FD frames one by one as ``FdFrame``."""
@@ -255,6 +283,7 @@ def writer_main(spec: WriterSpec) -> None:
     frames = ShmRing.attach(spec.can_ring, can_dtype()) if spec.can_ring else None
     rings = [r for r in (cycles, events, frames) if r is not None]
     sw = _SegmentWriter(spec)
+    live = open_live(spec.options.live, sw, spec.urdf) if spec.options.live.enabled else None
     cycles.mark_ready()
     reason = "finished"
     parent_died = False
@@ -269,9 +298,13 @@ def writer_main(spec: WriterSpec) -> None:
             if len(batch):
                 sw.write_cycles(batch)
                 busy = len(batch) == _BATCH
+                if live is not None:
+                    live.publish_cycles(batch)
             evs = events.pop_many(_BATCH)
             if len(evs):
-                sw.write_events(evs)
+                written = sw.write_events(evs)
+                if live is not None:
+                    live.publish(EVENTS_TOPIC, written)
             if frames is not None:
                 fr = frames.pop_many(_BATCH)
                 if len(fr):
@@ -307,6 +340,8 @@ def writer_main(spec: WriterSpec) -> None:
         }
         if sw.state.driver_json is not None:
             final["driver"] = sw.state.driver_json
+        if live is not None:
+            live.close()
         sw.finish(final)
         for ring in rings:
             ring.close()

@@ -97,7 +97,7 @@ def test_known_paper_violations_are_warnings_not_errors() -> None:
     assert n.ok and any("(37)" in w.message for w in n.warnings)
     u = validate(load_profile("sim-uncertain"))
     assert u.ok and any("true-plant torque" in w.message for w in u.warnings)
-    assert u.to_dict()["ok"] is True and "margins:" in u.format()
+    assert u.to_dict()["valid"] is True and "margins:" in u.format()
 
 
 def write(tmp_path: Path, data: dict[str, object], name: str = "bad.yaml") -> str:

@@ -46,7 +46,12 @@ def ring_consumer(name: str, n_expected: int, out: Any) -> None:
 
 
 def record_run(
-    out_dir: Path, count: int = 500, *, joints: Sequence[str] = ("shoulder", "elbow"), can: bool = True
+    out_dir: Path,
+    count: int = 500,
+    *,
+    joints: Sequence[str] = ("shoulder", "elbow"),
+    can: bool = True,
+    urdf: str = "",
 ) -> tuple[Path, np.ndarray]:
     """A log written through the real Recorder: ``count`` random records (``q_true`` NaN in every
     7th), with ``can`` one classic frame per cycle (rx on even cycles) plus a 12-byte extended
@@ -59,6 +64,7 @@ def record_run(
         metadata={"rate_hz": "1000", "joints": json.dumps(list(joints))},
         profile_yaml="",
         options=RecorderOptions(can=can),
+        urdf=urdf,
     )
     with rec:
         for i, r in enumerate(recs):

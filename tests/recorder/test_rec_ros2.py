@@ -37,6 +37,7 @@ def test_rosbags_decodes_every_channel(tmp_path: Path) -> None:
         "/joint_states": N,
         "/hil/joint_states/desired": N,
         "/hil/joint_states/true": int(known.sum()),
+        "/hil/joints": N,
         "/hil/can": N,
         "/hil/can_fd": 5,
         "/rosout": 5,
@@ -47,6 +48,10 @@ def test_rosbags_decodes_every_channel(tmp_path: Path) -> None:
     assert (js.header.stamp.sec, js.header.stamp.nanosec) == divmod(t, 1_000_000_000)  # type: ignore[attr-defined]
     np.testing.assert_array_equal(js.position, recs["q"][42])  # type: ignore[attr-defined]
     np.testing.assert_array_equal(js.velocity, recs["xhat"][42, 1::3])  # type: ignore[attr-defined]
+    named = decoded["/hil/joints"][42].joints  # type: ignore[attr-defined]
+    assert [j.name for j in named] == list(JOINTS)
+    assert [j.position for j in named] == recs["q"][42].tolist()
+    assert [j.effort for j in named] == recs["tau_meas"][42].tolist()
     truth = decoded["/hil/joint_states/true"][0]
     np.testing.assert_array_equal(truth.position, recs["q_true"][known][0])  # type: ignore[attr-defined]
     np.testing.assert_array_equal(decoded["/hil/cycle"][7].q, recs["q"][7])  # type: ignore[attr-defined]
