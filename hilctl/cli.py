@@ -34,6 +34,16 @@ def _err(message: str) -> None:
     sys.stderr.write(f"hilctl: {message}\n")
 
 
+def _missing_extra(module: str, extra: str, what: str) -> bool:
+    """True (and says which ``pip install``) when an optional extra's module is not installed."""
+    import importlib.util
+
+    if importlib.util.find_spec(module) is not None:
+        return False
+    _err(f"{what} needs the extra '{extra}': pip install 'hilctl[{extra}]'")
+    return True
+
+
 def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", type=float, metavar="S", help="run length in seconds (overrides the profile)")
     p.add_argument("--lockstep", action="store_true", help="simulated time, virtual arm in-process")
@@ -166,6 +176,8 @@ def cmd_run(a: argparse.Namespace) -> int:
     from hilctl.daemon.console import Console
     from hilctl.daemon.deployment import RunOptions, run_deployment
 
+    if a.live is not None and _missing_extra("foxglove", "live", "--live"):
+        return EXIT_INPUT
     loaded, _ = _checked_profile(a)
     console = Console(quiet=a.json)
     outcome = run_deployment(loaded, RunOptions(deployment_id=a.id), progress=console.progress)
@@ -283,6 +295,8 @@ def cmd_analyze(a: argparse.Namespace) -> int:
     from hilctl.daemon.console import Console
     from hilctl.recorder.reader import read_log
 
+    if a.plots is not None and _missing_extra("matplotlib", "plot", "--plots"):
+        return EXIT_INPUT
     log = with_truth(read_log(a.log))
     summary = summarize(log, settle_s=a.settle)
     if a.plots is not None:
