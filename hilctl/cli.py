@@ -44,18 +44,22 @@ def _missing_extra(module: str, extra: str, what: str) -> bool:
     return True
 
 
-def _add_run_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--duration", type=float, metavar="S", help="run length in seconds (overrides the profile)")
-    p.add_argument("--lockstep", action="store_true", help="simulated time, virtual arm in-process")
-    p.add_argument("--out", type=Path, metavar="DIR", help="folder for the MCAP log (default: the profile's, logs/)")
+def _add_set_option(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--set",
         dest="overrides",
         action="append",
         default=[],
         metavar="KEY.PATH=VALUE",
-        help="override one profile field; repeatable",
+        help="override one profile field (YAML value); repeatable",
     )
+
+
+def _add_run_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--duration", type=float, metavar="S", help="run length in seconds (overrides the profile)")
+    p.add_argument("--lockstep", action="store_true", help="simulated time, virtual arm in-process")
+    p.add_argument("--out", type=Path, metavar="DIR", help="folder for the MCAP log (default: the profile's, logs/)")
+    _add_set_option(p)
     p.add_argument("--json", action="store_true", help="print only the summary as one JSON object")
     p.add_argument(
         "--live",
@@ -78,7 +82,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--id", help=argparse.SUPPRESS)
 
     p = sub.add_parser("start", help="start a deployment in the background; prints its id")
-    p.add_argument("profile")
+    p.add_argument("profile", help="shipped profile name or YAML path")
     _add_run_options(p)
 
     p = sub.add_parser("status", help="list deployments (or one)")
@@ -92,14 +96,7 @@ def _parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("validate", help="check profiles: schema, paper gain conditions, torque and bus budgets")
     p.add_argument("profiles", nargs="+", help="shipped profile names or YAML paths")
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY.PATH=VALUE",
-        help="override one profile field before checking; repeatable",
-    )
+    _add_set_option(p)
     p.add_argument("--json", action="store_true", help="print the reports as JSON (one object, or a list)")
 
     p = sub.add_parser("analyze", help="summarise an MCAP log (and plot it)")

@@ -31,6 +31,11 @@ def test_wheel_in_fresh_venv(tmp_path: Path) -> None:
     names = zipfile.ZipFile(wheel).namelist()
     assert "hilctl/configs/kinova-gen2.yaml" in names and "hilctl/drivers/protocol.dbc" in names
     assert not [n for n in names if n.startswith(("tests/", "drivers/", "sim/"))]
+    folders = {"hilctl": "hilctl", "drivers": "hilctl/drivers", "sim": "hilctl/sim", "configs": "hilctl/configs"}
+    for src, installed in folders.items():  # every package of the source tree is in the wheel
+        for init in (ROOT / src).rglob("__init__.py"):
+            inside = init.relative_to(ROOT / src).as_posix()
+            assert f"{installed}/{inside}" in names, inside
 
     _run(sys.executable, "-m", "venv", venv)
     pip, python, hilctl = venv / "bin" / "pip", venv / "bin" / "python", venv / "bin" / "hilctl"
