@@ -25,6 +25,8 @@ from hilctl.recorder.options import LiveOptions
 if TYPE_CHECKING:
     import foxglove
 
+    from hilctl.recorder.writer import Encoded
+
 CAN_TOPICS = ("/hil/can", "/hil/can_fd")
 
 
@@ -35,7 +37,7 @@ class LiveSource(Protocol):
 
     def schema_text(self, type_name: str) -> str: ...
 
-    def encode_cycles(self, recs: np.ndarray) -> list[tuple[str, list[bool] | None, list[bytes]]]: ...
+    def encode_cycles(self, recs: np.ndarray) -> Encoded: ...
 
 
 def decimate(t_ns: np.ndarray, period_ns: int, last_bin: int) -> tuple[np.ndarray, int]:
@@ -124,7 +126,7 @@ class LiveView:
         if server is None:
             return
         try:
-            fn(*args)
+            fn(server, *args)
         except Exception as exc:  # the live view is a convenience: the recording must go on
             self._server = None
             print(f"hilctl recorder: live view stopped ({what}: {exc!r}); recording continues", file=sys.stderr)
@@ -132,17 +134,14 @@ class LiveView:
                 server.close()
 
     def publish_cycles(self, recs: np.ndarray) -> None:
-        if self._server is not None:
-            self._guard("cycles", self._server.publish_cycles, recs)
+        self._guard("cycles", LiveServer.publish_cycles, recs)
 
     def publish(self, topic: str, messages: Sequence[tuple[int, bytes]]) -> None:
-        if self._server is not None:
-            self._guard(topic, self._server.publish, topic, messages)
+        self._guard(topic, LiveServer.publish, topic, messages)
 
     def close(self) -> None:
-        if self._server is not None:
-            self._guard("close", self._server.close)
-            self._server = None
+        self._guard("close", LiveServer.close)
+        self._server = None
 
 
 def open_live(options: LiveOptions, source: LiveSource, urdf: str) -> LiveView | None:

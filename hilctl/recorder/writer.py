@@ -165,10 +165,8 @@ class _SegmentWriter:
         )
         if self.spec.urdf:
             t0 = self.spec.start_ns
-            w.add_attachment(
-                create_time=t0, log_time=t0, name=native.URDF_ATTACHMENT, media_type="application/xml",
-                data=self.spec.urdf.encode(),
-            )  # fmt: skip
+            urdf = self.spec.urdf.encode()
+            w.add_attachment(t0, t0, native.URDF_ATTACHMENT, "application/xml", urdf)
             data = native.encode_string(self.spec.urdf)
             w.add_message(channels[native.ROBOT_DESCRIPTION_TOPIC], log_time=t0, data=data, publish_time=t0)
         w.flush()  # type: ignore[no-untyped-call]
