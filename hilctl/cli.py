@@ -27,6 +27,10 @@ from hilctl.exceptions import (
 from hilctl.exit_codes import EXIT_ERROR, EXIT_INPUT, EXIT_OK
 
 DEFAULT_PROFILE = "sim-nominal"
+#: commands that hand their arguments, unparsed, to a module's own parser (its --help too)
+PASSTHROUGH = ("sim-arm", "gateway")
+#: ``--live`` with no address: loopback only, Foxglove's usual port
+DEFAULT_LIVE = ("127.0.0.1", 8765)
 
 
 def _print_json(obj: Any) -> None:
@@ -37,19 +41,41 @@ def _err(message: str) -> None:
     sys.stderr.write(f"hilctl: {message}\n")
 
 
-def _add_run_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--duration", type=float, metavar="S", help="run length in seconds (overrides the profile)")
-    p.add_argument("--lockstep", action="store_true", help="simulated time, virtual arm in-process")
-    p.add_argument("--out", type=Path, metavar="DIR", help="folder for the MCAP log (default: the profile's, logs/)")
+def _missing_extra(module: str, extra: str, what: str) -> bool:
+    """True (and says which ``pip install``) when an optional extra's module is not installed."""
+    import importlib.util
+
+    if importlib.util.find_spec(module) is not None:
+        return False
+    _err(f"{what} needs the extra '{extra}': pip install 'hilctl[{extra}]'")
+    return True
+
+
+def _add_set_option(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--set",
         dest="overrides",
         action="append",
         default=[],
         metavar="KEY.PATH=VALUE",
-        help="override one profile field; repeatable",
+        help="override one profile field (YAML value); repeatable",
     )
+
+
+def _add_run_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--duration", type=float, metavar="S", help="run length in seconds (overrides the profile)")
+    p.add_argument("--lockstep", action="store_true", help="simulated time, virtual arm in-process")
+    p.add_argument("--out", type=Path, metavar="DIR", help="folder for the MCAP log (default: the profile's, logs/)")
+    _add_set_option(p)
     p.add_argument("--json", action="store_true", help="print only the summary as one JSON object")
+    p.add_argument(
+        "--live",
+        nargs="?",
+        const=DEFAULT_LIVE,
+        type=_live_address,
+        metavar="HOST:PORT",
+        help="serve a Foxglove WebSocket live view from the recorder process (default 127.0.0.1:8765)",
+    )
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -63,34 +89,34 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--id", help=argparse.SUPPRESS)
 
     p = sub.add_parser("start", help="start a deployment in the background; prints its id")
-    p.add_argument("profile")
+    p.add_argument("profile", help="shipped profile name or YAML path")
     _add_run_options(p)
 
     p = sub.add_parser("status", help="list deployments (or one)")
-    p.add_argument("id", nargs="?")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("id", nargs="?", help="one deployment id (default: all)")
+    p.add_argument("--json", action="store_true", help="print the status as JSON")
 
     p = sub.add_parser("stop", help="stop a background deployment cleanly and finalise its log")
-    p.add_argument("id", nargs="?")
-    p.add_argument("--all", action="store_true")
+    p.add_argument("id", nargs="?", help="the deployment id `start` printed")
+    p.add_argument("--all", action="store_true", help="stop every running deployment")
     p.add_argument("--timeout", type=float, default=30.0, help=argparse.SUPPRESS)
 
     p = sub.add_parser("validate", help="check profiles: schema, paper gain conditions, torque and bus budgets")
-    p.add_argument("profiles", nargs="+")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("profiles", nargs="+", help="shipped profile names or YAML paths")
+    _add_set_option(p)
+    p.add_argument("--json", action="store_true", help="print the reports as JSON (one object, or a list)")
 
     p = sub.add_parser("analyze", help="summarise an MCAP log (and plot it)")
-    p.add_argument("log", type=Path)
-    p.add_argument("--json", action="store_true")
-    p.add_argument("--plots", type=Path, metavar="DIR")
-    p.add_argument("--settle", type=float, default=2.0, metavar="S")
+    p.add_argument("log", type=Path, help="the run's .mcap file (any segment of a rotated run)")
+    p.add_argument("--json", action="store_true", help="print only the summary as one JSON object")
+    p.add_argument("--plots", type=Path, metavar="DIR", help="also write the figures as PNG here (extra 'plot')")
+    p.add_argument("--settle", type=float, default=2.0, metavar="S", help="steady-state metrics after S s (2)")
 
     sub.add_parser("profiles", help="list shipped profiles")
 
     p = sub.add_parser("export", help="write a log as a table (csv, parquet) or its CAN frames (candump, asc, blf)")
-    p.add_argument("log", type=Path)
-    p.add_argument("--format", required=True, choices=["csv", "parquet", "candump", "asc", "blf"])
+    p.add_argument("log", type=Path, help="the run's .mcap file")
+    p.add_argument("--format", required=True, choices=["csv", "parquet", "candump", "asc", "blf"], help="output format")
     p.add_argument("--out", type=Path, metavar="PATH", help="output file (default: the log's path, new suffix)")
     p.add_argument(
         "--topics",
@@ -114,11 +140,12 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, metavar="DIR", help="output folder (default: logs/sweeps/NAME)")
     p.add_argument("--json", action="store_true", help="print the outcome and file paths as one JSON object")
 
-    p = sub.add_parser("sim-arm", help="run the virtual arm as its own process on the Zenoh bus")
-    p.add_argument("args", nargs=argparse.REMAINDER)
+    # these two parse their own options (``hilctl sim-arm --help``): see ``main``
+    sub.add_parser("sim-arm", add_help=False, help="run the virtual arm as its own process on the Zenoh bus")
+    sub.add_parser("gateway", add_help=False, help="bridge a local python-can bus to the Zenoh bus")
 
-    p = sub.add_parser("gateway", help="bridge a local python-can bus to the Zenoh bus")
-    p.add_argument("args", nargs=argparse.REMAINDER)
+    p = sub.add_parser("completion", help='print a shell completion script: eval "$(hilctl completion bash)"')
+    p.add_argument("shell", choices=["bash", "zsh", "tcsh"], help="the shell to complete for")
     return parser
 
 
@@ -137,7 +164,19 @@ def _overrides(a: argparse.Namespace) -> list[str]:
         extra.append(f"deployment.duration_s={a.duration!r}")
     if a.out is not None:
         extra.append(f"recorder.out_dir={a.out}")
+    if a.live is not None:
+        host, port = a.live
+        extra += ["recorder.live.enabled=true", f"recorder.live.host={host}", f"recorder.live.port={port}"]
     return [*a.overrides, *extra]
+
+
+def _live_address(text: str) -> tuple[str, int]:
+    """``HOST:PORT`` or ``PORT`` -> (host, port). A bare word is refused: ``run --live sim-pid``
+    would otherwise take the profile for a host name."""
+    host, _, port = text.rpartition(":")
+    if not port.isdigit() or not 0 <= int(port) <= 65535:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected HOST:PORT or PORT (put the profile before --live)")
+    return host.strip("[]") or DEFAULT_LIVE[0], int(port)
 
 
 def _checked_profile(a: argparse.Namespace) -> tuple[Any, list[str]]:
@@ -156,6 +195,8 @@ def cmd_run(a: argparse.Namespace) -> int:
     from hilctl.daemon.console import Console
     from hilctl.daemon.deployment import RunOptions, run_deployment
 
+    if a.live is not None and _missing_extra("foxglove", "live", "--live"):
+        return EXIT_INPUT
     loaded, _ = _checked_profile(a)
     console = Console(quiet=a.json)
     outcome = run_deployment(loaded, RunOptions(deployment_id=a.id), progress=console.progress)
@@ -241,6 +282,7 @@ def cmd_stop(a: argparse.Namespace) -> int:
 def cmd_validate(a: argparse.Namespace) -> int:
     from hilctl.config.loader import load_profile
     from hilctl.config.validate import validate
+    from hilctl.daemon.console import Console
 
     results: list[dict[str, Any]] = []
     status = EXIT_OK
@@ -248,7 +290,10 @@ def cmd_validate(a: argparse.Namespace) -> int:
         try:
             report = validate(load_profile(name, a.overrides))
         except ProfileError as exc:
-            results.append({"profile": name, "valid": False, "errors": str(exc).splitlines()})
+            errors = [{"level": "error", "path": "", "message": line} for line in str(exc).splitlines()]
+            results.append(
+                {"profile": name, "source": name, "valid": False, "errors": errors, "warnings": [], "margins": []}
+            )
             if not a.json:
                 _err(str(exc))
             status = EXIT_INPUT
@@ -257,7 +302,7 @@ def cmd_validate(a: argparse.Namespace) -> int:
         if report.errors:
             status = EXIT_INPUT
         if not a.json:
-            print(report.format())
+            Console().validation(name, report)
     if a.json:
         _print_json(results if len(results) > 1 else results[0])
     return status
@@ -269,6 +314,8 @@ def cmd_analyze(a: argparse.Namespace) -> int:
     from hilctl.daemon.console import Console
     from hilctl.recorder.reader import read_log
 
+    if a.plots is not None and _missing_extra("matplotlib", "plot", "--plots"):
+        return EXIT_INPUT
     log = with_truth(read_log(a.log))
     summary = summarize(log, settle_s=a.settle)
     if a.plots is not None:
@@ -303,6 +350,8 @@ def cmd_profiles(a: argparse.Namespace) -> int:
 
 
 def cmd_reproduce(a: argparse.Namespace) -> int:
+    if _missing_extra("mujoco", "sim", "reproduce") or _missing_extra("matplotlib", "plot", "reproduce"):
+        return EXIT_INPUT
     from hilctl.campaign.cases import load_cases
     from hilctl.campaign.progress import progress_bar
     from hilctl.campaign.report import claims_table
@@ -320,6 +369,8 @@ def cmd_reproduce(a: argparse.Namespace) -> int:
 
 
 def cmd_sweep(a: argparse.Namespace) -> int:
+    if _missing_extra("mujoco", "sim", "sweep") or _missing_extra("pyarrow", "export", "sweep"):
+        return EXIT_INPUT
     from contextlib import ExitStack
 
     from hilctl.campaign.progress import progress_bar
@@ -356,6 +407,13 @@ def cmd_gateway(a: argparse.Namespace) -> int:
     return int(gateway.main(a.args) or 0)
 
 
+def cmd_completion(a: argparse.Namespace) -> int:
+    import shtab
+
+    sys.stdout.write(shtab.complete(_parser(), shell=a.shell))
+    return EXIT_OK
+
+
 COMMANDS = {
     "run": cmd_run,
     "start": cmd_start,
@@ -369,11 +427,17 @@ COMMANDS = {
     "sweep": cmd_sweep,
     "sim-arm": cmd_sim_arm,
     "gateway": cmd_gateway,
+    "completion": cmd_completion,
 }
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    a = _parser().parse_args(argv)
+    parser = _parser()
+    a, rest = parser.parse_known_args(argv)
+    if a.command in PASSTHROUGH:
+        a.args = rest
+    elif rest:
+        parser.error(f"unrecognized arguments: {' '.join(rest)}")
     try:
         return COMMANDS[a.command](a)
     except ProfileError as exc:
