@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import threading
 import time
 from collections.abc import Callable
@@ -44,6 +45,7 @@ from hilctl.stop_signals import stop_on_signals
 from hilctl.watchdogs import Watchdogs
 
 ESTOP_HOST_FAULT = 1
+DISK_FULL_BYTES = 1 << 20  # a log folder with less free space than this is reported full
 FEEDBACK_WAIT_FRACTION = 0.7  # of the period: the longest read() waits for a joint's feedback
 
 Progress = Callable[[int, float, float, float], None]
@@ -179,6 +181,15 @@ def run_deployment(
     return RunOutcome(exit_code, summary)
 
 
+def _disk_full(folder: Path) -> str:
+    """Why a writer dies most often: say so when its folder has (almost) no space left."""
+    try:
+        free = shutil.disk_usage(folder).free
+    except OSError:
+        return ""
+    return f"; disk full: {free} bytes free in {folder}" if free < DISK_FULL_BYTES else ""
+
+
 def _finish_and_summarise(recorder: Recorder) -> tuple[dict[str, Any], str | None]:
     """Close the log and summarise what it holds; a writer that died (killed, disk full) left a file
     the reader recovers, so its failure is reported with the summary, not instead of it."""
@@ -186,7 +197,7 @@ def _finish_and_summarise(recorder: Recorder) -> tuple[dict[str, Any], str | Non
     try:
         final = recorder.finish()
     except RecorderError as exc:
-        failure = str(exc)
+        failure = str(exc) + _disk_full(recorder.out_dir)
         final = recorder.finish()  # idempotent: what was written before the writer failed
     try:
         if not final.paths:
@@ -224,7 +235,6 @@ def _run(
     link: ArmLink | None = None
     timer: CycleTimer | None = None
     with ExitStack() as stack:
-        stack.callback(recorder.finish)
         try:
             recorder.start()
             link = open_link(profile, LinkContext(dep_id, out_dir))

@@ -12,6 +12,7 @@ import contextlib
 import json
 import os
 import signal
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -284,6 +285,7 @@ def writer_main(spec: WriterSpec) -> None:
     live = open_live(spec.options.live, sw, spec.urdf) if spec.options.live.enabled else None
     cycles.mark_ready()
     reason = "finished"
+    failed = False
     parent_died = False
     try:
         last_flush = time.monotonic()
@@ -321,6 +323,10 @@ def writer_main(spec: WriterSpec) -> None:
                 break
             if not busy:
                 time.sleep(_IDLE_SLEEP_S)
+    except OSError as exc:  # disk full, I/O error: one line, not a traceback; the parent sees exit 1
+        reason = f"writer error: {exc}"
+        print(f"hilctl recorder: {exc}; stopping (what was flushed stays readable)", file=sys.stderr)
+        failed = True
     except BaseException as exc:
         reason = f"writer error: {exc!r}"
         raise
@@ -340,8 +346,13 @@ def writer_main(spec: WriterSpec) -> None:
             final["driver"] = sw.state.driver_json
         if live is not None:
             live.close()
-        sw.finish(final)
+        try:
+            sw.finish(final)
+        except OSError:  # the summary section cannot be written either: the reader recovers the chunks
+            failed = True
         for ring in rings:
             ring.close()
             if parent_died:
                 ring.unlink()  # the creator cannot any more
+    if failed:
+        sys.exit(1)
