@@ -126,13 +126,21 @@ def _parser() -> argparse.ArgumentParser:
     )
 
     p = sub.add_parser("reproduce", help="rerun every paper case: metrics.json, figures, report.md of its claims")
-    p.add_argument("--out", type=Path, default=Path("logs/reproduce"), metavar="DIR")
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=Path("logs/reproduce"),
+        metavar="DIR",
+        help="folder for the runs' logs, metrics.json, the figures and report.md",
+    )
     p.add_argument("--duration", type=float, default=30.0, metavar="S", help="simulated seconds per run")
     p.add_argument("--jobs", type=int, metavar="N", help="worker processes (default: the CPUs available)")
     p.add_argument("--json", action="store_true", help="print the claims and file paths as one JSON object")
 
     p = sub.add_parser("sweep", help="run a campaign over profile fields and seeds: results table, maps, gain search")
-    p.add_argument("spec", type=Path, metavar="SWEEP.yaml")
+    p.add_argument(
+        "spec", type=Path, metavar="SWEEP.yaml", help="the campaign: base profile, axes, seeds (docs/sweeps.md)"
+    )
     p.add_argument("--jobs", type=int, metavar="N", help="local worker processes (default: the CPUs available)")
     p.add_argument(
         "--cluster", metavar="ADDRESS|local", help="a Dask scheduler address, or 'local' for a loopback cluster"

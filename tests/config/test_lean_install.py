@@ -36,9 +36,10 @@ def test_validate_real_arm_profile_without_extras() -> None:
 
 def test_run_can_link_without_extras(tmp_path: Path) -> None:
     """A real-arm profile on python-can's virtual bus: nobody answers, so the run ends in comm loss
-    (exit 3), having built the whole stack (driver, recorder, URDF, summary) without an extra."""
+    with the drives never seen safe (exit 5), having built the whole stack (driver, recorder, URDF,
+    summary) without an extra."""
     argv = ["run", "kinova-gen2", "--duration", "0.3", "--json", "--out", str(tmp_path)]
     proc = _without_extras([*argv, "--set", "link.bus.interface=virtual"])
-    assert proc.returncode in (0, 3), proc.stderr[-2000:]
+    assert proc.returncode == 5, proc.stderr[-2000:]
     assert "ImportError" not in proc.stderr and "ModuleNotFoundError" not in proc.stderr
     assert "LOADED []" in proc.stderr
