@@ -15,24 +15,8 @@ from hilctl.recorder.options import RecorderOptions
 from hilctl.recorder.process import Recorder
 from hilctl.recorder.reader import RunLog, read_log
 from hilctl.recorder.record import cycle_dtype
+from tests.daemon.conftest import SUMMARY_KEYS
 
-CONTRACT = {
-    "log",
-    "cycles",
-    "duration_s",
-    "rate_hz",
-    "joints",
-    "rmse_rad",
-    "steady_rmse_rad",
-    "max_abs_error_rad",
-    "max_abs_torque_nm",
-    "torque_limit_nm",
-    "watchdog",
-    "faults",
-    "loop",
-    "records_dropped",
-    "recovered",
-}
 N = 5000  # 5 s at 1 kHz
 
 
@@ -78,7 +62,7 @@ def _log(cycles: np.ndarray, **meta: str) -> RunLog:
 
 def test_summary_known_values_and_json_ready() -> None:
     s = summarize(_log(_synthetic()), settle_s=2.0)
-    assert s.keys() >= CONTRACT
+    assert s.keys() >= SUMMARY_KEYS
     assert s["cycles"] == N and s["duration_s"] == pytest.approx(5.0) and s["rate_hz"] == 1000
     assert s["joints"] == ["shoulder", "elbow"] and s["torque_limit_nm"] == 40
     assert s["rmse_rad"][0] == pytest.approx(0.1)

@@ -11,6 +11,25 @@ from typing import Any
 
 import pytest
 
+#: the keys `run --json` and `analyze --json` promise (README "CLI", a contract)
+SUMMARY_KEYS = {
+    "log",
+    "cycles",
+    "duration_s",
+    "rate_hz",
+    "joints",
+    "rmse_rad",
+    "steady_rmse_rad",
+    "max_abs_error_rad",
+    "max_abs_torque_nm",
+    "torque_limit_nm",
+    "watchdog",
+    "faults",
+    "loop",
+    "records_dropped",
+    "recovered",
+}
+
 
 @pytest.fixture
 def hil_env(tmp_path: Path) -> dict[str, str]:

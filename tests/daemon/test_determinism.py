@@ -36,20 +36,11 @@ NOISY = (
 DURATION = "2.5"
 
 
-def _run(out: Path, env: dict[str, str], *extra: str) -> tuple[subprocess.CompletedProcess[str], RunLog]:
-    proc = hilctl(
-        "run",
-        "sim-uncertain-mass",
-        "--lockstep",
-        "--duration",
-        DURATION,
-        "--out",
-        str(out),
-        "--json",
-        *NOISY,
-        *extra,
-        env=env,
-    )
+RUN = ("run", "sim-uncertain-mass", "--lockstep", "--duration", DURATION, "--json", *NOISY)
+
+
+def _run(out: Path, env: dict[str, str]) -> tuple[subprocess.CompletedProcess[str], RunLog]:
+    proc = hilctl(*RUN, "--out", str(out), env=env)
     assert proc.returncode == 0, proc.stderr[-2000:]
     return proc, read_log(summary_of(proc)["log"])
 
@@ -82,20 +73,7 @@ def test_two_lockstep_runs_give_identical_records(tmp_path: Path, hil_env: dict[
 def test_a_lockstep_run_stopped_for_a_second_equals_an_undisturbed_one(tmp_path: Path, hil_env: dict[str, str]) -> None:
     _, undisturbed = _run(tmp_path / "a", hil_env)
     out = tmp_path / "b"
-    argv = [
-        sys.executable,
-        "-m",
-        "hilctl",
-        "run",
-        "sim-uncertain-mass",
-        "--lockstep",
-        "--duration",
-        DURATION,
-        "--out",
-        str(out),
-        "--json",
-        *NOISY,
-    ]
+    argv = [sys.executable, "-m", "hilctl", *RUN, "--out", str(out)]
     proc = subprocess.Popen(
         argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=hil_env, stdin=subprocess.DEVNULL
     )

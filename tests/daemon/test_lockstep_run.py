@@ -9,25 +9,7 @@ import pytest
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-from tests.daemon.conftest import hilctl, summary_of
-
-CONTRACT_KEYS = {
-    "log",
-    "cycles",
-    "duration_s",
-    "rate_hz",
-    "joints",
-    "rmse_rad",
-    "steady_rmse_rad",
-    "max_abs_error_rad",
-    "max_abs_torque_nm",
-    "torque_limit_nm",
-    "watchdog",
-    "faults",
-    "loop",
-    "records_dropped",
-    "recovered",
-}
+from tests.daemon.conftest import SUMMARY_KEYS, hilctl, summary_of
 
 
 @pytest.mark.slow
@@ -35,7 +17,7 @@ def test_lockstep_nominal_20s_through_the_whole_stack(tmp_path: Path, hil_env: d
     proc = hilctl("run", "sim-nominal", "--lockstep", "--json", "--out", str(tmp_path), env=hil_env)
     assert proc.returncode == 0, proc.stderr[-3000:]
     s = summary_of(proc)
-    assert s.keys() >= CONTRACT_KEYS
+    assert s.keys() >= SUMMARY_KEYS
     assert s["cycles"] == 20000
     assert s["records_dropped"] == 0 and s["recovered"] is False
     assert s["torque_limit_nm"] == 40
