@@ -13,6 +13,11 @@ included, carries the newest values the host has, so it fills the sample; only t
 answer makes it ``fresh``. Supervision judges the data by its age in commands;
 ``late_feedback`` counts the answers that were not fresh.
 
+One commander: the host knows what it sent, so it reports (``ForeignFrame``, ``ForeignCommand``,
+``ForeignEnable``) any COMMAND, SYNC or ESTOP it hears on the bus (buses here never deliver a
+sender's own frames), a feedback echoing a seq past its newest, and a drive reporting ENABLED
+after the host disabled or ESTOPped it. Each costs the hot path one list lookup per feedback.
+
 The driver does not know what is behind the bus: ``sync()`` drains and sends SYNC, ``collect()``
 waits for the answers up to ``feedback_timeout_s`` (an in-process simulated arm answers inside
 the first ``recv``, so nothing waits). Supervision and stamps read ``clock_ns``, the link's clock
@@ -32,7 +37,11 @@ from numpy.typing import NDArray
 from hilctl.drivers.base import ArmDriver, DriveState, JointInfo, JointSample
 from hilctl.drivers.bus import send_all
 from hilctl.drivers.codec import (
+    COMMAND_BASE,
+    ESTOP_ID,
     FEEDBACK_BASE,
+    NODE_IDS,
+    SYNC_ID,
     TORQUE_NM_PER_LSB,
     CommandEncoder,
     Decoder,
@@ -42,13 +51,15 @@ from hilctl.drivers.codec import (
     Status,
     Sync,
 )
-from hilctl.drivers.echo import EchoTracker
-from hilctl.drivers.supervision import LinkSupervisor
+from hilctl.drivers.echo import ECHO_MASK, EchoTracker
+from hilctl.drivers.supervision import ForeignCommand, ForeignEnable, ForeignFrame, LinkSupervisor
 from hilctl.exceptions import CommLossError, DriveFaultError
 
 #: frames one collect() handles at most, per joint (a cycle brings a few: feedback, EMCY, STATUS)
 MAX_FRAMES_PER_JOINT = 32
 _NOT_ENABLED_RECOVERABLE = (DriveState.FAULT, DriveState.TORQUE_OFF, DriveState.SAFE_HOLD)
+#: ids only a host sends: hearing one means another commander is on the bus
+_HOST_IDS = frozenset({ESTOP_ID, SYNC_ID, *(COMMAND_BASE + n for n in NODE_IDS)})
 
 
 def _message(frame: Sync | Estop) -> can.Message:
@@ -113,6 +124,8 @@ class CanArmDriver(ArmDriver):
         self._no_reset = [False] * n
         self._lag = [0] * n
         self._stuck = [False] * n
+        self._want_enabled = [False] * n  # the host asked for ENABLED (enable() until disable/ESTOP)
+        self._seen_off = [False] * n  # seen out of ENABLED since the host stopped asking for it
         # the loop's sample, refilled in place by every collect() (read() hands out copies)
         self._heard_out = np.zeros(n, dtype=bool)  # the sample's ``heard``, refilled each collect()
         self._sample = JointSample(
@@ -135,21 +148,36 @@ class CanArmDriver(ArmDriver):
             if values is not None:
                 self._on_feedback(i, *values)
             return
+        if msg.arbitration_id in _HOST_IDS and not msg.is_extended_id:
+            node = msg.arbitration_id - COMMAND_BASE if msg.arbitration_id > SYNC_ID else 0
+            self._supervisor.foreign(ForeignFrame(node, msg.arbitration_id, bytes(msg.data).hex(), t_ns))
+            return
         frame = self._decoder.decode(msg.arbitration_id, msg.data, extended=msg.is_extended_id)
         if frame is None:
             return
         if isinstance(frame, Emcy):
-            self._states[self._index[frame.node]] = frame.state
+            i = self._index[frame.node]
+            self._states[i] = frame.state
             self._supervisor.emcy(frame, t_ns)
+            if not self._want_enabled[i]:
+                self._unasked(i, frame.state)
         elif isinstance(frame, Heartbeat):
-            self._supervisor.heartbeat(self._index[frame.node], t_ns)
+            i = self._index[frame.node]
+            self._supervisor.heartbeat(i, t_ns)
+            if not self._want_enabled[i]:
+                self._unasked(i, frame.state)
         elif isinstance(frame, Status):
             self.status[self._index[frame.node]] = frame
 
     def _on_feedback(self, i: int, state: DriveState, echo: int, q: float, qd: float, tau: float) -> None:
         self._heard[i] = self._enable_heard[i] = True
         # answers come in order: each one is the newest, even a second one in this cycle
-        echoed = self._echoes[i].answer(echo, self._cmds, on_time=self._collecting)
+        tracker = self._echoes[i]
+        echoed = tracker.answer(echo, self._cmds, on_time=self._collecting)
+        if tracker.foreign:
+            self._supervisor.foreign(ForeignCommand(self._nodes[i], echo, self._cmds & ECHO_MASK, self._sync_t_ns))
+        if not self._want_enabled[i]:
+            self._unasked(i, state)
         if self._collecting and echoed == self._cmds:
             self._fresh[i] = True
         else:
@@ -158,6 +186,15 @@ class CanArmDriver(ArmDriver):
         self._qd[i] = qd
         self._tau[i] = tau
         self._states[i] = state
+
+    def _unasked(self, i: int, state: DriveState) -> None:
+        """A state report while the host does not want joint ``i`` enabled: ENABLED after it was seen
+        out of ENABLED is an enable someone else sent."""
+        if state is not DriveState.ENABLED:
+            self._seen_off[i] = True
+        elif self._seen_off[i]:
+            self._seen_off[i] = False  # once per episode
+            self._supervisor.foreign(ForeignEnable(self._nodes[i], self._clock_ns()))
 
     def _drain(self, t_ns: int) -> None:
         self._supervisor.listen(t_ns)
@@ -257,6 +294,7 @@ class CanArmDriver(ArmDriver):
         deadline = time.monotonic() + self._enable_timeout_s
         zero = np.zeros(len(self._nodes))
         self._enable_heard = [False] * len(self._nodes)
+        self._want_enabled = [True] * len(self._nodes)
         sample = self._internal_cycle()
         while True:
             if all(sample.fresh) and all(s is DriveState.ENABLED for s in sample.states):
@@ -272,6 +310,7 @@ class CanArmDriver(ArmDriver):
 
     def _disable(self) -> None:
         n = len(self._nodes)
+        self._stop_asking()
         for _ in range(3):
             self._send_commands(np.zeros(n), enable=[False] * n)
             sample = self._internal_cycle()
@@ -279,7 +318,13 @@ class CanArmDriver(ArmDriver):
                 return
 
     def _estop(self, reason: int) -> None:
+        self._stop_asking()
         self._send(Estop(reason))
+
+    def _stop_asking(self) -> None:
+        """From now on an ENABLED drive, once seen out of it, was enabled by someone else."""
+        n = len(self._nodes)
+        self._want_enabled, self._seen_off = [False] * n, [False] * n
 
     def _close(self) -> None:
         if self._own_bus:

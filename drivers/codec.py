@@ -336,6 +336,10 @@ class Decoder:
         """Forget a node's last command seq (a drive re-arming after a reset accepts any seq)."""
         self._last_seq.pop(node, None)
 
+    def set_last_seq(self, node: int, seq: int) -> None:
+        """Take ``seq`` as the node's last command seq (a drive holding its window on one stream)."""
+        self._last_seq[node] = seq & 0xFF
+
     def _reject(self, reason: RejectReason) -> None:
         self.rejected[reason] += 1
 

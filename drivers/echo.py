@@ -15,6 +15,9 @@ at the SYNC it answers. Frames keep their order, so the host can follow the echo
   command's low bits re-anchor it (a burst of late answers never has two: their bits differ by
   one from frame to frame, and an unchanged echo never counts).
 Ages of 16 commands or more cannot be told from 4 bits; supervision trips on staleness before.
+
+An echo that moves past the newest command sent names a command the host never sent: ``foreign``
+says so for that answer (a second commander's seq latched by the drive).
 """
 
 from __future__ import annotations
@@ -35,6 +38,7 @@ class EchoTracker:
         self._cmds_at_answer = 0
         self._wrapped = 0  # consecutive on-time moving answers matching the last command, 16+ behind
         self._provisional = False  # the first answer named none of our commands
+        self.foreign = False  # the last answer's echo named a command past the newest one sent
 
     def answer(self, echo: int, cmds: int, on_time: bool) -> int:
         """Account an answer echoing ``echo`` when ``cmds`` commands have been sent (``on_time``: it
@@ -53,6 +57,7 @@ class EchoTracker:
             held = self._held + (1 if cmds > self._cmds_at_answer else 0)
         else:
             echoed, held = self.echoed + ((echo - self._raw) & ECHO_MASK), 0
-        self.echoed = max(newest, 0) if echoed > cmds else echoed  # never a command not sent yet
+        self.foreign = echoed > cmds
+        self.echoed = max(newest, 0) if self.foreign else echoed  # never a command not sent yet
         self._raw, self._held, self.stuck, self._cmds_at_answer = echo, held, held >= 2, cmds
         return self.echoed

@@ -18,7 +18,11 @@ answer echoes, unwrapped from the 4-bit echo; one command per cycle in the loop)
 - ``HeartbeatLost``: no HEARTBEAT from a node for ``heartbeat_timeout_s`` while the host was
   listening: after a pause of the host itself (``listen`` calls further apart than that, e.g. its
   realtime set-up locking memory), heartbeat ages restart instead of blaming the drives.
-Each event fires once on its transition, and again only after the condition has cleared.
+- ``ForeignFrame`` / ``ForeignCommand`` / ``ForeignEnable``: another commander: a frame only the
+  host sends (COMMAND, SYNC, ESTOP) heard on the bus, a feedback echoing a seq the host never
+  sent, a drive reporting ENABLED after the host disabled or ESTOPped it (see docs/safety.md,
+  "One commander"). Each is reported as it is seen, with what proves it.
+Each other event fires once on its transition, and again only after the condition has cleared.
 """
 
 from __future__ import annotations
@@ -96,7 +100,47 @@ class HeartbeatLost:
     t_ns: int
 
 
-LinkEvent = CommLoss | CommRestored | LateFeedback | SeqGap | DriveFault | FaultCleared | HeartbeatLost
+@dataclass(frozen=True, slots=True)
+class ForeignFrame:
+    """A frame only the host sends heard on the bus: someone else sent it (``node`` 0: SYNC/ESTOP)."""
+
+    node: int
+    arbitration_id: int
+    data_hex: str
+    t_ns: int
+
+
+@dataclass(frozen=True, slots=True)
+class ForeignCommand:
+    """``node`` latched a command the host never sent: its echo ``seq_echo`` names a seq past
+    ``last_seq``, the host's newest (both as the echo's low bits)."""
+
+    node: int
+    seq_echo: int
+    last_seq: int
+    t_ns: int
+
+
+@dataclass(frozen=True, slots=True)
+class ForeignEnable:
+    """``node`` reported ENABLED after the host disabled or ESTOPped it (and saw it leave ENABLED)."""
+
+    node: int
+    t_ns: int
+
+
+LinkEvent = (
+    CommLoss
+    | CommRestored
+    | LateFeedback
+    | SeqGap
+    | DriveFault
+    | FaultCleared
+    | HeartbeatLost
+    | ForeignFrame
+    | ForeignCommand
+    | ForeignEnable
+)
 
 
 def fault_name(code: int) -> str:
@@ -151,6 +195,10 @@ class LinkSupervisor:
             self.events.append(
                 DriveFault(frame.node, frame.code, fault_name(frame.code), frame.state, frame.fault_bits, t_ns)
             )
+
+    def foreign(self, event: ForeignFrame | ForeignCommand | ForeignEnable) -> None:
+        """Another commander showed itself; reported in this cycle's events."""
+        self.events.append(event)
 
     def heartbeat(self, index: int, t_ns: int) -> None:
         self._hb_last_ns[index] = t_ns

@@ -21,6 +21,7 @@ class Check(enum.IntFlag):
     OVERRUN = 1 << 6
     NON_FINITE = 1 << 7
     DRIVE_FAULT = 1 << 8
+    FOREIGN_COMMANDER = 1 << 9
 
     @property
     def key(self) -> str:

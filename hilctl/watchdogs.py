@@ -21,7 +21,17 @@ from numpy.typing import NDArray
 
 from hilctl.checks import Check
 from hilctl.drivers.base import DriveState, JointSample
-from hilctl.drivers.supervision import CommLoss, CommRestored, DriveFault, FaultCleared, HeartbeatLost, SeqGap
+from hilctl.drivers.supervision import (
+    CommLoss,
+    CommRestored,
+    DriveFault,
+    FaultCleared,
+    ForeignCommand,
+    ForeignEnable,
+    ForeignFrame,
+    HeartbeatLost,
+    SeqGap,
+)
 
 if TYPE_CHECKING:
     from hilctl.config.profile import JointConfig, Profile, WatchdogsConfig
@@ -261,6 +271,7 @@ class Watchdogs:
         flags = Check(0)
         link_now: str | None = None
         fault_now: str | None = None
+        foreign: tuple[int | None, str] | None = None
         for ev in events:
             if isinstance(ev, CommLoss):
                 self._lost_nodes.add(ev.node)
@@ -280,6 +291,18 @@ class Watchdogs:
                 fault_now = f"node {ev.node} reported {ev.name}"
             elif isinstance(ev, FaultCleared):
                 self._faulted_nodes.discard(ev.node)
+            elif foreign is None and isinstance(ev, ForeignFrame | ForeignCommand | ForeignEnable):
+                foreign = _foreign(ev)
+        if foreign is not None and cfg.foreign_commander.policy != "off":
+            node, detail = foreign
+            flags |= self._fired(
+                Check.FOREIGN_COMMANDER,
+                cfg.foreign_commander.policy,
+                self._nodes.get(node) if node is not None else None,
+                0 if node is None else node,
+                0,
+                detail,
+            )
         if cfg.link_loss.policy != "off" and (self._lost_nodes or link_now):
             node = min(self._lost_nodes) if self._lost_nodes else None
             detail = link_now or f"node {node} feedback lost"
@@ -311,6 +334,15 @@ class Watchdogs:
         for check in flags:
             self.counts[check] += 1
         return Verdict(np.array(out), flags, self._trip, self._messages or _NO_MESSAGES)
+
+
+def _foreign(ev: ForeignFrame | ForeignCommand | ForeignEnable) -> tuple[int | None, str]:
+    """The node (None for a broadcast) and what a foreign-commander event proves."""
+    if isinstance(ev, ForeignFrame):
+        return (ev.node or None), f"frame 0x{ev.arbitration_id:03x} [{ev.data_hex}] sent by another commander"
+    if isinstance(ev, ForeignCommand):
+        return ev.node, f"node {ev.node} echoes seq bits {ev.seq_echo} the host never sent (newest {ev.last_seq})"
+    return ev.node, f"node {ev.node} enabled without the host asking"
 
 
 def _floats(x: Vec | Sequence[float]) -> list[float]:

@@ -7,6 +7,14 @@ State machine (``DriveState``)::
     any --injected fault (EMCY)--> FAULT
     SAFE_HOLD / TORQUE_OFF / FAULT --fault reset--> DISABLED (EMCY 0 "cleared"); never auto-resume
 
+ESTOP latches: until the reset handshake clears it, enable is ignored whatever the state. While
+latched the drive follows only the seq stream it obeyed before the ESTOP (the owning session's):
+a command is taken only with the next seq of that stream (``next_seq_while_latched``), anything
+else is dropped (counted in ``refused_commands``); a taken command with ``fault_reset`` clears
+the latch (to DISABLED, EMCY 0), then ``enable`` enables as usual. A second commander that does
+not follow the owner's stream can neither reset nor enable the drive, and one wrong guess moves
+nothing.
+
 Commands are stored on receipt and latched on SYNC (zero-order hold until the next latch). Only a
 valid command (the decoder checked CRC and a new seq) feeds the watchdog, and only an ENABLED
 drive checks it, once per physics step. The drive never applies more than its torque limit.
@@ -58,6 +66,9 @@ class JointDrive:
         self.fault_bits = 0
         self.tau_applied_nm = 0.0
         self._pending: Command | None = None
+        self.estop_latched = False
+        self.refused_commands = 0
+        self._last_seq: int | None = None  # the seq of the last command taken
         self._tau_cmd = 0.0
         self._damping = 0.0
         self._echo = 0
@@ -70,8 +81,19 @@ class JointDrive:
     def _emcy(self, code: EmcyCode, t_s: float) -> None:
         self.outbox.append(Emcy(self.node, int(code), 1 if code else 0, self.state, self.fault_bits, int(t_s * 1000)))
 
+    @property
+    def next_seq_while_latched(self) -> int | None:
+        """The only seq taken while the ESTOP is latched (None: not latched, or no stream yet)."""
+        if not self.estop_latched or self._last_seq is None:
+            return None
+        return (self._last_seq + 1) & 0xFF
+
     def on_command(self, cmd: Command, t_s: float) -> None:
         """A valid command arrived: store it for the next SYNC and feed the watchdog."""
+        if self.estop_latched and self._last_seq is not None and cmd.seq != (self._last_seq + 1) & 0xFF:
+            self.refused_commands += 1
+            return
+        self._last_seq = cmd.seq
         self._pending = cmd
         self._last_valid_s = t_s
 
@@ -80,11 +102,12 @@ class JointDrive:
         cmd, self._pending = self._pending, None
         if cmd is not None:
             self._echo = cmd.seq & 0x0F
-            if cmd.fault_reset and self.state in _RECOVERABLE:
+            if cmd.fault_reset and (self.state in _RECOVERABLE or self.estop_latched):
                 self.state = DriveState.DISABLED
                 self.fault_bits = 0
+                self.estop_latched = False
                 self._emcy(EmcyCode.CLEARED, t_s)
-            elif cmd.enable and self.state is DriveState.DISABLED:
+            elif cmd.enable and self.state is DriveState.DISABLED and not self.estop_latched:
                 self.state = DriveState.ENABLED
                 self._last_valid_s = t_s
             elif not cmd.enable and self.state is DriveState.ENABLED:
@@ -96,7 +119,8 @@ class JointDrive:
         return Feedback(self.node, self.state, self._echo, q, qdot_rad_s, self.tau_applied_nm)
 
     def on_estop(self, t_s: float) -> None:
-        """Host ESTOP: an active drive ramps to the safe state like a watchdog trip (no EMCY)."""
+        """Host ESTOP: latched; an active drive ramps to the safe state like a watchdog trip (no EMCY)."""
+        self.estop_latched = True
         if self.state in (DriveState.ENABLED, DriveState.DISABLED):
             self._enter_safe_hold(t_s)
 

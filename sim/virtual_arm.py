@@ -191,7 +191,11 @@ class VirtualArm:
     def _on_frame(self, msg: can.Message, t_s: float) -> None:
         drive = self._by_node.get(msg.arbitration_id - COMMAND_BASE)
         if drive is not None and drive.state is not DriveState.ENABLED:
-            self.decoder.reset_seq(drive.node)  # a re-arming drive accepts a restarted host's seq
+            latched = drive.next_seq_while_latched
+            if latched is None:
+                self.decoder.reset_seq(drive.node)  # a re-arming drive accepts a restarted host's seq
+            else:
+                self.decoder.set_last_seq(drive.node, latched - 1)  # only the owner's stream, not a stranger's
         frame = self.decoder.decode(msg.arbitration_id, msg.data, extended=msg.is_extended_id)
         if isinstance(frame, Command):
             self._by_node[frame.node].on_command(frame, t_s)

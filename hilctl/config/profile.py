@@ -421,6 +421,13 @@ class DriveFaultCheck(_Section):
     policy: FlagPolicy = "trip"
 
 
+class ForeignCommanderCheck(_Section):
+    """A COMMAND, SYNC, ESTOP or enable the host did not send: a second commander on the bus."""
+
+    # what a foreign frame, a never-sent seq echo or an unasked re-enable does
+    policy: FlagPolicy = "trip"
+
+
 class WatchdogsConfig(_Section):
     """One entry per ``hilctl.checks.Check`` (field name = ``Check.key``)."""
 
@@ -433,6 +440,7 @@ class WatchdogsConfig(_Section):
     overrun: OverrunCheck = OverrunCheck()
     non_finite: NonFiniteCheck = NonFiniteCheck()
     drive_fault: DriveFaultCheck = DriveFaultCheck()
+    foreign_commander: ForeignCommanderCheck = ForeignCommanderCheck()
 
 
 class RealtimeConfig(_Section):

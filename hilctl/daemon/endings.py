@@ -6,7 +6,8 @@
 - A fault ESTOPs the drives and listens for the profile's ``deployment.safe_listen_s`` on the
   link's timer, so the log shows the drives reach safe-hold / torque-off. What was observed decides
   the exit status: safe drives give ``EXIT_FAULT``; a drive still reported enabled, or not heard at
-  all since the ESTOP ("unknown": its last state is stale), gives ``EXIT_UNSAFE``.
+  all since the ESTOP ("unknown": its last state is stale), gives ``EXIT_UNSAFE``; so does a drive
+  seen safe and then ENABLED again (someone else re-enabled it): the final event names it.
 """
 
 from __future__ import annotations
@@ -77,10 +78,16 @@ def hold_safe(
     # answered since the ESTOP: the drives latch no command any more, so their answers stay "late"
     # against the last one sent; any answer after the ESTOP reports the drive's state since
     heard = [False] * len(driver.joints)
+    was_safe = [False] * len(driver.joints)
+    reenabled = [False] * len(driver.joints)
     for _ in range(listen_cycles):
         sample = driver.read()
         answered = sample.fresh if sample.heard is None else sample.heard
         heard = [h or bool(a) for h, a in zip(heard, answered)]
+        for i, (s, a) in enumerate(zip(sample.states, answered)):
+            if a:
+                reenabled[i] = reenabled[i] or (was_safe[i] and s is DriveState.ENABLED)
+                was_safe[i] = was_safe[i] or s in SAFE_STATES
         timer.wait()
     seen = [] if sample is None else [s.name.lower() if h else "unknown" for s, h in zip(sample.states, heard)]
     safe = bool(seen) and all(h and s in SAFE_STATES for s, h in zip(sample.states if sample else (), heard))
@@ -88,5 +95,9 @@ def hold_safe(
     states = true_states()
     if states is not None:
         fields["true_drive_states"] = [s.name.lower() for s in states]
-    recorder.event("state", state="safe" if safe else "not seen safe", **fields)
+    if any(reenabled):
+        safe = False
+        fields["reenabled_drives"] = [j.name for j, r in zip(driver.joints, reenabled) if r]
+    state = "re-enabled after the safe state" if any(reenabled) else "safe" if safe else "not seen safe"
+    recorder.event("state", state=state, **fields)
     return EXIT_FAULT if safe else EXIT_UNSAFE
