@@ -5,7 +5,7 @@ SYNC goes out, then one FEEDBACK per joint is collected. ``write(tau)`` sends on
 the drives latch it on the next SYNC, so a command acts one period after it is computed.
 
 A feedback is this SYNC's answer (``fresh``) when its seq echo names the last command sent
-(``EchoTracker`` unwraps the 4-bit echo; frames keep their order on every bus here, so the drive
+(``EchoTracker`` unwraps the 5-bit echo; frames keep their order on every bus here, so the drive
 has latched that command by this SYNC). An older echo is an earlier SYNC's answer that comes late
 (after a stall: the echoes advance from frame to frame) or a drive that stopped receiving
 commands (the echo is held: supervision reports a sequence gap). Every answer, late ones

@@ -29,6 +29,12 @@ COMMAND_BASE = 0x200
 STATUS_BASE = 0x280
 HEARTBEAT_BASE = 0x700
 ESTOP_MAGIC = 0xE5
+#: the joint protocol version (the DBC's VERSION and ``ProtocolVersion`` attribute)
+PROTOCOL_VERSION = 2
+#: FEEDBACK byte 0: drive state in bits 0-2, the seq echo in bits 3-7 (protocol 2)
+STATE_MASK = 0x07
+SEQ_ECHO_BITS = 5
+SEQ_ECHO_MASK = (1 << SEQ_ECHO_BITS) - 1
 
 POSITION_RAD_PER_LSB = 1e-6
 VELOCITY_RAD_S_PER_LSB = 1e-3
@@ -179,7 +185,7 @@ class Feedback:
 
     def encode(self) -> bytes:
         pos = _q(self.position_rad, POSITION_RAD_PER_LSB, _I24_MAX)
-        head = (pos << 8) | ((self.seq_echo & 0x0F) << 4) | (int(self.state) & 0x0F)
+        head = (pos << 8) | ((self.seq_echo & SEQ_ECHO_MASK) << 3) | (int(self.state) & STATE_MASK)
         return _FEEDBACK.pack(
             head,
             _q(self.velocity_rad_s, VELOCITY_RAD_S_PER_LSB, _I16_MAX),
@@ -356,13 +362,13 @@ class Decoder:
 
     def _feedback(self, data: bytes | bytearray) -> FeedbackValues | None:
         head, vel, tau = _FEEDBACK.unpack(data)
-        state = _STATES[head & 0x0F]
+        state = _STATES[head & STATE_MASK]
         if state is None:
             self._reject(RejectReason.BAD_VALUE)
             return None
         return (
             state,
-            (head >> 4) & 0x0F,
+            (head >> 3) & SEQ_ECHO_MASK,
             (head >> 8) * POSITION_RAD_PER_LSB,
             vel * VELOCITY_RAD_S_PER_LSB,
             tau * TORQUE_NM_PER_LSB,

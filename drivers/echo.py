@@ -1,20 +1,22 @@
-"""Which command a joint's 4-bit seq echo names, unwrapped against the host's command count.
+"""Which command a joint's 5-bit seq echo names, unwrapped against the host's command count.
 
-FEEDBACK carries no SYNC counter, only the low 4 bits of the seq of the command the drive latched
-at the SYNC it answers. Frames keep their order, so the host can follow the echo per joint:
+FEEDBACK carries no SYNC counter, only the low 5 bits (protocol 2; 4 in protocol 1) of the seq
+of the command the drive latched at the SYNC it answers. Frames keep their order, so the host
+can follow the echo per joint:
 
 - unchanged: it names the same command as before. Commands sent meanwhile make it *held*; held
   twice in a row is a drive that does not get its commands (once can be timing: no command went
-  out between two SYNCs). It never passes for fresh when the count wraps past it (every 16).
+  out between two SYNCs). It never passes for fresh when the count wraps past it (every 32).
 - moving: it advances by as little as its low bits allow, so an answer that comes late (a burst
   after a stall) never looks newer than it is.
 - the first answer names the newest command with its low bits; one that names none of ours yet (a
   drive that still echoes an earlier host) is provisional until its echo first moves.
-- after 16 or more answers or commands went missing, the least advance can fall a multiple of 16
+- after 32 or more answers or commands went missing, the least advance can fall a multiple of 32
   behind for good; two on-time answers in consecutive cycles whose echo moved to the last
   command's low bits re-anchor it (a burst of late answers never has two: their bits differ by
   one from frame to frame, and an unchanged echo never counts).
-Ages of 16 commands or more cannot be told from 4 bits; supervision trips on staleness before.
+Ages of 32 commands or more cannot be told from 5 bits; supervision trips on staleness before
+(``stale_feedback_cycles`` is at most 31), so an answer 16 or 32 commands late never passes for fresh.
 
 An echo that moves past the newest command sent names a command the host never sent: ``foreign``
 says so for that answer (a second commander's seq latched by the drive).
@@ -22,8 +24,10 @@ says so for that answer (a second commander's seq latched by the drive).
 
 from __future__ import annotations
 
-ECHO_MASK = 0x0F
-#: data ages (in commands) the echo tells apart: 0..15
+from hilctl.drivers.codec import SEQ_ECHO_MASK
+
+ECHO_MASK = SEQ_ECHO_MASK
+#: data ages (in commands) the echo tells apart: 0..31
 MAX_ECHO_AGE = ECHO_MASK
 
 

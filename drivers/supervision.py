@@ -3,7 +3,7 @@
 The driver feeds every SYNC's outcome here; events come back in ``JointSample.events`` (values,
 not log lines) so the daemon's watchdogs decide the policy (warn, clamp, trip). The driver tells
 how old each joint's data is in commands (``data_lag``: commands sent since the one the newest
-answer echoes, unwrapped from the 4-bit echo; one command per cycle in the loop).
+answer echoes, unwrapped from the 5-bit echo; one command per cycle in the loop).
 
 - ``CommLoss(late=False)``: a joint answered none of ``missing_limit`` SYNCs in a row (default 3):
   a silent drive.
@@ -170,7 +170,7 @@ class LinkSupervisor:
             or heartbeat_timeout_s <= 0
         ):
             raise ValueError(
-                f"missing_limit >= 1, missing_limit <= stale_limit <= {MAX_ECHO_AGE} (the 4-bit echo), "
+                f"missing_limit >= 1, missing_limit <= stale_limit <= {MAX_ECHO_AGE} (the 5-bit echo), "
                 "seq_lag_limit >= 0 and heartbeat_timeout_s > 0 are required"
             )
         n = len(nodes)

@@ -26,7 +26,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from hilctl.drivers.base import DriveState
-from hilctl.drivers.codec import Command, Emcy, EmcyCode, Feedback, Heartbeat, Status
+from hilctl.drivers.codec import SEQ_ECHO_MASK, Command, Emcy, EmcyCode, Feedback, Heartbeat, Status
 
 FAULT_BIT = {EmcyCode.WATCHDOG: 1 << 0, EmcyCode.OVERCURRENT: 1 << 1, EmcyCode.OVERTEMP: 1 << 2}
 _RECOVERABLE = (DriveState.SAFE_HOLD, DriveState.TORQUE_OFF, DriveState.FAULT)
@@ -101,7 +101,7 @@ class JointDrive:
         """Latch the pending command, run its state transitions, sample feedback."""
         cmd, self._pending = self._pending, None
         if cmd is not None:
-            self._echo = cmd.seq & 0x0F
+            self._echo = cmd.seq & SEQ_ECHO_MASK
             if cmd.fault_reset and (self.state in _RECOVERABLE or self.estop_latched):
                 self.state = DriveState.DISABLED
                 self.fault_bits = 0

@@ -232,3 +232,13 @@ def test_feedback_fast_path_counts_as_decode() -> None:
     assert d.decode(0x181, fb.encode()) == fb
     assert d.feedback(bytes(7)) is None and d.rejected[RejectReason.WRONG_LENGTH] == 1
     assert d.accepted == 2
+
+
+def test_the_dbc_names_the_codec_protocol_version(db: cantools.database.Database) -> None:
+    """Protocol 2: FEEDBACK state in 3 bits, seq echo in 5; the DBC's VERSION and attribute say so."""
+    assert db.version == f"hilctl joint protocol {codec.PROTOCOL_VERSION}"
+    assert db.dbc is not None and db.dbc.attributes["ProtocolVersion"].value == codec.PROTOCOL_VERSION
+    fb = db.get_message_by_name("FEEDBACK_1")
+    echo = fb.get_signal_by_name("seq_echo")
+    assert (echo.start, echo.length) == (3, codec.SEQ_ECHO_BITS)
+    assert fb.get_signal_by_name("state").length == 3

@@ -1,13 +1,15 @@
-"""The 4-bit seq echo unwrapped: never fresher than it is, never stuck for good."""
+"""The 5-bit seq echo unwrapped: never fresher than it is, never stuck for good."""
 
 from __future__ import annotations
 
-from hilctl.drivers.echo import EchoTracker
+import pytest
+
+from hilctl.drivers.echo import ECHO_MASK, MAX_ECHO_AGE, EchoTracker
 
 
 def _follow(tracker: EchoTracker, answers: list[tuple[int, int, bool]]) -> list[int]:
     """(command the drive echoes, commands sent, on time) -> lag the tracker reports, per answer."""
-    return [cmds - tracker.answer(echoed & 0x0F, cmds, on_time) for echoed, cmds, on_time in answers]
+    return [cmds - tracker.answer(echoed & ECHO_MASK, cmds, on_time) for echoed, cmds, on_time in answers]
 
 
 def test_in_step_answers_are_current() -> None:
@@ -46,19 +48,36 @@ def test_a_burst_of_late_answers_is_as_old_as_it_is() -> None:
     assert lags == list(range(20, 0, -1))
 
 
-def test_after_sixteen_lost_answers_two_on_time_ones_reanchor() -> None:
+def test_after_thirty_two_lost_answers_two_on_time_ones_reanchor() -> None:
     t = EchoTracker()
     _follow(t, [(k, k, True) for k in range(5)])
-    # feedback lost for 20 cycles (commands still arrive); the least advance lands 16 behind ...
-    lags = _follow(t, [(k, k, True) for k in range(25, 30)])
-    assert lags == [16, 0, 0, 0, 0]  # ... until a second answer in a row matches the last command on time
+    # feedback lost for 36 cycles (commands still arrive); the least advance lands 32 behind ...
+    lags = _follow(t, [(k, k, True) for k in range(41, 46)])
+    assert lags == [32, 0, 0, 0, 0]  # ... until a second answer in a row matches the last command on time
 
 
 def test_late_matches_do_not_reanchor() -> None:
     t = EchoTracker()
     _follow(t, [(k, k, True) for k in range(5)])
-    lags = _follow(t, [(k, k, False) for k in range(25, 30)])
-    assert lags == [16] * 5
+    lags = _follow(t, [(k, k, False) for k in range(41, 46)])
+    assert lags == [32] * 5
+
+
+@pytest.mark.parametrize("late", [16, 32])
+def test_an_answer_16_or_32_commands_late_is_never_fresh(late: int) -> None:
+    """Protocol 1's 4-bit echo aliased at exactly 16; with 5 bits neither 16 nor 32 passes for 0."""
+    t = EchoTracker()
+    _follow(t, [(k, k, True) for k in range(5)])
+    # the drive stops taking commands at 4: its echo is held while the host goes on
+    lags = _follow(t, [(4, 4 + k, True) for k in range(1, late + 1)])
+    assert lags[-1] == late and t.stuck
+    if late > MAX_ECHO_AGE:
+        return  # a steady 32 behind is indistinguishable: comm loss (at most 31) has tripped by then
+    # a burst of answers each exactly ``late`` commands late: as old as it is, never 0
+    t2 = EchoTracker()
+    _follow(t2, [(k, k, True) for k in range(5)])
+    lags2 = _follow(t2, [(k, k + late, True) for k in range(5, 5 + late)])
+    assert 0 not in lags2
 
 
 def test_a_drive_from_before_this_host_is_anchored_on_its_first_answer() -> None:
