@@ -267,8 +267,8 @@ class DriverConfig(_Section):
     kind: Literal["can"] = "can"
     # comm loss after this many SYNCs in a row that a joint did not answer at all
     feedback_timeout_cycles: int = Field(3, ge=1, le=100)
-    # comm loss once a joint's newest data is this many commands (cycles) old; at most 15, the
-    # oldest the 4-bit seq echo can tell
+    # comm loss once a joint's newest data is this many commands (cycles) old; at most 31, the
+    # oldest the 5-bit seq echo (protocol 2) can tell
     stale_feedback_cycles: int = Field(10, ge=1, le=MAX_ECHO_AGE)
     # a seq echo lagging the last command by more than this is a sequence gap
     max_seq_lag: int = Field(2, ge=0, le=7)
@@ -421,6 +421,13 @@ class DriveFaultCheck(_Section):
     policy: FlagPolicy = "trip"
 
 
+class ForeignCommanderCheck(_Section):
+    """A COMMAND, SYNC, ESTOP or enable the host did not send: a second commander on the bus."""
+
+    # what a foreign frame, a never-sent seq echo or an unasked re-enable does
+    policy: FlagPolicy = "trip"
+
+
 class WatchdogsConfig(_Section):
     """One entry per ``hilctl.checks.Check`` (field name = ``Check.key``)."""
 
@@ -433,6 +440,7 @@ class WatchdogsConfig(_Section):
     overrun: OverrunCheck = OverrunCheck()
     non_finite: NonFiniteCheck = NonFiniteCheck()
     drive_fault: DriveFaultCheck = DriveFaultCheck()
+    foreign_commander: ForeignCommanderCheck = ForeignCommanderCheck()
 
 
 class RealtimeConfig(_Section):
