@@ -14,6 +14,7 @@ from hilctl.control.model import TwoLinkModel
 from hilctl.drivers.base import DriverState, DriveState, JointInfo
 from hilctl.drivers.can_driver import CanArmDriver
 from hilctl.drivers.codec import Command
+from hilctl.drivers.echo import MAX_ECHO_AGE
 from hilctl.drivers.supervision import CommLoss, DriveFault, HeartbeatLost
 from hilctl.exceptions import DriverStateError
 
@@ -230,7 +231,7 @@ def test_a_second_host_enables_a_drive_that_still_echoes_the_first_ones_seq(
     first = rig.driver
     first.open()
     first.enable()
-    while (first._cmds + 1) % 16 != last_echo:  # close() sends one more (disabling) command
+    while (first._cmds + 1) % (MAX_ECHO_AGE + 1) != last_echo:  # close() sends one more (disabling) command
         first.read()
         first.write(np.zeros(2))
     first.close()
