@@ -49,3 +49,8 @@ def test_feasibility_of_a_week_long_slow_trajectory_is_bounded_in_time() -> None
     t0 = time.perf_counter()
     validate(loaded)
     assert time.perf_counter() - t0 < 20.0
+
+
+def test_a_run_shorter_than_one_period_is_refused_naming_the_field() -> None:
+    with pytest.raises(ProfileError, match=r"duration_s: 0.0004 s is under one period at 1000 Hz"):
+        load_profile("sim-nominal", ["deployment.duration_s=0.0004"])
