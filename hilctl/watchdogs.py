@@ -271,8 +271,13 @@ class Watchdogs:
         flags = Check(0)
         link_now: str | None = None
         fault_now: str | None = None
+        link_node = fault_node = 0  # the node each message names, so the joint reported is that one
         foreign: tuple[int | None, str] | None = None
         for ev in events:
+            if isinstance(ev, CommLoss | SeqGap | HeartbeatLost):
+                link_node = ev.node
+            elif isinstance(ev, DriveFault):
+                fault_node = ev.node
             if isinstance(ev, CommLoss):
                 self._lost_nodes.add(ev.node)
                 link_now = (
@@ -304,7 +309,7 @@ class Watchdogs:
                 detail,
             )
         if cfg.link_loss.policy != "off" and (self._lost_nodes or link_now):
-            node = min(self._lost_nodes) if self._lost_nodes else None
+            node = link_node if link_now else min(self._lost_nodes)
             detail = link_now or f"node {node} feedback lost"
             flags |= self._fired(
                 Check.LINK_LOSS,
@@ -316,8 +321,8 @@ class Watchdogs:
             )
         bad_state = not _BAD_STATES.isdisjoint(states)
         if cfg.drive_fault.policy != "off" and (self._faulted_nodes or fault_now or bad_state):
-            joint = None
-            if bad_state:
+            joint = self._nodes.get(fault_node) if fault_now else None
+            if bad_state and joint is None:
                 joint = next(i for i, s in enumerate(states) if s in _BAD_STATES)
                 fault_now = fault_now or f"drive left the enabled state ({DriveState(states[joint]).name.lower()})"
             detail = fault_now or f"nodes {sorted(self._faulted_nodes)} in fault"

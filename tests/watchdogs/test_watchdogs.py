@@ -269,3 +269,16 @@ def test_quiet_cycles_report_no_messages_and_policy_is_readable() -> None:
     v = run(w, tau=[1.0, 1.0])
     assert not v.messages and not v.tripped and v.cause == ""
     assert w.policy(Check.TORQUE_BOUND) == "clamp" and w.policy(Check.NON_FINITE) == "trip"
+
+
+def test_a_trip_names_the_joint_of_the_node_its_message_names() -> None:
+    w = dogs(link_loss={"policy": "trip"})
+    v = run(w, events=(CommLoss(1, 3, 0), CommLoss(2, 3, 0)))
+    assert v.trip is not None and v.trip.detail.startswith("node 2") and v.trip.joint == 1
+    w = dogs(drive_fault={"policy": "trip"})
+    v = run(
+        w,
+        events=(DriveFault(2, 0x2310, "overcurrent", DriveState.FAULT, 2, 0),),
+        states=(DriveState.ENABLED, DriveState.FAULT),
+    )
+    assert v.trip is not None and "node 2" in v.trip.detail and v.trip.joint == 1
