@@ -152,7 +152,7 @@ def echo_partner(endpoint: str) -> None:
 
     from hilctl.drivers.bus import open_bus, send_all
 
-    bus = open_bus("zenoh", "bench", listen=[endpoint])
+    bus = open_bus("zenoh", "bench", listen=[endpoint], role="drives")  # answers the host role
     fb = [can.Message(arbitration_id=0x180 + n, data=bytes(8), is_extended_id=False) for n in (1, 2)]
     print("ready", flush=True)
     while True:

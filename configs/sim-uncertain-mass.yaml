@@ -77,8 +77,11 @@ recorder:
   out_dir: logs
   can: false
 
-# best effort: refused settings are reported as warnings, the run goes on
-realtime: {sched_fifo: true, priority: 80, mlockall: true, cpu_affinity: null}
+# best effort: refused settings are reported as warnings, the run goes on. No SCHED_FIFO: the
+# virtual arm is a normal-priority process on the same 2 cores, and a FIFO loop starves it
+# (measured: 5 of 5 runs tripped link_loss within 0.7 s with FIFO, 5 of 5 completed without;
+# docs/profiles.md, "realtime"). A real arm's host keeps FIFO (kinova-gen2).
+realtime: {sched_fifo: false, priority: 80, mlockall: true, cpu_affinity: null}
 
 sim:
   mass_scale: 1.5
