@@ -9,7 +9,8 @@ Per joint i (SPEC 2 steps 6-7, eqs. 13 and 16-17), nu = l^2 (y_i - x1):
 with g_j Han's fal(nu, theta_j, 1), theta_j = j theta - (j - 1). In the linear zone the error
 polynomial is s^3 + k1 l s^2 + k2 l^2 s + k3 l^3. The projection removes the outward component of
 x' on the ellipsoid x^T A x = S^2 (A = L^-1 P^-1 L^-1, L = diag(l^2, l, B_f), K^T P + P K = -I),
-solved once here with scipy. Scalar arithmetic: the hot path runs it 4 times per RK4 step.
+solved once here as a 9x9 linear system (scipy's Schur-based solver would cost the daemon's
+start-up 0.3-0.8 s of imports). Scalar arithmetic: the hot path runs it 4 times per RK4 step.
 """
 
 from __future__ import annotations
@@ -19,7 +20,6 @@ import math
 from collections.abc import Callable
 
 import numpy as np
-from scipy.linalg import solve_continuous_lyapunov
 
 from hilctl.control.base import Vec
 from hilctl.control.model import ArmModel, model_terms
@@ -33,11 +33,23 @@ def fal(nu: float, theta: float) -> float:
     return math.copysign(abs(nu) ** theta, nu)
 
 
+def lyapunov(a: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """X with a X + X a^T = q for a small real a (scipy's ``solve_continuous_lyapunov``).
+
+    Column-major vec: (I kron a + a kron I) vec(X) = vec(q), exact up to round-off for the
+    observer's 3x3; unique when no two eigenvalues of a sum to zero (a Hurwitz a is fine).
+    """
+    n = a.shape[0]
+    eye = np.eye(n)
+    x = np.linalg.solve(np.kron(eye, a) + np.kron(a, eye), q.reshape(-1, order="F"))
+    return x.reshape((n, n), order="F")
+
+
 def ellipsoid(params: _EsoFields) -> tuple[np.ndarray, float]:
     """(A, S) of eqs. (16)-(17): the observer stays where sqrt(x^T A x) <= S."""
     k1, k2, k3 = params.eso_gains
     K = np.array([[-k1, 1.0, 0.0], [-k2, 0.0, 1.0], [-k3, 0.0, 0.0]])
-    P = solve_continuous_lyapunov(K.T, -np.eye(3))
+    P = lyapunov(K.T, -np.eye(3))
     Linv = np.diag([1.0 / params.l**2, 1.0 / params.l, 1.0 / params.b_f])
     A = Linv @ np.linalg.inv(P) @ Linv
     A = 0.5 * (A + A.T)
