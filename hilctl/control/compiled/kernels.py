@@ -23,8 +23,9 @@ from collections.abc import Callable
 from typing import Any, TypeVar, cast
 
 import numpy as np
-from numba import njit
 from numpy.typing import NDArray
+
+from hilctl.control.compiled.lean_numba import import_numba
 
 Arr = NDArray[np.float64]
 F = TypeVar("F", bound=Callable[..., Any])
@@ -69,14 +70,17 @@ WORK_ROWS = 17
 Y_TH, Y_BETA, Y_Z, Y_LEN = 6, 11, 12, 14
 
 
+_njit = import_numba().njit
+
+
 def _jit(fn: F) -> F:
     """``njit(cache=True)``; without any writable cache location (NUMBA_CACHE_DIR, the package's
     ``__pycache__``, the user's cache) numba refuses caching, so compile per process instead."""
     try:
-        return cast(F, njit(cache=True)(fn))
+        return cast(F, _njit(cache=True)(fn))
     except RuntimeError as exc:
         warnings.warn(f"numba cache unavailable ({exc}); kernels compile in every process", stacklevel=2)
-        return cast(F, njit(fn))
+        return cast(F, _njit(fn))
 
 
 # ---------------------------------------------------------------- shared pieces
