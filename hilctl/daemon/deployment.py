@@ -195,7 +195,9 @@ def _run(
     with ExitStack() as stack:
         stack.callback(recorder.finish)
         try:
-            recorder.start()
+            # the writer's interpreter starts (about as long as the controller's cache load) while
+            # the link and the controller are built; their events queue until it is ready
+            recorder.spawn()
             link = open_link(profile, LinkContext(dep_id, out_dir))
             stack.callback(link.close)
             if link.simulated:
@@ -226,6 +228,7 @@ def _run(
             )
             watchdogs = Watchdogs.from_profile(profile)
             timer = link.timer(dep.period_s)
+            recorder.wait_ready()  # a writer that died or hangs ends the run here, before the drives move
             driver.open()
 
             def on_cycle(cycles: int, t_s: float, worst_error_rad: float) -> None:

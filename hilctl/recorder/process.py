@@ -1,9 +1,13 @@
 """The control-process side of the recorder: non-blocking hand-off of cycles, events and frames.
 
-Phases (a state contract): constructed -> ``start()`` (rings allocated, writer process spawned and
-ready) -> ``record`` / ``event`` / ``can_frame`` from the control loop (never block; full rings drop
-and count) -> ``finish()`` (writer drains, writes the final counts, closes; idempotent; also safe
-after a failed ``start``). ``record`` is part of the realtime loop; ``start``/``finish`` are not.
+Phases (a state contract): constructed -> ``spawn()`` (rings allocated, writer process started: from
+here ``record`` / ``event`` / ``can_frame`` queue, the writer drains them once its file is open) ->
+``wait_ready()`` (returns once the writer has opened its file; raises ``RecorderError`` if it exited
+or timed out) -> the control loop's ``record`` / ``event`` / ``can_frame`` (never block; full rings
+drop and count) -> ``finish()`` (writer drains, writes the final counts, closes; idempotent; also
+safe after a failed ``spawn``/``wait_ready`` or with no ``wait_ready`` at all). ``start()`` is
+``spawn()`` then ``wait_ready()``; a daemon spawns first and builds its link and controller while
+the writer's interpreter starts. ``record`` is part of the realtime loop; the other phases are not.
 """
 
 from __future__ import annotations
@@ -113,6 +117,7 @@ class Recorder:
         self._events: ShmRing | None = None
         self._frames: ShmRing | None = None
         self._proc: multiprocessing.process.BaseProcess | None = None
+        self._spawned_at = 0.0
         self._result: RecorderResult | None = None
         self._ev_buf = np.zeros((), event_dtype(EVENT_JSON_MAX))
         self._can_buf = np.zeros((), can_dtype())
@@ -150,8 +155,13 @@ class Recorder:
 
     def start(self) -> None:
         """Allocate the rings and spawn the writer; returns once the writer has opened its file."""
+        self.spawn()
+        self.wait_ready()
+
+    def spawn(self) -> None:
+        """Allocate the rings and start the writer process; returns without waiting for it."""
         if self._proc is not None or self._result is not None:
-            raise RecorderError("Recorder.start() called twice")
+            raise RecorderError("Recorder.start() or spawn() called twice")
         self.out_dir.mkdir(parents=True, exist_ok=True)
         opts = self.options
         try:
@@ -182,15 +192,31 @@ class Recorder:
                 daemon=True,
             )
             self._proc.start()
-            deadline = time.monotonic() + opts.start_timeout_s
-            while not self._cycles.ready:
-                if not self._proc.is_alive():
+            self._spawned_at = time.monotonic()
+        except BaseException:
+            self._abort()
+            raise
+
+    def wait_ready(self) -> None:
+        """Block until the writer has opened its file (``start_timeout_s`` from ``spawn``).
+
+        On a writer that exited or timed out: stops it, releases the rings, raises ``RecorderError``.
+        """
+        proc, cycles = self._proc, self._cycles
+        if proc is None or cycles is None:
+            raise RecorderError("Recorder.wait_ready() before spawn()")
+        if self._result is not None:
+            raise RecorderError("Recorder.wait_ready() after finish()")
+        timeout_s = self.options.start_timeout_s
+        try:
+            while not cycles.ready:
+                if not proc.is_alive():
                     raise RecorderError(
-                        f"recorder writer exited with code {self._proc.exitcode} before opening {self.log_path}"
+                        f"recorder writer exited with code {proc.exitcode} before opening {self.log_path}"
                     )
-                if time.monotonic() > deadline:
-                    raise RecorderError(f"recorder writer not ready after {opts.start_timeout_s} s")
-                time.sleep(0.01)
+                if time.monotonic() > self._spawned_at + timeout_s:
+                    raise RecorderError(f"recorder writer not ready after {timeout_s} s")
+                time.sleep(0.005)
         except BaseException:
             self._abort()
             raise
