@@ -220,12 +220,14 @@ def main() -> None:
         trees["compare"] = str(a.compare / ".venv" / "bin" / "python")
     step = bare_mujoco_step_s()
     print(f"bare MuJoCo mj_step: {step * 1e6:.1f} us a step ({1e-3 / step:.0f}x real time at 1 kHz)")
+    ratios: dict[str, list[float]] = {name: [] for name in trees}
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
         for rep in range(a.repeat):
             for name, py in trees.items():
                 st = startup(py, out)
                 ratio = st["run_0.1s_s"] / st["import_numpy_mujoco_s"]
+                ratios[name].append(ratio)
                 print(
                     f"[{rep}] {name} start-up: 0.1 s lock-step run {st['run_0.1s_s']:.2f} s = {ratio:.1f}x "
                     f"'import numpy, mujoco' ({st['import_numpy_mujoco_s']:.2f} s); 'import numba' "
@@ -258,6 +260,12 @@ def main() -> None:
                         f"{rt['overruns']}, dropped {rt['dropped']}\n      sections p50 us {rt['sections_p50_us']}"
                         f"\n      sections p99 us {rt['sections_p99_us']}"
                     )
+    for name, rs in ratios.items():
+        # each ratio pairs a run with the import timed just before it: the median of those pairs
+        print(
+            f"{name} start-up over {len(rs)} runs: median {np.median(rs):.1f}x 'import numpy, mujoco' "
+            f"(min {min(rs):.1f}x, max {max(rs):.1f}x)"
+        )
 
 
 if __name__ == "__main__":
