@@ -1,7 +1,5 @@
 """``python -m hilctl`` is ``hilctl``."""
 
-import sys
+from hilctl.cli import console
 
-from hilctl.cli import main
-
-sys.exit(main())
+console()

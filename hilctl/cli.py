@@ -7,6 +7,7 @@ Exit codes: see ``hilctl.exit_codes``.
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import os
 import subprocess
@@ -14,7 +15,7 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 from hilctl.exceptions import (
     CampaignError,
@@ -469,3 +470,15 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 if __name__ == "__main__":
     sys.exit(main())
+
+
+def console() -> NoReturn:
+    """The ``hilctl`` command: ``main``, then exit without a last garbage collection.
+
+    Python's shutdown collects every generation before it frees the modules: about 0.45 s after a
+    run here (numba, mujoco, pydantic). Freezing the heap leaves that memory to the OS, which
+    reclaims it at exit anyway; in-process callers of ``main`` (tests) keep the normal collector.
+    """
+    code = main()
+    gc.freeze()
+    sys.exit(code)
