@@ -99,21 +99,23 @@ class TrajectoryTorque:
 
 
 def model_bounds(model: ArmModel, samples: int = 2000, seed: int = 0) -> ModelBounds:
-    """Bounds of M, C, F, G over random joint positions in [-pi, pi]^n (and unit velocities)."""
+    """Bounds of M, C, F, G over random joint positions in [-pi, pi]^n (and unit velocities).
+
+    The model is evaluated per sample (its interface), the eigenvalues and norms in one batched
+    call each: every ``hilctl run`` validates, so this is start-up time.
+    """
     rng = np.random.default_rng(seed)
     n = model.n
-    m_min, m_max, zc, zg, zfd = math.inf, 0.0, 0.0, 0.0, 0.0
     zfs = float(np.linalg.norm(model.F(np.zeros(n))))
-    for _ in range(samples):
-        q = rng.uniform(-math.pi, math.pi, n)
-        v = rng.normal(size=n)
-        v /= np.linalg.norm(v)
-        eig = np.linalg.eigvalsh(model.M(q))
-        m_min, m_max = min(m_min, float(eig[0])), max(m_max, float(eig[-1]))
-        zc = max(zc, float(np.linalg.norm(model.C(q, v), 2)))
-        zg = max(zg, float(np.linalg.norm(model.G(q))))
-        zfd = max(zfd, float(np.linalg.norm(model.F(v))) - zfs)
-    return ModelBounds(m_min, m_max, zc, zfd, zfs, zg)
+    draws = [(rng.uniform(-math.pi, math.pi, n), rng.normal(size=n)) for _ in range(samples)]
+    qs = np.array([q for q, _ in draws])
+    vs = np.array([v for _, v in draws])
+    vs /= np.linalg.norm(vs, axis=1, keepdims=True)
+    eig = np.linalg.eigvalsh(np.array([model.M(q) for q in qs]))
+    zc = float(np.linalg.norm(np.array([model.C(q, v) for q, v in zip(qs, vs)]), 2, axis=(1, 2)).max())
+    zg = float(np.linalg.norm(np.array([model.G(q) for q in qs]), axis=1).max())
+    zfd = float((np.linalg.norm(np.array([model.F(v) for v in vs]), axis=1) - zfs).max())
+    return ModelBounds(float(eig[:, 0].min()), float(eig[:, -1].max()), max(zc, 0.0), max(zfd, 0.0), zfs, max(zg, 0.0))
 
 
 def _s_total(params: EsoRbfParams, n: int) -> float:
