@@ -165,9 +165,9 @@ def zenoh_rtt(cycles: int) -> dict[str, float]:
     import can
 
     from hilctl.drivers.bus import open_bus
-    from hilctl.sim.link import free_port
+    from hilctl.drivers.zenoh_bus import free_loopback_endpoint
 
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    endpoint = free_loopback_endpoint()
     proc = subprocess.Popen([sys.executable, str(HERE), "--echo-partner", endpoint], stdout=subprocess.PIPE, text=True)
     try:
         assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"

@@ -59,11 +59,13 @@ def _as_list(endpoints: str | Sequence[str] | None) -> list[str]:
     return [endpoints] if isinstance(endpoints, str) else list(endpoints)
 
 
-def free_loopback_endpoint() -> str:
-    """``tcp/127.0.0.1:PORT`` with a port nobody listens on now (bound to port 0, then released)."""
+def free_loopback_endpoint(proto: str = "tcp") -> str:
+    """``PROTO/127.0.0.1:PORT`` with a TCP port nobody listens on now (bound to port 0, then released).
+
+    ``tcp`` and ``tls`` (TLS runs over TCP) both fit; a deployment's bus gets a fresh one."""
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+        return f"{proto}/127.0.0.1:{s.getsockname()[1]}"
 
 
 def bus_key(channel: str, role: Role) -> str:

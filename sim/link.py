@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import os
 import shutil
-import socket
 import subprocess
 import sys
 import tempfile
@@ -35,13 +34,6 @@ from hilctl.sim.drive import DriveConfig
 from hilctl.sim.virtual_arm import VirtualArm, VirtualArmConfig
 
 ARM_START_TIMEOUT_S = 20.0
-
-
-def free_port() -> int:
-    """A free TCP port on loopback (for the Zenoh bus of one deployment)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def virtual_arm_config(profile: Profile, record_path: str | None = None) -> VirtualArmConfig:
@@ -124,7 +116,9 @@ class OwnProcessSimLink(ArmLink):
     def open(cls, profile: Profile, context: LinkContext) -> OwnProcessSimLink:
         link = profile.link
         assert isinstance(link, SimOwnProcessLinkConfig)
-        listen = list(link.listen) if link.listen is not None else [f"tls/127.0.0.1:{free_port()}"]
+        from hilctl.drivers.zenoh_bus import free_loopback_endpoint  # zenoh only for this link
+
+        listen = list(link.listen) if link.listen is not None else [free_loopback_endpoint("tls")]
         private_dir = Path(tempfile.mkdtemp(prefix=f"hilctl-{context.deployment_id}-"))  # 0700
         try:
             creds = create_deployment_credentials(private_dir / "tls", names=_listen_names(listen))

@@ -54,9 +54,9 @@ def cycle_substeps(params: EsoRbfParams | RobustAdaptiveParams, dt: float) -> in
     return substeps_for(params, dt, chi_rate(params) if isinstance(params, EsoRbfParams) else 0.0)
 
 
-def rk4_weights(params: EsoRbfParams, dt: float, chi_rate: float) -> tuple[int, float, list[float]]:
+def rk4_weights(params: EsoRbfParams, dt: float) -> tuple[int, float, list[float]]:
     """(sub-steps, leakage decay e^{-gamma rho h}, stage weights gamma h b_s e^{-gamma rho h (1 - c_s)})."""
-    nsub = substeps_for(params, dt, chi_rate)
+    nsub = cycle_substeps(params, dt)
     h = dt / nsub
     lk = params.gamma * params.rho * h
     return nsub, math.exp(-lk), [params.gamma * h * b * math.exp(-lk * (1 - c)) for b, c in zip(_B, _C)]
@@ -95,8 +95,7 @@ class EsoRbfController(Controller):
         self.K1, self.K2 = list(params.K1), list(params.K2)
         self.nn_bound = [i * params.tau_n_nm for i in params.iota]
         self._dt_cached = -1.0
-        self._chi_rate = chi_rate(params)
-        self._setup_step(period_s, self._chi_rate)
+        self._setup_step(period_s)
         N = params.n_neurons
         self._zmat = rbf_matrix(params, n)
         self._buf = np.empty((4, N))
@@ -109,9 +108,9 @@ class EsoRbfController(Controller):
     def n(self) -> int:
         return self._n
 
-    def _setup_step(self, dt: float, chi_rate: float) -> None:
+    def _setup_step(self, dt: float) -> None:
         """Sub-step count and RK4 weights for a sample of length dt (recomputed if dt changes)."""
-        self._nsub, self._decay, self._bw = rk4_weights(self.params, dt, chi_rate)
+        self._nsub, self._decay, self._bw = rk4_weights(self.params, dt)
         self._dt_cached = dt
 
     def reset(self, t: float, q: Vec) -> None:
@@ -182,7 +181,7 @@ class EsoRbfController(Controller):
         if not self._pending:
             raise ControllerStateError("advance() needs a compute() of this sample first")
         if dt != self._dt_cached:
-            self._setup_step(dt, self._chi_rate)
+            self._setup_step(dt)
         last = self._last
         u = observer_input(self.model, last["qf"], tau_applied)
         h = dt / self._nsub

@@ -16,7 +16,8 @@ import math
 import numpy as np
 
 from hilctl.control.base import Controller, ControlTelemetry, Vec
-from hilctl.control.eso import FalEso, observer_input, substeps_for
+from hilctl.control.eso import FalEso, observer_input
+from hilctl.control.eso_rbf import cycle_substeps
 from hilctl.control.kalman import KalmanFrontEnd
 from hilctl.control.model import ArmModel, TwoLinkModel
 from hilctl.control.params import KalmanParams, RobustAdaptiveParams
@@ -158,7 +159,7 @@ class RobustAdaptiveController(Controller):
         if not self._ref:
             raise ControllerStateError("advance() needs a compute() of this sample first")
         if dt != self._dt:
-            self._nsub, self._dt = substeps_for(self.params, dt), dt
+            self._nsub, self._dt = cycle_substeps(self.params, dt), dt
         u = observer_input(self.model, self._qf, tau_applied)
         y = self.x1 + self.x2 + self.x3 + self.theta + [self.beta_hat] + self.z
         h = dt / self._nsub

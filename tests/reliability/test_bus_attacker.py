@@ -150,7 +150,7 @@ def _probe(host: ZenohBus, seconds: float) -> tuple[int, set[DriveState]]:
 @pytest.fixture
 def deployment(tmp_path: Path) -> Iterator[Deployment]:
     creds = create_deployment_credentials(tmp_path / "tls")
-    endpoint = free_loopback_endpoint().replace("tcp/", "tls/")
+    endpoint = free_loopback_endpoint("tls")
     cfg = tmp_path / "arm.json"
     cfg.write_text("{}")  # the default VirtualArmConfig: two drives, disabled
     argv = [sys.executable, "-m", "hilctl.sim.arm_process", "--config", str(cfg), "--zenoh-listen", endpoint]
@@ -213,7 +213,7 @@ def test_a_squatter_on_the_arm_endpoint_hears_nothing_from_the_host(tmp_path: Pa
     """The daemon connects only to a peer with a certificate of its own CA and a verified name."""
     creds = create_deployment_credentials(tmp_path / "tls")
     squatter_creds = create_deployment_credentials(tmp_path / "squat")
-    endpoint = free_loopback_endpoint().replace("tcp/", "tls/")
+    endpoint = free_loopback_endpoint("tls")
     squatter_tls = _tls_args(squatter_creds.drives)
     squatter = _run_attacker("--listen", endpoint, "--seconds", "2.0", "--flood", "0", *squatter_tls)
     time.sleep(0.5)

@@ -24,8 +24,8 @@ import numpy as np
 
 from hilctl.control.base import Controller, ControlTelemetry, Vec
 from hilctl.control.compiled import kernels as K
-from hilctl.control.eso import FalEso, substeps_for
-from hilctl.control.eso_rbf import check_dimensions, chi_rate, rbf_matrix, rk4_weights
+from hilctl.control.eso import FalEso
+from hilctl.control.eso_rbf import check_dimensions, cycle_substeps, rbf_matrix, rk4_weights
 from hilctl.control.kalman import gain_schedule
 from hilctl.control.model import ArmModel, TwoLinkModel
 from hilctl.control.params import (
@@ -198,7 +198,6 @@ class CompiledEsoRbfController(CompiledController):
         p[K.P_CLIP] = 1.0 if params.nn_clip else 0.0
         self.pj[K.J_K1], self.pj[K.J_K2] = params.K1, params.K2
         self.pj[K.J_NNB] = [i * params.tau_n_nm for i in params.iota]
-        self._chi_rate = chi_rate(params)
         zmat = rbf_matrix(params, self._n)
         self.rbf = np.zeros((7, zmat.shape[1]))
         self.rbf[:3] = zmat
@@ -218,7 +217,7 @@ class CompiledEsoRbfController(CompiledController):
         self.W[:] = 0.0
 
     def _set_dt(self, dt: float) -> None:
-        nsub, decay, bw = rk4_weights(self.params, dt, self._chi_rate)
+        nsub, decay, bw = rk4_weights(self.params, dt)
         self.p[K.P_NSUB], self.p[K.P_DECAY] = nsub, decay
         self.p[K.P_BW : K.P_BW + 4] = bw
 
@@ -269,7 +268,7 @@ class CompiledRobustAdaptiveController(CompiledController):
         self.y[K.Y_TH : K.Y_TH + 5] = self.theta0
 
     def _set_dt(self, dt: float) -> None:
-        self.p[K.P_NSUB] = substeps_for(self.params, dt)
+        self.p[K.P_NSUB] = cycle_substeps(self.params, dt)
 
     def _compute(self, t: float) -> None:
         K.robust_compute(t, self._q, self.p, self.pj, self.kg, self.x, self.s, self.y, self.work, self.tau)
