@@ -59,9 +59,6 @@ class InProcessBus(can.BusABC):
             self.pump()
         return inbox.popleft() if inbox else None
 
-    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
-        return self.recv(timeout), True
-
     def shutdown(self) -> None:
         peer, self._peer = self._peer, None
         if peer is not None:

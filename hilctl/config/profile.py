@@ -22,6 +22,7 @@ from hilctl.control.model import TwoLinkParams
 from hilctl.control.params import ControllerParams, EsoRbfParams, KalmanParams, PidParams, RobustAdaptiveParams
 from hilctl.control.trajectory import Sinusoid
 from hilctl.drivers.echo import MAX_ECHO_AGE
+from hilctl.drivers.link import BUILTIN_LINKS
 from hilctl.recorder.options import RecorderOptions
 
 Policy = Literal["off", "warn", "clamp", "trip"]
@@ -331,7 +332,7 @@ class PluginLinkConfig(_Section):
     options: dict[str, Any] = {}
 
 
-BUILTIN_LINK_KINDS = ("can", "sim-in-process", "sim-own-process")
+BUILTIN_LINK_KINDS = tuple(BUILTIN_LINKS)  # the backends' table names them; each has its section above
 SIM_LINK_KINDS = ("sim-in-process", "sim-own-process")
 
 

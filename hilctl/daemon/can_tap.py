@@ -45,9 +45,6 @@ class RecordingBus(can.BusABC):
             self._tap(msg, rx=True)
         return msg
 
-    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
-        return self.recv(timeout), True
-
     def shutdown(self) -> None:
         """The inner bus belongs to whoever opened it; only this wrapper closes here."""
         super().shutdown()
