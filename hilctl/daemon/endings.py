@@ -83,20 +83,20 @@ def hold_safe(
     for _ in range(listen_cycles):
         sample = driver.read()
         answered = sample.fresh if sample.heard is None else sample.heard
-        heard = [h or bool(a) for h, a in zip(heard, answered)]
         for i, (s, a) in enumerate(zip(sample.states, answered)):
             if a:
+                heard[i] = True
                 reenabled[i] = reenabled[i] or (was_safe[i] and s is DriveState.ENABLED)
                 was_safe[i] = was_safe[i] or s in SAFE_STATES
         timer.wait()
-    seen = [] if sample is None else [s.name.lower() if h else "unknown" for s, h in zip(sample.states, heard)]
-    safe = bool(seen) and all(h and s in SAFE_STATES for s, h in zip(sample.states if sample else (), heard))
+    last = sample.states if sample is not None else ()
+    seen = [s.name.lower() if h else "unknown" for s, h in zip(last, heard)]
+    safe = bool(last) and not any(reenabled) and all(h and s in SAFE_STATES for s, h in zip(last, heard))
     fields: dict[str, Any] = {"drive_states": seen, "listened_s": listen_cycles * timer.period_s}
     states = true_states()
     if states is not None:
         fields["true_drive_states"] = [s.name.lower() for s in states]
     if any(reenabled):
-        safe = False
         fields["reenabled_drives"] = [j.name for j, r in zip(driver.joints, reenabled) if r]
     state = "re-enabled after the safe state" if any(reenabled) else "safe" if safe else "not seen safe"
     recorder.event("state", state=state, **fields)
