@@ -2,6 +2,7 @@
 
     python bench/bench_daemon.py [--lockstep-s 10] [--realtime-s 20] [--rtt-cycles 3000]
                                  [--compare OTHER_TREE] [--repeat 2]
+    python bench/bench_daemon.py --series 20 [--realtime-s 20] [--load]
 
 Prints, measured in this run:
 
@@ -13,6 +14,10 @@ Prints, measured in this run:
   trip with a partner that answers at once (``--echo-partner``, a process of this script);
 - realtime: a 1 kHz run of the default profile; per-section p50/p99 from the records' ``*_s``
   fields, lateness p50/p99, overruns, dropped records, how it ended.
+
+``--series N`` runs only N consecutive realtime runs of the default profile and prints each one's
+figures and how many completed without a trip; ``--load`` keeps one CPU-bound process (a busy
+Python loop) running beside them, the "one background process" figure.
 
 ``--compare TREE`` runs the subprocess parts with ``TREE/.venv/bin/python`` too, interleaved with
 this tree's (the host's speed swings 2-3x within an hour: only ratios of neighbours mean much).
@@ -77,6 +82,8 @@ def sections(log: str) -> dict[str, Any]:
     return {
         "cycle_p50_us": _us(np.median(step)),
         "cycle_mean_us": _us(np.mean(step)),
+        # the cycle's own work, every section (the rest of the period is the timer's wait)
+        "natural_p50_us": _us(np.median(sum(c[k] for k in SECTIONS))),
         "sections_p50_us": {k[:-2]: _us(np.median(c[k])) for k in SECTIONS},
         "sections_p99_us": {k[:-2]: _us(np.percentile(c[k], 99)) for k in SECTIONS},
         "controller_build_s": build[0] if build else None,
@@ -109,6 +116,34 @@ def realtime(python: str, duration_s: float, out: Path) -> dict[str, Any]:
         "overruns": loop["overruns"],
         "dropped": summary["records_dropped"],
     }
+
+
+def series(python: str, runs: int, duration_s: float, out: Path, load: bool) -> None:
+    """``runs`` consecutive realtime runs (optionally beside one busy process): each, then the tally."""
+    hog = subprocess.Popen([sys.executable, "-c", "while True: pass"]) if load else None
+    done: list[dict[str, Any]] = []
+    try:
+        for i in range(runs):
+            rt = realtime(python, duration_s, out)
+            done.append(rt)
+            print(
+                f"run {i + 1}/{runs}: {rt['exit']}, {rt['cycles']} cycles, lateness p99 {rt['lateness_p99_us']} us, "
+                f"overruns {rt['overruns']} ({100 * rt['overruns'] / max(rt['cycles'], 1):.2f} %), "
+                f"dropped {rt['dropped']}, natural cycle p50 {rt['natural_p50_us']} us",
+                flush=True,
+            )
+    finally:
+        if hog is not None:
+            hog.kill()
+            hog.wait()
+    completed = sum(r["exit"] == "completed" for r in done)
+    p99 = [r["lateness_p99_us"] for r in done]
+    over = [100 * r["overruns"] / max(r["cycles"], 1) for r in done]
+    print(
+        f"series{' with one busy process' if load else ''}: {completed}/{runs} completed; lateness p99 median "
+        f"{np.median(p99):.0f} us (max {max(p99):.0f}); overruns median {np.median(over):.2f} % "
+        f"(max {max(over):.2f} %); dropped {sum(r['dropped'] for r in done)}"
+    )
 
 
 # ---------------------------------------------------------------------- the bus, part run per tree
@@ -206,6 +241,8 @@ def main() -> None:
     ap.add_argument("--rtt-cycles", type=int, default=3000)
     ap.add_argument("--compare", type=Path, help="another tree with its own .venv, run interleaved")
     ap.add_argument("--repeat", type=int, default=1)
+    ap.add_argument("--series", type=int, default=0, help="only N consecutive realtime runs")
+    ap.add_argument("--load", action="store_true", help="with --series: one CPU-bound process beside the runs")
     ap.add_argument("--bus-part", type=int, help=argparse.SUPPRESS)
     ap.add_argument("--echo-partner", help=argparse.SUPPRESS)
     a = ap.parse_args()
@@ -214,6 +251,10 @@ def main() -> None:
         return
     if a.bus_part:
         print(json.dumps({"sync_to_feedback": sync_to_feedback(a.bus_part), "zenoh_rtt": zenoh_rtt(a.bus_part)}))
+        return
+    if a.series:
+        with tempfile.TemporaryDirectory() as tmp:
+            series(sys.executable, a.series, a.realtime_s, Path(tmp), a.load)
         return
     trees = {"this": sys.executable}
     if a.compare is not None:

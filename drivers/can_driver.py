@@ -44,6 +44,7 @@ from hilctl.drivers.codec import (
     SYNC_ID,
     TORQUE_NM_PER_LSB,
     CommandEncoder,
+    DataFrame,
     Decoder,
     Emcy,
     Estop,
@@ -63,7 +64,7 @@ _HOST_IDS = frozenset({ESTOP_ID, SYNC_ID, *(COMMAND_BASE + n for n in NODE_IDS)}
 
 
 def _message(frame: Sync | Estop) -> can.Message:
-    return can.Message(arbitration_id=frame.arbitration_id, data=frame.encode(), is_extended_id=False)
+    return DataFrame(frame.arbitration_id, frame.encode())
 
 
 class CanArmDriver(ArmDriver):

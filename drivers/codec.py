@@ -105,12 +105,28 @@ def _crc_after_id(arbitration_id: int) -> int:
     return table[table[0xFF ^ (arbitration_id & 0xFF)] ^ (arbitration_id >> 8)]
 
 
+def _crc_powers() -> tuple[tuple[int, ...], ...]:
+    """``_POW[k][x]``: the table applied k times (k = 0..7).
+
+    The byte step ``r = T[r ^ b]`` is linear over GF(2), so the register after a COMMAND's 7 body
+    bytes is ``T^7[r0] ^ T^7[b0] ^ T^6[b1] ^ ... ^ T^1[b6]``: a sum of table lookups, no loop, and
+    the zero bytes a host writes (damping, reserved) add nothing.
+    """
+    powers = [tuple(range(256))]
+    for _ in range(7):
+        powers.append(tuple(_CRC_TABLE[x] for x in powers[-1]))
+    return tuple(powers)
+
+
+_POW = _crc_powers()
+
+
 def _crc_body(register: int, body: bytes | bytearray) -> int:
     """Finish a COMMAND CRC from ``register`` over bytes 0-6 of ``body``."""
-    table = _CRC_TABLE
-    for b in body[:7]:
-        register = table[register ^ b]
-    return register ^ 0xFF
+    p7, p6, p5, p4, p3, p2, p1 = _POW[7], _POW[6], _POW[5], _POW[4], _POW[3], _POW[2], _POW[1]
+    return (
+        p7[register] ^ p7[body[0]] ^ p6[body[1]] ^ p5[body[2]] ^ p4[body[3]] ^ p3[body[4]] ^ p2[body[5]] ^ p1[body[6]]
+    ) ^ 0xFF
 
 
 def command_crc(arbitration_id: int, body: bytes | bytearray) -> int:
@@ -184,13 +200,17 @@ class Feedback:
         return FEEDBACK_BASE + self.node
 
     def encode(self) -> bytes:
-        pos = _q(self.position_rad, POSITION_RAD_PER_LSB, _I24_MAX)
-        head = (pos << 8) | ((self.seq_echo & SEQ_ECHO_MASK) << 3) | (int(self.state) & STATE_MASK)
-        return _FEEDBACK.pack(
-            head,
-            _q(self.velocity_rad_s, VELOCITY_RAD_S_PER_LSB, _I16_MAX),
-            _q(self.torque_nm, TORQUE_NM_PER_LSB, _I16_MAX),
-        )
+        return _feedback_bytes(self.state, self.seq_echo, self.position_rad, self.velocity_rad_s, self.torque_nm)
+
+
+def _feedback_bytes(
+    state: DriveState, seq_echo: int, position_rad: float, velocity_rad_s: float, torque_nm: float
+) -> bytes:
+    pos = _q(position_rad, POSITION_RAD_PER_LSB, _I24_MAX)
+    head = (pos << 8) | ((seq_echo & SEQ_ECHO_MASK) << 3) | (int(state) & STATE_MASK)
+    return _FEEDBACK.pack(
+        head, _q(velocity_rad_s, VELOCITY_RAD_S_PER_LSB, _I16_MAX), _q(torque_nm, TORQUE_NM_PER_LSB, _I16_MAX)
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -260,34 +280,73 @@ class Heartbeat:
 Frame = Estop | Sync | Emcy | Feedback | Command | Status | Heartbeat
 #: a FEEDBACK's fields as ``Decoder.feedback`` returns them: state, seq echo, rad, rad/s, Nm
 FeedbackValues = tuple[DriveState, int, float, float, float]
+#: a COMMAND's fields as ``Decoder.command`` returns them: Nm, enable, fault reset, seq, Nm s/rad, mode
+CommandValues = tuple[float, bool, bool, int, float, int]
+
+
+class DataFrame(can.Message):
+    """A standard-id data frame as ``can.Message(arbitration_id=..., data=..., is_extended_id=False)``
+    builds it (every attribute the same, tested), in half its time: the protocol's frames are all
+    of this kind, and a cycle builds five."""
+
+    __slots__ = ()
+
+    def __init__(self, arbitration_id: int, data: bytes) -> None:  # the base's checks never apply here
+        self.timestamp = 0.0
+        self.arbitration_id = arbitration_id
+        self.is_extended_id = False
+        self.is_remote_frame = False
+        self.is_error_frame = False
+        self.channel = None
+        self.is_fd = False
+        self.is_rx = True
+        self.bitrate_switch = False
+        self.error_state_indicator = False
+        self.data = bytearray(data)
+        self.dlc = len(data)
 
 
 def messages(frames: Iterable[Frame]) -> list[can.Message]:
     """Frames as python-can messages, a cycle's worth in one call."""
-    return [can.Message(arbitration_id=f.arbitration_id, data=f.encode(), is_extended_id=False) for f in frames]
+    return [DataFrame(f.arbitration_id, f.encode()) for f in frames]
 
 
 class CommandEncoder:
     """The host's COMMAND frames of one cycle, every joint in one call.
 
-    Same bytes as ``Command.encode`` (tested): the CRC register after each node's id is computed
-    once, and no frame objects are built on the hot path.
+    Same bytes as ``Command.encode`` (tested), without frame objects: the CRC is the node's
+    constant (its id through the table 7 times) plus one lookup per nonzero body byte.
     """
 
     def __init__(self, nodes: Sequence[int]) -> None:
         self._ids = [COMMAND_BASE + n for n in nodes]
-        self._crc_id = [_crc_after_id(i) for i in self._ids]
+        self._crc_id = [_POW[7][_crc_after_id(i)] ^ 0xFF for i in self._ids]
 
     def encode(
         self, torques_nm: Sequence[float], enable: Sequence[bool], fault_reset: Sequence[bool], seq: int
     ) -> list[can.Message]:
         """One message per node, in node order: torque, enable and fault-reset flags, one seq."""
-        pack, seq, out = _COMMAND.pack, seq & 0xFF, []
+        pack, seq = _COMMAND.pack, seq & 0xFF
+        out: list[can.Message] = []
+        p7, p6, p5, p2 = _POW[7], _POW[6], _POW[5], _POW[2]
+        seq_crc = p2[seq]
         for i, arb in enumerate(self._ids):
             flags = (FLAG_ENABLE if enable[i] else 0) | (FLAG_FAULT_RESET if fault_reset[i] else 0)
-            body = pack(_q(torques_nm[i], TORQUE_NM_PER_LSB, _I16_MAX), flags, 0, seq, 0, 0)
-            data = body[:7] + bytes((_crc_body(self._crc_id[i], body),))
-            out.append(can.Message(arbitration_id=arb, data=data, is_extended_id=False))
+            t = _q(torques_nm[i], TORQUE_NM_PER_LSB, _I16_MAX)
+            crc = self._crc_id[i] ^ p7[t & 0xFF] ^ p6[(t >> 8) & 0xFF] ^ p5[flags] ^ seq_crc
+            out.append(DataFrame(arb, pack(t, flags, 0, seq, 0, crc)))
+        return out
+
+
+class FeedbackEncoder:
+    """A drive set's FEEDBACK frames of one SYNC in one call (the virtual arm's hot path)."""
+
+    def __init__(self, nodes: Sequence[int]) -> None:
+        self._ids = [FEEDBACK_BASE + n for n in nodes]
+
+    def encode(self, rows: Sequence[FeedbackValues]) -> list[can.Message]:
+        """One message per node, in node order, from (state, seq echo, rad, rad/s, Nm) rows."""
+        out: list[can.Message] = [DataFrame(arb, _feedback_bytes(*row)) for arb, row in zip(self._ids, rows)]
         return out
 
 
@@ -374,6 +433,36 @@ class Decoder:
             tau * TORQUE_NM_PER_LSB,
         )
 
+    def command(self, node: int, data: bytes | bytearray) -> CommandValues | None:
+        """A COMMAND frame's fields (torque, enable, fault reset, seq, damping, mode) without building
+        a frame: a drive's hot path, for the id it knows is its own COMMAND."""
+        if len(data) != _COMMAND.size:
+            self._reject(RejectReason.WRONG_LENGTH)
+            return None
+        values = self._command(node, COMMAND_BASE + node, data)
+        if values is not None:
+            self.accepted += 1
+        return values
+
+    def _command(self, node: int, arbitration_id: int, data: bytes | bytearray) -> CommandValues | None:
+        if command_crc(arbitration_id, data) != data[7]:
+            self._reject(RejectReason.BAD_CRC)
+            return None
+        tau, flags, damping, seq, _res, _crc = _COMMAND.unpack(data)
+        last = self._last_seq.get(node)
+        if last is not None and not 0 < ((seq - last) & 0xFF) < 128:
+            self._reject(RejectReason.STALE_SEQ)
+            return None
+        self._last_seq[node] = seq
+        return (
+            tau * TORQUE_NM_PER_LSB,
+            bool(flags & FLAG_ENABLE),
+            bool(flags & FLAG_FAULT_RESET),
+            seq,
+            damping * DAMPING_NMS_PER_LSB,
+            (flags >> 2) & 0x03,
+        )
+
     def decode(self, arbitration_id: int, data: bytes | bytearray, *, extended: bool = False) -> Frame | None:
         entry = None if extended else self._table.get(arbitration_id)
         if entry is None:
@@ -393,24 +482,8 @@ class Decoder:
             values = self._feedback(data)
             return None if values is None else Feedback(node, *values)
         if kind is _Kind.COMMAND:
-            if command_crc(arbitration_id, data) != data[7]:
-                self._reject(RejectReason.BAD_CRC)
-                return None
-            tau, flags, damping, seq, _res, _crc = _COMMAND.unpack(data)
-            last = self._last_seq.get(node)
-            if last is not None and not 0 < ((seq - last) & 0xFF) < 128:
-                self._reject(RejectReason.STALE_SEQ)
-                return None
-            self._last_seq[node] = seq
-            return Command(
-                node,
-                tau * TORQUE_NM_PER_LSB,
-                bool(flags & FLAG_ENABLE),
-                bool(flags & FLAG_FAULT_RESET),
-                seq,
-                damping * DAMPING_NMS_PER_LSB,
-                (flags >> 2) & 0x03,
-            )
+            fields = self._command(node, arbitration_id, data)
+            return None if fields is None else Command(node, *fields)
         if kind is _Kind.SYNC:
             return Sync(data[0])
         if kind is _Kind.ESTOP:

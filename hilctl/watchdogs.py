@@ -71,6 +71,7 @@ class TripInfo:
 
 
 _NO_MESSAGES: Mapping[Check, str] = MappingProxyType({})
+_QUIET = Check(0)  # built once: an enum call per cycle is not free
 
 
 class Verdict(NamedTuple):
@@ -188,7 +189,7 @@ class Watchdogs:
         ):
             return self._finish([0.0] * n, self._non_finite(q, qdot_est, error, tau_cmd))
 
-        flags = Check(0)
+        flags = _QUIET
         if sample is not None and (
             sample.events or self._lost_nodes or self._faulted_nodes or not _BAD_STATES.isdisjoint(sample.states)
         ):

@@ -26,7 +26,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from hilctl.drivers.base import DriveState
-from hilctl.drivers.codec import SEQ_ECHO_MASK, Command, Emcy, EmcyCode, Feedback, Heartbeat, Status
+from hilctl.drivers.codec import SEQ_ECHO_MASK, CommandValues, Emcy, EmcyCode, FeedbackValues, Heartbeat, Status
 
 FAULT_BIT = {EmcyCode.WATCHDOG: 1 << 0, EmcyCode.OVERCURRENT: 1 << 1, EmcyCode.OVERTEMP: 1 << 2}
 _RECOVERABLE = (DriveState.SAFE_HOLD, DriveState.TORQUE_OFF, DriveState.FAULT)
@@ -65,7 +65,7 @@ class JointDrive:
         self.state = DriveState.DISABLED
         self.fault_bits = 0
         self.tau_applied_nm = 0.0
-        self._pending: Command | None = None
+        self._pending: CommandValues | None = None
         self.estop_latched = False
         self.refused_commands = 0
         self._last_seq: int | None = None  # the seq of the last command taken
@@ -88,35 +88,38 @@ class JointDrive:
             return None
         return (self._last_seq + 1) & 0xFF
 
-    def on_command(self, cmd: Command, t_s: float) -> None:
-        """A valid command arrived: store it for the next SYNC and feed the watchdog."""
-        if self.estop_latched and self._last_seq is not None and cmd.seq != (self._last_seq + 1) & 0xFF:
+    def on_command(self, cmd: CommandValues, t_s: float) -> None:
+        """A valid command arrived (``Decoder.command``'s fields): stored for the next SYNC, and it
+        feeds the watchdog."""
+        seq = cmd[3]
+        if self.estop_latched and self._last_seq is not None and seq != (self._last_seq + 1) & 0xFF:
             self.refused_commands += 1
             return
-        self._last_seq = cmd.seq
+        self._last_seq = seq
         self._pending = cmd
         self._last_valid_s = t_s
 
-    def on_sync(self, t_s: float, q_rad: float, qdot_rad_s: float) -> Feedback:
-        """Latch the pending command, run its state transitions, sample feedback."""
+    def on_sync(self, t_s: float, q_rad: float, qdot_rad_s: float) -> FeedbackValues:
+        """Latch the pending command, run its state transitions, sample feedback (its fields)."""
         cmd, self._pending = self._pending, None
         if cmd is not None:
-            self._echo = cmd.seq & SEQ_ECHO_MASK
-            if cmd.fault_reset and (self.state in _RECOVERABLE or self.estop_latched):
+            torque_nm, enable, fault_reset, seq, damping_nms, _mode = cmd
+            self._echo = seq & SEQ_ECHO_MASK
+            if fault_reset and (self.state in _RECOVERABLE or self.estop_latched):
                 self.state = DriveState.DISABLED
                 self.fault_bits = 0
                 self.estop_latched = False
                 self._emcy(EmcyCode.CLEARED, t_s)
-            elif cmd.enable and self.state is DriveState.DISABLED and not self.estop_latched:
+            elif enable and self.state is DriveState.DISABLED and not self.estop_latched:
                 self.state = DriveState.ENABLED
                 self._last_valid_s = t_s
-            elif not cmd.enable and self.state is DriveState.ENABLED:
+            elif not enable and self.state is DriveState.ENABLED:
                 self.state = DriveState.DISABLED
-            self._tau_cmd = cmd.torque_nm if self.state is DriveState.ENABLED else 0.0
-            self._damping = cmd.damping_nms
+            self._tau_cmd = torque_nm if self.state is DriveState.ENABLED else 0.0
+            self._damping = damping_nms
         noise = self.config.encoder_noise_rad
         q = q_rad + (self._rng.normal(0.0, noise) if noise > 0 else 0.0)
-        return Feedback(self.node, self.state, self._echo, q, qdot_rad_s, self.tau_applied_nm)
+        return (self.state, self._echo, q, qdot_rad_s, self.tau_applied_nm)
 
     def on_estop(self, t_s: float) -> None:
         """Host ESTOP: latched; an active drive ramps to the safe state like a watchdog trip (no EMCY)."""

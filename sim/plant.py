@@ -52,6 +52,7 @@ class MujocoArm:
         self.model = mujoco.MjModel.from_xml_string(two_link_mjcf(self.params, timestep_s))
         self.data = mujoco.MjData(self.model)
         self._M = np.zeros((self.model.nv, self.model.nv))
+        self._ctrl = self.data.ctrl  # a view of MjData's buffer, bound once: each attribute read builds a new one
 
     @property
     def n(self) -> int:
@@ -81,7 +82,7 @@ class MujocoArm:
 
     def step(self, tau_nm: Vec, n_steps: int = 1) -> None:
         """Apply ``tau_nm`` (zero-order hold) for ``n_steps`` physics steps."""
-        self.data.ctrl[:] = tau_nm
+        self._ctrl[:] = tau_nm
         mujoco.mj_step(self.model, self.data, n_steps)
 
     def mass_matrix(self) -> NDArray[np.float64]:

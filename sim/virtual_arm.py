@@ -29,7 +29,17 @@ from hilctl.config.plant import DEFAULT_TIMESTEP_S, GaussianTorqueNoise, TwoLink
 from hilctl.control.model import TwoLinkParams
 from hilctl.drivers.base import DriveState, JointInfo
 from hilctl.drivers.bus import send_all
-from hilctl.drivers.codec import COMMAND_BASE, Command, Decoder, Estop, Frame, Sync, messages
+from hilctl.drivers.codec import (
+    COMMAND_BASE,
+    DataFrame,
+    Decoder,
+    Estop,
+    Feedback,
+    FeedbackEncoder,
+    Frame,
+    Sync,
+    messages,
+)
 from hilctl.sim.drive import DriveConfig, JointDrive
 from hilctl.sim.faults import FaultConfig, FaultInjector
 from hilctl.sim.plant import MujocoArm
@@ -130,9 +140,13 @@ class VirtualArm:
         self._dist_rng = np.random.default_rng(seeds[-2])
         self.faults = FaultInjector(config.faults, int(seeds[-1].generate_state(1)[0]))
         self.decoder = Decoder(config.node_ids)
+        self._by_command_id = {COMMAND_BASE + d.node: d for d in self.drives}
+        self._feedback = FeedbackEncoder(config.node_ids)
         self._tau_drive = np.zeros(len(self.drives))
         self._tau_dist = np.zeros(len(self.drives))
         self._tau_plant = np.zeros(len(self.drives))
+        self._qvel = self.arm.data.qvel  # views of MjData's buffers, bound once
+        self._qpos = self.arm.data.qpos
         self._recorder = TruthRecorder(len(self.drives)) if config.record_path else None
         self.syncs = 0
         self.overruns = 0
@@ -174,9 +188,7 @@ class VirtualArm:
             node = getattr(frame, "node", None)
             if node is not None and faults.silent(node, t_s):
                 continue
-            msg = faults.filter(
-                can.Message(arbitration_id=frame.arbitration_id, data=frame.encode(), is_extended_id=False), "tx", t_s
-            )
+            msg = faults.filter(DataFrame(frame.arbitration_id, frame.encode()), "tx", t_s)
             if msg is not None:
                 out.append(msg)
         out += faults.due("tx", t_s)
@@ -189,17 +201,20 @@ class VirtualArm:
             self._on_frame(passed, t_s)
 
     def _on_frame(self, msg: can.Message, t_s: float) -> None:
-        drive = self._by_node.get(msg.arbitration_id - COMMAND_BASE)
-        if drive is not None and drive.state is not DriveState.ENABLED:
-            latched = drive.next_seq_while_latched
-            if latched is None:
-                self.decoder.reset_seq(drive.node)  # a re-arming drive accepts a restarted host's seq
-            else:
-                self.decoder.set_last_seq(drive.node, latched - 1)  # only the owner's stream, not a stranger's
+        drive = self._by_command_id.get(msg.arbitration_id)
+        if drive is not None and not msg.is_extended_id:  # the hot path: no frame object
+            if drive.state is not DriveState.ENABLED:
+                latched = drive.next_seq_while_latched
+                if latched is None:
+                    self.decoder.reset_seq(drive.node)  # a re-arming drive accepts a restarted host's seq
+                else:
+                    self.decoder.set_last_seq(drive.node, latched - 1)  # only the owner's stream, not a stranger's
+            values = self.decoder.command(drive.node, msg.data)
+            if values is not None:
+                drive.on_command(values, t_s)
+            return
         frame = self.decoder.decode(msg.arbitration_id, msg.data, extended=msg.is_extended_id)
-        if isinstance(frame, Command):
-            self._by_node[frame.node].on_command(frame, t_s)
-        elif isinstance(frame, Sync):
+        if isinstance(frame, Sync):
             self._on_sync(t_s)
         elif isinstance(frame, Estop):
             for d in self.drives:
@@ -207,23 +222,38 @@ class VirtualArm:
 
     def _on_sync(self, t_s: float) -> None:
         self.syncs += 1
-        q = self.arm.data.qpos
-        qd = self.arm.data.qvel
+        q, qd = self._qpos, self._qvel
         self.sampled_q_rad[:] = q
         self.sampled_qdot_rad_s[:] = qd
         qs, qds = q.tolist(), qd.tolist()
-        if self.faults.touches_position:
-            position = self.faults.position
+        faults = self.faults
+        if faults.touches_position:
+            position = faults.position
             qs = [position(d.node, t_s, qs[i]) for i, d in enumerate(self.drives)]
-        self._flush(t_s, [d.on_sync(t_s, qs[i], qds[i]) for i, d in enumerate(self.drives)])
+        rows = [d.on_sync(t_s, qs[i], qds[i]) for i, d in enumerate(self.drives)]
+        if faults.touches_tx:  # frame faults act on frames
+            self._flush(t_s, [Feedback(d.node, *row) for d, row in zip(self.drives, rows)])
+            return
+        out = self._feedback.encode(rows)
+        queued = self._queued()
+        if queued:
+            out += messages(queued)
+        send_all(self._bus, out)
 
-    def _flush(self, t_s: float, frames: list[Frame] | None = None) -> None:
-        """Send ``frames`` and whatever the drives queued (EMCY, STATUS, HEARTBEAT), if anything."""
-        out: list[Frame] = frames if frames is not None else []
+    def _queued(self) -> list[Frame]:
+        """What the drives queued (EMCY, STATUS, HEARTBEAT), taken out of their outboxes."""
+        out: list[Frame] = []
         for d in self.drives:
             if d.outbox:
                 out += d.outbox
                 d.outbox.clear()
+        return out
+
+    def _flush(self, t_s: float, frames: list[Frame] | None = None) -> None:
+        """Send ``frames`` and whatever the drives queued, if anything."""
+        out = self._queued()
+        if frames:
+            out = frames + out
         if out or self.faults.touches_tx:  # delayed frames may fall due
             self._send(out, t_s)
 
@@ -246,16 +276,16 @@ class VirtualArm:
         if t >= faults.next_drive_fault_s:
             for node, code in faults.drive_faults_due(t):
                 self._by_node[node].inject_fault(code, t)
-        qd = self.arm.data.qvel.tolist()
-        tau = self._tau_drive
-        for i, d in enumerate(self.drives):
-            tau[i] = d.torque(t, qd[i])
+        qd = self._qvel.tolist()
+        self._tau_drive[:] = [d.torque(t, qd[i]) for i, d in enumerate(self.drives)]
         dist = self.config.disturbance
         if dist is not None and dist.active and t >= dist.start_s:
             w = self._dist_rng.normal(dist.mean_nm, math.sqrt(dist.variance_nm2), len(self.drives))
             self._tau_dist[:] = dist.factor * w
-        np.add(tau, self._tau_dist, out=self._tau_plant)
-        self.arm.step(self._tau_plant)
+            np.add(self._tau_drive, self._tau_dist, out=self._tau_plant)
+            self.arm.step(self._tau_plant)
+        else:  # no disturbance (yet): the drives' torque is the plant's
+            self.arm.step(self._tau_drive)
         if self._recorder is not None:
             self._recorder.append(self.truth(), time.monotonic_ns())
         self._flush(t)

@@ -27,6 +27,7 @@ from hilctl.daemon.timer import ADVANCE, COLLECT, COMPUTE, RECORD, SYNC, WRITE, 
 from hilctl.drivers.base import ArmDriver, JointSample
 from hilctl.drivers.link import Truth
 from hilctl.recorder.process import Recorder
+from hilctl.recorder.record import field_packer
 from hilctl.watchdogs import Watchdogs
 
 Progress = Callable[[int, float, float], None]
@@ -44,13 +45,17 @@ class LoopResult:
 
 
 class CycleRecord:
-    """The reusable record buffer with every field view bound once (no lookups per cycle)."""
+    """The reusable record buffer: array field views bound once, the scalar runs packed in one call
+    each (``head``: t_ns .. t_s; ``tail``: nn_norm .. record_s)."""
 
     def __init__(self, recorder: Recorder) -> None:
         self.buf = recorder.record_buffer()
         self.view = {name: self.buf[name] for name in self.buf.dtype.names or ()}
         self.view["q_true"][...] = math.nan
         self.view["qdot_true"][...] = math.nan
+        self.raw = self.buf.data  # the record's memory, for pack_into
+        self.head_at, self.head = field_packer(self.buf.dtype, "t_ns", "t_s")
+        self.tail_at, self.tail = field_packer(self.buf.dtype, "nn_norm", "record_s")
 
 
 def run_loop(
@@ -67,7 +72,12 @@ def run_loop(
 ) -> LoopResult:
     """Run up to ``n_cycles``; return at once on a trip, leaving the safe state to the caller."""
     rec = CycleRecord(recorder)
-    v, buf = rec.view, rec.buf
+    buf, v, raw = rec.buf, rec.view, rec.raw
+    head, head_at, tail, tail_at = rec.head.pack_into, rec.head_at, rec.tail.pack_into, rec.tail_at
+    q_v, q_filt_v, q_d_v, qdot_d_v, e_v, r_v, chi_v = (v[k] for k in ("q", "q_filt", "q_d", "qdot_d", "e", "r", "chi"))
+    tau_cmd_v, tau_applied_v, tau_meas_v = v["tau_cmd"], v["tau_applied"], v["tau_meas"]
+    q_true_v, qdot_true_v = v["q_true"], v["qdot_true"]
+    xhat_v = v["xhat"].reshape(-1, 3)  # joint-major: row j is x1, x2, x3 of joint j (tel.xhat's shape)
     clock = recorder.clock
     events = LoopEvents(recorder, watchdogs)
     sections = timer.section_s
@@ -107,37 +117,40 @@ def run_loop(
         driver.write(verdict.tau_nm)
         timer.section(WRITE)
 
-        buf["t_ns"] = clock.from_source_ns(sample.t_ns)
-        buf["wall_ns"] = clock.wall_ns()
-        buf["cycle"] = cycle
-        buf["t_s"] = t
-        v["q"][...] = q
-        v["q_filt"][...] = tel.q_filt
-        v["xhat"][...] = tel.xhat.ravel()
-        v["q_d"][...] = tel.q_d
-        v["qdot_d"][...] = tel.qdot_d
-        v["e"][...] = tel.e
-        v["r"][...] = tel.r
-        v["chi"][...] = tel.chi
-        v["tau_cmd"][...] = tau_cmd
-        v["tau_applied"][...] = verdict.tau_nm
-        v["tau_meas"][...] = sample.tau_nm
+        wall_ns = clock.wall_ns()
+        head(raw, head_at, clock.from_source_ns(sample.t_ns), cycle, t)
+        q_v[...] = q
+        q_filt_v[...] = tel.q_filt
+        xhat_v[...] = tel.xhat
+        q_d_v[...] = tel.q_d
+        qdot_d_v[...] = tel.qdot_d
+        e_v[...] = tel.e
+        r_v[...] = tel.r
+        chi_v[...] = tel.chi
+        tau_cmd_v[...] = tau_cmd
+        tau_applied_v[...] = verdict.tau_nm
+        tau_meas_v[...] = sample.tau_nm
         known = truth()
         if known is not None:
-            v["q_true"][...] = known.q_rad
-            v["qdot_true"][...] = known.qdot_rad_s
-        buf["nn_norm"] = tel.nn_norm
-        buf["lateness_s"] = timer.lateness_s
-        buf["overrun"] = 1 if timer.overruns_in_a_row else 0
-        buf["watchdog_flags"] = int(verdict.flags)
-        v["drive_state"][...] = sample.states
-        buf["sync_s"] = sections[SYNC]
-        buf["advance_s"] = sections[ADVANCE]
-        buf["collect_s"] = sections[COLLECT]
-        buf["compute_s"] = sections[COMPUTE]
-        buf["write_s"] = sections[WRITE]
+            q_true_v[...] = known.q_rad
+            qdot_true_v[...] = known.qdot_rad_s
         timer.section(RECORD)
-        buf["record_s"] = sections[RECORD]
+        tail(
+            raw,
+            tail_at,
+            tel.nn_norm,
+            timer.lateness_s,
+            sections[COMPUTE],
+            1 if timer.overruns_in_a_row else 0,
+            verdict.flags,
+            *sample.states,
+            wall_ns,
+            sections[SYNC],
+            sections[ADVANCE],
+            sections[COLLECT],
+            sections[WRITE],
+            sections[RECORD],
+        )
         recorder.record(buf)
         if sample.events:
             events.link(sample.events, cycle, t)

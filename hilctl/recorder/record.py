@@ -9,6 +9,7 @@ encapsulation header followed by the record's bytes, and decoding many records i
 
 from __future__ import annotations
 
+import struct
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -26,6 +27,17 @@ _ROS2_TYPES = {
     np.dtype("<u1"): "uint8",
     np.dtype("<i4"): "int32",
     np.dtype("<u2"): "uint16",
+}
+
+#: struct codes of the record's scalar types (little-endian, standard sizes)
+_STRUCT_CODES = {
+    np.dtype("<i8"): "q",
+    np.dtype("<u8"): "Q",
+    np.dtype("<f8"): "d",
+    np.dtype("<u4"): "I",
+    np.dtype("<u1"): "B",
+    np.dtype("<i4"): "i",
+    np.dtype("<u2"): "H",
 }
 
 CYCLE_SCHEMA_NAME = "hilctl_msgs/msg/Cycle"
@@ -185,3 +197,23 @@ def record_buffer(n: int) -> np.ndarray:
         if buf[name].dtype.kind == "f":
             buf[name] = np.nan
     return buf
+
+
+def field_packer(dtype: np.dtype, first: str, last: str) -> tuple[int, struct.Struct]:
+    """(offset, layout) writing the fields ``first`` .. ``last`` of ``dtype`` (in order, padding
+    skipped) with one ``pack_into(buf, offset, *values)``: a structured scalar's per-field
+    assignment costs several times as much, and a cycle has a dozen of them.
+
+    An array field takes its elements as separate values.
+    """
+    names = list(dtype.names or ())
+    fields = dtype.fields
+    assert fields is not None
+    start = int(fields[first][1])
+    code, at = "<", start
+    for name in names[names.index(first) : names.index(last) + 1]:
+        sub, offset = fields[name][0], int(fields[name][1])
+        base, count = (sub.base, int(np.prod(sub.shape))) if sub.subdtype else (sub, 1)
+        code += "x" * (offset - at) + (str(count) if count > 1 else "") + _STRUCT_CODES[base]
+        at = offset + sub.itemsize
+    return start, struct.Struct(code)

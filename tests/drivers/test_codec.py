@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from importlib import resources
 
+import can
 import cantools
 import numpy as np
 import pytest
@@ -223,6 +224,52 @@ def test_batch_encoders_give_the_frames_bytes() -> None:
         frames = [Command(n, tau[i], enable[i], reset[i], seq) for i, n in enumerate(nodes)]
         assert [(m.arbitration_id, bytes(m.data)) for m in msgs] == [(f.arbitration_id, f.encode()) for f in frames]
         assert [bytes(m.data) for m in codec.messages(frames)] == [f.encode() for f in frames]
+
+
+def test_crc_by_power_tables_equals_the_byte_loop() -> None:
+    """The unrolled CRC (a sum of table powers) is the byte-by-byte J1850 CRC over id + body."""
+    rng = np.random.default_rng(4)
+    for _ in range(2000):
+        fid = int(rng.integers(0x201, 0x208))
+        body = bytes(rng.integers(256, size=8).tolist())
+        assert codec.command_crc(fid, body) == codec.crc8_j1850(fid.to_bytes(2, "little") + body[:7])
+
+
+def test_feedback_encoder_and_command_fast_path_match_the_frames() -> None:
+    rng = np.random.default_rng(5)
+    nodes = [2, 3]
+    enc = codec.FeedbackEncoder(nodes)
+    for _ in range(200):
+        rows = [(_state(rng), int(rng.integers(32)), *(float(x) for x in rng.uniform(-10, 10, 3))) for _ in nodes]
+        frames = [Feedback(n, *row) for n, row in zip(nodes, rows)]
+        assert [(m.arbitration_id, bytes(m.data)) for m in enc.encode(rows)] == [
+            (f.arbitration_id, f.encode()) for f in frames
+        ]
+    fast, slow = Decoder([2]), Decoder([2])
+    for seq in (1, 2, 2, 200, 3):  # a repeat and a jump back are stale on both paths
+        data = Command(2, 1.5, True, False, seq, 0.25, 1).encode()
+        back = slow.decode(0x202, data)
+        assert fast.command(2, data) == _fields(back)
+    assert fast.rejected == slow.rejected and fast.accepted == slow.accepted == 3
+    bad = bytearray(Command(2, 1.5, True, False, 4).encode())
+    bad[0] ^= 1
+    assert fast.command(2, bad) is None and fast.rejected[RejectReason.BAD_CRC] == 1
+    assert fast.command(2, bytes(7)) is None and fast.rejected[RejectReason.WRONG_LENGTH] == 1
+
+
+def _fields(cmd: codec.Frame | None) -> codec.CommandValues | None:
+    if cmd is None:
+        return None
+    assert isinstance(cmd, Command)
+    return (cmd.torque_nm, cmd.enable, cmd.fault_reset, cmd.seq, cmd.damping_nms, cmd.mode)
+
+
+def test_data_frame_is_the_message_python_can_builds() -> None:
+    built = codec.DataFrame(0x181, b"\x01\x02\x03")
+    plain = can.Message(arbitration_id=0x181, data=b"\x01\x02\x03", is_extended_id=False)
+    slots = [s for cls in type(plain).__mro__ for s in getattr(cls, "__slots__", ()) if s != "__weakref__"]
+    assert slots and all(getattr(built, s) == getattr(plain, s) for s in slots)
+    assert built.equals(plain) and isinstance(built.data, bytearray)
 
 
 def test_feedback_fast_path_counts_as_decode() -> None:

@@ -17,6 +17,7 @@ from hilctl.recorder.record import (
     can_layout,
     cycle_dtype,
     cycle_layout,
+    field_packer,
     record_buffer,
     ros2msg_schema,
 )
@@ -130,3 +131,15 @@ def test_record_buffer_defaults_and_fills_in_place() -> None:
     view = buf["tau_cmd"]
     buf["tau_cmd"] = [1.0, 2.0]
     assert view.tolist() == [1.0, 2.0]  # same memory: no reallocation
+
+
+def test_field_packer_writes_the_fields_it_names() -> None:
+    """One ``pack_into`` fills a run of scalar and array fields, padding left alone."""
+    buf = record_buffer(3)
+    at, layout = field_packer(buf.dtype, "nn_norm", "record_s")
+    layout.pack_into(buf, at, 1.5, 2.5, 3.5, 1, 0x1234, 4, 5, 6, 77, 0.1, 0.2, 0.3, 0.4, 0.5)
+    assert buf["nn_norm"] == 1.5 and buf["lateness_s"] == 2.5 and buf["compute_s"] == 3.5
+    assert buf["overrun"] == 1 and buf["watchdog_flags"] == 0x1234 and buf["drive_state"].tolist() == [4, 5, 6]
+    sections = [float(buf[k]) for k in ("sync_s", "advance_s", "collect_s", "write_s", "record_s")]
+    assert buf["wall_ns"] == 77 and sections == [0.1, 0.2, 0.3, 0.4, 0.5]
+    assert np.isnan(buf["qdot_true"]).all()  # the field before the run is untouched
