@@ -247,9 +247,9 @@ class CanArmDriver(ArmDriver):
                 events, self._carried = [*self._carried, *events], []
         finally:
             self._collecting = False
-            self._heard_out[:] = heard
-            for i in range(len(heard)):
-                heard[i] = False
+            heard_out = self._heard_out
+            for i in range(len(heard)):  # per element: cheaper than numpy from a list at these sizes
+                heard_out[i], heard[i] = heard[i], False
         sample = self._sample
         sample.t_ns, sample.seq, sample.events = t_ns, self._sync_counter, events
         sample.states = tuple(self._states)

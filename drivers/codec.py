@@ -206,11 +206,11 @@ class Feedback:
 def _feedback_bytes(
     state: DriveState, seq_echo: int, position_rad: float, velocity_rad_s: float, torque_nm: float
 ) -> bytes:
-    pos = _q(position_rad, POSITION_RAD_PER_LSB, _I24_MAX)
-    head = (pos << 8) | ((seq_echo & SEQ_ECHO_MASK) << 3) | (int(state) & STATE_MASK)
-    return _FEEDBACK.pack(
-        head, _q(velocity_rad_s, VELOCITY_RAD_S_PER_LSB, _I16_MAX), _q(torque_nm, TORQUE_NM_PER_LSB, _I16_MAX)
-    )
+    # _q inlined: three calls a frame, two frames a SYNC
+    pos = min(max(round(position_rad / POSITION_RAD_PER_LSB), -_I24_MAX - 1), _I24_MAX)
+    vel = min(max(round(velocity_rad_s / VELOCITY_RAD_S_PER_LSB), -_I16_MAX - 1), _I16_MAX)
+    tau = min(max(round(torque_nm / TORQUE_NM_PER_LSB), -_I16_MAX - 1), _I16_MAX)
+    return _FEEDBACK.pack((pos << 8) | ((seq_echo & SEQ_ECHO_MASK) << 3) | (int(state) & STATE_MASK), vel, tau)
 
 
 @dataclass(frozen=True, slots=True)
@@ -384,6 +384,7 @@ class Decoder:
     """
 
     def __init__(self, nodes: Iterable[int] = NODE_IDS) -> None:
+        nodes = tuple(nodes)
         self._table: dict[int, tuple[_Kind, int]] = {ESTOP_ID: (_Kind.ESTOP, 0), SYNC_ID: (_Kind.SYNC, 0)}
         for n in nodes:
             if n not in NODE_IDS:
@@ -394,6 +395,7 @@ class Decoder:
             self._table[STATUS_BASE + n] = (_Kind.STATUS, n)
             self._table[HEARTBEAT_BASE + n] = (_Kind.HEARTBEAT, n)
         self._last_seq: dict[int, int] = {}
+        self._crc_id = {COMMAND_BASE + n: _crc_after_id(COMMAND_BASE + n) for n in nodes}
         self.rejected: Counter[RejectReason] = Counter()
         self.accepted = 0
 
@@ -445,7 +447,7 @@ class Decoder:
         return values
 
     def _command(self, node: int, arbitration_id: int, data: bytes | bytearray) -> CommandValues | None:
-        if command_crc(arbitration_id, data) != data[7]:
+        if _crc_body(self._crc_id[arbitration_id], data) != data[7]:
             self._reject(RejectReason.BAD_CRC)
             return None
         tau, flags, damping, seq, _res, _crc = _COMMAND.unpack(data)

@@ -53,6 +53,7 @@ class MujocoArm:
         self.data = mujoco.MjData(self.model)
         self._M = np.zeros((self.model.nv, self.model.nv))
         self._ctrl = self.data.ctrl  # a view of MjData's buffer, bound once: each attribute read builds a new one
+        self._time_s = 0.0  # data.time after the last step/reset: read several times a cycle
 
     @property
     def n(self) -> int:
@@ -64,7 +65,7 @@ class MujocoArm:
 
     @property
     def time_s(self) -> float:
-        return float(self.data.time)
+        return self._time_s
 
     @property
     def q(self) -> Vec:
@@ -79,11 +80,13 @@ class MujocoArm:
         self.data.qpos[:] = q0
         self.data.qvel[:] = 0.0 if qdot0 is None else qdot0
         mujoco.mj_forward(self.model, self.data)
+        self._time_s = float(self.data.time)
 
     def step(self, tau_nm: Vec, n_steps: int = 1) -> None:
         """Apply ``tau_nm`` (zero-order hold) for ``n_steps`` physics steps."""
         self._ctrl[:] = tau_nm
         mujoco.mj_step(self.model, self.data, n_steps)
+        self._time_s = float(self.data.time)
 
     def mass_matrix(self) -> NDArray[np.float64]:
         """Dense M(q) at the current state (MuJoCo 4: ``mj_fullM(m, d, dst)``)."""

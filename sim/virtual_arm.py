@@ -145,6 +145,7 @@ class VirtualArm:
         self._tau_drive = np.zeros(len(self.drives))
         self._tau_dist = np.zeros(len(self.drives))
         self._tau_plant = np.zeros(len(self.drives))
+        self._steps = config.steps_per_period
         self._qvel = self.arm.data.qvel  # views of MjData's buffers, bound once
         self._qpos = self.arm.data.qpos
         self._recorder = TruthRecorder(len(self.drives)) if config.record_path else None
@@ -288,7 +289,8 @@ class VirtualArm:
             self.arm.step(self._tau_drive)
         if self._recorder is not None:
             self._recorder.append(self.truth(), time.monotonic_ns())
-        self._flush(t)
+        if self.faults.touches_tx or any(d.outbox for d in self.drives):  # STATUS/HEARTBEAT every few steps
+            self._flush(t)
 
     # ------------------------------------------------------------------ clocks
 
@@ -298,7 +300,7 @@ class VirtualArm:
 
     def advance(self) -> None:
         """Lock-step: step physics by one host period (the drives' firmware runs every step)."""
-        for _ in range(self.config.steps_per_period):
+        for _ in range(self._steps):
             self._step()
 
     def run_realtime(self, stop: threading.Event) -> None:
