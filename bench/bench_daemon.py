@@ -57,8 +57,11 @@ def bare_mujoco_step_s(n: int = 20000) -> float:
 
 
 def timed(argv: list[str], ok: tuple[int, ...] = (0,)) -> tuple[float, str]:
+    # run in the interpreter's tree (TREE/.venv/bin/python): ``python -m hilctl`` imports the package
+    # from the working directory first, so another tree's run must not start in this one
+    tree = Path(argv[0]).parents[2]
     t0 = time.perf_counter()
-    out = subprocess.run(argv, capture_output=True, text=True, check=False)
+    out = subprocess.run(argv, capture_output=True, text=True, check=False, cwd=tree)
     wall = time.perf_counter() - t0
     if out.returncode not in ok:
         raise SystemExit(f"{argv} failed ({out.returncode}): {out.stderr[-2000:]}")

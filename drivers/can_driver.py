@@ -1,7 +1,8 @@
 """``CanArmDriver``: the joint protocol over any python-can bus (socketcan, socketcand, virtual, zenoh).
 
 One ``read()`` is one SYNC: pending frames are drained (late feedback, EMCY, STATUS, HEARTBEAT),
-SYNC goes out, then one FEEDBACK per joint is collected. ``write(tau)`` sends one COMMAND per joint;
+SYNC goes out, then one FEEDBACK per joint is collected. ``write(tau)`` sends one COMMAND per joint
+(with ``coalesce_commands``, it goes out with the next SYNC, as one write: see docs/protocol.md);
 the drives latch it on the next SYNC, so a command acts one period after it is computed.
 
 A feedback is this SYNC's answer (``fresh``) when its seq echo names the last command sent
@@ -83,6 +84,7 @@ class CanArmDriver(ArmDriver):
         seq_lag_limit: int = 2,
         heartbeat_timeout_s: float = 0.35,
         own_bus: bool = False,
+        coalesce_commands: bool = False,
     ) -> None:
         super().__init__(joints, feedback_timeout_s=feedback_timeout_s, torque_lsb_nm=TORQUE_NM_PER_LSB)
         nodes = tuple(j.node_id for j in joints)
@@ -94,6 +96,8 @@ class CanArmDriver(ArmDriver):
         self._clock_ns = clock_ns
         self._enable_timeout_s = enable_timeout_s
         self._own_bus = own_bus
+        self._coalesce = coalesce_commands
+        self._unsent: list[can.Message] = []  # COMMANDs waiting for the next SYNC (coalesce_commands)
         self._nodes = nodes
         self._index = {n: i for i, n in enumerate(nodes)}
         self._decoder = Decoder(nodes)
@@ -222,7 +226,13 @@ class CanArmDriver(ArmDriver):
             fresh[i] = False
         self._collecting = True
         self._sync_counter = (self._sync_counter + 1) & 0xFF
-        self._send(Sync(self._sync_counter))
+        sync = _message(Sync(self._sync_counter))
+        if self._unsent:  # the cycle's COMMANDs, then the SYNC that latches them: one write
+            frames, self._unsent = self._unsent, []
+            frames.append(sync)
+            send_all(self._bus, frames)
+        else:
+            self._bus.send(sync)
 
     def _collect(self, timeout_s: float) -> JointSample:
         t_ns = self._sync_t_ns
@@ -285,7 +295,11 @@ class CanArmDriver(ArmDriver):
     ) -> None:
         self._cmds += 1
         torques = tau.tolist() if isinstance(tau, np.ndarray) else tau
-        send_all(self._bus, self._encoder.encode(torques, enable, fault_reset or self._no_reset, self._cmds))
+        frames = self._encoder.encode(torques, enable, fault_reset or self._no_reset, self._cmds)
+        if self._coalesce:
+            self._unsent += frames
+        else:
+            send_all(self._bus, frames)
 
     def _send(self, frame: Sync | Estop) -> None:
         self._bus.send(_message(frame))
@@ -320,6 +334,7 @@ class CanArmDriver(ArmDriver):
 
     def _estop(self, reason: int) -> None:
         self._stop_asking()
+        self._unsent = []  # no torque goes out after an ESTOP
         self._send(Estop(reason))
 
     def _stop_asking(self) -> None:

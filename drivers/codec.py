@@ -385,15 +385,17 @@ class Decoder:
 
     def __init__(self, nodes: Iterable[int] = NODE_IDS) -> None:
         nodes = tuple(nodes)
-        self._table: dict[int, tuple[_Kind, int]] = {ESTOP_ID: (_Kind.ESTOP, 0), SYNC_ID: (_Kind.SYNC, 0)}
+        kinds: dict[int, tuple[_Kind, int]] = {ESTOP_ID: (_Kind.ESTOP, 0), SYNC_ID: (_Kind.SYNC, 0)}
         for n in nodes:
             if n not in NODE_IDS:
                 raise ValueError(f"node id must be 1..7, got {n}")
-            self._table[EMCY_BASE + n] = (_Kind.EMCY, n)
-            self._table[FEEDBACK_BASE + n] = (_Kind.FEEDBACK, n)
-            self._table[COMMAND_BASE + n] = (_Kind.COMMAND, n)
-            self._table[STATUS_BASE + n] = (_Kind.STATUS, n)
-            self._table[HEARTBEAT_BASE + n] = (_Kind.HEARTBEAT, n)
+            kinds[EMCY_BASE + n] = (_Kind.EMCY, n)
+            kinds[FEEDBACK_BASE + n] = (_Kind.FEEDBACK, n)
+            kinds[COMMAND_BASE + n] = (_Kind.COMMAND, n)
+            kinds[STATUS_BASE + n] = (_Kind.STATUS, n)
+            kinds[HEARTBEAT_BASE + n] = (_Kind.HEARTBEAT, n)
+        # id -> (kind, node, length): the length is looked up with the id (an enum-keyed dict costs more)
+        self._table = {fid: (kind, node, _LENGTH[kind]) for fid, (kind, node) in kinds.items()}
         self._last_seq: dict[int, int] = {}
         self._crc_id = {COMMAND_BASE + n: _crc_after_id(COMMAND_BASE + n) for n in nodes}
         self.rejected: Counter[RejectReason] = Counter()
@@ -470,8 +472,8 @@ class Decoder:
         if entry is None:
             self._reject(RejectReason.UNKNOWN_ID)
             return None
-        kind, node = entry
-        if len(data) != _LENGTH[kind]:
+        kind, node, length = entry
+        if len(data) != length:
             self._reject(RejectReason.WRONG_LENGTH)
             return None
         frame = self._decode(kind, node, arbitration_id, bytes(data))

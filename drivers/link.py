@@ -70,6 +70,10 @@ class ArmLink(ABC):
 
     #: True when the arm runs on simulated time (lock-step): the log's time axis is then simulated
     simulated: ClassVar[bool] = False
+    #: True when a cycle's frames are best one write on this bus (a Zenoh sample, an in-process
+    #: hand-over): the driver then sends a cycle's COMMANDs with the next SYNC, in order, instead of
+    #: at ``write()``. The drives latch on that SYNC either way; a real CAN bus keeps them apart
+    coalesce_commands: ClassVar[bool] = False
 
     def __init__(self, bus: can.BusABC) -> None:
         self.bus = bus

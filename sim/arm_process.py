@@ -26,7 +26,7 @@ import psutil
 import yaml
 from pydantic import ValidationError
 
-from hilctl.daemon.realtime import LOOP_SWITCH_INTERVAL_S
+from hilctl.daemon.realtime import LOOP_SWITCH_INTERVAL_S, set_timer_slack
 from hilctl.drivers.tls import HOST_CN, add_tls_arguments, tls_from_args
 from hilctl.drivers.zenoh_bus import ZenohBus
 from hilctl.exceptions import CredentialsError
@@ -112,6 +112,11 @@ def _serve(args: argparse.Namespace, config: VirtualArmConfig, stop: threading.E
     try:
         gc.freeze()  # the loop allocates little; keep collections of setup garbage out of it
         sys.setswitchinterval(LOOP_SWITCH_INTERVAL_S)  # Zenoh's callback thread gets the GIL quickly
+        # firmware answers at once: the receive thread's bus polls (it inherits this) and the
+        # physics sleeps wake within a microsecond, not Linux's default 50 us slack
+        _, warning = set_timer_slack(1)
+        if warning is not None:
+            print(f"arm_process: {warning}", file=sys.stderr)
         print("ready", flush=True)
         if timer is not None:
             timer.start()

@@ -66,6 +66,7 @@ class InProcessSimLink(ArmLink):
     """The virtual arm in this process, on simulated time."""
 
     simulated = True
+    coalesce_commands = True
 
     def __init__(self, arm_config: VirtualArmConfig, channel: str = "inproc") -> None:
         host, arm_bus = InProcessBus.pair(channel)
@@ -104,8 +105,11 @@ class OwnProcessSimLink(ArmLink):
 
     The bus is mutual TLS with a CA made for this deployment (``hilctl.drivers.tls``), kept with
     the arm's config in a 0700 directory that ``close`` removes: only this daemon commands the arm
-    and only the arm's feedback is heard.
+    and only the arm's feedback is heard. A cycle's COMMANDs ride with the next SYNC: one Zenoh
+    sample, one wake-up of the arm's receive thread.
     """
+
+    coalesce_commands = True
 
     def __init__(self, bus: can.BusABC, proc: subprocess.Popen[bytes], private_dir: Path) -> None:
         super().__init__(bus)

@@ -455,6 +455,9 @@ class RealtimeConfig(_Section):
     mlockall: bool = False
     # CPUs to pin the control process to; None leaves it to the OS
     cpu_affinity: tuple[Annotated[int, Field(ge=0, le=1023)], ...] | None = None
+    # the loop thread's Linux timer slack (ns): how late a sleep may wake; the default 50 us
+    # stretches the bus's 20 us receive polls to about 80 us. None leaves the OS default
+    timer_slack_ns: int | None = Field(1, ge=1, le=10_000_000)
 
     @field_validator("cpu_affinity")
     @classmethod

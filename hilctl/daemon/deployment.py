@@ -130,6 +130,7 @@ def driver_for(profile: Profile, link: ArmLink, bus: can.BusABC | None = None) -
         stale_limit=profile.driver.stale_feedback_cycles,
         seq_lag_limit=profile.driver.max_seq_lag,
         heartbeat_timeout_s=profile.driver.heartbeat_timeout_s,
+        coalesce_commands=link.coalesce_commands,
     )
 
 

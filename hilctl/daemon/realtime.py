@@ -41,6 +41,9 @@ class RealtimeSettings(Protocol):
     @property
     def cpu_affinity(self) -> Sequence[int] | None: ...
 
+    @property
+    def timer_slack_ns(self) -> int | None: ...
+
 
 def threads() -> list[int]:
     """Kernel ids of this process's threads (Linux), or ``[0]`` (the caller) where they are not listed."""
@@ -93,6 +96,26 @@ def set_cpu_affinity(cpus: Sequence[int], tid: int = 0) -> str | None:
     return None
 
 
+_PR_SET_TIMERSLACK, _PR_GET_TIMERSLACK = 29, 30
+
+
+def set_timer_slack(ns: int) -> tuple[int | None, str | None]:
+    """Set the calling thread's timer slack (Linux ``prctl``): how late the kernel may wake a sleep
+    to batch wake-ups. The default 50 us stretches each of the Zenoh bus's 20 us receive polls to
+    about 80 us; at 1 ns they take about 27 us (``bench/bench_daemon.py``). Returns the previous
+    slack (None if unknown) and a warning when it cannot be set."""
+    if not ns >= 1:
+        raise ValueError(f"timer slack must be >= 1 ns, got {ns}")
+    name = ctypes.util.find_library("c") if sys.platform.startswith("linux") else None
+    if name is None:
+        return None, "timer slack is Linux-only; sleeps keep the OS default"
+    libc = ctypes.CDLL(name, use_errno=True)
+    previous = libc.prctl(_PR_GET_TIMERSLACK, 0, 0, 0, 0)
+    if libc.prctl(_PR_SET_TIMERSLACK, ctypes.c_ulong(ns), 0, 0, 0) != 0:
+        return None, f"timer slack refused ({os.strerror(ctypes.get_errno())}); sleeps keep the OS default"
+    return (previous if previous > 0 else None), None
+
+
 #: GIL switch interval inside the loop: a bus thread (Zenoh callback) waiting for the GIL while the
 #: loop computes or spins gets it within this, not Python's default 5 ms
 LOOP_SWITCH_INTERVAL_S = 100e-6
@@ -142,6 +165,10 @@ def realtime_section(cfg: RealtimeSettings, enabled: bool = True) -> Iterator[li
 
     fifo = [t for t in tids if cfg.sched_fifo and applied(set_sched_fifo(cfg.priority, t))]
     locked = enabled and cfg.mlockall and applied(lock_memory())
+    slack_before: int | None = None
+    if enabled and cfg.timer_slack_ns is not None:  # the loop thread's: it sleeps in the timer and the bus polls
+        slack_before, warning = set_timer_slack(cfg.timer_slack_ns)
+        applied(warning)
     pinned = [t for t in tids if cfg.cpu_affinity is not None and applied(set_cpu_affinity(cfg.cpu_affinity, t))]
     try:
         with gc_frozen(), short_gil_switch():
@@ -154,6 +181,8 @@ def realtime_section(cfg: RealtimeSettings, enabled: bool = True) -> Iterator[li
                     os.sched_setscheduler(tid, policy, param)
         if locked:
             unlock_memory()
+        if slack_before is not None:
+            set_timer_slack(slack_before)
         for tid in pinned:
             affinity = saved[tid][2]
             if affinity is not None:

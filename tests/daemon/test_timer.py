@@ -5,11 +5,12 @@ from __future__ import annotations
 
 import gc
 import os
+import sys
 
 import pytest
 
 from hilctl.config.profile import RealtimeConfig
-from hilctl.daemon.realtime import gc_frozen, realtime_section, set_sched_fifo
+from hilctl.daemon.realtime import gc_frozen, realtime_section, set_sched_fifo, set_timer_slack
 from hilctl.daemon.timer import LockstepTimer, LoopTimer
 
 
@@ -169,3 +170,31 @@ def test_realtime_section_reaches_every_thread() -> None:
     finally:
         release.set()
         t.join()
+
+
+def _slack_ns() -> int:
+    """The calling thread's timer slack (prctl PR_GET_TIMERSLACK)."""
+    import ctypes
+
+    return int(ctypes.CDLL(None).prctl(30, 0, 0, 0, 0))
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="Linux timer slack")
+def test_timer_slack_is_set_inherited_and_restored() -> None:
+    """The loop thread's sleeps (the bus's receive polls) get the profile's slack; threads it starts
+    inherit it; leaving the section restores the thread's own."""
+    import threading
+
+    before = _slack_ns()
+    seen: list[int] = []
+    with realtime_section(RealtimeConfig(timer_slack_ns=1000)) as warnings:
+        assert warnings == []
+        assert _slack_ns() == 1000
+        t = threading.Thread(target=lambda: seen.append(_slack_ns()))
+        t.start()
+        t.join()
+    assert seen == [1000] and _slack_ns() == before
+    with realtime_section(RealtimeConfig(timer_slack_ns=None)):
+        assert _slack_ns() == before
+    with pytest.raises(ValueError, match=">= 1 ns"):
+        set_timer_slack(0)

@@ -63,6 +63,31 @@ def test_command_acts_one_period_after_write(lockstep: RigFactory) -> None:
     assert arm.truth().tau_applied_nm == pytest.approx([1.25, -2.5])
 
 
+def test_coalesced_commands_ride_with_the_sync_and_change_nothing(lockstep: RigFactory) -> None:
+    """``coalesce_commands``: write() sends nothing, the next SYNC carries the COMMANDs ahead of it in
+    one hand-over, and the arm sees exactly the run it sees with commands sent at write()."""
+    plain, joined = lockstep(), lockstep(driver_options={"coalesce_commands": True})
+    for rig in (plain, joined):
+        rig.driver.open()
+        rig.driver.enable()
+    for k in range(300):
+        tau = np.array([3.0 * math.sin(0.01 * k), -2.0 * math.cos(0.013 * k)])
+        a, b = plain.read(), joined.read()
+        assert np.array_equal(a.q_rad, b.q_rad) and np.array_equal(a.tau_nm, b.tau_nm) and a.fresh.all()
+        assert plain.arm.truth().q_rad.tolist() == joined.arm.truth().q_rad.tolist()
+        plain.driver.write(tau)
+        joined.driver.write(tau)
+    bus = joined.host_bus
+    before = bus.sent
+    joined.driver.sync()
+    assert bus.sent == before + 3  # two COMMANDs and the SYNC
+    joined.driver.collect()
+    joined.driver.write(np.array([1.0, 1.0]))
+    assert bus.sent == before + 3  # held for the next SYNC
+    joined.driver.estop(1)
+    assert bus.sent == before + 4  # the ESTOP alone: held torque never follows it
+
+
 def test_torque_never_exceeds_limit(lockstep: RigFactory) -> None:
     rig = lockstep(drive={"torque_limit_nm": 10.0})
     drv, arm = rig.driver, rig.arm
