@@ -437,6 +437,14 @@ class Decoder:
             tau * TORQUE_NM_PER_LSB,
         )
 
+    def sync(self, data: bytes | bytearray) -> int | None:
+        """A SYNC frame's counter without building a frame: a drive's hot path, for the SYNC id."""
+        if len(data) != _SYNC.size:
+            self._reject(RejectReason.WRONG_LENGTH)
+            return None
+        self.accepted += 1
+        return data[0]
+
     def command(self, node: int, data: bytes | bytearray) -> CommandValues | None:
         """A COMMAND frame's fields (torque, enable, fault reset, seq, damping, mode) without building
         a frame: a drive's hot path, for the id it knows is its own COMMAND."""

@@ -31,13 +31,13 @@ from hilctl.drivers.base import DriveState, JointInfo
 from hilctl.drivers.bus import send_all
 from hilctl.drivers.codec import (
     COMMAND_BASE,
+    SYNC_ID,
     DataFrame,
     Decoder,
     Estop,
     Feedback,
     FeedbackEncoder,
     Frame,
-    Sync,
     messages,
 )
 from hilctl.sim.drive import DriveConfig, JointDrive
@@ -214,10 +214,12 @@ class VirtualArm:
             if values is not None:
                 drive.on_command(values, t_s)
             return
+        if msg.arbitration_id == SYNC_ID and not msg.is_extended_id:
+            if self.decoder.sync(msg.data) is not None:
+                self._on_sync(t_s)
+            return
         frame = self.decoder.decode(msg.arbitration_id, msg.data, extended=msg.is_extended_id)
-        if isinstance(frame, Sync):
-            self._on_sync(t_s)
-        elif isinstance(frame, Estop):
+        if isinstance(frame, Estop):
             for d in self.drives:
                 d.on_estop(t_s)
 

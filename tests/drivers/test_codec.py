@@ -257,6 +257,13 @@ def test_feedback_encoder_and_command_fast_path_match_the_frames() -> None:
     assert fast.command(2, bytes(7)) is None and fast.rejected[RejectReason.WRONG_LENGTH] == 1
 
 
+def test_sync_fast_path_counts_as_decode() -> None:
+    d = Decoder([1])
+    assert d.sync(Sync(200).encode()) == 200 == d.decode(codec.SYNC_ID, Sync(200).encode()).counter  # type: ignore[union-attr]
+    assert d.sync(b"\x01\x02") is None and d.rejected[RejectReason.WRONG_LENGTH] == 1
+    assert d.accepted == 2
+
+
 def _fields(cmd: codec.Frame | None) -> codec.CommandValues | None:
     if cmd is None:
         return None
