@@ -52,6 +52,7 @@ from hilctl.drivers.codec import (
     Heartbeat,
     Status,
     Sync,
+    sync_message,
 )
 from hilctl.drivers.echo import ECHO_MASK, EchoTracker
 from hilctl.drivers.supervision import ForeignCommand, ForeignEnable, ForeignFrame, LinkSupervisor
@@ -178,7 +179,7 @@ class CanArmDriver(ArmDriver):
         self._heard[i] = self._enable_heard[i] = True
         # answers come in order: each one is the newest, even a second one in this cycle
         tracker = self._echoes[i]
-        echoed = tracker.answer(echo, self._cmds, on_time=self._collecting)
+        echoed = tracker.answer(echo, self._cmds, self._collecting)
         if tracker.foreign:
             self._supervisor.foreign(ForeignCommand(self._nodes[i], echo, self._cmds & ECHO_MASK, self._sync_t_ns))
         if not self._want_enabled[i]:
@@ -226,7 +227,7 @@ class CanArmDriver(ArmDriver):
             fresh[i] = False
         self._collecting = True
         self._sync_counter = (self._sync_counter + 1) & 0xFF
-        sync = _message(Sync(self._sync_counter))
+        sync = sync_message(self._sync_counter)
         if self._unsent:  # the cycle's COMMANDs, then the SYNC that latches them: one write
             frames, self._unsent = self._unsent, []
             frames.append(sync)

@@ -47,7 +47,9 @@ FLAG_ENABLE = 0x01
 FLAG_FAULT_RESET = 0x02
 
 _I24_MAX = (1 << 23) - 1
+_I24_MIN = -_I24_MAX - 1
 _I16_MAX = (1 << 15) - 1
+_I16_MIN = -_I16_MAX - 1
 
 _ESTOP = struct.Struct("<BB")
 _SYNC = struct.Struct("<B")
@@ -206,10 +208,13 @@ class Feedback:
 def _feedback_bytes(
     state: DriveState, seq_echo: int, position_rad: float, velocity_rad_s: float, torque_nm: float
 ) -> bytes:
-    # _q inlined: three calls a frame, two frames a SYNC
-    pos = min(max(round(position_rad / POSITION_RAD_PER_LSB), -_I24_MAX - 1), _I24_MAX)
-    vel = min(max(round(velocity_rad_s / VELOCITY_RAD_S_PER_LSB), -_I16_MAX - 1), _I16_MAX)
-    tau = min(max(round(torque_nm / TORQUE_NM_PER_LSB), -_I16_MAX - 1), _I16_MAX)
+    # _q inlined (three calls a frame, two frames a SYNC); comparisons, not min/max: 0.17 vs 0.43 us each
+    pos = round(position_rad / POSITION_RAD_PER_LSB)
+    pos = _I24_MAX if pos > _I24_MAX else (_I24_MIN if pos < _I24_MIN else pos)
+    vel = round(velocity_rad_s / VELOCITY_RAD_S_PER_LSB)
+    vel = _I16_MAX if vel > _I16_MAX else (_I16_MIN if vel < _I16_MIN else vel)
+    tau = round(torque_nm / TORQUE_NM_PER_LSB)
+    tau = _I16_MAX if tau > _I16_MAX else (_I16_MIN if tau < _I16_MIN else tau)
     return _FEEDBACK.pack((pos << 8) | ((seq_echo & SEQ_ECHO_MASK) << 3) | (int(state) & STATE_MASK), vel, tau)
 
 
@@ -304,6 +309,11 @@ class DataFrame(can.Message):
         self.error_state_indicator = False
         self.data = bytearray(data)
         self.dlc = len(data)
+
+
+def sync_message(counter: int) -> can.Message:
+    """``Sync(counter)`` as a message without the frame object: the host sends one a cycle."""
+    return DataFrame(SYNC_ID, _SYNC.pack(counter & 0xFF))
 
 
 def messages(frames: Iterable[Frame]) -> list[can.Message]:

@@ -262,6 +262,8 @@ def test_sync_fast_path_counts_as_decode() -> None:
     assert d.sync(Sync(200).encode()) == 200 == d.decode(codec.SYNC_ID, Sync(200).encode()).counter  # type: ignore[union-attr]
     assert d.sync(b"\x01\x02") is None and d.rejected[RejectReason.WRONG_LENGTH] == 1
     assert d.accepted == 2
+    msg = codec.sync_message(456)
+    assert (msg.arbitration_id, bytes(msg.data)) == (Sync(456).arbitration_id, Sync(456).encode())
 
 
 def _fields(cmd: codec.Frame | None) -> codec.CommandValues | None:
