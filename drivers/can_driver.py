@@ -45,13 +45,12 @@ from hilctl.drivers.codec import (
     SYNC_ID,
     TORQUE_NM_PER_LSB,
     CommandEncoder,
-    DataFrame,
     Decoder,
     Emcy,
     Estop,
     Heartbeat,
     Status,
-    Sync,
+    message,
     sync_message,
 )
 from hilctl.drivers.echo import ECHO_MASK, EchoTracker
@@ -63,10 +62,6 @@ MAX_FRAMES_PER_JOINT = 32
 _NOT_ENABLED_RECOVERABLE = (DriveState.FAULT, DriveState.TORQUE_OFF, DriveState.SAFE_HOLD)
 #: ids only a host sends: hearing one means another commander is on the bus
 _HOST_IDS = frozenset({ESTOP_ID, SYNC_ID, *(COMMAND_BASE + n for n in NODE_IDS)})
-
-
-def _message(frame: Sync | Estop) -> can.Message:
-    return DataFrame(frame.arbitration_id, frame.encode())
 
 
 class CanArmDriver(ArmDriver):
@@ -302,9 +297,6 @@ class CanArmDriver(ArmDriver):
         else:
             send_all(self._bus, frames)
 
-    def _send(self, frame: Sync | Estop) -> None:
-        self._bus.send(_message(frame))
-
     def _enable(self) -> None:
         """Fault-reset what needs it, then enable, until every drive reports ENABLED."""
         deadline = time.monotonic() + self._enable_timeout_s
@@ -336,7 +328,7 @@ class CanArmDriver(ArmDriver):
     def _estop(self, reason: int) -> None:
         self._stop_asking()
         self._unsent = []  # no torque goes out after an ESTOP
-        self._send(Estop(reason))
+        self._bus.send(message(Estop(reason)))
 
     def _stop_asking(self) -> None:
         """From now on an ENABLED drive, once seen out of it, was enabled by someone else."""

@@ -47,9 +47,7 @@ FLAG_ENABLE = 0x01
 FLAG_FAULT_RESET = 0x02
 
 _I24_MAX = (1 << 23) - 1
-_I24_MIN = -_I24_MAX - 1
 _I16_MAX = (1 << 15) - 1
-_I16_MIN = -_I16_MAX - 1
 
 _ESTOP = struct.Struct("<BB")
 _SYNC = struct.Struct("<B")
@@ -208,14 +206,11 @@ class Feedback:
 def _feedback_bytes(
     state: DriveState, seq_echo: int, position_rad: float, velocity_rad_s: float, torque_nm: float
 ) -> bytes:
-    # _q inlined (three calls a frame, two frames a SYNC); comparisons, not min/max: 0.17 vs 0.43 us each
-    pos = round(position_rad / POSITION_RAD_PER_LSB)
-    pos = _I24_MAX if pos > _I24_MAX else (_I24_MIN if pos < _I24_MIN else pos)
-    vel = round(velocity_rad_s / VELOCITY_RAD_S_PER_LSB)
-    vel = _I16_MAX if vel > _I16_MAX else (_I16_MIN if vel < _I16_MIN else vel)
-    tau = round(torque_nm / TORQUE_NM_PER_LSB)
-    tau = _I16_MAX if tau > _I16_MAX else (_I16_MIN if tau < _I16_MIN else tau)
-    return _FEEDBACK.pack((pos << 8) | ((seq_echo & SEQ_ECHO_MASK) << 3) | (int(state) & STATE_MASK), vel, tau)
+    pos = _q(position_rad, POSITION_RAD_PER_LSB, _I24_MAX)
+    head = (pos << 8) | ((seq_echo & SEQ_ECHO_MASK) << 3) | (int(state) & STATE_MASK)
+    return _FEEDBACK.pack(
+        head, _q(velocity_rad_s, VELOCITY_RAD_S_PER_LSB, _I16_MAX), _q(torque_nm, TORQUE_NM_PER_LSB, _I16_MAX)
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -316,9 +311,14 @@ def sync_message(counter: int) -> can.Message:
     return DataFrame(SYNC_ID, _SYNC.pack(counter & 0xFF))
 
 
+def message(frame: Frame) -> can.Message:
+    """A frame as a python-can message."""
+    return DataFrame(frame.arbitration_id, frame.encode())
+
+
 def messages(frames: Iterable[Frame]) -> list[can.Message]:
     """Frames as python-can messages, a cycle's worth in one call."""
-    return [DataFrame(f.arbitration_id, f.encode()) for f in frames]
+    return [message(f) for f in frames]
 
 
 class CommandEncoder:
@@ -407,7 +407,6 @@ class Decoder:
         # id -> (kind, node, length): the length is looked up with the id (an enum-keyed dict costs more)
         self._table = {fid: (kind, node, _LENGTH[kind]) for fid, (kind, node) in kinds.items()}
         self._last_seq: dict[int, int] = {}
-        self._crc_id = {COMMAND_BASE + n: _crc_after_id(COMMAND_BASE + n) for n in nodes}
         self.rejected: Counter[RejectReason] = Counter()
         self.accepted = 0
 
@@ -467,7 +466,7 @@ class Decoder:
         return values
 
     def _command(self, node: int, arbitration_id: int, data: bytes | bytearray) -> CommandValues | None:
-        if _crc_body(self._crc_id[arbitration_id], data) != data[7]:
+        if command_crc(arbitration_id, data) != data[7]:
             self._reject(RejectReason.BAD_CRC)
             return None
         tau, flags, damping, seq, _res, _crc = _COMMAND.unpack(data)

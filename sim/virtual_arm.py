@@ -32,12 +32,12 @@ from hilctl.drivers.bus import send_all
 from hilctl.drivers.codec import (
     COMMAND_BASE,
     SYNC_ID,
-    DataFrame,
     Decoder,
     Estop,
     Feedback,
     FeedbackEncoder,
     Frame,
+    message,
     messages,
 )
 from hilctl.sim.drive import DriveConfig, JointDrive
@@ -189,7 +189,7 @@ class VirtualArm:
             node = getattr(frame, "node", None)
             if node is not None and faults.silent(node, t_s):
                 continue
-            msg = faults.filter(DataFrame(frame.arbitration_id, frame.encode()), "tx", t_s)
+            msg = faults.filter(message(frame), "tx", t_s)
             if msg is not None:
                 out.append(msg)
         out += faults.due("tx", t_s)
@@ -291,8 +291,7 @@ class VirtualArm:
             self.arm.step(self._tau_drive)
         if self._recorder is not None:
             self._recorder.append(self.truth(), time.monotonic_ns())
-        if self.faults.touches_tx or any(d.outbox for d in self.drives):  # STATUS/HEARTBEAT every few steps
-            self._flush(t)
+        self._flush(t)
 
     # ------------------------------------------------------------------ clocks
 

@@ -19,25 +19,15 @@ from numpy.typing import NDArray
 #: XCDR1 (plain CDR) little-endian encapsulation header: representation id 0x0001, options 0.
 CDR_LE_HEADER = b"\x00\x01\x00\x00"
 
-_ROS2_TYPES = {
-    np.dtype("<i8"): "int64",
-    np.dtype("<u8"): "uint64",
-    np.dtype("<f8"): "float64",
-    np.dtype("<u4"): "uint32",
-    np.dtype("<u1"): "uint8",
-    np.dtype("<i4"): "int32",
-    np.dtype("<u2"): "uint16",
-}
-
-#: struct codes of the record's scalar types (little-endian, standard sizes)
-_STRUCT_CODES = {
-    np.dtype("<i8"): "q",
-    np.dtype("<u8"): "Q",
-    np.dtype("<f8"): "d",
-    np.dtype("<u4"): "I",
-    np.dtype("<u1"): "B",
-    np.dtype("<i4"): "i",
-    np.dtype("<u2"): "H",
+#: the record's scalar types: (ros2msg type, ``struct`` code, little-endian standard size)
+_SCALAR_TYPES = {
+    np.dtype("<i8"): ("int64", "q"),
+    np.dtype("<u8"): ("uint64", "Q"),
+    np.dtype("<f8"): ("float64", "d"),
+    np.dtype("<u4"): ("uint32", "I"),
+    np.dtype("<u1"): ("uint8", "B"),
+    np.dtype("<i4"): ("int32", "i"),
+    np.dtype("<u2"): ("uint16", "H"),
 }
 
 CYCLE_SCHEMA_NAME = "hilctl_msgs/msg/Cycle"
@@ -109,9 +99,10 @@ def ros2msg_schema(dtype: np.dtype) -> str:
     for name in dtype.names or ():
         sub = dtype.fields[name][0]  # type: ignore[index]
         base, shape = (sub.base, sub.shape) if sub.subdtype else (sub, ())
-        ros_type = _ROS2_TYPES.get(base)
-        if ros_type is None:
+        scalar = _SCALAR_TYPES.get(base)
+        if scalar is None:
             raise ValueError(f"field {name!r}: dtype {base} has no ros2msg equivalent")
+        ros_type = scalar[0]
         suffix = f"[{int(np.prod(shape))}]" if shape else ""
         lines.append(f"{ros_type}{suffix} {name}")
     return "\n".join(lines) + "\n"
@@ -214,6 +205,6 @@ def field_packer(dtype: np.dtype, first: str, last: str) -> tuple[int, struct.St
     for name in names[names.index(first) : names.index(last) + 1]:
         sub, offset = fields[name][0], int(fields[name][1])
         base, count = (sub.base, int(np.prod(sub.shape))) if sub.subdtype else (sub, 1)
-        code += "x" * (offset - at) + (str(count) if count > 1 else "") + _STRUCT_CODES[base]
+        code += "x" * (offset - at) + (str(count) if count > 1 else "") + _SCALAR_TYPES[base][1]
         at = offset + sub.itemsize
     return start, struct.Struct(code)
