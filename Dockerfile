@@ -8,11 +8,11 @@ RUN python3 -m venv /opt/hilctl
 WORKDIR /src
 
 # 1. dependencies only (base + the extras the image ships): rebuilt when pyproject.toml changes
-COPY pyproject.toml ./
+COPY pyproject.toml constraints.txt ./
 RUN python3 -c "import tomllib; p = tomllib.load(open('pyproject.toml', 'rb'))['project']; \
 extra = p['optional-dependencies']; print('\n'.join(p['dependencies'] + extra['sim'] + extra['plot']))" \
         > /tmp/requirements.txt \
-    && /opt/hilctl/bin/pip install --no-cache-dir -r /tmp/requirements.txt
+    && /opt/hilctl/bin/pip install --no-cache-dir -c constraints.txt -r /tmp/requirements.txt
 
 # 2. the source, built into a wheel and installed without touching the dependencies again
 COPY README.md LICENSE ./

@@ -29,7 +29,7 @@ from hilctl.control.params import (
     RobustAdaptiveParams,
 )
 from hilctl.control.trajectory import Sinusoid
-from hilctl.sim.closed_loop import Scenario, run_closed_loop
+from hilctl_sim.closed_loop import Scenario, run_closed_loop
 
 CORES = ("reference", "compiled")
 

@@ -45,7 +45,7 @@ def _us(x: float) -> float:
 
 
 def bare_mujoco_step_s(n: int = 20000) -> float:
-    from hilctl.sim.plant import MujocoArm
+    from hilctl_sim.plant import MujocoArm
 
     arm = MujocoArm()
     arm.reset(np.array([0.5, 0.5]))
@@ -153,13 +153,13 @@ def series(python: str, runs: int, duration_s: float, out: Path, load: bool) -> 
 
 
 def sync_to_feedback(cycles: int) -> dict[str, float]:
-    """SYNC out to both FEEDBACK frames in, against ``python -m hilctl.sim.arm_process`` at 1 kHz."""
+    """SYNC out to both FEEDBACK frames in, against ``python -m hilctl_sim.arm_process`` at 1 kHz."""
     from hilctl.config.loader import load_profile
     from hilctl.daemon.deployment import joints_of
     from hilctl.daemon.timer import LoopTimer
-    from hilctl.drivers.can_driver import CanArmDriver
-    from hilctl.drivers.link import LinkContext
-    from hilctl.sim.link import OwnProcessSimLink
+    from hilctl_drivers.can_driver import CanArmDriver
+    from hilctl_drivers.link import LinkContext
+    from hilctl_sim.link import OwnProcessSimLink
 
     profile = load_profile("sim-nominal", []).profile
     with tempfile.TemporaryDirectory() as tmp:
@@ -188,7 +188,7 @@ def echo_partner(endpoint: str) -> None:
     """Answer every SYNC at once with two FEEDBACK frames (the partner a prompt arm would be)."""
     import can
 
-    from hilctl.drivers.bus import open_bus, send_all
+    from hilctl_drivers.bus import open_bus, send_all
 
     bus = open_bus("zenoh", "bench", listen=[endpoint], role="drives")  # answers the host role
     fb = [can.Message(arbitration_id=0x180 + n, data=bytes(8), is_extended_id=False) for n in (1, 2)]
@@ -202,8 +202,8 @@ def echo_partner(endpoint: str) -> None:
 def zenoh_rtt(cycles: int) -> dict[str, float]:
     import can
 
-    from hilctl.drivers.bus import open_bus
-    from hilctl.drivers.zenoh_bus import free_loopback_endpoint
+    from hilctl_drivers.bus import open_bus
+    from hilctl_drivers.zenoh_bus import free_loopback_endpoint
 
     endpoint = free_loopback_endpoint()
     proc = subprocess.Popen([sys.executable, str(HERE), "--echo-partner", endpoint], stdout=subprocess.PIPE, text=True)

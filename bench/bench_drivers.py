@@ -21,14 +21,14 @@ import can
 import numpy as np
 import zenoh
 
-from hilctl.drivers.base import DriveState
-from hilctl.drivers.busload import bus_load, bus_load_breakdown
-from hilctl.drivers.can_driver import CanArmDriver
-from hilctl.drivers.codec import Command, Decoder, Feedback, Sync
-from hilctl.drivers.tls import TlsFiles, create_deployment_credentials, tls_arguments
-from hilctl.drivers.zenoh_bus import ZenohBus, bus_key, free_loopback_endpoint, unpack_frames
-from hilctl.sim.link import InProcessSimLink
-from hilctl.sim.virtual_arm import VirtualArmConfig
+from hilctl_drivers.base import DriveState
+from hilctl_drivers.busload import bus_load, bus_load_breakdown
+from hilctl_drivers.can_driver import CanArmDriver
+from hilctl_drivers.codec import Command, Decoder, Feedback, Sync
+from hilctl_drivers.tls import TlsFiles, create_deployment_credentials, tls_arguments
+from hilctl_drivers.zenoh_bus import ZenohBus, bus_key, free_loopback_endpoint, unpack_frames
+from hilctl_sim.link import InProcessSimLink
+from hilctl_sim.virtual_arm import VirtualArmConfig
 
 
 def _stats(us: np.ndarray) -> str:
@@ -106,7 +106,7 @@ def bench_zenoh(cycles: int) -> None:
         cfg_file = Path(tmp) / "arm.json"
         cfg_file.write_text(cfg.model_dump_json())
         proc = subprocess.Popen(
-            [sys.executable, "-m", "hilctl.sim.arm_process", "--config", str(cfg_file), "--zenoh-listen", endpoint],
+            [sys.executable, "-m", "hilctl_sim.arm_process", "--config", str(cfg_file), "--zenoh-listen", endpoint],
             stdout=subprocess.PIPE,
             text=True,
         )
@@ -154,7 +154,7 @@ class _CallbackQueueBus(ZenohBus):
 def _arm(tmp: Path, cfg: VirtualArmConfig, endpoint: str, tls: TlsFiles | None) -> Iterator[None]:
     cfg_file = tmp / f"arm-{endpoint.rsplit(':', 1)[1]}.json"
     cfg_file.write_text(cfg.model_dump_json())
-    argv = [sys.executable, "-m", "hilctl.sim.arm_process", "--config", str(cfg_file), "--zenoh-listen", endpoint]
+    argv = [sys.executable, "-m", "hilctl_sim.arm_process", "--config", str(cfg_file), "--zenoh-listen", endpoint]
     proc = subprocess.Popen(argv + (tls_arguments(tls) if tls else []), stdout=subprocess.PIPE, text=True)
     try:
         assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"

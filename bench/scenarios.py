@@ -18,7 +18,7 @@ from hilctl.control.params import (
     RobustAdaptiveParams,
 )
 from hilctl.control.trajectory import Sinusoid
-from hilctl.sim.closed_loop import Scenario, run_closed_loop
+from hilctl_sim.closed_loop import Scenario, run_closed_loop
 
 PAPER_REF = Sinusoid()
 EXPERIMENT_REF = Sinusoid(phase_rad=(0.0, 0.0), offset_rad=(1.5, 0.0))

@@ -5,7 +5,7 @@ pydantic's ``float`` accepts ``inf``, ``nan`` and ``1e300``; each passes a one-s
 ``validate``). ``FiniteFloat`` refuses non-finite numbers and anything beyond ``MAX_MAGNITUDE``;
 a field adds its own tighter ``Field(ge=..., le=...)`` on top.
 
-Models this package does not own (``hilctl.control.params``, ``hilctl.sim.faults``) get the same
+Models this package does not own (``hilctl.control.params``, ``hilctl_sim.faults``) get the same
 rule from ``out_of_bounds``, which the loader runs on every validated profile, plus the few integer
 limits in ``INT_LIMITS`` where a large count means a huge allocation or a hang.
 """

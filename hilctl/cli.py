@@ -405,13 +405,13 @@ def cmd_sweep(a: argparse.Namespace) -> int:
 
 
 def cmd_sim_arm(a: argparse.Namespace) -> int:
-    from hilctl.sim import arm_process
+    from hilctl_sim import arm_process
 
     return int(arm_process.main(a.args) or 0)
 
 
 def cmd_gateway(a: argparse.Namespace) -> int:
-    from hilctl.drivers import gateway
+    from hilctl_drivers import gateway
 
     return int(gateway.main(a.args) or 0)
 

@@ -20,8 +20,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hilctl.checks import Check
-from hilctl.drivers.base import DriveState, JointSample
-from hilctl.drivers.supervision import (
+from hilctl_drivers.base import DriveState, JointSample
+from hilctl_drivers.supervision import (
     CommLoss,
     CommRestored,
     DriveFault,

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from hilctl.recorder.reader import RunLog
-from hilctl.sim.truth import load_truth
+from hilctl_sim.truth import load_truth
 
 #: a cycle further than this from the truth row before it gets none (the arm was not running)
 MAX_GAP_NS = 2_000_000

@@ -5,7 +5,7 @@ A point is a profile plus ``--set`` overrides and a reading:
 - ``sampled``: a lock-step deployment through the whole stack (driver, CAN codec, virtual arm, host
   watchdogs, recorder), its own MCAP in the campaign's folder; the torque computed at a SYNC acts one
   period later, as on the bus.
-- ``continuous``: the closed-loop harness (``hilctl.sim.closed_loop``) on the same plant and
+- ``continuous``: the closed-loop harness (``hilctl_sim.closed_loop``) on the same plant and
   controller: measurement and torque at the same instant, no CAN delay (the paper's idealised loop).
 
 ``run_point`` is a plain top-level function of picklable values, so a process pool and a Dask worker
@@ -31,8 +31,8 @@ from hilctl.control.factory import build_controller
 from hilctl.control.model import TwoLinkModel
 from hilctl.daemon.deployment import RunOptions, run_deployment
 from hilctl.recorder.reader import read_log
-from hilctl.sim.closed_loop import Scenario, run_closed_loop
-from hilctl.sim.link import virtual_arm_config
+from hilctl_sim.closed_loop import Scenario, run_closed_loop
+from hilctl_sim.link import virtual_arm_config
 
 Reading = Literal["sampled", "continuous"]
 

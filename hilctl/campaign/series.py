@@ -1,7 +1,7 @@
 """One run's time series in a reading-independent form: what figures and windowed metrics read.
 
 Both readings produce it: the sampled CAN path (a lock-step deployment's MCAP log) and the
-continuous reading (``hilctl.sim.closed_loop``: measurement and torque at the same instant).
+continuous reading (``hilctl_sim.closed_loop``: measurement and torque at the same instant).
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hilctl.recorder.reader import RunLog
-from hilctl.sim.closed_loop import ClosedLoopResult
+from hilctl_sim.closed_loop import ClosedLoopResult
 
 Arr = NDArray[np.float64]
 

@@ -1,7 +1,7 @@
 """The one description of a plant: the arm model, the simulated arm's truth, its disturbances and noise.
 
-The profile's ``arm.model`` and ``sim`` sections, the virtual arm (``hilctl.sim.virtual_arm``) and
-the closed-loop harness (``hilctl.sim.closed_loop``) all use these models, so a plant means the
+The profile's ``arm.model`` and ``sim`` sections, the virtual arm (``hilctl_sim.virtual_arm``) and
+the closed-loop harness (``hilctl_sim.closed_loop``) all use these models, so a plant means the
 same thing (and has the same defaults) wherever it is described.
 """
 
@@ -13,7 +13,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from hilctl.bounds import FiniteFloat
 from hilctl.control.model import TwoLinkParams
-from hilctl.sim.faults import FaultConfig
+from hilctl_sim.faults import FaultConfig
 
 #: the physics step of the virtual arm and the harness (RK4): the paper's fixed-step 1 ms
 DEFAULT_TIMESTEP_S = 1e-3
@@ -100,7 +100,7 @@ class SimConfig(_Section):
     timestep_s: FiniteFloat = Field(DEFAULT_TIMESTEP_S, gt=0, le=0.01)
     # seed of every random draw of the virtual arm
     seed: int = Field(0, ge=0)
-    # faults to inject into the link and the drives (``hilctl.sim.faults``)
+    # faults to inject into the link and the drives (``hilctl_sim.faults``)
     faults: FaultConfig = FaultConfig()
 
     def plant_params(self, nominal: TwoLinkModelConfig) -> TwoLinkParams:

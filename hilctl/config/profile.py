@@ -21,9 +21,9 @@ from hilctl.config.plant import SimConfig, TwoLinkModelConfig, steps_per_period
 from hilctl.control.model import TwoLinkParams
 from hilctl.control.params import ControllerParams, EsoRbfParams, KalmanParams, PidParams, RobustAdaptiveParams
 from hilctl.control.trajectory import Sinusoid
-from hilctl.drivers.echo import MAX_ECHO_AGE
-from hilctl.drivers.link import BUILTIN_LINKS
 from hilctl.recorder.options import RecorderOptions
+from hilctl_drivers.echo import MAX_ECHO_AGE
+from hilctl_drivers.link import BUILTIN_LINKS
 
 Policy = Literal["off", "warn", "clamp", "trip"]
 """off: not checked; warn: flag only; clamp: flag and limit the torque; trip: flag, latch, safe state."""
@@ -308,7 +308,7 @@ class SimOwnProcessLinkConfig(_Section):
     channel: str = Field("hil0", min_length=1, max_length=64)
     # tls/ endpoints the arm listens on (the daemon connects to the first); None: a free loopback
     # port chosen per deployment, so parallel deployments never meet. The bus is always mutual
-    # TLS with a CA made for the deployment (hilctl.drivers.tls)
+    # TLS with a CA made for the deployment (hilctl_drivers.tls)
     listen: tuple[Endpoint, ...] | None = None
 
     @field_validator("listen")
@@ -348,7 +348,7 @@ LinkConfig = Annotated[
     | Annotated[PluginLinkConfig, Tag("plugin")],
     Discriminator(_link_tag),
 ]
-"""What sits behind the bus, picked by ``link.kind`` (``hilctl.drivers.link``)."""
+"""What sits behind the bus, picked by ``link.kind`` (``hilctl_drivers.link``)."""
 
 
 class TorqueBoundCheck(_Section):

@@ -36,8 +36,8 @@ from hilctl.control.eso import linear_poles
 from hilctl.control.eso_rbf import cycle_substeps
 from hilctl.control.model import TwoLinkModel
 from hilctl.control.params import EsoRbfParams, RobustAdaptiveParams
-from hilctl.drivers.busload import bus_load
 from hilctl.exceptions import ProfileError
+from hilctl_drivers.busload import bus_load
 
 Level = Literal["error", "warning"]
 

@@ -105,7 +105,8 @@ class TwoLinkModel:
         return np.array([[-b * qd[1], -b * (qd[0] + qd[1])], [b * qd[0], 0.0]])
 
     def F(self, qd: Vec) -> Vec:
-        return self.params.viscous_nms * np.asarray(qd, dtype=float)
+        out: Vec = self.params.viscous_nms * np.asarray(qd, dtype=float)
+        return out
 
     def G(self, q: Vec) -> Vec:
         c12 = math.cos(q[0] + q[1])

@@ -11,8 +11,8 @@ from typing import Any
 
 import can
 
-from hilctl.drivers.bus import send_all
 from hilctl.recorder.process import Recorder
+from hilctl_drivers.bus import send_all
 
 
 class RecordingBus(can.BusABC):

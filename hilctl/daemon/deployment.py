@@ -33,16 +33,16 @@ from hilctl.daemon.endings import hold_safe, ramp_down_and_disable
 from hilctl.daemon.loop import run_loop
 from hilctl.daemon.realtime import realtime_section
 from hilctl.daemon.timer import CycleTimer
-from hilctl.drivers.base import DriverState, JointInfo
-from hilctl.drivers.can_driver import CanArmDriver
-from hilctl.drivers.link import ArmLink, LinkContext, open_link
 from hilctl.exceptions import CommLossError, DriveFaultError, RecorderError
 from hilctl.exit_codes import EXIT_ERROR, EXIT_FAULT, EXIT_OK, EXIT_UNSAFE
 from hilctl.recorder.process import Recorder
 from hilctl.recorder.reader import read_log
-from hilctl.sim.urdf import profile_urdf
 from hilctl.stop_signals import stop_on_signals
 from hilctl.watchdogs import Watchdogs
+from hilctl_drivers.base import DriverState, JointInfo
+from hilctl_drivers.can_driver import CanArmDriver
+from hilctl_drivers.link import ArmLink, LinkContext, open_link
+from hilctl_sim.urdf import profile_urdf
 
 ESTOP_HOST_FAULT = 1
 DISK_FULL_BYTES = 1 << 20  # a log folder with less free space than this is reported full

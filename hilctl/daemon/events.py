@@ -1,6 +1,6 @@
 """What the loop tells ``/hil/events``: every link event, every watchdog episode, the trip.
 
-Link events (``hilctl.drivers.supervision``) are typed values; each becomes one ``link`` event with
+Link events (``hilctl_drivers.supervision``) are typed values; each becomes one ``link`` event with
 its type and fields. A watchdog check that fires for many cycles in a row is one *episode*: logged
 when it starts, summarised once a second while it lasts (with the count of cycles it fired), and
 logged again when it clears, so a check that fires every cycle cannot flood the log and none of

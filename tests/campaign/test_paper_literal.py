@@ -12,7 +12,7 @@ from hilctl.control.factory import build_controller
 from hilctl.control.model import TwoLinkModel
 from hilctl.control.params import KalmanParams, PidParams
 from hilctl.control.trajectory import Sinusoid
-from hilctl.sim.closed_loop import Scenario, run_closed_loop
+from hilctl_sim.closed_loop import Scenario, run_closed_loop
 
 
 def _mean_error(sign: str | None) -> np.ndarray:

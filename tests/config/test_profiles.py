@@ -12,8 +12,8 @@ from hilctl.checks import Check
 from hilctl.config import LOCKSTEP_OVERRIDES, check_profile, list_profiles, load_profile, profile_yaml, validate
 from hilctl.config.profile import CanLinkConfig, SimOwnProcessLinkConfig, WatchdogsConfig
 from hilctl.control.params import EsoRbfParams, PidParams
-from hilctl.drivers.busload import bus_load
 from hilctl.exceptions import ProfileError
+from hilctl_drivers.busload import bus_load
 
 SHIPPED = [
     "kinova-gen2",

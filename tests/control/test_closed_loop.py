@@ -17,7 +17,7 @@ from hilctl.control.params import (
     RobustAdaptiveParams,
 )
 from hilctl.control.trajectory import Sinusoid
-from hilctl.sim.closed_loop import ClosedLoopResult, Scenario, run_closed_loop
+from hilctl_sim.closed_loop import ClosedLoopResult, Scenario, run_closed_loop
 
 OFF = KalmanParams(enabled=False)
 PAPER_REF = Sinusoid()

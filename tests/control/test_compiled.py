@@ -34,7 +34,7 @@ from hilctl.control.params import (
 from hilctl.control.pid import PidController
 from hilctl.control.robust_adaptive import RobustAdaptiveController
 from hilctl.control.trajectory import Sinusoid
-from hilctl.sim.closed_loop import Scenario, run_closed_loop
+from hilctl_sim.closed_loop import Scenario, run_closed_loop
 
 TOL = 1e-12
 OFF, ON = KalmanParams(enabled=False), KalmanParams()

@@ -23,7 +23,7 @@ from hilctl.control.params import (
 )
 from hilctl.control.trajectory import Sinusoid
 from hilctl.exceptions import ControllerStateError
-from hilctl.sim.plant import MujocoArm
+from hilctl_sim.plant import MujocoArm
 
 OFF = KalmanParams(enabled=False)
 

@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from hilctl.drivers.base import DriveState
 from hilctl.recorder.reader import read_log
+from hilctl_drivers.base import DriveState
 from tests.daemon.conftest import hilctl, summary_of
 
 LENIENT = ["--set", "watchdogs.link_loss.policy=warn", "--set", "watchdogs.overrun.policy=warn"]

@@ -10,7 +10,7 @@ import os
 
 import pytest
 
-from hilctl.drivers.zenoh_bus import free_loopback_endpoint
+from hilctl_drivers.zenoh_bus import free_loopback_endpoint
 
 HARDWARE = os.environ.get("HILCTL_HARDWARE") == "1"
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from hilctl.drivers.busload import bus_load, bus_load_breakdown, classic_frame_bits, fd_length
+from hilctl_drivers.busload import bus_load, bus_load_breakdown, classic_frame_bits, fd_length
 
 
 def test_classic_frame_bits_worst_case() -> None:

@@ -9,16 +9,16 @@ import cantools
 import numpy as np
 import pytest
 
-from hilctl.drivers import codec
-from hilctl.drivers.base import DriveState
-from hilctl.drivers.codec import Command, Decoder, Emcy, Estop, Feedback, Heartbeat, RejectReason, Status, Sync
+from hilctl_drivers import codec
+from hilctl_drivers.base import DriveState
+from hilctl_drivers.codec import Command, Decoder, Emcy, Estop, Feedback, Heartbeat, RejectReason, Status, Sync
 
 N = 300
 
 
 @pytest.fixture(scope="module")
 def db() -> cantools.database.Database:
-    return cantools.database.load_file(str(resources.files("hilctl.drivers") / "protocol.dbc"))
+    return cantools.database.load_file(str(resources.files("hilctl_drivers") / "protocol.dbc"))
 
 
 def _state(rng: np.random.Generator) -> DriveState:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from hilctl.drivers.echo import ECHO_MASK, MAX_ECHO_AGE, EchoTracker
+from hilctl_drivers.echo import ECHO_MASK, MAX_ECHO_AGE, EchoTracker
 
 
 def _follow(tracker: EchoTracker, answers: list[tuple[int, int, bool]]) -> list[int]:

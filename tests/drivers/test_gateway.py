@@ -12,10 +12,10 @@ import can
 import numpy as np
 import pytest
 
-from hilctl.drivers.can_driver import CanArmDriver
-from hilctl.drivers.gateway import bridge, main
-from hilctl.drivers.zenoh_bus import ZenohBus
-from hilctl.sim.virtual_arm import VirtualArm, VirtualArmConfig
+from hilctl_drivers.can_driver import CanArmDriver
+from hilctl_drivers.gateway import bridge, main
+from hilctl_drivers.zenoh_bus import ZenohBus
+from hilctl_sim.virtual_arm import VirtualArm, VirtualArmConfig
 
 
 @pytest.fixture
@@ -87,7 +87,7 @@ def test_gateway_main_runs_and_stops_on_sigterm(endpoint: str) -> None:
         [
             sys.executable,
             "-m",
-            "hilctl.drivers.gateway",
+            "hilctl_drivers.gateway",
             "--interface",
             "virtual",
             "--channel",

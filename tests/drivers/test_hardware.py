@@ -7,9 +7,9 @@ import os
 import numpy as np
 import pytest
 
-from hilctl.drivers.base import DriveState, JointInfo
-from hilctl.drivers.bus import open_bus
-from hilctl.drivers.can_driver import CanArmDriver
+from hilctl_drivers.base import DriveState, JointInfo
+from hilctl_drivers.bus import open_bus
+from hilctl_drivers.can_driver import CanArmDriver
 
 pytestmark = pytest.mark.hardware
 

@@ -18,10 +18,10 @@ from hilctl.config.loader import load_profile
 from hilctl.config.profile import LOCKSTEP_OVERRIDES, Profile
 from hilctl.daemon.deployment import driver_for
 from hilctl.daemon.timer import CycleTimer
-from hilctl.drivers.base import DriverState, DriveState, JointSample
-from hilctl.drivers.can_driver import CanArmDriver
-from hilctl.drivers.link import ArmLink, LinkContext, open_link
 from hilctl.exceptions import DriverStateError
+from hilctl_drivers.base import DriverState, DriveState, JointSample
+from hilctl_drivers.can_driver import CanArmDriver
+from hilctl_drivers.link import ArmLink, LinkContext, open_link
 
 SAFE = {DriveState.SAFE_HOLD, DriveState.TORQUE_OFF}
 CHANNEL = os.environ.get("HILCTL_CAN_CHANNEL", "can0")

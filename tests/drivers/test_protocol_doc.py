@@ -22,7 +22,7 @@ def _signal(s: cantools.database.can.Signal) -> str:
 
 def frame_table() -> list[str]:
     """The markdown frame table rendered from ``protocol.dbc`` (node 1 stands for node n)."""
-    db = cantools.database.load_file(str(resources.files("hilctl.drivers") / "protocol.dbc"))
+    db = cantools.database.load_file(str(resources.files("hilctl_drivers") / "protocol.dbc"))
     rows = [
         "| id | frame | from | bytes | signals (start\\|length bits, s = signed, scale, unit) |",
         "|---|---|---|---|---|",

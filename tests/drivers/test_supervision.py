@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from hilctl.drivers.supervision import CommLoss, CommRestored, HeartbeatLost, LateFeedback, LinkSupervisor, SeqGap
+from hilctl_drivers.supervision import CommLoss, CommRestored, HeartbeatLost, LateFeedback, LinkSupervisor, SeqGap
 
 MS = 1_000_000
 

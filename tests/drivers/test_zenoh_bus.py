@@ -8,9 +8,9 @@ from collections.abc import Iterator
 import can
 import pytest
 
-from hilctl.drivers.bus import open_bus
-from hilctl.drivers.zenoh_bus import ZenohBus, bus_key, pack_frames, unpack_frames
 from hilctl.exceptions import DriverNotAvailableError
+from hilctl_drivers.bus import open_bus
+from hilctl_drivers.zenoh_bus import ZenohBus, bus_key, pack_frames, unpack_frames
 
 
 def _wait_linked(a: can.BusABC, b: can.BusABC) -> None:

@@ -13,7 +13,8 @@ from cryptography.x509.oid import NameOID
 
 from hilctl.config.loader import load_profile
 from hilctl.config.profile import CanLinkConfig, SimOwnProcessLinkConfig
-from hilctl.drivers.tls import (
+from hilctl.exceptions import CredentialsError, ProfileError
+from hilctl_drivers.tls import (
     DRIVES_CN,
     HOST_CN,
     TlsFiles,
@@ -22,8 +23,7 @@ from hilctl.drivers.tls import (
     tls_arguments,
     tls_from_args,
 )
-from hilctl.drivers.zenoh_bus import ZenohBus, access_control
-from hilctl.exceptions import CredentialsError, ProfileError
+from hilctl_drivers.zenoh_bus import ZenohBus, access_control
 
 
 def _cn(path: Path) -> str:

@@ -1,6 +1,6 @@
 """An attacker process against the authenticated bus, on loopback (issue 9 items 1 and 7).
 
-The virtual arm runs as its own process (``hilctl.sim.arm_process``) on a mutual-TLS bus with the
+The virtual arm runs as its own process (``hilctl_sim.arm_process``) on a mutual-TLS bus with the
 deployment's credentials; a legitimate host bus in the test process listens. The attacker is
 this file run as a script in another process, with a raw Zenoh session (no access control of
 its own): for ``ATTACK_S`` it subscribes (``hilctl/**`` and both exact keys), sends SYNCs,
@@ -28,10 +28,10 @@ from pathlib import Path
 import can
 import pytest
 
-from hilctl.drivers.base import DriveState
-from hilctl.drivers.codec import COMMAND_BASE, FEEDBACK_BASE, HEARTBEAT_BASE, Command, Estop, Feedback, Sync
-from hilctl.drivers.tls import DeploymentCredentials, TlsFiles, create_deployment_credentials, tls_arguments
-from hilctl.drivers.zenoh_bus import ZenohBus, bus_key, free_loopback_endpoint, pack_frames, zenoh_config
+from hilctl_drivers.base import DriveState
+from hilctl_drivers.codec import COMMAND_BASE, FEEDBACK_BASE, HEARTBEAT_BASE, Command, Estop, Feedback, Sync
+from hilctl_drivers.tls import DeploymentCredentials, TlsFiles, create_deployment_credentials, tls_arguments
+from hilctl_drivers.zenoh_bus import ZenohBus, bus_key, free_loopback_endpoint, pack_frames, zenoh_config
 
 ATTACK_S = 1.0
 FLOOD_SAMPLES = 2000
@@ -153,7 +153,7 @@ def deployment(tmp_path: Path) -> Iterator[Deployment]:
     endpoint = free_loopback_endpoint("tls")
     cfg = tmp_path / "arm.json"
     cfg.write_text("{}")  # the default VirtualArmConfig: two drives, disabled
-    argv = [sys.executable, "-m", "hilctl.sim.arm_process", "--config", str(cfg), "--zenoh-listen", endpoint]
+    argv = [sys.executable, "-m", "hilctl_sim.arm_process", "--config", str(cfg), "--zenoh-listen", endpoint]
     arm = subprocess.Popen(
         [*argv, *tls_arguments(creds.drives)],
         stdout=subprocess.PIPE,

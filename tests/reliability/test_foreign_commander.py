@@ -18,13 +18,13 @@ import pytest
 from hilctl.checks import Check
 from hilctl.config.profile import JointConfig, WatchdogsConfig
 from hilctl.daemon.endings import hold_safe
-from hilctl.drivers.base import DriveState, JointSample
-from hilctl.drivers.codec import Command, Estop, Sync
-from hilctl.drivers.inproc_bus import InProcessBus
-from hilctl.drivers.supervision import ForeignCommand, ForeignEnable, ForeignFrame
 from hilctl.exit_codes import EXIT_FAULT, EXIT_UNSAFE
 from hilctl.recorder.process import Recorder
 from hilctl.watchdogs import Watchdogs
+from hilctl_drivers.base import DriveState, JointSample
+from hilctl_drivers.codec import Command, Estop, Sync
+from hilctl_drivers.inproc_bus import InProcessBus
+from hilctl_drivers.supervision import ForeignCommand, ForeignEnable, ForeignFrame
 from tests.sim.conftest import Rig, lockstep  # noqa: F401  (the fixture)
 
 BOUND_CYCLES = 1  # measured: every case shows in the first sample after the injection (issue bound: 2)

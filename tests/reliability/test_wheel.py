@@ -29,9 +29,14 @@ def test_wheel_in_fresh_venv(tmp_path: Path) -> None:
     _run(sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "--wheel-dir", dist, ROOT)
     (wheel,) = dist.glob("hilctl-*.whl")
     names = zipfile.ZipFile(wheel).namelist()
-    assert "hilctl/configs/kinova-gen2.yaml" in names and "hilctl/drivers/protocol.dbc" in names
+    assert "hilctl/configs/kinova-gen2.yaml" in names and "hilctl_drivers/protocol.dbc" in names
     assert not [n for n in names if n.startswith(("tests/", "drivers/", "sim/"))]
-    folders = {"hilctl": "hilctl", "drivers": "hilctl/drivers", "sim": "hilctl/sim", "configs": "hilctl/configs"}
+    folders = {
+        "hilctl": "hilctl",
+        "drivers/hilctl_drivers": "hilctl_drivers",
+        "sim/hilctl_sim": "hilctl_sim",
+        "configs": "hilctl/configs",
+    }
     for src, installed in folders.items():  # every package of the source tree is in the wheel
         for init in (ROOT / src).rglob("__init__.py"):
             inside = init.relative_to(ROOT / src).as_posix()

@@ -9,12 +9,12 @@ from typing import Any
 import pytest
 
 from hilctl.daemon.timer import CycleTimer
-from hilctl.drivers.base import JointSample
-from hilctl.drivers.can_driver import CanArmDriver
-from hilctl.drivers.inproc_bus import InProcessBus
-from hilctl.sim.link import InProcessSimLink
-from hilctl.sim.truth import ArmTruth
-from hilctl.sim.virtual_arm import VirtualArm, VirtualArmConfig
+from hilctl_drivers.base import JointSample
+from hilctl_drivers.can_driver import CanArmDriver
+from hilctl_drivers.inproc_bus import InProcessBus
+from hilctl_sim.link import InProcessSimLink
+from hilctl_sim.truth import ArmTruth
+from hilctl_sim.virtual_arm import VirtualArm, VirtualArmConfig
 
 
 @dataclass

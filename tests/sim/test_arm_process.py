@@ -14,13 +14,13 @@ import pytest
 from scipy.spatial import cKDTree
 
 from hilctl.control.model import TwoLinkModel
-from hilctl.drivers.base import DriveState
-from hilctl.drivers.can_driver import CanArmDriver
-from hilctl.drivers.supervision import CommLoss, SeqGap
-from hilctl.drivers.zenoh_bus import ZenohBus, free_loopback_endpoint
-from hilctl.sim.arm_process import main
-from hilctl.sim.truth import load_truth
-from hilctl.sim.virtual_arm import VirtualArmConfig
+from hilctl_drivers.base import DriveState
+from hilctl_drivers.can_driver import CanArmDriver
+from hilctl_drivers.supervision import CommLoss, SeqGap
+from hilctl_drivers.zenoh_bus import ZenohBus, free_loopback_endpoint
+from hilctl_sim.arm_process import main
+from hilctl_sim.truth import load_truth
+from hilctl_sim.virtual_arm import VirtualArmConfig
 
 CYCLES = 3000
 Q_HOLD = np.array([0.4, -0.2])
@@ -38,7 +38,7 @@ def arm_process(tmp_path: Path) -> Iterator[tuple[subprocess.Popen[str], str, Vi
         [
             sys.executable,
             "-m",
-            "hilctl.sim.arm_process",
+            "hilctl_sim.arm_process",
             "--config",
             str(cfg_file),
             "--zenoh-listen",
@@ -130,7 +130,7 @@ def test_a_stalled_arm_process_pauses_its_simulation_instead_of_tripping_its_dri
     cfg_file.write_text(cfg.model_dump_json())
     endpoint = free_loopback_endpoint()
     proc = subprocess.Popen(
-        [sys.executable, "-m", "hilctl.sim.arm_process", "--config", str(cfg_file), "--zenoh-listen", endpoint],
+        [sys.executable, "-m", "hilctl_sim.arm_process", "--config", str(cfg_file), "--zenoh-listen", endpoint],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,

@@ -11,12 +11,12 @@ import pytest
 from pydantic import ValidationError
 
 from hilctl.control.model import TwoLinkModel
-from hilctl.drivers.base import DriveState, JointSample
-from hilctl.drivers.codec import RejectReason
-from hilctl.drivers.supervision import CommLoss, CommRestored, DriveFault, FaultCleared, SeqGap
-from hilctl.sim.faults import FaultConfig
-from hilctl.sim.truth import TruthRecorder, load_truth
-from hilctl.sim.virtual_arm import VirtualArmConfig
+from hilctl_drivers.base import DriveState, JointSample
+from hilctl_drivers.codec import RejectReason
+from hilctl_drivers.supervision import CommLoss, CommRestored, DriveFault, FaultCleared, SeqGap
+from hilctl_sim.faults import FaultConfig
+from hilctl_sim.truth import TruthRecorder, load_truth
+from hilctl_sim.virtual_arm import VirtualArmConfig
 
 RigFactory = Callable[..., Any]
 MODEL = TwoLinkModel()

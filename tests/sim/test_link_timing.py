@@ -14,12 +14,12 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from hilctl.drivers.base import JointSample
-from hilctl.drivers.can_driver import CanArmDriver
-from hilctl.drivers.inproc_bus import InProcessBus
-from hilctl.drivers.supervision import CommLoss, LateFeedback, SeqGap
-from hilctl.sim.link import InProcessSimLink
-from hilctl.sim.virtual_arm import VirtualArm, VirtualArmConfig
+from hilctl_drivers.base import JointSample
+from hilctl_drivers.can_driver import CanArmDriver
+from hilctl_drivers.inproc_bus import InProcessBus
+from hilctl_drivers.supervision import CommLoss, LateFeedback, SeqGap
+from hilctl_sim.link import InProcessSimLink
+from hilctl_sim.virtual_arm import VirtualArm, VirtualArmConfig
 
 
 @dataclass

@@ -11,12 +11,12 @@ import numpy as np
 import pytest
 
 from hilctl.control.model import TwoLinkModel
-from hilctl.drivers.base import DriverState, DriveState, JointInfo
-from hilctl.drivers.can_driver import CanArmDriver
-from hilctl.drivers.codec import Command
-from hilctl.drivers.echo import MAX_ECHO_AGE
-from hilctl.drivers.supervision import CommLoss, DriveFault, HeartbeatLost
 from hilctl.exceptions import DriverStateError
+from hilctl_drivers.base import DriverState, DriveState, JointInfo
+from hilctl_drivers.can_driver import CanArmDriver
+from hilctl_drivers.codec import Command
+from hilctl_drivers.echo import MAX_ECHO_AGE
+from hilctl_drivers.supervision import CommLoss, DriveFault, HeartbeatLost
 
 RigFactory = Callable[..., Any]
 

@@ -12,7 +12,7 @@ from mcap_ros2.decoder import DecoderFactory
 
 from hilctl.config.loader import load_profile
 from hilctl.control.model import TwoLinkParams
-from hilctl.sim.urdf import JointLimits, profile_urdf, two_link_urdf
+from hilctl_sim.urdf import JointLimits, profile_urdf, two_link_urdf
 from tests.recorder.helpers import record_run
 
 LIMITS = [JointLimits("shoulder", -3.0, 3.0, 40.0, 10.0), JointLimits("elbow", -2.0, 2.5, 20.0, 8.0)]

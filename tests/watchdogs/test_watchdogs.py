@@ -13,9 +13,9 @@ from hypothesis import strategies as st
 
 from hilctl.checks import Check
 from hilctl.config.profile import JointConfig, WatchdogsConfig
-from hilctl.drivers.base import DriveState, JointSample
-from hilctl.drivers.supervision import CommLoss, CommRestored, DriveFault, FaultCleared, SeqGap
 from hilctl.watchdogs import Verdict, Watchdogs
+from hilctl_drivers.base import DriveState, JointSample
+from hilctl_drivers.supervision import CommLoss, CommRestored, DriveFault, FaultCleared, SeqGap
 
 PERIOD = 0.001
 JOINTS = (

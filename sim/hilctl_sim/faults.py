@@ -22,7 +22,7 @@ import can
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from hilctl.drivers.codec import (
+from hilctl_drivers.codec import (
     COMMAND_BASE,
     EMCY_BASE,
     ESTOP_ID,

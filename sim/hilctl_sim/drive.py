@@ -25,8 +25,8 @@ from __future__ import annotations
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from hilctl.drivers.base import DriveState
-from hilctl.drivers.codec import SEQ_ECHO_MASK, CommandValues, Emcy, EmcyCode, FeedbackValues, Heartbeat, Status
+from hilctl_drivers.base import DriveState
+from hilctl_drivers.codec import SEQ_ECHO_MASK, CommandValues, Emcy, EmcyCode, FeedbackValues, Heartbeat, Status
 
 FAULT_BIT = {EmcyCode.WATCHDOG: 1 << 0, EmcyCode.OVERCURRENT: 1 << 1, EmcyCode.OVERTEMP: 1 << 2}
 _RECOVERABLE = (DriveState.SAFE_HOLD, DriveState.TORQUE_OFF, DriveState.FAULT)

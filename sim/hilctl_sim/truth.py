@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from hilctl.drivers.base import DriveState
+from hilctl_drivers.base import DriveState
 
 TRUTH_FIELDS = ("t_s", "q_rad", "qdot_rad_s", "tau_applied_nm", "tau_disturbance_nm", "states", "mono_ns")
 _PER_JOINT = ("q_rad", "qdot_rad_s", "tau_applied_nm", "tau_disturbance_nm")

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import can
 
-from hilctl.drivers.base import DriveState
+from hilctl_drivers.base import DriveState
 
 NODE_IDS = range(1, 8)
 ESTOP_ID = 0x001

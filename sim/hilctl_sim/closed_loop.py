@@ -19,7 +19,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from hilctl.config.plant import DEFAULT_TIMESTEP_S, GaussianTorqueNoise, steps_per_period
 from hilctl.control.base import Controller
 from hilctl.control.model import TwoLinkParams
-from hilctl.sim.plant import MujocoArm
+from hilctl_sim.plant import MujocoArm
 
 Arr = NDArray[np.float64]
 

@@ -45,7 +45,7 @@ class InProcessBus(can.BusABC):
         self.sent += 1
 
     def send_batch(self, msgs: list[can.Message]) -> None:
-        """A cycle's frames in one call (``hilctl.drivers.bus.send_all`` prefers it)."""
+        """A cycle's frames in one call (``hilctl_drivers.bus.send_all`` prefers it)."""
         peer = self._peer
         if peer is None:
             raise can.CanOperationError(f"{self.channel_info} is shut down or has no peer")

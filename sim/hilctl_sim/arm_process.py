@@ -1,6 +1,6 @@
 """Run the virtual arm as its own process on the Zenoh bus, paced by its own realtime clock.
 
-    python -m hilctl.sim.arm_process --config arm.json --zenoh-listen tls/127.0.0.1:7447 \\
+    python -m hilctl_sim.arm_process --config arm.json --zenoh-listen tls/127.0.0.1:7447 \\
         --tls-ca ca.pem --tls-cert drives.pem --tls-key drives.key \\
         [--zenoh-connect ...] [--channel hil0] [--record truth.npz] [--duration S]
 
@@ -27,11 +27,11 @@ import yaml
 from pydantic import ValidationError
 
 from hilctl.daemon.realtime import LOOP_SWITCH_INTERVAL_S, set_timer_slack
-from hilctl.drivers.tls import HOST_CN, add_tls_arguments, tls_from_args
-from hilctl.drivers.zenoh_bus import ZenohBus
 from hilctl.exceptions import CredentialsError
-from hilctl.sim.virtual_arm import VirtualArm, VirtualArmConfig
 from hilctl.stop_signals import stop_on_signals
+from hilctl_drivers.tls import HOST_CN, add_tls_arguments, tls_from_args
+from hilctl_drivers.zenoh_bus import ZenohBus
+from hilctl_sim.virtual_arm import VirtualArm, VirtualArmConfig
 
 
 def load_config(path: Path, record: str | None) -> VirtualArmConfig:
@@ -43,7 +43,7 @@ def load_config(path: Path, record: str | None) -> VirtualArmConfig:
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m hilctl.sim.arm_process", description=__doc__.split("\n")[0])
+    p = argparse.ArgumentParser(prog="python -m hilctl_sim.arm_process", description=__doc__.split("\n")[0])
     p.add_argument("--config", type=Path, required=True, help="VirtualArmConfig as JSON or YAML")
     p.add_argument("--channel", default="hil0", help="Zenoh bus channel")
     p.add_argument("--zenoh-listen", action="append", default=[], help="endpoint to listen on (repeatable)")

@@ -4,7 +4,7 @@
   a SYNC inside the host's first ``recv`` and moves only when the loop's ``LockstepTimer`` waits:
   simulated time is the only clock (supervision, stamps, the log), so runs are deterministic and a
   stalled process changes nothing but wall time.
-- ``sim-own-process``: ``python -m hilctl.sim.arm_process`` on its own realtime clock, listening on
+- ``sim-own-process``: ``python -m hilctl_sim.arm_process`` on its own realtime clock, listening on
   ``link.listen`` (or a free loopback port), the daemon connecting over the Zenoh CAN bus with
   mutual TLS (a CA per deployment); the arm saves its ground truth (monotonic stamps) next to the
   log when it stops.
@@ -24,14 +24,14 @@ import can
 
 from hilctl.config.profile import Profile, SimOwnProcessLinkConfig
 from hilctl.daemon.timer import CycleTimer, LockstepTimer
-from hilctl.drivers.base import DriveState
-from hilctl.drivers.bus import open_bus
-from hilctl.drivers.inproc_bus import InProcessBus
-from hilctl.drivers.link import ArmLink, LinkContext, Truth
-from hilctl.drivers.tls import LOOPBACK_NAMES, create_deployment_credentials, tls_arguments
 from hilctl.exceptions import DriverError
-from hilctl.sim.drive import DriveConfig
-from hilctl.sim.virtual_arm import VirtualArm, VirtualArmConfig
+from hilctl_drivers.base import DriveState
+from hilctl_drivers.bus import open_bus
+from hilctl_drivers.inproc_bus import InProcessBus
+from hilctl_drivers.link import ArmLink, LinkContext, Truth
+from hilctl_drivers.tls import LOOPBACK_NAMES, create_deployment_credentials, tls_arguments
+from hilctl_sim.drive import DriveConfig
+from hilctl_sim.virtual_arm import VirtualArm, VirtualArmConfig
 
 ARM_START_TIMEOUT_S = 20.0
 
@@ -103,7 +103,7 @@ class InProcessSimLink(ArmLink):
 class OwnProcessSimLink(ArmLink):
     """The virtual arm as its own process on the Zenoh CAN bus, paced by its own clock.
 
-    The bus is mutual TLS with a CA made for this deployment (``hilctl.drivers.tls``), kept with
+    The bus is mutual TLS with a CA made for this deployment (``hilctl_drivers.tls``), kept with
     the arm's config in a 0700 directory that ``close`` removes: only this daemon commands the arm
     and only the arm's feedback is heard. A cycle's COMMANDs ride with the next SYNC: one Zenoh
     sample, one wake-up of the arm's receive thread.
@@ -120,7 +120,7 @@ class OwnProcessSimLink(ArmLink):
     def open(cls, profile: Profile, context: LinkContext) -> OwnProcessSimLink:
         link = profile.link
         assert isinstance(link, SimOwnProcessLinkConfig)
-        from hilctl.drivers.zenoh_bus import free_loopback_endpoint  # zenoh only for this link
+        from hilctl_drivers.zenoh_bus import free_loopback_endpoint  # zenoh only for this link
 
         listen = list(link.listen) if link.listen is not None else [free_loopback_endpoint("tls")]
         private_dir = Path(tempfile.mkdtemp(prefix=f"hilctl-{context.deployment_id}-"))  # 0700
@@ -129,7 +129,7 @@ class OwnProcessSimLink(ArmLink):
             cfg_file = private_dir / "arm.json"
             cfg = virtual_arm_config(profile, record_path=str(context.out_dir / f"{context.deployment_id}.truth.npz"))
             cfg_file.write_text(cfg.model_dump_json())
-            argv = [sys.executable, "-m", "hilctl.sim.arm_process", "--config", str(cfg_file)]
+            argv = [sys.executable, "-m", "hilctl_sim.arm_process", "--config", str(cfg_file)]
             argv += ["--channel", link.channel, "--host-pid", str(os.getpid()), *tls_arguments(creds.drives)]
             for endpoint in listen:
                 argv += ["--zenoh-listen", endpoint]

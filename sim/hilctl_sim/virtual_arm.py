@@ -27,9 +27,9 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from hilctl.config.plant import DEFAULT_TIMESTEP_S, GaussianTorqueNoise, TwoLinkModelConfig, steps_per_period
 from hilctl.control.model import TwoLinkParams
-from hilctl.drivers.base import DriveState, JointInfo
-from hilctl.drivers.bus import send_all
-from hilctl.drivers.codec import (
+from hilctl_drivers.base import DriveState, JointInfo
+from hilctl_drivers.bus import send_all
+from hilctl_drivers.codec import (
     COMMAND_BASE,
     SYNC_ID,
     Decoder,
@@ -40,10 +40,10 @@ from hilctl.drivers.codec import (
     message,
     messages,
 )
-from hilctl.sim.drive import DriveConfig, JointDrive
-from hilctl.sim.faults import FaultConfig, FaultInjector
-from hilctl.sim.plant import MujocoArm
-from hilctl.sim.truth import ArmTruth, TruthRecorder
+from hilctl_sim.drive import DriveConfig, JointDrive
+from hilctl_sim.faults import FaultConfig, FaultInjector
+from hilctl_sim.plant import MujocoArm
+from hilctl_sim.truth import ArmTruth, TruthRecorder
 
 
 class _Model(BaseModel):

@@ -29,9 +29,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from hilctl.drivers.base import DriveState
-from hilctl.drivers.codec import Emcy, EmcyCode
-from hilctl.drivers.echo import MAX_ECHO_AGE
+from hilctl_drivers.base import DriveState
+from hilctl_drivers.codec import Emcy, EmcyCode
+from hilctl_drivers.echo import MAX_ECHO_AGE
 
 
 @dataclass(frozen=True, slots=True)

@@ -24,7 +24,7 @@ says so for that answer (a second commander's seq latched by the drive).
 
 from __future__ import annotations
 
-from hilctl.drivers.codec import SEQ_ECHO_MASK
+from hilctl_drivers.codec import SEQ_ECHO_MASK
 
 ECHO_MASK = SEQ_ECHO_MASK
 #: data ages (in commands) the echo tells apart: 0..31

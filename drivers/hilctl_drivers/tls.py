@@ -1,7 +1,7 @@
 """Credentials of one deployment's Zenoh bus: a throw-away certificate authority and two identities.
 
 The bus is authenticated with mutual TLS and authorised by Zenoh access control on the
-certificates' common names (``hilctl.drivers.zenoh_bus``). For a deployment we own both ends of
+certificates' common names (``hilctl_drivers.zenoh_bus``). For a deployment we own both ends of
 (the own-process virtual arm), ``create_deployment_credentials`` makes, in a 0700 directory:
 
 - ``ca.pem``: a fresh CA certificate (EC P-256). Its private key is never written anywhere: once the

@@ -1,6 +1,6 @@
 """CAN <-> Zenoh gateway: put a real arm's local bus (e.g. socketcan ``can0``) on the Zenoh bus.
 
-    python -m hilctl.drivers.gateway --interface socketcan --channel can0 \\
+    python -m hilctl_drivers.gateway --interface socketcan --channel can0 \\
         --zenoh-listen tls/HOST_IP:7447 --tls-ca ca.pem --tls-cert drives.pem --tls-key drives.key
 
 The gateway is the bus's ``drives`` role, with the operator's own CA and certificates: mutual TLS,
@@ -20,11 +20,11 @@ from collections.abc import Sequence
 
 import can
 
-from hilctl.drivers.bus import open_bus
-from hilctl.drivers.tls import HOST_CN, add_tls_arguments, tls_from_args
-from hilctl.drivers.zenoh_bus import ZenohBus
 from hilctl.exceptions import CredentialsError, DriverNotAvailableError
 from hilctl.stop_signals import stop_on_signals
+from hilctl_drivers.bus import open_bus
+from hilctl_drivers.tls import HOST_CN, add_tls_arguments, tls_from_args
+from hilctl_drivers.zenoh_bus import ZenohBus
 
 
 def _pump(src: can.BusABC, dst: can.BusABC, stop: threading.Event, counts: list[int], i: int, poll_s: float) -> None:
@@ -51,7 +51,7 @@ def bridge(local: can.BusABC, remote: can.BusABC, stop: threading.Event, *, poll
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m hilctl.drivers.gateway", description=__doc__.split("\n")[0])
+    p = argparse.ArgumentParser(prog="python -m hilctl_drivers.gateway", description=__doc__.split("\n")[0])
     p.add_argument("--interface", required=True, help="python-can interface of the local bus (socketcan, ...)")
     p.add_argument("--channel", required=True, help="local channel (can0, ...)")
     p.add_argument("--zenoh-channel", default="hil0", help="Zenoh bus channel (hilctl/can/<channel>/...)")

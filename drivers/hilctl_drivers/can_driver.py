@@ -35,9 +35,10 @@ import can
 import numpy as np
 from numpy.typing import NDArray
 
-from hilctl.drivers.base import ArmDriver, DriveState, JointInfo, JointSample
-from hilctl.drivers.bus import send_all
-from hilctl.drivers.codec import (
+from hilctl.exceptions import CommLossError, DriveFaultError
+from hilctl_drivers.base import ArmDriver, DriveState, JointInfo, JointSample
+from hilctl_drivers.bus import send_all
+from hilctl_drivers.codec import (
     COMMAND_BASE,
     ESTOP_ID,
     FEEDBACK_BASE,
@@ -53,9 +54,8 @@ from hilctl.drivers.codec import (
     message,
     sync_message,
 )
-from hilctl.drivers.echo import ECHO_MASK, EchoTracker
-from hilctl.drivers.supervision import ForeignCommand, ForeignEnable, ForeignFrame, LinkSupervisor
-from hilctl.exceptions import CommLossError, DriveFaultError
+from hilctl_drivers.echo import ECHO_MASK, EchoTracker
+from hilctl_drivers.supervision import ForeignCommand, ForeignEnable, ForeignFrame, LinkSupervisor
 
 #: frames one collect() handles at most, per joint (a cycle brings a few: feedback, EMCY, STATUS)
 MAX_FRAMES_PER_JOINT = 32

@@ -12,7 +12,7 @@ The daemon talks to one ``ArmLink`` whatever answers on the wire. A link owns:
 
 Backends are named by the profile's ``link.kind`` and found in a lazy table, extensible through the
 ``hilctl.link`` entry-point group (``name = "package.module:Class"``); a backend's class is built
-with ``Class.open(profile, context)``. The daemon never imports ``hilctl.sim``: the sim backends
+with ``Class.open(profile, context)``. The daemon never imports ``hilctl_sim``: the sim backends
 are entries of the table like any plugin.
 """
 
@@ -30,10 +30,10 @@ import can
 import numpy as np
 from numpy.typing import NDArray
 
-from hilctl.drivers.base import DriveState
-from hilctl.drivers.bus import open_bus
-from hilctl.drivers.tls import TlsFiles
 from hilctl.exceptions import DriverNotAvailableError
+from hilctl_drivers.base import DriveState
+from hilctl_drivers.bus import open_bus
+from hilctl_drivers.tls import TlsFiles
 
 if TYPE_CHECKING:
     from hilctl.config.profile import Profile
@@ -43,9 +43,9 @@ ENTRY_POINT_GROUP = "hilctl.link"
 
 #: built-in backends: link.kind -> "module:Class" (imported only when used)
 BUILTIN_LINKS: dict[str, str] = {
-    "can": "hilctl.drivers.link:CanLink",
-    "sim-in-process": "hilctl.sim.link:InProcessSimLink",
-    "sim-own-process": "hilctl.sim.link:OwnProcessSimLink",
+    "can": "hilctl_drivers.link:CanLink",
+    "sim-in-process": "hilctl_sim.link:InProcessSimLink",
+    "sim-own-process": "hilctl_sim.link:OwnProcessSimLink",
 }
 
 

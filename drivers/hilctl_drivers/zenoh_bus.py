@@ -10,7 +10,7 @@ explicitly).
   and it hears the other role's key, so access control can tell commands from feedback by key.
   One Zenoh sample carries one or more frames (``send_batch`` packs a whole cycle into one sample),
   each ``<u32 id><u8 flags><u8 len><data>``.
-- With ``tls`` (``hilctl.drivers.tls.TlsFiles``) the session speaks only mutual TLS: the peer must
+- With ``tls`` (``hilctl_drivers.tls.TlsFiles``) the session speaks only mutual TLS: the peer must
   present a certificate of the same CA, and Zenoh access control (default deny) lets only the
   peer whose certificate carries ``tls.peer_cn`` publish on the other role's key or subscribe to
   ours. Without ``tls`` the bus is open to anyone who reaches its endpoints (tests, loopback).
@@ -37,7 +37,7 @@ from typing import Any, Literal
 import can
 import zenoh
 
-from hilctl.drivers.tls import TlsFiles
+from hilctl_drivers.tls import TlsFiles
 
 KEY_PREFIX = "hilctl/can"
 

@@ -1,1 +1,0 @@
-"""Driver abstraction and real transports (installed as ``hilctl.drivers``)."""

@@ -1,0 +1,1 @@
+"""Driver abstraction and real transports (installed as ``hilctl_drivers``)."""

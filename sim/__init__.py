@@ -1,1 +1,0 @@
-"""The MuJoCo virtual arm: plant model and emulated joint-drive firmware (installed as ``hilctl.sim``)."""
