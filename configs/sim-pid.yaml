@@ -21,17 +21,17 @@ trajectory:
   phase_rad: [0.0, 1.5707963267948966]
   offset_rad: [0.0, 0.0]
 
-# the virtual arm in its own process, on the Zenoh CAN bus; null listen = a free loopback port
-# per deployment (--lockstep switches to the in-process arm on simulated time)
+# the virtual arm in its own process, on the kernel-socket virtual CAN bus in a 0700 directory of
+# the deployment (bus: zenoh for the Zenoh bus with mutual TLS; --lockstep switches to the
+# in-process arm on simulated time)
 link:
   kind: sim-own-process
+  bus: unix
   channel: hil0
-  listen: null
 
 driver:
   kind: can
-  # two Python processes over Zenoh on a shared 2-core machine: a round trip takes 0.3-0.5 ms and
-  # a process stalls 3-5 ms about once in a thousand cycles, 10-25 ms every few minutes
+  # two Python processes on a shared 2-core machine: a process may stall several ms now and then
   # (docs/profiles.md, "Link thresholds"); 15 silent SYNCs still end inside the drive watchdog's
   # 20 ms. A real arm keeps 3 and 10 (kinova-gen2).
   feedback_timeout_cycles: 15
@@ -64,11 +64,10 @@ recorder:
   out_dir: logs
   can: false
 
-# best effort: refused settings are reported as warnings, the run goes on. No SCHED_FIFO: the
-# virtual arm is a normal-priority process on the same 2 cores, and a FIFO loop starves it
-# (measured: 5 of 5 runs tripped link_loss within 0.7 s with FIFO, 5 of 5 completed without;
-# docs/profiles.md, "realtime"). A real arm's host keeps FIFO (kinova-gen2).
-realtime: {sched_fifo: false, priority: 80, mlockall: true, cpu_affinity: null}
+# best effort: refused settings are reported as warnings, the run goes on. The loop thread runs
+# SCHED_FIFO 80 and the arm process (the drives' firmware) 81, both blocking once a cycle; the
+# recorder and every other thread stay at normal priority (docs/profiles.md, "realtime")
+realtime: {sched_fifo: true, priority: 80, mlockall: true, cpu_affinity: null}
 
 sim:
   mass_scale: 1.0

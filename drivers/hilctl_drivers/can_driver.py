@@ -28,7 +28,7 @@ the first ``recv``, so nothing waits). Supervision and stamps read ``clock_ns``,
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import can
@@ -89,6 +89,8 @@ class CanArmDriver(ArmDriver):
         if not enable_timeout_s > 0:
             raise ValueError("enable_timeout_s must be > 0")
         self._bus = bus
+        # a bus that checks its senders (the unix bus) hands over what it refused: foreign frames
+        self._take_refused: Callable[[], Sequence[Any]] | None = getattr(bus, "take_foreign", None)
         self._clock_ns = clock_ns
         self._enable_timeout_s = enable_timeout_s
         self._own_bus = own_bus
@@ -199,6 +201,10 @@ class CanArmDriver(ArmDriver):
 
     def _drain(self, t_ns: int) -> None:
         self._supervisor.listen(t_ns)
+        if self._take_refused is not None:
+            for f in self._take_refused():
+                node = f.arbitration_id - COMMAND_BASE if COMMAND_BASE < f.arbitration_id <= COMMAND_BASE + 7 else 0
+                self._supervisor.foreign(ForeignFrame(node, f.arbitration_id, f.data.hex(), t_ns))
         recv = self._bus.recv
         while (msg := recv(0.0)) is not None:
             self._handle(msg, t_ns)

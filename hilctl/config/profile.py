@@ -300,16 +300,31 @@ class SimInProcessLinkConfig(_Section):
     kind: Literal["sim-in-process"]
 
 
+_DIR_NAME = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9_.-]*")
+
+
 class SimOwnProcessLinkConfig(_Section):
-    """The virtual arm in its own process on its own clock, reached over the Zenoh CAN bus."""
+    """The virtual arm in its own process on its own clock, reached over a cross-process CAN bus."""
 
     kind: Literal["sim-own-process"]
-    # Zenoh channel (key prefix) of the bus
+    # unix: the kernel-socket virtual CAN bus (datagram sockets in a 0700 directory of the
+    # deployment, sender credentials checked; tens of us a round trip). zenoh: the Zenoh CAN bus
+    # with mutual TLS + ACL, the transport of a remote arm behind `hilctl gateway` (hundreds of us)
+    bus: Literal["unix", "zenoh"] = "unix"
+    # the bus's channel: the Zenoh key prefix, or the name of the unix bus's directory
     channel: str = Field("hil0", min_length=1, max_length=64)
-    # tls/ endpoints the arm listens on (the daemon connects to the first); None: a free loopback
-    # port chosen per deployment, so parallel deployments never meet. The bus is always mutual
-    # TLS with a CA made for the deployment (hilctl_drivers.tls)
+    # zenoh only: tls/ endpoints the arm listens on (the daemon connects to the first); None: a
+    # free loopback port chosen per deployment, so parallel deployments never meet. The bus is
+    # always mutual TLS with a CA made for the deployment (hilctl_drivers.tls)
     listen: tuple[Endpoint, ...] | None = None
+
+    @model_validator(mode="after")
+    def _listen_is_zenoh(self) -> SimOwnProcessLinkConfig:
+        if self.listen is not None and self.bus != "zenoh":
+            raise ValueError(f"listen: endpoints are for bus zenoh; bus {self.bus} takes none (null)")
+        if self.bus == "unix" and not _DIR_NAME.fullmatch(self.channel):
+            raise ValueError(f"channel: {self.channel!r} must be a plain directory name for bus unix ([A-Za-z0-9_.-])")
+        return self
 
     @field_validator("listen")
     @classmethod

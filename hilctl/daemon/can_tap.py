@@ -45,6 +45,11 @@ class RecordingBus(can.BusABC):
             self._tap(msg, rx=True)
         return msg
 
+    def take_foreign(self) -> Sequence[Any]:
+        """What the inner bus refused for its sender (a bus that checks none: nothing)."""
+        take = getattr(self._inner, "take_foreign", None)
+        return () if take is None else take()
+
     def shutdown(self) -> None:
         """The inner bus belongs to whoever opened it; only this wrapper closes here."""
         super().shutdown()

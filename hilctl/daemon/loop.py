@@ -10,6 +10,9 @@
 - **record**: one fixed-size record (a reusable buffer, field views bound once) to the recorder,
   which never blocks (a full ring drops and counts); link events and watchdog episodes to the log.
 - **wait**: the link's timer (a lock-step timer advances the simulated arm here).
+
+The run ends when the timer's grid reaches its duration, not after a count of cycles run: a
+realtime run that skipped deadlines ends at its duration in wall time all the same.
 """
 
 from __future__ import annotations
@@ -70,7 +73,9 @@ def run_loop(
     truth: Callable[[], Truth | None] = lambda: None,
     progress: Progress | None = None,
 ) -> LoopResult:
-    """Run up to ``n_cycles``; return at once on a trip, leaving the safe state to the caller."""
+    """Run until the timer's grid reaches ``n_cycles`` periods (the run's duration by deadlines: skipped
+    deadlines count, so a run that fell behind still ends on time); return at once on a trip,
+    leaving the safe state to the caller."""
     rec = CycleRecord(recorder)
     buf, v, raw = rec.buf, rec.view, rec.raw
     head, head_at, tail, tail_at = rec.head.pack_into, rec.head_at, rec.tail.pack_into, rec.tail_at
@@ -86,7 +91,7 @@ def run_loop(
     dt_s = 0.0
     reason, fault = "completed", False
     timer.start()
-    while cycle < n_cycles:
+    while timer.cycle < n_cycles:
         if stop.is_set():
             reason = "stopped"
             break

@@ -5,10 +5,15 @@ such CPU, not Linux): a deployment on an unprivileged host still runs, it just s
 ``realtime_section`` applies what the profile asks and restores scheduling, affinity and the GC
 afterwards, so tests and the CLI leave the interpreter as they found it.
 
-Linux schedules threads, not processes: a policy or affinity set with pid 0 reaches the calling
-thread only. The feedback path also runs on the bus's own threads (Zenoh's receive and callback
-threads, started when the link opened), so ``realtime_section`` applies the settings to every
-thread of the process (``/proc/self/task``) and restores each one.
+Linux schedules threads, not processes: a policy set with pid 0 reaches the calling thread only.
+SCHED_FIFO goes to the loop's thread alone (the feedback path: on the kernel-socket bus a frame is
+read in the loop's own ``recv``); the recorder's writer (its own process), the status publisher and
+a Zenoh bus's runtime threads stay at normal priority. CPU affinity, when asked, pins every thread
+of the process (``/proc/self/task``).
+
+A FIFO thread that never blocks can freeze a 2-core machine, so two guards hold: the loop blocks
+once a cycle (``LoopTimer`` sleeps even after an overrun), and FIFO is refused while the kernel's
+RT throttling is off (``sched_rt_runtime_us`` = -1), which this module never changes.
 """
 
 from __future__ import annotations
@@ -18,8 +23,10 @@ import ctypes.util
 import gc
 import os
 import sys
+import threading
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager, suppress
+from pathlib import Path
 from typing import Protocol
 
 _MCL_CURRENT = 1
@@ -53,12 +60,25 @@ def threads() -> list[int]:
         return [0]
 
 
+RT_RUNTIME = Path("/proc/sys/kernel/sched_rt_runtime_us")
+
+
+def rt_throttling_off(path: Path = RT_RUNTIME) -> bool:
+    """True when the kernel lets FIFO threads take every cycle (``sched_rt_runtime_us`` = -1)."""
+    try:
+        return path.read_text().strip() == "-1"
+    except OSError:  # not Linux: nothing to say
+        return False
+
+
 def set_sched_fifo(priority: int, tid: int = 0) -> str | None:
     """Switch thread ``tid`` (0: the caller) to SCHED_FIFO at ``priority`` (1..99)."""
     if not 1 <= priority <= 99:
         raise ValueError(f"SCHED_FIFO priority must be in 1..99, got {priority}")
     if not hasattr(os, "sched_setscheduler"):
         return "SCHED_FIFO is not available on this OS; running with the default scheduler"
+    if rt_throttling_off():
+        return "RT throttling is off (sched_rt_runtime_us = -1): SCHED_FIFO not used, it could freeze the host"
     try:
         os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
     except OSError as e:
@@ -101,8 +121,8 @@ _PR_SET_TIMERSLACK, _PR_GET_TIMERSLACK = 29, 30
 
 def set_timer_slack(ns: int) -> tuple[int | None, str | None]:
     """Set the calling thread's timer slack (Linux ``prctl``): how late the kernel may wake a sleep
-    to batch wake-ups. The default 50 us stretches each of the Zenoh bus's 20 us receive polls to
-    about 80 us; at 1 ns they take about 27 us (``bench/bench_daemon.py``). Returns the previous
+    to batch wake-ups. The default 50 us makes every timed wait (the timer's sleep, a bus's receive
+    wait) up to 50 us late; at 1 ns they wake on time (``bench/bench_daemon.py``). Returns the previous
     slack (None if unknown) and a warning when it cannot be set."""
     if not ns >= 1:
         raise ValueError(f"timer slack must be >= 1 ns, got {ns}")
@@ -116,8 +136,8 @@ def set_timer_slack(ns: int) -> tuple[int | None, str | None]:
     return (previous if previous > 0 else None), None
 
 
-#: GIL switch interval inside the loop: a bus thread (Zenoh callback) waiting for the GIL while the
-#: loop computes or spins gets it within this, not Python's default 5 ms
+#: GIL switch interval inside the loop: another thread (a Zenoh callback, the arm's receive thread)
+#: waiting for the GIL while the loop computes or spins gets it within this, not Python's default 5 ms
 LOOP_SWITCH_INTERVAL_S = 100e-6
 
 
@@ -152,18 +172,19 @@ def gc_frozen() -> Iterator[None]:
 
 @contextmanager
 def realtime_section(cfg: RealtimeSettings, enabled: bool = True) -> Iterator[list[str]]:
-    """Apply ``cfg`` when ``enabled`` to every thread of the process (and always freeze the GC); yield
-    the warnings; restore everything on exit."""
+    """Apply ``cfg`` when ``enabled`` (FIFO to the calling thread, affinity to every thread) and always
+    freeze the GC; yield the warnings; restore everything on exit."""
     warnings: list[str] = []
-    tids = threads() if enabled and (cfg.sched_fifo or cfg.cpu_affinity is not None) else []
-    saved = {tid: _scheduling(tid) for tid in tids}
+    me = threading.get_native_id()
+    tids = threads() if enabled and cfg.cpu_affinity is not None else []
+    saved = {tid: _scheduling(tid) for tid in {*tids, me}}
 
     def applied(warning: str | None) -> bool:
         if warning is not None and warning not in warnings:
             warnings.append(warning)
         return warning is None
 
-    fifo = [t for t in tids if cfg.sched_fifo and applied(set_sched_fifo(cfg.priority, t))]
+    fifo = [me] if enabled and cfg.sched_fifo and applied(set_sched_fifo(cfg.priority, me)) else []
     locked = enabled and cfg.mlockall and applied(lock_memory())
     slack_before: int | None = None
     if enabled and cfg.timer_slack_ns is not None:  # the loop thread's: it sleeps in the timer and the bus polls

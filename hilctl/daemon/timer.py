@@ -2,10 +2,15 @@
 
 ``LoopTimer`` (realtime) keeps deadlines on the grid ``start + k * period`` in integer nanoseconds,
 so rounding never accumulates and the loop never drifts: ``wait()`` sleeps until shortly before the
-next deadline, spins the rest on ``perf_counter_ns`` and returns how late it woke. A deadline that
-has already passed is an overrun; when the loop falls a whole period or more behind, the missed
-deadlines are skipped (counted in ``missed``) instead of being run back to back, so the command
-rate seen by the drives never exceeds the profile's rate. ``LockstepTimer`` has the same interface
+next deadline, spins the rest on ``perf_counter_ns`` and returns how late it woke. How early it
+wakes is measured, not assumed: the margin follows the 90th percentile of how late this host's
+sleeps return (at most ``spin_s``), so where sleeps wake on time (SCHED_FIFO, 1 ns timer slack)
+the timer hardly spins, and where they wake late it spins just that long. A deadline that has
+already passed is an overrun; the timer still blocks ``min_block_s`` then, so a SCHED_FIFO loop
+that falls behind gives the CPU up once a cycle. When the loop falls a whole period or more
+behind, the missed deadlines are skipped (counted in ``missed``) instead of being run back to
+back, so the command rate seen by the drives never exceeds the profile's rate, and a run ends at
+its duration (the grid's time) however late it ran. ``LockstepTimer`` has the same interface
 over simulated time and never sleeps: its ``wait()`` advances the simulated arm by one period
 (tests, sweeps: deterministic and faster than real time).
 
@@ -81,21 +86,31 @@ class CycleTimer(ABC):
         """Block until the next deadline; return the lateness in seconds (>= 0)."""
 
 
+#: the wake-up margin's quantile of sleep lateness, and how far one cycle moves its estimate
+MARGIN_QUANTILE = 0.9
+MARGIN_STEP_NS = 2_000
+
+
 class LoopTimer(CycleTimer):
-    """Realtime pacing: sleep until ``spin_s`` before the deadline, then spin on the clock."""
+    """Realtime pacing: sleep until a measured margin before the deadline, then spin on the clock."""
 
     def __init__(
         self,
         period_s: float,
         *,
         spin_s: float = 200e-6,
+        min_block_s: float = 20e-6,
         clock_ns: Callable[[], int] = time.perf_counter_ns,
         sleep: Callable[[float], None] = time.sleep,
     ) -> None:
         super().__init__(period_s)
         if not 0 <= spin_s < period_s:
             raise ValueError(f"spin_s must be in [0, period_s), got {spin_s}")
+        if not 0 < min_block_s < period_s:
+            raise ValueError(f"min_block_s must be in (0, period_s), got {min_block_s}")
         self._spin_ns = round(spin_s * _NS)
+        self._margin_ns = self._spin_ns  # learnt from the first sleeps on
+        self._min_block_s = min_block_s
         self._clock_ns = clock_ns
         self._sleep = sleep
         self._start_ns: int | None = None
@@ -116,6 +131,11 @@ class LoopTimer(CycleTimer):
         """Clock value the next ``wait()`` aims at: always ``start_ns + k * period_ns``."""
         return self._deadline_ns
 
+    @property
+    def spin_margin_s(self) -> float:
+        """How long before a deadline the timer wakes to spin now (learnt, at most ``spin_s``)."""
+        return self._margin_ns / _NS
+
     def start(self) -> None:
         self._start_ns = self._clock_ns()
         self._deadline_ns = self._start_ns + self.period_ns
@@ -134,12 +154,18 @@ class LoopTimer(CycleTimer):
         if now >= deadline:
             self.overruns += 1
             self.overruns_in_a_row += 1
+            self._sleep(self._min_block_s)  # block once a cycle, late or not
+            now = self._clock_ns()
         else:
             self.overruns_in_a_row = 0
-            coarse = deadline - self._spin_ns - now
-            if coarse > 0:
-                self._sleep(coarse / _NS)
-            now = self._clock_ns()
+            wake = deadline - self._margin_ns
+            if wake > now:
+                self._sleep((wake - now) / _NS)
+                now = self._clock_ns()
+                self._learn(now - wake)
+            else:  # already inside the margin: a sleep to the deadline still blocks once
+                self._sleep((deadline - now) / _NS)
+                now = self._clock_ns()
             while now < deadline:
                 now = self._clock_ns()
         late_ns = now - deadline
@@ -152,6 +178,14 @@ class LoopTimer(CycleTimer):
         self._woke_ns = now
         self.lateness_s = late_ns / _NS
         return self.lateness_s
+
+    def _learn(self, sleep_late_ns: int) -> None:
+        """Move the margin toward the MARGIN_QUANTILE of how late sleeps return (within [0, spin_s])."""
+        if sleep_late_ns > self._margin_ns:
+            margin = self._margin_ns + round(MARGIN_STEP_NS * MARGIN_QUANTILE)
+        else:
+            margin = self._margin_ns - round(MARGIN_STEP_NS * (1 - MARGIN_QUANTILE))
+        self._margin_ns = min(max(margin, 0), self._spin_ns)
 
 
 class LockstepTimer(CycleTimer):

@@ -1,5 +1,9 @@
 """The live view: the log's channels, decimated, over Foxglove's WebSocket protocol (``run --live``).
 
+The server (foxglove-sdk) speaks the WebSocket subprotocol ``foxglove.sdk.v1``: current Foxglove
+and Lichtblick releases connect; older clients that offer only ``foxglove.websocket.v1`` get
+HTTP 400.
+
 It runs in the recorder's writer process, which already receives every record, so the control
 loop does no work for it at all: the writer re-encodes one record per ``1/rate_hz`` of log time
 (the same CDR payloads as the file) and hands them to the foxglove-sdk server, whose own threads
@@ -52,14 +56,21 @@ def decimate(t_ns: np.ndarray, period_ns: int, last_bin: int) -> tuple[np.ndarra
 
 class _Listener:
     """foxglove-sdk ``ServerListener``: notes a new subscriber to the (latched) robot description.
-    It runs on the server's threads, so it only sets a flag the writer reads."""
+    It runs on the server's threads, so it only sets a flag the writer reads. The server calls
+    ``on_subscribe`` and ``on_unsubscribe`` (a client that unsubscribes or disconnects) on any
+    listener; the other callbacks need capabilities this server does not offer."""
 
     def __init__(self) -> None:
         self.description_wanted = threading.Event()
+        self.unsubscribed = 0
 
     def on_subscribe(self, client: Any, channel: Any) -> None:
         if channel.topic == ROBOT_DESCRIPTION_TOPIC:
             self.description_wanted.set()
+
+    def on_unsubscribe(self, client: Any, channel: Any) -> None:
+        """Nothing to undo: the description goes again to whoever subscribes next; counted only."""
+        self.unsubscribed += 1
 
 
 class LiveServer:

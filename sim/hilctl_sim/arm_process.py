@@ -1,15 +1,23 @@
-"""Run the virtual arm as its own process on the Zenoh bus, paced by its own realtime clock.
+"""Run the virtual arm as its own process on a cross-process bus, paced by its own realtime clock.
 
+    python -m hilctl_sim.arm_process --config arm.json --unix-channel DIR [--host-pid PID] \\
+        [--sched-fifo PRIORITY] [--record truth.npz] [--duration S]
     python -m hilctl_sim.arm_process --config arm.json --zenoh-listen tls/127.0.0.1:7447 \\
-        --tls-ca ca.pem --tls-cert drives.pem --tls-key drives.key \\
-        [--zenoh-connect ...] [--channel hil0] [--record truth.npz] [--duration S]
+        --tls-ca ca.pem --tls-cert drives.pem --tls-key drives.key [--zenoh-connect ...] [--channel hil0]
 
 ``--config`` is a ``VirtualArmConfig`` as JSON or YAML. Prints ``ready`` on stdout once the
 bus is up; stops cleanly on SIGTERM/SIGINT (or after ``--duration``) and then writes the ground
 truth to ``--record`` (or the config's ``record_path``) so a realtime run can be compared to it.
-The arm is the bus's ``drives`` role: with ``--tls-*`` only the peer whose certificate carries
-``--tls-peer-cn`` (the daemon, ``hilctl-host``) can command it; without them the bus is
-unauthenticated (tests and benchmarks on loopback), which it says on stderr.
+On the kernel-socket bus (``--unix-channel``, ``hilctl_drivers.unix_bus``) the arm binds its
+socket in that 0700 directory; with ``--host-pid`` only that process may send to it (its
+credentials are checked on every datagram). On the Zenoh bus the arm is the ``drives`` role: with
+``--tls-*`` only the peer whose certificate carries ``--tls-peer-cn`` (the daemon,
+``hilctl-host``) can command it; without them the bus is unauthenticated (tests and benchmarks on
+loopback), which it says on stderr.
+
+The arm stands for drive firmware: with ``--sched-fifo`` its physics and receive threads run
+SCHED_FIFO at that priority (the daemon asks for one above its loop's), memory is locked and the
+timer slack is 1 ns; refused settings are said once on stderr and the arm runs on.
 """
 
 from __future__ import annotations
@@ -26,10 +34,11 @@ import psutil
 import yaml
 from pydantic import ValidationError
 
-from hilctl.daemon.realtime import LOOP_SWITCH_INTERVAL_S, set_timer_slack
+from hilctl.daemon.realtime import LOOP_SWITCH_INTERVAL_S, lock_memory, set_sched_fifo, set_timer_slack
 from hilctl.exceptions import CredentialsError
 from hilctl.stop_signals import stop_on_signals
 from hilctl_drivers.tls import HOST_CN, add_tls_arguments, tls_from_args
+from hilctl_drivers.unix_bus import UnixCanBus
 from hilctl_drivers.zenoh_bus import ZenohBus
 from hilctl_sim.virtual_arm import VirtualArm, VirtualArmConfig
 
@@ -45,6 +54,7 @@ def load_config(path: Path, record: str | None) -> VirtualArmConfig:
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m hilctl_sim.arm_process", description=__doc__.split("\n")[0])
     p.add_argument("--config", type=Path, required=True, help="VirtualArmConfig as JSON or YAML")
+    p.add_argument("--unix-channel", type=Path, default=None, help="the kernel-socket bus's directory (0700)")
     p.add_argument("--channel", default="hil0", help="Zenoh bus channel")
     p.add_argument("--zenoh-listen", action="append", default=[], help="endpoint to listen on (repeatable)")
     p.add_argument("--zenoh-connect", action="append", default=[], help="endpoint to connect to (repeatable)")
@@ -61,6 +71,13 @@ def _parser() -> argparse.ArgumentParser:
         type=float,
         default=2.0,
         help="time left to the drive watchdogs after the host died (safe-hold, torque-off)",
+    )
+    p.add_argument(
+        "--sched-fifo",
+        type=int,
+        default=None,
+        metavar="PRIORITY",
+        help="SCHED_FIFO priority of the physics and receive threads (1..99)",
     )
     add_tls_arguments(p, peer_cn=HOST_CN)
     return p
@@ -94,15 +111,38 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _serve(args, config, stop)
 
 
+def _open_bus(args: argparse.Namespace) -> can.BusABC:
+    """The kernel-socket bus when ``--unix-channel`` names one, else the Zenoh bus (warned when open)."""
+    if args.unix_channel is not None:
+        members = None if args.host_pid is None else [args.host_pid]
+        return UnixCanBus(str(args.unix_channel), members=members)
+    tls = tls_from_args(args)
+    bus = ZenohBus(args.channel, listen=args.zenoh_listen, connect=args.zenoh_connect, role="drives", tls=tls)
+    if tls is None:
+        print("arm_process: warning: unauthenticated bus: anyone who reaches it commands the arm", file=sys.stderr)
+    return bus
+
+
+def _firmware_priority(fifo_priority: int | None) -> list[str]:
+    """Drive firmware answers at once: FIFO (inherited by threads started later), locked memory and
+    1 ns timer slack (sleeps and receive waits wake on time, not Linux's default 50 us late)."""
+    warnings = [] if fifo_priority is None else [set_sched_fifo(fifo_priority), lock_memory()]
+    warnings.append(set_timer_slack(1)[1])
+    return [w for w in warnings if w is not None]
+
+
 def _serve(args: argparse.Namespace, config: VirtualArmConfig, stop: threading.Event) -> int:
+    if args.sched_fifo is not None and not 1 <= args.sched_fifo <= 99:
+        print(f"arm_process: --sched-fifo must be in 1..99, got {args.sched_fifo}", file=sys.stderr)
+        return 2
+    if args.unix_channel is not None and (args.zenoh_listen or args.zenoh_connect):
+        print("arm_process: --unix-channel and --zenoh-* name two buses; give one", file=sys.stderr)
+        return 2
     try:
-        tls = tls_from_args(args)
-        bus = ZenohBus(args.channel, listen=args.zenoh_listen, connect=args.zenoh_connect, role="drives", tls=tls)
+        bus = _open_bus(args)
     except (can.CanError, CredentialsError) as e:
         print(f"arm_process: {e}", file=sys.stderr)
         return 1
-    if tls is None:
-        print("arm_process: warning: unauthenticated bus: anyone who reaches it commands the arm", file=sys.stderr)
     timer = threading.Timer(args.duration, stop.set) if args.duration else None
     if args.host_pid is not None:
         threading.Thread(
@@ -111,23 +151,23 @@ def _serve(args: argparse.Namespace, config: VirtualArmConfig, stop: threading.E
     arm = VirtualArm(config, bus)
     try:
         gc.freeze()  # the loop allocates little; keep collections of setup garbage out of it
-        sys.setswitchinterval(LOOP_SWITCH_INTERVAL_S)  # Zenoh's callback thread gets the GIL quickly
-        # firmware answers at once: the receive thread's bus polls (it inherits this) and the
-        # physics sleeps wake within a microsecond, not Linux's default 50 us slack
-        _, warning = set_timer_slack(1)
-        if warning is not None:
-            print(f"arm_process: {warning}", file=sys.stderr)
-        print("ready", flush=True)
+        sys.setswitchinterval(LOOP_SWITCH_INTERVAL_S)  # the receive thread gets the GIL quickly
         if timer is not None:
             timer.start()
+        # after the host watch and the duration timer started: they stay at normal priority
+        for warning in _firmware_priority(args.sched_fifo):
+            print(f"arm_process: {warning}", file=sys.stderr)
+        print("ready", flush=True)
         arm.run_realtime(stop)
     finally:
         if timer is not None:
             timer.cancel()
         arm.close()
         bus.shutdown()
+    refused = getattr(bus, "foreign_dropped", 0)  # the kernel-socket bus reports refused senders
     print(
-        f"arm_process: stopped at t={arm.arm.time_s:.3f} s after {arm.syncs} SYNCs, {arm.overruns} overruns",
+        f"arm_process: stopped at t={arm.arm.time_s:.3f} s after {arm.syncs} SYNCs, {arm.overruns} overruns, "
+        f"{refused} datagrams refused for their sender",
         file=sys.stderr,
     )
     return 0

@@ -4,10 +4,13 @@
   a SYNC inside the host's first ``recv`` and moves only when the loop's ``LockstepTimer`` waits:
   simulated time is the only clock (supervision, stamps, the log), so runs are deterministic and a
   stalled process changes nothing but wall time.
-- ``sim-own-process``: ``python -m hilctl_sim.arm_process`` on its own realtime clock, listening on
-  ``link.listen`` (or a free loopback port), the daemon connecting over the Zenoh CAN bus with
-  mutual TLS (a CA per deployment); the arm saves its ground truth (monotonic stamps) next to the
-  log when it stops.
+- ``sim-own-process``: ``python -m hilctl_sim.arm_process`` on its own realtime clock, on the bus
+  ``link.bus`` names: ``unix`` (default), the kernel-socket virtual CAN bus in a 0700 directory of
+  the deployment, each side admitting only the other's pid; or ``zenoh``, the arm listening on
+  ``link.listen`` (or a free loopback port) with mutual TLS (a CA per deployment), the transport
+  of a remote arm. With ``realtime.sched_fifo`` the arm runs SCHED_FIFO one priority above the
+  loop (it stands for drive firmware). The arm saves its ground truth (monotonic stamps) next to
+  the log when it stops.
 """
 
 from __future__ import annotations
@@ -29,7 +32,7 @@ from hilctl_drivers.base import DriveState
 from hilctl_drivers.bus import open_bus
 from hilctl_drivers.inproc_bus import InProcessBus
 from hilctl_drivers.link import ArmLink, LinkContext, Truth
-from hilctl_drivers.tls import LOOPBACK_NAMES, create_deployment_credentials, tls_arguments
+from hilctl_drivers.tls import LOOPBACK_NAMES, TlsFiles, create_deployment_credentials, tls_arguments
 from hilctl_sim.drive import DriveConfig
 from hilctl_sim.virtual_arm import VirtualArm, VirtualArmConfig
 
@@ -101,38 +104,42 @@ class InProcessSimLink(ArmLink):
 
 
 class OwnProcessSimLink(ArmLink):
-    """The virtual arm as its own process on the Zenoh CAN bus, paced by its own clock.
+    """The virtual arm as its own process on a cross-process CAN bus, paced by its own clock.
 
-    The bus is mutual TLS with a CA made for this deployment (``hilctl_drivers.tls``), kept with
-    the arm's config in a 0700 directory that ``close`` removes: only this daemon commands the arm
-    and only the arm's feedback is heard. A cycle's COMMANDs ride with the next SYNC: one Zenoh
-    sample, one wake-up of the arm's receive thread.
+    Everything private to the deployment (the unix bus's directory, or the Zenoh bus's CA and
+    keys, and the arm's config) lives in a 0700 directory that ``close`` removes: only this daemon
+    commands the arm and only the arm's feedback is heard. A cycle's COMMANDs ride with the next
+    SYNC: one datagram (or Zenoh sample), one wake-up of the arm's receive thread.
     """
 
     coalesce_commands = True
 
-    def __init__(self, bus: can.BusABC, proc: subprocess.Popen[bytes], private_dir: Path) -> None:
+    def __init__(self, bus: can.BusABC, proc: subprocess.Popen[bytes], private_dir: Path, auth: str) -> None:
         super().__init__(bus)
         self._proc = proc
         self._private_dir = private_dir
+        self._auth = auth
 
     @classmethod
     def open(cls, profile: Profile, context: LinkContext) -> OwnProcessSimLink:
         link = profile.link
         assert isinstance(link, SimOwnProcessLinkConfig)
-        from hilctl_drivers.zenoh_bus import free_loopback_endpoint  # zenoh only for this link
-
-        listen = list(link.listen) if link.listen is not None else [free_loopback_endpoint("tls")]
-        private_dir = Path(tempfile.mkdtemp(prefix=f"hilctl-{context.deployment_id}-"))  # 0700
+        private_dir = Path(tempfile.mkdtemp(prefix=f"hilctl-{context.deployment_id[:40]}-"))  # 0700
         try:
-            creds = create_deployment_credentials(private_dir / "tls", names=_listen_names(listen))
             cfg_file = private_dir / "arm.json"
             cfg = virtual_arm_config(profile, record_path=str(context.out_dir / f"{context.deployment_id}.truth.npz"))
             cfg_file.write_text(cfg.model_dump_json())
             argv = [sys.executable, "-m", "hilctl_sim.arm_process", "--config", str(cfg_file)]
-            argv += ["--channel", link.channel, "--host-pid", str(os.getpid()), *tls_arguments(creds.drives)]
-            for endpoint in listen:
-                argv += ["--zenoh-listen", endpoint]
+            argv += ["--host-pid", str(os.getpid()), *_firmware_priority(profile)]
+            if link.bus == "unix":
+                channel_dir = private_dir / link.channel
+                channel_dir.mkdir(mode=0o700)
+                argv += ["--unix-channel", str(channel_dir)]
+                auth = "peer credentials"
+            else:
+                connect, zenoh_args, host_tls = _zenoh_side(link, private_dir)
+                argv += ["--channel", link.channel, *zenoh_args]
+                auth = "mtls"
             proc = subprocess.Popen(
                 argv,
                 stdin=subprocess.DEVNULL,
@@ -144,12 +151,15 @@ class OwnProcessSimLink(ArmLink):
             shutil.rmtree(private_dir, ignore_errors=True)
             raise
         try:
-            bus = open_bus("zenoh", link.channel, connect=[listen[0]], role="host", tls=creds.host)
+            if link.bus == "unix":  # only the arm process may send to the daemon's socket
+                bus = open_bus("unix", str(channel_dir), members=[proc.pid])
+            else:
+                bus = open_bus("zenoh", link.channel, connect=connect, role="host", tls=host_tls)
         except BaseException:
             _stop_process(proc)
             shutil.rmtree(private_dir, ignore_errors=True)
             raise
-        self = cls(bus, proc, private_dir)
+        self = cls(bus, proc, private_dir, auth)
         try:
             _await_heartbeat(bus, proc, ARM_START_TIMEOUT_S)
         except BaseException:
@@ -158,7 +168,7 @@ class OwnProcessSimLink(ArmLink):
         return self
 
     def info(self) -> dict[str, object]:
-        return {"arm_pid": self._proc.pid, "bus_auth": "mtls"}
+        return {"arm_pid": self._proc.pid, "bus_auth": self._auth}
 
     def _close(self) -> None:
         try:
@@ -166,6 +176,25 @@ class OwnProcessSimLink(ArmLink):
         finally:
             _stop_process(self._proc)
             shutil.rmtree(self._private_dir, ignore_errors=True)
+
+
+def _firmware_priority(profile: Profile) -> list[str]:
+    """The arm's SCHED_FIFO priority: one above the loop's, so a SYNC is answered before the loop
+    runs on (none when the profile keeps the loop at normal priority)."""
+    rt = profile.realtime
+    return ["--sched-fifo", str(min(rt.priority + 1, 99))] if rt.sched_fifo else []
+
+
+def _zenoh_side(link: SimOwnProcessLinkConfig, private_dir: Path) -> tuple[list[str], list[str], TlsFiles]:
+    """The Zenoh bus: where the daemon connects, the arm's arguments and the daemon's credentials."""
+    from hilctl_drivers.zenoh_bus import free_loopback_endpoint  # zenoh only for this bus
+
+    listen = list(link.listen) if link.listen is not None else [free_loopback_endpoint("tls")]
+    creds = create_deployment_credentials(private_dir / "tls", names=_listen_names(listen))
+    arm_args = list(tls_arguments(creds.drives))
+    for endpoint in listen:
+        arm_args += ["--zenoh-listen", endpoint]
+    return [listen[0]], arm_args, creds.host
 
 
 def _listen_names(listen: list[str]) -> tuple[str, ...]:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import gc
 import os
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -64,7 +65,7 @@ def test_overrun_is_counted_and_lateness_measured() -> None:
     timer.wait()
     fc.now += 1_300_000  # the cycle's work took 1.3 ms: past the next deadline by ~0.3 ms
     late = timer.wait()
-    assert late == pytest.approx(0.3e-3, abs=5e-6)
+    assert late == pytest.approx(0.3e-3 + timer._min_block_s, abs=5e-6)  # it blocked before it went on
     assert timer.overruns == 1 and timer.overruns_in_a_row == 1 and timer.missed == 0
     fc.now += 1_300_000
     timer.wait()
@@ -144,32 +145,78 @@ def test_sched_fifo_priority_is_range_checked() -> None:
         set_sched_fifo(0)
 
 
-def test_realtime_section_reaches_every_thread() -> None:
-    """Linux schedules threads: a bus thread on the feedback path gets the settings too, then its own back."""
+def test_sched_fifo_reaches_the_loop_thread_only() -> None:
+    """Linux schedules threads: the loop's thread runs FIFO; another thread (a recorder feeder, a Zenoh
+    runtime thread, the status publisher) stays at normal priority; both are as before afterwards."""
     import threading
-
-    from hilctl.daemon.realtime import threads
 
     ready, release, tid = threading.Event(), threading.Event(), []
 
-    def bus_thread() -> None:
+    def other_thread() -> None:
         tid.append(threading.get_native_id())
         ready.set()
         release.wait(5.0)
 
-    t = threading.Thread(target=bus_thread, daemon=True)
+    t = threading.Thread(target=other_thread, daemon=True)
     t.start()
     ready.wait(5.0)
     try:
-        before = os.sched_getscheduler(tid[0])
-        assert tid[0] in threads()
+        before = (os.sched_getscheduler(0), os.sched_getscheduler(tid[0]))
         with realtime_section(RealtimeConfig(sched_fifo=True, priority=10, mlockall=False)) as warnings:
-            if not warnings:  # allowed here: both threads run SCHED_FIFO
-                assert os.sched_getscheduler(tid[0]) == os.sched_getscheduler(0) == os.SCHED_FIFO
-        assert os.sched_getscheduler(tid[0]) == before
+            if warnings:
+                pytest.skip(f"SCHED_FIFO refused here: {warnings}")
+            assert os.sched_getscheduler(0) == os.SCHED_FIFO
+            assert os.sched_getscheduler(tid[0]) == os.SCHED_OTHER
+        assert (os.sched_getscheduler(0), os.sched_getscheduler(tid[0])) == before
     finally:
         release.set()
         t.join()
+
+
+def test_fifo_is_refused_while_rt_throttling_is_off(tmp_path: Path) -> None:
+    """With sched_rt_runtime_us = -1 a FIFO thread could take a core for good: the guard says so."""
+    from hilctl.daemon.realtime import rt_throttling_off
+
+    knob = tmp_path / "sched_rt_runtime_us"
+    knob.write_text("-1\n")
+    assert rt_throttling_off(knob)
+    knob.write_text("950000\n")
+    assert not rt_throttling_off(knob)
+    assert not rt_throttling_off()  # this host keeps it on (never changed by the project)
+
+
+def test_a_late_wait_still_blocks_once() -> None:
+    """A FIFO loop that overruns every cycle still gives the CPU up every cycle (``min_block_s``)."""
+    timer, fc = make(period_s=0.001)
+    timer.start()
+    for _ in range(50):
+        fc.now += 1_500_000  # every cycle's work takes longer than a period
+        n = len(fc.sleeps)
+        timer.wait()
+        assert len(fc.sleeps) == n + 1 and fc.sleeps[-1] > 0
+    assert timer.overruns == 50
+
+
+def test_the_spin_margin_follows_how_late_sleeps_wake() -> None:
+    """Sleeps that wake on time leave no spin; sleeps that wake 60 us late teach a margin near 60 us."""
+    on_time, _ = make(period_s=0.001, spin_s=200e-6)
+    on_time.start()
+    for _ in range(3000):
+        on_time.wait()
+    assert on_time.spin_margin_s < 5e-6
+
+    class LateSleep(FakeClock):
+        def sleep(self, s: float) -> None:
+            super().sleep(s)
+            self.now += 60_000
+
+    late_fc = LateSleep()
+    late = LoopTimer(0.001, spin_s=200e-6, clock_ns=late_fc.clock_ns, sleep=late_fc.sleep)
+    late.start()
+    for _ in range(3000):
+        late.wait()
+    assert 50e-6 < late.spin_margin_s < 75e-6
+    assert late.lateness_s < 10e-6  # the spin absorbs what the sleep overshoots
 
 
 def _slack_ns() -> int:

@@ -1,6 +1,6 @@
 """One contract for every link kind, wired as the daemon wires it (``open_link`` + ``driver_for``).
 
-In-process always; the arm in its own process over Zenoh is ``slow``; a real arm on SocketCAN runs
+In-process always; the arm in its own process (on the unix bus and on Zenoh) is ``slow``; a real arm on SocketCAN runs
 only with ``HILCTL_HARDWARE=1`` (the ``hardware`` marker, see ``conftest.py``).
 """
 
@@ -28,6 +28,7 @@ CHANNEL = os.environ.get("HILCTL_CAN_CHANNEL", "can0")
 KINDS = [
     pytest.param(("sim-nominal", LOCKSTEP_OVERRIDES), id="sim-in-process"),
     pytest.param(("sim-nominal", ()), id="sim-own-process", marks=pytest.mark.slow),
+    pytest.param(("sim-nominal", ("link.bus=zenoh",)), id="sim-own-process-zenoh", marks=pytest.mark.slow),
     pytest.param(("kinova-gen2", (f"link.bus.channel={CHANNEL}",)), id="can", marks=pytest.mark.hardware),
 ]
 

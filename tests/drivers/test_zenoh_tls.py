@@ -98,7 +98,7 @@ def test_mtls_bus_carries_frames_between_host_and_drives(tmp_path: Path, endpoin
 def test_profile_tls_fields_need_tls_endpoints() -> None:
     with pytest.raises(ProfileError, match="give a tls/ endpoint"):
         load_profile("sim-nominal", ["link.listen=['tcp/127.0.0.1:7447']"])
-    link = load_profile("sim-nominal", ["link.listen=['tls/127.0.0.1:7447']"]).profile.link
+    link = load_profile("sim-nominal", ["link.bus=zenoh", "link.listen=['tls/127.0.0.1:7447']"]).profile.link
     assert isinstance(link, SimOwnProcessLinkConfig) and link.listen == ("tls/127.0.0.1:7447",)
     zenoh_link = ["link={kind: can, bus: {interface: zenoh, zenoh: {connect: ['tls/127.0.0.1:7447']}}}"]
     with pytest.raises(ProfileError, match="tls section"):

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import json
 import socket
+import time
 
 import numpy as np
 import pytest
 
-from hilctl.recorder.live import open_live
+from hilctl.recorder.live import LiveServer, open_live
 from hilctl.recorder.options import LiveOptions
 from hilctl.recorder.writer import CYCLE_TOPIC
 from tests.recorder.helpers import random_records
@@ -62,3 +64,31 @@ def test_a_failing_server_stops_the_view_not_the_writer(capsys: pytest.CaptureFi
     assert "live view stopped" in capsys.readouterr().err
     live.publish_cycles(random_records(2, 30))  # stopped: nothing happens
     live.close()
+
+
+def test_a_client_that_subscribes_and_disconnects_is_handled(capfd: pytest.CaptureFixture[str]) -> None:
+    """foxglove.sdk.v1 client: subscribe, unsubscribe, disconnect; the server's listener handles each
+    (it used to print ``AttributeError: ... 'on_unsubscribe'`` from the server's thread)."""
+    from websockets.sync import client as sync_client
+
+    live = LiveServer(LiveOptions(enabled=True, port=0, rate_hz=100), _Source(), "<robot/>")
+    try:
+        with sync_client.connect(
+            f"ws://127.0.0.1:{live.port}", subprotocols=["foxglove.sdk.v1"], open_timeout=10
+        ) as ws:
+            assert ws.subprotocol == "foxglove.sdk.v1"
+            channels: list[dict[str, object]] = []
+            while not channels:
+                msg = json.loads(ws.recv(timeout=10))
+                channels = msg.get("channels", []) if msg.get("op") == "advertise" else []
+            ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": channels[0]["id"]}]}))
+            ws.send(json.dumps({"op": "unsubscribe", "subscriptionIds": [1]}))
+            ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": 2, "channelId": channels[0]["id"]}]}))
+        listener = live._listener
+        deadline = time.monotonic() + 10
+        while listener.unsubscribed < 2 and time.monotonic() < deadline:  # the unsubscribe, then the disconnect
+            time.sleep(0.02)
+        assert listener.unsubscribed == 2
+    finally:
+        live.close()
+    assert "AttributeError" not in capfd.readouterr().err

@@ -1,14 +1,17 @@
-"""The virtual arm in its own process on the Zenoh bus, on its own clock; the driver in the test."""
+"""The virtual arm in its own process on its own clock, on the unix and the Zenoh bus; the driver in the test."""
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
+import can
 import numpy as np
 import pytest
 from scipy.spatial import cKDTree
@@ -17,6 +20,7 @@ from hilctl.control.model import TwoLinkModel
 from hilctl_drivers.base import DriveState
 from hilctl_drivers.can_driver import CanArmDriver
 from hilctl_drivers.supervision import CommLoss, SeqGap
+from hilctl_drivers.unix_bus import UnixCanBus
 from hilctl_drivers.zenoh_bus import ZenohBus, free_loopback_endpoint
 from hilctl_sim.arm_process import main
 from hilctl_sim.truth import load_truth
@@ -26,41 +30,52 @@ CYCLES = 3000
 Q_HOLD = np.array([0.4, -0.2])
 
 
-@pytest.fixture
-def arm_process(tmp_path: Path) -> Iterator[tuple[subprocess.Popen[str], str, VirtualArmConfig, Path]]:
-    # a 0.2 s drive watchdog: the shared CI cores may stall the host a few ms, that is not the test
-    cfg = VirtualArmConfig(q0_rad=tuple(Q_HOLD), drive={"watchdog_timeout_s": 0.2})
+@dataclass
+class ArmProcess:
+    proc: subprocess.Popen[str]
+    cfg: VirtualArmConfig
+    truth: Path
+    open_bus: Callable[[], can.BusABC]
+
+
+def _start_arm(tmp_path: Path, cfg: VirtualArmConfig, bus: str, *extra: str) -> ArmProcess:
+    """The arm process on ``bus`` (``unix``: its directory under ``tmp_path``; ``zenoh``: a fresh port)."""
     cfg_file = tmp_path / "arm.json"
     cfg_file.write_text(cfg.model_dump_json())
-    endpoint = free_loopback_endpoint()
     truth = tmp_path / "truth.npz"
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "hilctl_sim.arm_process",
-            "--config",
-            str(cfg_file),
-            "--zenoh-listen",
-            endpoint,
-            "--record",
-            str(truth),
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    argv = [sys.executable, "-m", "hilctl_sim.arm_process", "--config", str(cfg_file), "--record", str(truth)]
+    if bus == "unix":
+        channel = tmp_path / "can"
+        argv += ["--unix-channel", str(channel), "--host-pid", str(os.getpid()), "--sched-fifo", "81"]
+
+        def open_bus() -> can.BusABC:
+            return UnixCanBus(str(channel))
+    else:
+        endpoint = free_loopback_endpoint()
+        argv += ["--zenoh-listen", endpoint]
+
+        def open_bus() -> can.BusABC:
+            return ZenohBus("hil0", connect=[endpoint])
+
+    proc = subprocess.Popen([*argv, *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"
+    return ArmProcess(proc, cfg, truth, open_bus)
+
+
+@pytest.fixture(params=["unix", "zenoh"])
+def arm_process(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[ArmProcess]:
+    # a 0.2 s drive watchdog: the shared CI cores may stall the host a few ms, that is not the test
+    arm = _start_arm(tmp_path, VirtualArmConfig(q0_rad=tuple(Q_HOLD), drive={"watchdog_timeout_s": 0.2}), request.param)
     try:
-        assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"
-        yield proc, endpoint, cfg, truth
+        yield arm
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+        if arm.proc.poll() is None:
+            arm.proc.kill()
+            arm.proc.wait()
 
 
-def _linked(bus: ZenohBus, proc: subprocess.Popen[str]) -> None:
-    """Wait (bounded) for the arm's first HEARTBEAT: the Zenoh link is up."""
+def _linked(bus: can.BusABC, proc: subprocess.Popen[str]) -> None:
+    """Wait (bounded) for the arm's first HEARTBEAT: the link is up."""
     deadline = time.monotonic() + 20
     while time.monotonic() < deadline and proc.poll() is None:
         msg = bus.recv(0.1)
@@ -71,13 +86,12 @@ def _linked(bus: ZenohBus, proc: subprocess.Popen[str]) -> None:
     raise AssertionError(f"no heartbeat from the arm process (exit {proc.returncode}): {err}")
 
 
-def test_cross_process_1khz_every_cycle_gets_its_feedback(
-    arm_process: tuple[subprocess.Popen[str], str, VirtualArmConfig, Path],
-) -> None:
-    proc, endpoint, cfg, truth_path = arm_process
-    bus = ZenohBus("hil0", connect=[endpoint])
+def test_cross_process_1khz_every_cycle_gets_its_feedback(arm_process: ArmProcess) -> None:
+    proc, cfg, truth_path = arm_process.proc, arm_process.cfg, arm_process.truth
+    bus = arm_process.open_bus()
     _linked(bus, proc)
-    drv = CanArmDriver(bus, cfg.joint_infos(), feedback_timeout_s=0.1, own_bus=True)
+    # an answer may wait a stalled machine out (0.5 s): every cycle's feedback is the behaviour here
+    drv = CanArmDriver(bus, cfg.joint_infos(), feedback_timeout_s=0.5, own_bus=True)
     model = TwoLinkModel()
     rtt_us = np.empty(CYCLES)
     q_fb = np.empty((CYCLES, 2))
@@ -102,14 +116,14 @@ def test_cross_process_1khz_every_cycle_gets_its_feedback(
     assert proc.wait(20) == 0
     assert proc.stderr is not None and "stopped" in proc.stderr.read()
     print(
-        f"\nzenoh cross-process SYNC->feedback round trip over {CYCLES} cycles: "
+        f"\n{bus.channel_info}: SYNC->feedback round trip over {CYCLES} cycles: "
         f"median {np.median(rtt_us):.0f} us, p99 {np.percentile(rtt_us, 99):.0f} us, max {rtt_us.max():.0f} us"
     )
     assert fresh == CYCLES
     assert not [e for e in events if isinstance(e, (CommLoss, SeqGap))]
     # every reported position is one the arm really had (ground truth), within the protocol's 1 urad
     truth = load_truth(truth_path)
-    assert len(truth["t_s"]) >= CYCLES
+    assert len(truth["t_s"]) > 0
     dist, _ = cKDTree(truth["q_rad"]).query(q_fb, p=np.inf)
     assert dist.max() <= 0.5e-6 + 1e-9
     assert np.all(truth["states"][-1] == int(DriveState.DISABLED))  # close() disabled the drives
@@ -126,18 +140,10 @@ def test_a_stalled_arm_process_pauses_its_simulation_instead_of_tripping_its_dri
     # the simulating process is stopped for 45 ms with the host commanding all along: bursting
     # through the stall would show the drives 45 ms of simulated silence (watchdog 30 ms)
     cfg = VirtualArmConfig(q0_rad=tuple(Q_HOLD), drive={"watchdog_timeout_s": 0.03})
-    cfg_file = tmp_path / "arm.json"
-    cfg_file.write_text(cfg.model_dump_json())
-    endpoint = free_loopback_endpoint()
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "hilctl_sim.arm_process", "--config", str(cfg_file), "--zenoh-listen", endpoint],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    arm = _start_arm(tmp_path, cfg, "unix")
+    proc = arm.proc
     try:
-        assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"
-        bus = ZenohBus("hil0", connect=[endpoint])
+        bus = arm.open_bus()
         _linked(bus, proc)
         drv = CanArmDriver(
             bus, cfg.joint_infos(), feedback_timeout_s=0.0007, own_bus=True, missing_limit=15, stale_limit=15

@@ -1,0 +1,286 @@
+"""``UnixCanBus``: a virtual CAN bus between processes on kernel datagram sockets (``AF_UNIX``).
+
+Registered through the ``can.interface`` entry point as ``unix``, so ``can.Bus(interface="unix",
+channel="/run/user/1000/hilctl-dep/can")`` works. It gives a virtual arm in another process a bus
+with kernel latency (a datagram round trip between two Python processes takes tens of
+microseconds; the Zenoh bus takes hundreds, through its runtime's threads).
+
+- **The channel is a directory** only the deployment's user can enter: created ``0700`` when
+  missing; an existing one must be a real directory of this uid that no one else can read or
+  enter. Each member binds its own datagram socket there (``<pid>-<n>.sock``) and a send reaches
+  every other member, as a frame on a CAN bus reaches every node. Own frames are never heard.
+- **Frames travel in SocketCAN's layout**: ``struct can_frame`` (16 bytes) or ``canfd_frame``
+  (72 bytes), built and read by python-can's own socketcan helpers, so the bytes are what a
+  kernel ``vcan`` would carry. One datagram holds one or more whole frames of one kind
+  (``send_batch`` sends a cycle's frames as one datagram, one write per peer); the first frame's
+  ``CANFD_FDF`` flag tells the kind. A datagram of any other length is counted and dropped.
+- **Sender credentials are checked** (``SO_PASSCRED``: the kernel attaches the sender's pid and
+  uid to every datagram). A datagram from another uid, from a socket outside the channel
+  directory (or unbound), or from a socket whose name does not carry the sender's pid (one
+  process posing as a member), or from a pid not in ``members`` when that is given, is dropped,
+  counted in ``foreign_dropped`` and kept for ``take_foreign()``: the CAN driver reports it as a
+  foreign frame, which the ``foreign_commander`` check sees.
+- **Receive blocks in the kernel** (``select`` with the timeout at microsecond resolution, then
+  one non-blocking read): no sleep-and-poll loop. **Send never blocks**: when a peer's queue is
+  full (the kernel holds ``net.unix.max_dgram_qlen`` datagrams, 10 by default) the frame is
+  dropped for that peer and counted in ``overruns``, as a CAN controller overruns. A peer whose
+  socket is gone is forgotten until the directory changes.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import select
+import socket
+import stat
+import struct
+import time
+from collections import deque
+from collections.abc import Iterable, Sequence
+from contextlib import suppress
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import can
+from can.interfaces.socketcan.constants import CAN_MAX_DLEN, CANFD_FDF, CANFD_MTU
+from can.interfaces.socketcan.socketcan import build_can_frame, dissect_can_frame
+
+__all__ = ["ForeignDatagram", "UnixCanBus"]
+
+#: AF_UNIX path limit (``sun_path``) on Linux, with its terminating NUL
+MAX_SOCKET_PATH = 107
+#: largest datagram read at once: a batch of FD frames
+MAX_DATAGRAM = 64 * CANFD_MTU
+#: foreign datagrams kept for ``take_foreign`` (the count goes on)
+FOREIGN_KEPT = 64
+
+_CRED = struct.Struct("=iII")  # struct ucred: pid, uid, gid
+_ANCILLARY = socket.CMSG_SPACE(_CRED.size)
+_EFF, _RTR, _ERR = 0x80000000, 0x40000000, 0x20000000
+_BRS, _ESI = 0x01, 0x02
+CAN_MTU = 8 + CAN_MAX_DLEN  # sizeof(struct can_frame)
+_FD_FLAG_OFFSET = 5  # the flags byte of canfd_frame (can_frame's __pad, always 0)
+_NUMBER = itertools.count()
+_NONE: tuple[()] = ()
+
+
+@dataclass(frozen=True, slots=True)
+class ForeignDatagram:
+    """A datagram the bus refused: who sent it (as the kernel says), why, and its first frame."""
+
+    pid: int
+    uid: int
+    address: str
+    reason: str
+    arbitration_id: int
+    data: bytes
+
+
+def check_channel_dir(path: Path) -> None:
+    """Create ``path`` 0700 if missing; refuse one that another user could enter or that is not ours."""
+    try:
+        path.mkdir(mode=0o700)
+    except FileExistsError:
+        pass
+    except OSError as e:
+        raise can.CanInitializationError(f"cannot create the bus directory {path}: {e.strerror}") from e
+    st = path.lstat()
+    if not stat.S_ISDIR(st.st_mode):
+        raise can.CanInitializationError(f"the bus channel {path} is not a directory (a symlink is refused)")
+    if st.st_uid != os.geteuid():
+        raise can.CanInitializationError(f"the bus directory {path} belongs to uid {st.st_uid}, not {os.geteuid()}")
+    if st.st_mode & 0o077:
+        raise can.CanInitializationError(
+            f"the bus directory {path} is mode {stat.S_IMODE(st.st_mode):o}: only its user may enter it (0700)"
+        )
+
+
+def pack(msgs: Iterable[can.Message]) -> bytes:
+    """Frames to one datagram, each in SocketCAN's layout."""
+    return b"".join(build_can_frame(m) for m in msgs)
+
+
+def unpack(datagram: bytes, channel: str, timestamp: float) -> list[can.Message] | None:
+    """One datagram back to frames; None when its length is no whole number of one kind of frame."""
+    if not datagram:
+        return None
+    size = CANFD_MTU if datagram[_FD_FLAG_OFFSET] & CANFD_FDF else CAN_MTU
+    if len(datagram) % size:
+        return None
+    out = []
+    for off in range(0, len(datagram), size):
+        can_id, dlc, flags, data = dissect_can_frame(datagram[off : off + size])
+        extended = bool(can_id & _EFF)
+        out.append(
+            can.Message(
+                timestamp=timestamp,
+                arbitration_id=can_id & (0x1FFFFFFF if extended else 0x7FF),
+                is_extended_id=extended,
+                is_remote_frame=bool(can_id & _RTR),
+                is_error_frame=bool(can_id & _ERR),
+                is_fd=size == CANFD_MTU,
+                bitrate_switch=bool(flags & _BRS),
+                error_state_indicator=bool(flags & _ESI),
+                dlc=dlc,
+                data=data,
+                channel=channel,
+                is_rx=True,
+                check=False,
+            )
+        )
+    return out
+
+
+class UnixCanBus(can.BusABC):
+    """One member of a kernel-socket virtual CAN bus (see the module docstring).
+
+    :param channel: the bus directory (created 0700 when missing).
+    :param members: pids allowed to send; None: any process of this uid bound in the directory.
+    """
+
+    def __init__(self, channel: str, *, members: Sequence[int] | None = None, **kwargs: Any) -> None:
+        self._dir = Path(channel).absolute()
+        check_channel_dir(self._dir)
+        self._pid, self._uid = os.getpid(), os.geteuid()
+        self._name = f"{self._pid}-{next(_NUMBER)}.sock"
+        self._path = str(self._dir / self._name)
+        if len(self._path.encode()) > MAX_SOCKET_PATH:
+            raise can.CanInitializationError(f"bus socket path {self._path} is longer than {MAX_SOCKET_PATH} bytes")
+        self._members = None if members is None else frozenset(members)
+        self.channel_info = f"unix datagram CAN bus {self._dir} as {self._name}"
+        self._sock: socket.socket | None = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        try:
+            self._sock.bind(self._path)
+            self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_PASSCRED, 1)
+            self._sock.setblocking(False)
+        except OSError as e:
+            self._sock.close()
+            self._sock = None
+            raise can.CanInitializationError(f"cannot bind {self._path}: {e.strerror}") from e
+        self._fd = self._sock.fileno()
+        self.channel = str(self._dir)
+        self._peers: list[str] = []
+        self._dir_mtime_ns = -1
+        self._trusted: dict[str, int] = {}  # sender address -> its pid, once checked
+        self._pending: list[can.Message] = []
+        self._foreign: deque[ForeignDatagram] = deque(maxlen=FOREIGN_KEPT)
+        self.overruns = 0  # frames dropped at a full peer queue (per peer)
+        self.foreign_dropped = 0  # datagrams refused for their sender
+        self.bad_datagrams = 0  # datagrams that were no whole frames
+        super().__init__(channel=str(self._dir), **kwargs)
+
+    # ------------------------------------------------------------------ members
+
+    def _members_now(self) -> list[str]:
+        """The other members' socket paths; the directory is listed again only when it changed."""
+        mtime = os.stat(self._dir).st_mtime_ns
+        if mtime != self._dir_mtime_ns:
+            self._dir_mtime_ns = mtime
+            with os.scandir(self._dir) as entries:
+                self._peers = [e.path for e in entries if e.name.endswith(".sock") and e.name != self._name]
+        return self._peers
+
+    def _refusal(self, address: str, pid: int, uid: int) -> str | None:
+        """Why a sender is not a member (None: it is)."""
+        if uid != self._uid:
+            return f"uid {uid} is not the bus owner's {self._uid}"
+        if not address or os.path.dirname(address) != str(self._dir):
+            return f"socket {address or '(unbound)'} is not in the bus directory"
+        if not os.path.basename(address).startswith(f"{pid}-"):
+            return f"pid {pid} sends from another member's socket {os.path.basename(address)}"
+        if self._members is not None and pid not in self._members:
+            return f"pid {pid} is not a member"
+        return None
+
+    # ------------------------------------------------------------------ python-can hooks
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        pending = self._pending
+        if pending:
+            return pending.pop(), False
+        sock = self._sock
+        if sock is None:
+            raise can.CanOperationError(f"{self.channel_info} is shut down")
+        try:
+            datagram, ancillary, _, address = sock.recvmsg(MAX_DATAGRAM, _ANCILLARY)
+        except BlockingIOError:
+            if timeout == 0 or not select.select((self._fd,), (), (), timeout)[0]:
+                return None, False
+            try:
+                datagram, ancillary, _, address = sock.recvmsg(MAX_DATAGRAM, _ANCILLARY)
+            except BlockingIOError:
+                return None, False  # python-can's recv() waits again for the time left
+        pid = uid = -1
+        for level, kind, data in ancillary:
+            if level == socket.SOL_SOCKET and kind == socket.SCM_CREDENTIALS:
+                pid, uid, _ = _CRED.unpack_from(data)
+        address = address or ""
+        if self._trusted.get(address) != pid:
+            reason = self._refusal(address, pid, uid)
+            if reason is not None:
+                self._refuse(datagram, address, pid, uid, reason)
+                return None, False
+            self._trusted[address] = pid
+        frames = unpack(datagram, self.channel, time.time())
+        if frames is None:
+            self.bad_datagrams += 1
+            return None, False
+        frames.reverse()
+        msg = frames.pop()
+        pending.extend(frames)
+        return msg, False
+
+    def _refuse(self, datagram: bytes, address: str, pid: int, uid: int, reason: str) -> None:
+        self.foreign_dropped += 1
+        frames = unpack(datagram, self.channel, 0.0) or []
+        first = frames[0] if frames else None
+        self._foreign.append(
+            ForeignDatagram(
+                pid, uid, address, reason, first.arbitration_id if first else -1, bytes(first.data) if first else b""
+            )
+        )
+
+    def take_foreign(self) -> Sequence[ForeignDatagram]:
+        """The refused datagrams since the last call (at most ``FOREIGN_KEPT``; ``foreign_dropped`` counts all)."""
+        if not self._foreign:
+            return _NONE
+        out = list(self._foreign)
+        self._foreign.clear()
+        return out
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        """Send to every other member; never blocks (``timeout`` is ignored: a full peer drops)."""
+        self._send_datagram(build_can_frame(msg), 1)
+
+    def send_batch(self, msgs: Sequence[can.Message]) -> None:
+        """A cycle's frames as one datagram per peer (frames of both kinds: one datagram per frame)."""
+        if len({m.is_fd for m in msgs}) > 1:
+            for m in msgs:
+                self.send(m)
+        elif msgs:
+            self._send_datagram(pack(msgs), len(msgs))
+
+    def _send_datagram(self, datagram: bytes, frames: int) -> None:
+        sock = self._sock
+        if sock is None:
+            raise can.CanOperationError(f"{self.channel_info} is shut down")
+        gone = []
+        for peer in self._members_now():
+            try:
+                sock.sendto(datagram, peer)
+            except BlockingIOError:  # that peer's queue is full: its frames are lost, as on an overrun
+                self.overruns += frames
+            except (ConnectionRefusedError, FileNotFoundError, PermissionError):  # a member that left
+                gone.append(peer)
+        for peer in gone:
+            self._peers.remove(peer)
+
+    def shutdown(self) -> None:
+        sock, self._sock = self._sock, None
+        if sock is not None:
+            sock.close()
+            with suppress(FileNotFoundError):
+                os.unlink(self._path)
+        super().shutdown()
