@@ -1,8 +1,8 @@
-"""Daemon benchmark: where a cycle's time goes, in one run.
+"""Daemon benchmark: where a cycle's time goes, in one run, on the unix bus and on Zenoh side by side.
 
     python bench/bench_daemon.py [--lockstep-s 10] [--realtime-s 20] [--rtt-cycles 3000]
-                                 [--compare OTHER_TREE] [--repeat 2]
-    python bench/bench_daemon.py --series 20 [--realtime-s 20] [--load]
+                                 [--buses unix,zenoh] [--compare OTHER_TREE] [--repeat 2]
+    python bench/bench_daemon.py --series 20 [--realtime-s 20] [--load 2] [--buses unix]
 
 Prints, measured in this run:
 
@@ -10,14 +10,16 @@ Prints, measured in this run:
   mujoco"`` and ``import numba`` alone, plus the controller's compile/cache-load time from the log;
 - lock-step: the loop's cycle time (p50 of the records' wall-clock steps, start-up excluded) and
   x real time, beside a bare ``mj_step`` loop, with the per-section times;
-- the bus: SYNC-to-feedback p50/p99 against the virtual arm in its own process, and a Zenoh round
-  trip with a partner that answers at once (``--echo-partner``, a process of this script);
-- realtime: a 1 kHz run of the default profile; per-section p50/p99 from the records' ``*_s``
-  fields, lateness p50/p99, overruns, dropped records, how it ended.
+- the bus: SYNC-to-feedback p50/p99 against the virtual arm in its own process, for each bus
+  (``link.bus``), interleaved in rounds; the host side runs as the daemon's loop does (the
+  profile's realtime settings, the loop's timer);
+- realtime: a 1 kHz run of the default profile per bus, interleaved: lateness p50/p99, overruns,
+  late feedback, dropped records, the natural cycle (every section's p50 summed, and the p50 of
+  their sum), per-section p50/p99, the loop's wall time for its duration, how it ended.
 
 ``--series N`` runs only N consecutive realtime runs of the default profile and prints each one's
-figures and how many completed without a trip; ``--load`` keeps one CPU-bound process (a busy
-Python loop) running beside them, the "one background process" figure.
+figures, the load average beside it, and how many completed without a trip; ``--load K`` keeps K
+CPU-bound processes (busy Python loops) running beside them and kills them after.
 
 ``--compare TREE`` runs the subprocess parts with ``TREE/.venv/bin/python`` too, interleaved with
 this tree's (the host's speed swings 2-3x within an hour: only ratios of neighbours mean much).
@@ -27,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -68,14 +71,23 @@ def timed(argv: list[str], ok: tuple[int, ...] = (0,)) -> tuple[float, str]:
     return wall, out.stdout
 
 
-def run_hilctl(python: str, args: list[str], out: Path) -> tuple[float, dict[str, Any]]:
+def overrides(variant: str) -> list[str]:
+    """A variant is a bus, optionally with profile overrides: ``unix`` or ``unix:realtime.cpu_latency_us=0``."""
+    bus, *sets = variant.split(":")
+    return [f"link.bus={bus}", *sets]
+
+
+def run_hilctl(python: str, args: list[str], out: Path, bus: str = "unix") -> tuple[float, dict[str, Any]]:
     # a fault (exit 3, e.g. a link_loss trip on a loaded host) still reports its run
-    wall, stdout = timed([python, "-m", "hilctl", "run", "sim-nominal", "--json", "--out", str(out), *args], (0, 3))
+    argv = [python, "-m", "hilctl", "run", "sim-nominal", "--json", "--out", str(out)]
+    for o in overrides(bus):
+        argv += ["--set", o]
+    wall, stdout = timed([*argv, *args], (0, 3))
     return wall, json.loads(stdout)
 
 
 def sections(log: str) -> dict[str, Any]:
-    """Per-section p50/p99 (us) and the loop's wall-clock step per cycle from one run's records."""
+    """Per-section p50/p99 (us), the natural cycle and the loop's wall-clock steps from one run's records."""
     from hilctl.recorder.reader import read_log
 
     run = read_log(log)
@@ -87,9 +99,12 @@ def sections(log: str) -> dict[str, Any]:
         "cycle_mean_us": _us(np.mean(step)),
         # the cycle's own work, every section (the rest of the period is the timer's wait)
         "natural_p50_us": _us(np.median(sum(c[k] for k in SECTIONS))),
+        "natural_p99_us": _us(np.percentile(sum(c[k] for k in SECTIONS), 99)),
         "sections_p50_us": {k[:-2]: _us(np.median(c[k])) for k in SECTIONS},
         "sections_p99_us": {k[:-2]: _us(np.percentile(c[k], 99)) for k in SECTIONS},
         "controller_build_s": build[0] if build else None,
+        # first record to last, plus the last period: the loop's wall time for its duration
+        "loop_wall_s": float((c["wall_ns"][-1] - c["wall_ns"][0]) * 1e-9 + np.median(step)) if len(c) > 1 else 0.0,
     }
 
 
@@ -107,9 +122,11 @@ def lockstep(python: str, duration_s: float, out: Path) -> dict[str, Any]:
     return {**s, "wall_s": wall, "x_realtime": 1e-3 / (s["cycle_p50_us"] * 1e-6)}
 
 
-def realtime(python: str, duration_s: float, out: Path) -> dict[str, Any]:
-    _, summary = run_hilctl(python, ["--duration", str(duration_s)], out)
+def realtime(python: str, duration_s: float, out: Path, bus: str = "unix") -> dict[str, Any]:
+    _, summary = run_hilctl(python, ["--duration", str(duration_s)], out, bus)
     loop = summary["loop"]
+    cycles = max(summary["cycles"], 1)
+    late = (summary.get("driver") or {}).get("late_feedback", 0)
     return {
         **sections(summary["log"]),
         "exit": summary["exit_reason"],
@@ -117,119 +134,99 @@ def realtime(python: str, duration_s: float, out: Path) -> dict[str, Any]:
         "lateness_p50_us": _us(loop["lateness_p50_s"] or 0.0),
         "lateness_p99_us": _us(loop["lateness_p99_s"] or 0.0),
         "overruns": loop["overruns"],
+        "overruns_pct": 100 * loop["overruns"] / cycles,
+        "late_feedback": late,
+        "late_pct": 100 * late / cycles,
         "dropped": summary["records_dropped"],
     }
 
 
-def series(python: str, runs: int, duration_s: float, out: Path, load: bool) -> None:
-    """``runs`` consecutive realtime runs (optionally beside one busy process): each, then the tally."""
-    hog = subprocess.Popen([sys.executable, "-c", "while True: pass"]) if load else None
+def _load_avg() -> str:
+    return "load {:.1f} {:.1f} {:.1f}".format(*os.getloadavg())
+
+
+def _hogs(n: int) -> list[subprocess.Popen[bytes]]:
+    return [subprocess.Popen([sys.executable, "-c", "while 1: pass"]) for _ in range(n)]
+
+
+def _kill(procs: list[subprocess.Popen[bytes]]) -> None:
+    for p in procs:
+        p.kill()
+        p.wait()
+
+
+def _rt_line(rt: dict[str, Any], duration_s: float) -> str:
+    return (
+        f"{rt['exit']}, {rt['cycles']} cycles in {rt['loop_wall_s']:.2f} s "
+        f"({rt['loop_wall_s'] / duration_s - 1:+.2%} of the duration), "
+        f"lateness p50 {rt['lateness_p50_us']} us p99 {rt['lateness_p99_us']} us, overruns {rt['overruns']} "
+        f"({rt['overruns_pct']:.2f} %), late feedback {rt['late_feedback']} ({rt['late_pct']:.2f} %), "
+        f"dropped {rt['dropped']}, natural cycle p50 {rt['natural_p50_us']} us p99 {rt['natural_p99_us']} us"
+    )
+
+
+def series(python: str, runs: int, duration_s: float, out: Path, load: int, bus: str) -> None:
+    """``runs`` consecutive realtime runs (beside ``load`` busy processes): each, then the tally."""
+    hogs = _hogs(load)
     done: list[dict[str, Any]] = []
     try:
         for i in range(runs):
-            rt = realtime(python, duration_s, out)
+            rt = realtime(python, duration_s, out, bus)
             done.append(rt)
-            print(
-                f"run {i + 1}/{runs}: {rt['exit']}, {rt['cycles']} cycles, lateness p99 {rt['lateness_p99_us']} us, "
-                f"overruns {rt['overruns']} ({100 * rt['overruns'] / max(rt['cycles'], 1):.2f} %), "
-                f"dropped {rt['dropped']}, natural cycle p50 {rt['natural_p50_us']} us",
-                flush=True,
-            )
+            print(f"run {i + 1}/{runs} ({bus}, {_load_avg()}): {_rt_line(rt, duration_s)}", flush=True)
     finally:
-        if hog is not None:
-            hog.kill()
-            hog.wait()
+        _kill(hogs)
     completed = sum(r["exit"] == "completed" for r in done)
     p99 = [r["lateness_p99_us"] for r in done]
-    over = [100 * r["overruns"] / max(r["cycles"], 1) for r in done]
+    over = [r["overruns_pct"] for r in done]
+    late = [r["late_pct"] for r in done]
     print(
-        f"series{' with one busy process' if load else ''}: {completed}/{runs} completed; lateness p99 median "
-        f"{np.median(p99):.0f} us (max {max(p99):.0f}); overruns median {np.median(over):.2f} % "
-        f"(max {max(over):.2f} %); dropped {sum(r['dropped'] for r in done)}"
+        f"series on {bus}{f' beside {load} CPU-bound processes' if load else ''}: {completed}/{runs} completed; "
+        f"lateness p99 median {np.median(p99):.0f} us (max {max(p99):.0f}); overruns median {np.median(over):.2f} % "
+        f"(max {max(over):.2f} %); late feedback max {max(late):.2f} %; dropped {sum(r['dropped'] for r in done)}; "
+        f"wall/duration max {max(r['loop_wall_s'] for r in done) / duration_s - 1:+.2%}; {_load_avg()}"
     )
 
 
 # ---------------------------------------------------------------------- the bus, part run per tree
 
 
-def sync_to_feedback(cycles: int) -> dict[str, float]:
-    """SYNC out to both FEEDBACK frames in, against ``python -m hilctl_sim.arm_process`` at 1 kHz."""
+def sync_to_feedback(cycles: int, bus: str) -> dict[str, float]:
+    """SYNC out to both FEEDBACK frames in, against ``python -m hilctl_sim.arm_process`` at 1 kHz, the
+    host running as the daemon's loop does (its realtime settings, its timer)."""
     from hilctl.config.loader import load_profile
     from hilctl.daemon.deployment import joints_of
-    from hilctl.daemon.timer import LoopTimer
+    from hilctl.daemon.realtime import realtime_section
     from hilctl_drivers.can_driver import CanArmDriver
     from hilctl_drivers.link import LinkContext
     from hilctl_sim.link import OwnProcessSimLink
 
-    profile = load_profile("sim-nominal", []).profile
+    profile = load_profile("sim-nominal", overrides(bus)).profile
     with tempfile.TemporaryDirectory() as tmp:
         link = OwnProcessSimLink.open(profile, LinkContext("bench-rtt", Path(tmp)))
         try:
-            driver = CanArmDriver(link.bus, joints_of(profile), feedback_timeout_s=0.0007)
+            driver = CanArmDriver(link.bus, joints_of(profile), feedback_timeout_s=0.0007, coalesce_commands=True)
             driver.open()
             driver.enable()
-            timer, rtt, fresh = LoopTimer(1e-3), [], 0
-            timer.start()
-            for _ in range(cycles):
-                t0 = time.perf_counter()
-                driver.sync()
-                sample = driver.collect()
-                rtt.append(time.perf_counter() - t0)
-                fresh += int(all(sample.fresh))
-                driver.write([0.0, 0.0])
-                timer.wait()
+            timer, rtt, fresh = link.timer(1e-3), [], 0
+            with realtime_section(profile.realtime):
+                timer.start()
+                for _ in range(cycles):
+                    t0 = time.perf_counter()
+                    driver.sync()
+                    sample = driver.collect()
+                    rtt.append(time.perf_counter() - t0)
+                    fresh += int(all(sample.fresh))
+                    driver.write([0.0, 0.0])
+                    timer.wait()
             driver.close()
         finally:
             link.close()
     return {"p50_us": _us(np.median(rtt)), "p99_us": _us(np.percentile(rtt, 99)), "fresh": fresh / cycles}
 
 
-def echo_partner(endpoint: str) -> None:
-    """Answer every SYNC at once with two FEEDBACK frames (the partner a prompt arm would be)."""
-    import can
-
-    from hilctl_drivers.bus import open_bus, send_all
-
-    bus = open_bus("zenoh", "bench", listen=[endpoint], role="drives")  # answers the host role
-    fb = [can.Message(arbitration_id=0x180 + n, data=bytes(8), is_extended_id=False) for n in (1, 2)]
-    print("ready", flush=True)
-    while True:
-        msg = bus.recv(1.0)
-        if msg is not None and msg.arbitration_id == 0x080:
-            send_all(bus, fb)
-
-
-def zenoh_rtt(cycles: int) -> dict[str, float]:
-    import can
-
-    from hilctl_drivers.bus import open_bus
-    from hilctl_drivers.zenoh_bus import free_loopback_endpoint
-
-    endpoint = free_loopback_endpoint()
-    proc = subprocess.Popen([sys.executable, str(HERE), "--echo-partner", endpoint], stdout=subprocess.PIPE, text=True)
-    try:
-        assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"
-        bus = open_bus("zenoh", "bench", connect=[endpoint])
-        sync = can.Message(arbitration_id=0x080, data=b"\x00", is_extended_id=False)
-        rtt: list[float] = []
-        for k in range(cycles + 200):
-            t0 = time.perf_counter()
-            bus.send(sync)
-            got = 0
-            while got < 2 and bus.recv(0.05) is not None:
-                got += 1
-            if k >= 200 and got == 2:  # the first exchanges wait for the connection
-                rtt.append(time.perf_counter() - t0)
-            time.sleep(0.0005)
-        bus.shutdown()
-    finally:
-        proc.kill()
-        proc.wait()
-    return {"p50_us": _us(np.median(rtt)), "p99_us": _us(np.percentile(rtt, 99)), "answered": len(rtt) / cycles}
-
-
-def bus_part(python: str, cycles: int) -> dict[str, Any]:
-    _, out = timed([python, str(HERE), "--bus-part", str(cycles)])
+def bus_part(python: str, cycles: int, bus: str) -> dict[str, Any]:
+    _, out = timed([python, str(HERE), "--bus-part", str(cycles), "--buses", bus])
     result: dict[str, Any] = json.loads(out)
     return result
 
@@ -242,28 +239,28 @@ def main() -> None:
     ap.add_argument("--lockstep-s", type=float, default=10.0)
     ap.add_argument("--realtime-s", type=float, default=20.0)
     ap.add_argument("--rtt-cycles", type=int, default=3000)
+    ap.add_argument(
+        "--buses", default="unix,zenoh", help="link.bus values to compare, interleaved (BUS[:key=value...])"
+    )
     ap.add_argument("--compare", type=Path, help="another tree with its own .venv, run interleaved")
     ap.add_argument("--repeat", type=int, default=1)
     ap.add_argument("--series", type=int, default=0, help="only N consecutive realtime runs")
-    ap.add_argument("--load", action="store_true", help="with --series: one CPU-bound process beside the runs")
+    ap.add_argument("--load", type=int, default=0, help="with --series: K CPU-bound processes beside the runs")
     ap.add_argument("--bus-part", type=int, help=argparse.SUPPRESS)
-    ap.add_argument("--echo-partner", help=argparse.SUPPRESS)
     a = ap.parse_args()
-    if a.echo_partner:
-        echo_partner(a.echo_partner)
-        return
+    buses = a.buses.split(",")
     if a.bus_part:
-        print(json.dumps({"sync_to_feedback": sync_to_feedback(a.bus_part), "zenoh_rtt": zenoh_rtt(a.bus_part)}))
+        print(json.dumps(sync_to_feedback(a.bus_part, buses[0])))
         return
     if a.series:
         with tempfile.TemporaryDirectory() as tmp:
-            series(sys.executable, a.series, a.realtime_s, Path(tmp), a.load)
+            series(sys.executable, a.series, a.realtime_s, Path(tmp), a.load, buses[0])
         return
     trees = {"this": sys.executable}
     if a.compare is not None:
         trees["compare"] = str(a.compare / ".venv" / "bin" / "python")
     step = bare_mujoco_step_s()
-    print(f"bare MuJoCo mj_step: {step * 1e6:.1f} us a step ({1e-3 / step:.0f}x real time at 1 kHz)")
+    print(f"bare MuJoCo mj_step: {step * 1e6:.1f} us a step ({1e-3 / step:.0f}x real time at 1 kHz); {_load_avg()}")
     ratios: dict[str, list[float]] = {name: [] for name in trees}
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
@@ -287,23 +284,32 @@ def main() -> None:
                         f"sections p50 us {ls['sections_p50_us']}"
                     )
             if a.rtt_cycles > 0:
-                for name, py in trees.items():
-                    b = bus_part(py, a.rtt_cycles)
-                    s, z = b["sync_to_feedback"], b["zenoh_rtt"]
+                rounds = 3  # interleaved: each bus runs a third of the cycles per round
+                got: dict[tuple[str, str], list[dict[str, Any]]] = {}
+                for _ in range(rounds):
+                    for name, py in trees.items():
+                        for bus in buses:
+                            got.setdefault((name, bus), []).append(bus_part(py, max(a.rtt_cycles // rounds, 1), bus))
+                for (name, bus), parts in got.items():
                     print(
-                        f"[{rep}] {name} bus: SYNC-to-feedback vs the arm process p50 {s['p50_us']} us, "
-                        f"p99 {s['p99_us']} us (fresh {s['fresh']:.3f}); Zenoh round trip vs an at-once "
-                        f"partner p50 {z['p50_us']} us, p99 {z['p99_us']} us"
+                        f"[{rep}] {name} bus {bus}: SYNC-to-feedback vs the arm process p50 "
+                        f"{np.median([p['p50_us'] for p in parts]):.0f} us, p99 "
+                        f"{np.median([p['p99_us'] for p in parts]):.0f} us (medians of {rounds} interleaved rounds: "
+                        f"p50 {[p['p50_us'] for p in parts]}, p99 {[p['p99_us'] for p in parts]}; fresh "
+                        f"{min(p['fresh'] for p in parts):.3f}); {_load_avg()}"
                     )
             if a.realtime_s > 0:
                 for name, py in trees.items():
-                    rt = realtime(py, a.realtime_s, out)
-                    print(
-                        f"[{rep}] {name} realtime {a.realtime_s:g} s at 1 kHz: {rt['exit']}, {rt['cycles']} cycles, "
-                        f"lateness p50 {rt['lateness_p50_us']} us p99 {rt['lateness_p99_us']} us, overruns "
-                        f"{rt['overruns']}, dropped {rt['dropped']}\n      sections p50 us {rt['sections_p50_us']}"
-                        f"\n      sections p99 us {rt['sections_p99_us']}"
-                    )
+                    for bus in buses:
+                        rt = realtime(py, a.realtime_s, out, bus)
+                        natural = sum(rt["sections_p50_us"].values())
+                        print(
+                            f"[{rep}] {name} realtime {a.realtime_s:g} s at 1 kHz on {bus} ({_load_avg()}): "
+                            f"{_rt_line(rt, a.realtime_s)}\n      natural cycle (sum of section p50s) "
+                            f"{natural:.0f} us; sections p50 us {rt['sections_p50_us']}"
+                            f"\n      sections p99 us {rt['sections_p99_us']}",
+                            flush=True,
+                        )
     for name, rs in ratios.items():
         # each ratio pairs a run with the import timed just before it: the median of those pairs
         print(

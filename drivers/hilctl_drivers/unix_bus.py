@@ -10,10 +10,11 @@ microseconds; the Zenoh bus takes hundreds, through its runtime's threads).
   enter. Each member binds its own datagram socket there (``<pid>-<n>.sock``) and a send reaches
   every other member, as a frame on a CAN bus reaches every node. Own frames are never heard.
 - **Frames travel in SocketCAN's layout**: ``struct can_frame`` (16 bytes) or ``canfd_frame``
-  (72 bytes), built and read by python-can's own socketcan helpers, so the bytes are what a
-  kernel ``vcan`` would carry. One datagram holds one or more whole frames of one kind
-  (``send_batch`` sends a cycle's frames as one datagram, one write per peer); the first frame's
-  ``CANFD_FDF`` flag tells the kind. A datagram of any other length is counted and dropped.
+  (72 bytes), native byte order, so the bytes are what a kernel ``vcan`` would carry (packed
+  with ``struct``: python-can's socketcan helpers cost 4 us a frame here, a third of a round
+  trip). One datagram holds one or more whole frames of one kind (``send_batch`` sends a cycle's
+  frames as one datagram, one write per peer); the first frame's ``CANFD_FDF`` flag tells the
+  kind. A datagram of any other length is counted and dropped.
 - **Sender credentials are checked** (``SO_PASSCRED``: the kernel attaches the sender's pid and
   uid to every datagram). A datagram from another uid, from a socket outside the channel
   directory (or unbound), or from a socket whose name does not carry the sender's pid (one
@@ -23,8 +24,9 @@ microseconds; the Zenoh bus takes hundreds, through its runtime's threads).
 - **Receive blocks in the kernel** (``select`` with the timeout at microsecond resolution, then
   one non-blocking read): no sleep-and-poll loop. **Send never blocks**: when a peer's queue is
   full (the kernel holds ``net.unix.max_dgram_qlen`` datagrams, 10 by default) the frame is
-  dropped for that peer and counted in ``overruns``, as a CAN controller overruns. A peer whose
-  socket is gone is forgotten until the directory changes.
+  dropped for that peer and counted in ``overruns``, as a CAN controller overruns. Members are
+  looked up every ``RESCAN_S`` (a member that joins is heard within it); a peer whose socket is
+  gone is forgotten until the directory changes.
 """
 
 from __future__ import annotations
@@ -44,8 +46,8 @@ from pathlib import Path
 from typing import Any
 
 import can
-from can.interfaces.socketcan.constants import CAN_MAX_DLEN, CANFD_FDF, CANFD_MTU
-from can.interfaces.socketcan.socketcan import build_can_frame, dissect_can_frame
+from can.interfaces.socketcan.constants import CAN_MAX_DLEN, CANFD_FDF, CANFD_MAX_DLEN, CANFD_MTU
+from can.util import CAN_FD_DLC
 
 __all__ = ["ForeignDatagram", "UnixCanBus"]
 
@@ -53,6 +55,8 @@ __all__ = ["ForeignDatagram", "UnixCanBus"]
 MAX_SOCKET_PATH = 107
 #: largest datagram read at once: a batch of FD frames
 MAX_DATAGRAM = 64 * CANFD_MTU
+#: how often a sender looks for members that joined or left (a member that joins is heard this soon)
+RESCAN_S = 0.02
 #: foreign datagrams kept for ``take_foreign`` (the count goes on)
 FOREIGN_KEPT = 64
 
@@ -60,7 +64,11 @@ _CRED = struct.Struct("=iII")  # struct ucred: pid, uid, gid
 _ANCILLARY = socket.CMSG_SPACE(_CRED.size)
 _EFF, _RTR, _ERR = 0x80000000, 0x40000000, 0x20000000
 _BRS, _ESI = 0x01, 0x02
-CAN_MTU = 8 + CAN_MAX_DLEN  # sizeof(struct can_frame)
+#: struct can_frame: can_id, len, __pad, __res0, len8_dlc, data[8]; struct canfd_frame: can_id,
+#: len, flags, __res0, __res1, data[64] (native byte order, as the kernel hands them out)
+_CLASSIC_FRAME = struct.Struct(f"=IB3x{CAN_MAX_DLEN}s")
+_FD_FRAME = struct.Struct(f"=IBB2x{CANFD_MAX_DLEN}s")
+_FD_LENGTHS = tuple(CAN_FD_DLC)
 _FD_FLAG_OFFSET = 5  # the flags byte of canfd_frame (can_frame's __pad, always 0)
 _NUMBER = itertools.count()
 _NONE: tuple[()] = ()
@@ -97,34 +105,56 @@ def check_channel_dir(path: Path) -> None:
         )
 
 
+def _frame_bytes(m: can.Message) -> bytes:
+    """One frame in SocketCAN's layout (``len8_dlc`` stays 0: payloads here are real lengths)."""
+    can_id = m.arbitration_id | (_EFF if m.is_extended_id else 0)
+    if m.is_remote_frame:
+        can_id |= _RTR
+    if m.is_error_frame:
+        can_id |= _ERR
+    if m.is_fd:
+        flags = CANFD_FDF | (_BRS if m.bitrate_switch else 0) | (_ESI if m.error_state_indicator else 0)
+        data = bytes(m.data)
+        return _FD_FRAME.pack(can_id, _fd_len(len(data)), flags, data)
+    return _CLASSIC_FRAME.pack(can_id, m.dlc, bytes(m.data))
+
+
+def _fd_len(n: int) -> int:
+    """The CAN FD length a payload of ``n`` bytes travels as (the next valid DLC length)."""
+    return next(x for x in _FD_LENGTHS if x >= n)
+
+
 def pack(msgs: Iterable[can.Message]) -> bytes:
     """Frames to one datagram, each in SocketCAN's layout."""
-    return b"".join(build_can_frame(m) for m in msgs)
+    return b"".join([_frame_bytes(m) for m in msgs])
 
 
 def unpack(datagram: bytes, channel: str, timestamp: float) -> list[can.Message] | None:
     """One datagram back to frames; None when its length is no whole number of one kind of frame."""
     if not datagram:
         return None
-    size = CANFD_MTU if datagram[_FD_FLAG_OFFSET] & CANFD_FDF else CAN_MTU
-    if len(datagram) % size:
+    fd = bool(datagram[_FD_FLAG_OFFSET] & CANFD_FDF)
+    layout = _FD_FRAME if fd else _CLASSIC_FRAME
+    if len(datagram) % layout.size:
         return None
     out = []
-    for off in range(0, len(datagram), size):
-        can_id, dlc, flags, data = dissect_can_frame(datagram[off : off + size])
+    for can_id, length, *rest in layout.iter_unpack(datagram):
+        flags, data = (rest[0], rest[1]) if fd else (0, rest[0])
         extended = bool(can_id & _EFF)
+        remote = bool(can_id & _RTR)
+        n = min(length, CANFD_MAX_DLEN if fd else CAN_MAX_DLEN)
         out.append(
             can.Message(
                 timestamp=timestamp,
                 arbitration_id=can_id & (0x1FFFFFFF if extended else 0x7FF),
                 is_extended_id=extended,
-                is_remote_frame=bool(can_id & _RTR),
+                is_remote_frame=remote,
                 is_error_frame=bool(can_id & _ERR),
-                is_fd=size == CANFD_MTU,
+                is_fd=fd,
                 bitrate_switch=bool(flags & _BRS),
                 error_state_indicator=bool(flags & _ESI),
-                dlc=dlc,
-                data=data,
+                dlc=n,
+                data=None if remote else data[:n],
                 channel=channel,
                 is_rx=True,
                 check=False,
@@ -163,6 +193,7 @@ class UnixCanBus(can.BusABC):
         self.channel = str(self._dir)
         self._peers: list[str] = []
         self._dir_mtime_ns = -1
+        self._rescan_at = 0.0
         self._trusted: dict[str, int] = {}  # sender address -> its pid, once checked
         self._pending: list[can.Message] = []
         self._foreign: deque[ForeignDatagram] = deque(maxlen=FOREIGN_KEPT)
@@ -174,12 +205,16 @@ class UnixCanBus(can.BusABC):
     # ------------------------------------------------------------------ members
 
     def _members_now(self) -> list[str]:
-        """The other members' socket paths; the directory is listed again only when it changed."""
-        mtime = os.stat(self._dir).st_mtime_ns
-        if mtime != self._dir_mtime_ns:
-            self._dir_mtime_ns = mtime
-            with os.scandir(self._dir) as entries:
-                self._peers = [e.path for e in entries if e.name.endswith(".sock") and e.name != self._name]
+        """The other members' socket paths; the directory is looked at again every ``RESCAN_S`` (a
+        stat, and a listing only when it changed), not at every send."""
+        now = time.monotonic()
+        if now >= self._rescan_at:
+            self._rescan_at = now + RESCAN_S
+            mtime = os.stat(self._dir).st_mtime_ns
+            if mtime != self._dir_mtime_ns:
+                self._dir_mtime_ns = mtime
+                with os.scandir(self._dir) as entries:
+                    self._peers = [e.path for e in entries if e.name.endswith(".sock") and e.name != self._name]
         return self._peers
 
     def _refusal(self, address: str, pid: int, uid: int) -> str | None:
@@ -195,6 +230,24 @@ class UnixCanBus(can.BusABC):
         return None
 
     # ------------------------------------------------------------------ python-can hooks
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        """The next frame within ``timeout`` (None: wait for ever), as python-can's ``recv``; without
+        filters it skips that method's per-frame debug logging (a third of a frame's cost here).
+
+        :raises can.CanOperationError: the bus is shut down.
+        """
+        if self._filters:
+            return super().recv(timeout)
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while True:
+            msg, _ = self._recv_internal(timeout)
+            if msg is not None:
+                return msg
+            if deadline is not None:
+                timeout = deadline - time.monotonic()
+                if timeout <= 0:
+                    return None
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         pending = self._pending
@@ -252,7 +305,7 @@ class UnixCanBus(can.BusABC):
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         """Send to every other member; never blocks (``timeout`` is ignored: a full peer drops)."""
-        self._send_datagram(build_can_frame(msg), 1)
+        self._send_datagram(_frame_bytes(msg), 1)
 
     def send_batch(self, msgs: Sequence[can.Message]) -> None:
         """A cycle's frames as one datagram per peer (frames of both kinds: one datagram per frame)."""

@@ -473,6 +473,9 @@ class RealtimeConfig(_Section):
     # the loop thread's Linux timer slack (ns): how late a sleep may wake; the default 50 us
     # stretches the bus's 20 us receive polls to about 80 us. None leaves the OS default
     timer_slack_ns: int | None = Field(1, ge=1, le=10_000_000)
+    # PM QoS CPU wake-up latency (us) held while the loop runs (/dev/cpu_dma_latency): 0 keeps idle
+    # CPUs polling instead of halting, which a VM's halted vCPU pays 50-150 us to leave. None: no request
+    cpu_latency_us: int | None = Field(None, ge=0, le=1_000_000)
 
     @field_validator("cpu_affinity")
     @classmethod

@@ -6,10 +6,15 @@ such CPU, not Linux): a deployment on an unprivileged host still runs, it just s
 afterwards, so tests and the CLI leave the interpreter as they found it.
 
 Linux schedules threads, not processes: a policy set with pid 0 reaches the calling thread only.
-SCHED_FIFO goes to the loop's thread alone (the feedback path: on the kernel-socket bus a frame is
-read in the loop's own ``recv``); the recorder's writer (its own process), the status publisher and
-a Zenoh bus's runtime threads stay at normal priority. CPU affinity, when asked, pins every thread
-of the process (``/proc/self/task``).
+The loop's thread gets the profile's SCHED_FIFO priority (the feedback path: on the kernel-socket
+bus a frame is read in the loop's own ``recv``). The process's other threads (the status
+publisher, a Zenoh bus's runtime threads) are not on that path but share its GIL: one preempted
+by the machine's other work while it holds the GIL stalls the loop for as long as it waits
+(priority inversion: measured, a drive watchdog tripped in one of two 20 s runs at load 8). So
+they run SCHED_FIFO at ``SIDE_PRIORITY`` (1, below every loop and arm thread, above the rest of
+the machine); each blocks at once after its short work. The recorder's writer is its own
+process and stays at normal priority. CPU affinity, when asked, pins every thread of the process
+(``/proc/self/task``).
 
 A FIFO thread that never blocks can freeze a 2-core machine, so two guards hold: the loop blocks
 once a cycle (``LoopTimer`` sleeps even after an overrun), and FIFO is refused while the kernel's
@@ -22,9 +27,10 @@ import ctypes
 import ctypes.util
 import gc
 import os
+import struct
 import sys
 import threading
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager, suppress
 from pathlib import Path
 from typing import Protocol
@@ -51,6 +57,9 @@ class RealtimeSettings(Protocol):
     @property
     def timer_slack_ns(self) -> int | None: ...
 
+    @property
+    def cpu_latency_us(self) -> int | None: ...
+
 
 def threads() -> list[int]:
     """Kernel ids of this process's threads (Linux), or ``[0]`` (the caller) where they are not listed."""
@@ -61,6 +70,8 @@ def threads() -> list[int]:
 
 
 RT_RUNTIME = Path("/proc/sys/kernel/sched_rt_runtime_us")
+#: SCHED_FIFO priority of a FIFO process's other threads (they share its GIL; see the module docstring)
+SIDE_PRIORITY = 1
 
 
 def rt_throttling_off(path: Path = RT_RUNTIME) -> bool:
@@ -136,6 +147,28 @@ def set_timer_slack(ns: int) -> tuple[int | None, str | None]:
     return (previous if previous > 0 else None), None
 
 
+CPU_LATENCY_DEVICE = Path("/dev/cpu_dma_latency")
+
+
+def request_cpu_latency(us: int, device: Path = CPU_LATENCY_DEVICE) -> tuple[int | None, str | None]:
+    """Ask the kernel's PM QoS to keep CPU wake-up latency within ``us`` microseconds while the
+    returned descriptor stays open (closing it withdraws the request). At 0 an idle CPU polls
+    instead of halting: on a VM whose idle vCPUs halt, waking one for a frame costs 50-150 us.
+    Returns the descriptor (None when refused) and a warning when it cannot be had."""
+    if us < 0:
+        raise ValueError(f"CPU latency must be >= 0 us, got {us}")
+    try:
+        fd = os.open(device, os.O_WRONLY)
+    except OSError as e:
+        return None, f"CPU latency request refused ({e.strerror}: {device}); idle CPUs may sleep deeply"
+    try:
+        os.write(fd, struct.pack("i", us))
+    except OSError as e:
+        os.close(fd)
+        return None, f"CPU latency request refused ({e.strerror}); idle CPUs may sleep deeply"
+    return fd, None
+
+
 #: GIL switch interval inside the loop: another thread (a Zenoh callback, the arm's receive thread)
 #: waiting for the GIL while the loop computes or spins gets it within this, not Python's default 5 ms
 LOOP_SWITCH_INTERVAL_S = 100e-6
@@ -170,13 +203,23 @@ def gc_frozen() -> Iterator[None]:
             gc.enable()
 
 
+def fifo_threads(priority: int, report: Callable[[str | None], bool]) -> list[int]:
+    """The calling thread to SCHED_FIFO ``priority``, the process's other threads to ``SIDE_PRIORITY``;
+    each refusal goes to ``report`` (once the caller's own is refused, the others are not tried).
+    Returns the threads switched."""
+    me = threading.get_native_id()
+    if not report(set_sched_fifo(priority, me)):
+        return []
+    return [me, *(t for t in threads() if t != me and report(set_sched_fifo(SIDE_PRIORITY, t)))]
+
+
 @contextmanager
 def realtime_section(cfg: RealtimeSettings, enabled: bool = True) -> Iterator[list[str]]:
     """Apply ``cfg`` when ``enabled`` (FIFO to the calling thread, affinity to every thread) and always
     freeze the GC; yield the warnings; restore everything on exit."""
     warnings: list[str] = []
     me = threading.get_native_id()
-    tids = threads() if enabled and cfg.cpu_affinity is not None else []
+    tids = threads() if enabled and (cfg.sched_fifo or cfg.cpu_affinity is not None) else []
     saved = {tid: _scheduling(tid) for tid in {*tids, me}}
 
     def applied(warning: str | None) -> bool:
@@ -184,13 +227,17 @@ def realtime_section(cfg: RealtimeSettings, enabled: bool = True) -> Iterator[li
             warnings.append(warning)
         return warning is None
 
-    fifo = [me] if enabled and cfg.sched_fifo and applied(set_sched_fifo(cfg.priority, me)) else []
+    fifo = fifo_threads(cfg.priority, applied) if enabled and cfg.sched_fifo else []
     locked = enabled and cfg.mlockall and applied(lock_memory())
     slack_before: int | None = None
     if enabled and cfg.timer_slack_ns is not None:  # the loop thread's: it sleeps in the timer and the bus polls
         slack_before, warning = set_timer_slack(cfg.timer_slack_ns)
         applied(warning)
     pinned = [t for t in tids if cfg.cpu_affinity is not None and applied(set_cpu_affinity(cfg.cpu_affinity, t))]
+    latency_fd: int | None = None
+    if enabled and cfg.cpu_latency_us is not None:
+        latency_fd, warning = request_cpu_latency(cfg.cpu_latency_us)
+        applied(warning)
     try:
         with gc_frozen(), short_gil_switch():
             yield warnings
@@ -200,6 +247,8 @@ def realtime_section(cfg: RealtimeSettings, enabled: bool = True) -> Iterator[li
             if policy is not None and param is not None:
                 with suppress(OSError):  # the thread may have ended meanwhile
                     os.sched_setscheduler(tid, policy, param)
+        if latency_fd is not None:
+            os.close(latency_fd)
         if locked:
             unlock_memory()
         if slack_before is not None:

@@ -16,8 +16,9 @@ credentials are checked on every datagram). On the Zenoh bus the arm is the ``dr
 loopback), which it says on stderr.
 
 The arm stands for drive firmware: with ``--sched-fifo`` its physics and receive threads run
-SCHED_FIFO at that priority (the daemon asks for one above its loop's), memory is locked and the
-timer slack is 1 ns; refused settings are said once on stderr and the arm runs on.
+SCHED_FIFO at that priority (the daemon asks for one above its loop's; its other threads get
+``hilctl.daemon.realtime.SIDE_PRIORITY``, as they share the GIL), memory is locked and the timer
+slack is 1 ns; refused settings are said once on stderr and the arm runs on.
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ import psutil
 import yaml
 from pydantic import ValidationError
 
-from hilctl.daemon.realtime import LOOP_SWITCH_INTERVAL_S, lock_memory, set_sched_fifo, set_timer_slack
+from hilctl.daemon.realtime import LOOP_SWITCH_INTERVAL_S, fifo_threads, lock_memory, set_timer_slack
 from hilctl.exceptions import CredentialsError
 from hilctl.stop_signals import stop_on_signals
 from hilctl_drivers.tls import HOST_CN, add_tls_arguments, tls_from_args
@@ -124,9 +125,18 @@ def _open_bus(args: argparse.Namespace) -> can.BusABC:
 
 
 def _firmware_priority(fifo_priority: int | None) -> list[str]:
-    """Drive firmware answers at once: FIFO (inherited by threads started later), locked memory and
-    1 ns timer slack (sleeps and receive waits wake on time, not Linux's default 50 us late)."""
-    warnings = [] if fifo_priority is None else [set_sched_fifo(fifo_priority), lock_memory()]
+    """Drive firmware answers at once: FIFO for this thread (inherited by the receive thread it
+    starts; the host watch gets ``SIDE_PRIORITY``, as it shares the GIL), locked memory and 1 ns
+    timer slack (sleeps and receive waits wake on time, not Linux's default 50 us late)."""
+    warnings: list[str | None] = []
+
+    def report(warning: str | None) -> bool:
+        warnings.append(warning)
+        return warning is None
+
+    if fifo_priority is not None:
+        fifo_threads(fifo_priority, report)
+        warnings.append(lock_memory())
     warnings.append(set_timer_slack(1)[1])
     return [w for w in warnings if w is not None]
 
@@ -154,7 +164,7 @@ def _serve(args: argparse.Namespace, config: VirtualArmConfig, stop: threading.E
         sys.setswitchinterval(LOOP_SWITCH_INTERVAL_S)  # the receive thread gets the GIL quickly
         if timer is not None:
             timer.start()
-        # after the host watch and the duration timer started: they stay at normal priority
+        # after the host watch and the duration timer started (they get the side priority)
         for warning in _firmware_priority(args.sched_fifo):
             print(f"arm_process: {warning}", file=sys.stderr)
         print("ready", flush=True)

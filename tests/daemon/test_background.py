@@ -1,10 +1,11 @@
 """Realtime deployments in the background: start / status / stop, and a daemon killed with -9.
 
-The virtual arm runs in its own process on the Zenoh bus (loopback, a fresh port per deployment).
-Link-loss trips are turned into warnings here: these tests check the lifecycle and the safety net,
-and a loaded 2-core CI machine may delay a frame by more than three periods. A machine loaded enough
-to stall the daemon past the drives' 20 ms watchdog ends the run in a fault: the test then checks
-that it ended safe with a readable log, and checks the clean path whenever the machine allows it.
+The virtual arm runs in its own process on the kernel-socket bus (SCHED_FIFO above the loop, as
+the shipped profiles ask). Link-loss trips are turned into warnings here: these tests check the
+lifecycle and the safety net, and a loaded 2-core CI machine may delay a frame by more than three
+periods. A machine loaded enough to stall the daemon past the drives' 20 ms watchdog ends the run
+in a fault: the test then checks that it ended safe with a readable log and skips, saying how
+the run ended and after how many cycles, so the clean path is never passed without being run.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pytest
 
 from hilctl.recorder.reader import read_log
 from hilctl_drivers.base import DriveState
@@ -45,14 +47,19 @@ def _wait_for_cycles(dep_id: str, env: dict[str, str], cycles: int, timeout_s: f
     raise AssertionError(f"{dep_id} did not reach {cycles} cycles: {status}")
 
 
-def _assert_ended_safe(status: dict[str, Any], env: dict[str, str]) -> None:
-    """A realtime run that a loaded machine stalled past a watchdog: it must have ended safe, logged."""
+def _skip_stalled(status: dict[str, Any], env: dict[str, str]) -> None:
+    """A realtime run that a loaded machine stalled past a drive watchdog: it must have ended safe,
+    logged; then the test skips with what was measured (the clean path did not run)."""
     assert status["exit_code"] in (3, 5), status
     s = summary_of(hilctl("analyze", status["log"], "--json", env=env))
     assert s["faults"] and max(s["max_abs_applied_torque_nm"]) <= 40.0
     log = read_log(Path(status["log"]))
     ends = [e["state"] for e in log.events if e["kind"] == "state"]
     assert ends[-1] in ("safe", "not seen safe"), ends
+    pytest.skip(
+        f"the machine stalled the run past a drive watchdog: {status['reason']} after {s['cycles']} cycles "
+        f"(lateness max {s['loop']['lateness_max_s']} s, load {os.getloadavg()[0]:.1f}); it ended safe"
+    )
 
 
 def test_start_status_stop(tmp_path: Path, hil_env: dict[str, str]) -> None:
@@ -64,8 +71,7 @@ def test_start_status_stop(tmp_path: Path, hil_env: dict[str, str]) -> None:
     assert {"id", "profile", "state", "pid", "log", "cycles"} <= running.keys()
     assert running["profile"] == "sim-nominal"
     if running["state"] == "fault":  # the machine stalled the run past a drive watchdog
-        _assert_ended_safe(running, hil_env)
-        return
+        _skip_stalled(running, hil_env)
 
     listed = json.loads(hilctl("status", "--json", env=hil_env).stdout)
     assert [s["id"] for s in listed] == [dep_id]
@@ -74,8 +80,7 @@ def test_start_status_stop(tmp_path: Path, hil_env: dict[str, str]) -> None:
     assert stop.returncode == 0, stop.stderr
     final = _status(dep_id, hil_env)
     if final["state"] == "fault":  # stalled between the check above and the stop
-        _assert_ended_safe(final, hil_env)
-        return
+        _skip_stalled(final, hil_env)
     assert final["state"] == "stopped" and final["exit_code"] == 0
     assert final["cycles"] >= 1500
 
@@ -103,8 +108,7 @@ def test_kill_9_leaves_the_arm_to_its_drive_watchdog(tmp_path: Path, hil_env: di
     dep_id = proc.stdout.strip()
     running = _wait_for_cycles(dep_id, hil_env, 1000)
     if running["state"] == "fault":  # the machine stalled the run past a drive watchdog first
-        _assert_ended_safe(running, hil_env)
-        return
+        _skip_stalled(running, hil_env)
     os.kill(running["pid"], signal.SIGKILL)
 
     # the orphaned arm process saves its ground truth once its drives have had their time

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from hilctl.config.profile import RealtimeConfig
-from hilctl.daemon.realtime import gc_frozen, realtime_section, set_sched_fifo, set_timer_slack
+from hilctl.daemon.realtime import SIDE_PRIORITY, gc_frozen, realtime_section, set_sched_fifo, set_timer_slack
 from hilctl.daemon.timer import LockstepTimer, LoopTimer
 
 
@@ -145,9 +145,11 @@ def test_sched_fifo_priority_is_range_checked() -> None:
         set_sched_fifo(0)
 
 
-def test_sched_fifo_reaches_the_loop_thread_only() -> None:
-    """Linux schedules threads: the loop's thread runs FIFO; another thread (a recorder feeder, a Zenoh
-    runtime thread, the status publisher) stays at normal priority; both are as before afterwards."""
+def test_sched_fifo_puts_the_loop_thread_above_the_process_s_other_threads() -> None:
+    """Linux schedules threads: the loop's thread runs FIFO at the profile's priority; another thread
+    of the process (the status publisher, a Zenoh runtime thread) shares its GIL, so it runs FIFO at
+    the lowest priority (never preempted by the machine's other work while holding the GIL); both
+    are as before afterwards."""
     import threading
 
     ready, release, tid = threading.Event(), threading.Event(), []
@@ -165,8 +167,9 @@ def test_sched_fifo_reaches_the_loop_thread_only() -> None:
         with realtime_section(RealtimeConfig(sched_fifo=True, priority=10, mlockall=False)) as warnings:
             if warnings:
                 pytest.skip(f"SCHED_FIFO refused here: {warnings}")
-            assert os.sched_getscheduler(0) == os.SCHED_FIFO
-            assert os.sched_getscheduler(tid[0]) == os.SCHED_OTHER
+            assert os.sched_getscheduler(0) == os.sched_getscheduler(tid[0]) == os.SCHED_FIFO
+            assert os.sched_getparam(0).sched_priority == 10
+            assert os.sched_getparam(tid[0]).sched_priority == SIDE_PRIORITY
         assert (os.sched_getscheduler(0), os.sched_getscheduler(tid[0])) == before
     finally:
         release.set()
