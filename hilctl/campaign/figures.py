@@ -64,7 +64,7 @@ def overlay(
         if quantity == "error":
             ax.set_yscale("symlog", linthresh=1e-3)
         if quantity == "torque":
-            for lim in {s.torque_limit_nm for _, s in curves if s.torque_limit_nm < NO_SATURATION_NM}:
+            for lim in {s.torque_limit_nm[i] for _, s in curves if s.torque_limit_nm[i] < NO_SATURATION_NM}:
                 ax.axhline(lim, color="k", lw=0.6, ls=":")
                 ax.axhline(-lim, color="k", lw=0.6, ls=":")
     axes[0].set_title(title, fontsize=10)

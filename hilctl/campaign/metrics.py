@@ -38,7 +38,7 @@ def _window(s: Series, sel: NDArray[np.bool_], period_s: float) -> dict[str, Any
     tau_c = s.tau_cmd_nm[sel]
     nn = s.nn_norm[sel]
     cost = np.sqrt(0.5 * np.sum(e**2, axis=1))  # the paper's J(t)
-    at_limit = np.abs(tau_a) >= s.torque_limit_nm * AT_LIMIT_FRACTION
+    at_limit = np.abs(tau_a) >= np.asarray(s.torque_limit_nm) * AT_LIMIT_FRACTION
     slew = np.diff(tau_c, axis=0) / period_s if len(tau_c) > 1 else np.zeros((0, s.n_joints))
     return {
         "max_abs_error_rad": _rows_max(e),

@@ -113,7 +113,7 @@ def _sampled(loaded: LoadedProfile, point: Point) -> tuple[dict[str, Any], Serie
     log = with_truth(read_log(outcome.summary["segments"]))
     summary = {**outcome.summary, **summarize(log, settle_s=point.settle_s)}
     summary.update(exit_code=outcome.exit_code, reading="sampled")
-    return summary, from_log(log, min(loaded.profile.arm.torque_limits_nm))
+    return summary, from_log(log, loaded.profile.arm.torque_limits_nm)
 
 
 def _continuous(loaded: LoadedProfile, settle_s: float) -> tuple[dict[str, Any], Series]:
@@ -123,7 +123,7 @@ def _continuous(loaded: LoadedProfile, settle_s: float) -> tuple[dict[str, Any],
     scenario = Scenario(
         mass_scale=arm.mass_scale,
         length_scale=arm.length_scale,
-        saturation_nm=arm.drive.torque_limit_nm,
+        saturation_nm=p.arm.torque_limits_nm,
         disturbance=arm.disturbance,
         sensor_noise_std_rad=arm.drive.encoder_noise_rad,
         rate_hz=p.deployment.rate_hz,

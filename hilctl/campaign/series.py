@@ -19,7 +19,7 @@ Arr = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class Series:
-    """Rows = samples, columns = joints; torques in Nm, the torque limit the actuator saturates at."""
+    """Rows = samples, columns = joints; torques in Nm, the torque limit each joint's actuator saturates at."""
 
     t_s: Arr
     e_rad: Arr
@@ -27,14 +27,14 @@ class Series:
     tau_applied_nm: Arr
     velocity_error_rad_s: Arr  # observer's velocity estimate minus the true velocity (NaN: unknown)
     nn_norm: Arr
-    torque_limit_nm: float
+    torque_limit_nm: tuple[float, ...]  # per joint
 
     @property
     def n_joints(self) -> int:
         return int(self.e_rad.shape[1])
 
 
-def from_log(log: RunLog, torque_limit_nm: float) -> Series:
+def from_log(log: RunLog, torque_limit_nm: tuple[float, ...]) -> Series:
     """The series of a deployment's log (``with_truth`` applied, so the velocity error is known)."""
     c = log.cycles
     n = log.n_joints
@@ -60,5 +60,7 @@ def from_closed_loop(result: ClosedLoopResult) -> Series:
         tau_applied_nm=result.tau_applied,
         velocity_error_rad_s=result.vel_est_error,
         nn_norm=result.nn_norm,
-        torque_limit_nm=float(limit) if limit is not None else float("inf"),
+        torque_limit_nm=tuple(
+            float(v) for v in np.broadcast_to(np.inf if limit is None else np.asarray(limit, float), result.e.shape[1])
+        ),
     )

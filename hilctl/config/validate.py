@@ -245,16 +245,16 @@ def _controller(p: Profile, report: ValidationReport) -> None:
             "the torque bound of Theorem 3 is not guaranteed; the final saturation to tau_N "
             "still holds (SPEC 3 item 12)",
         )
-    limit = min(p.arm.torque_limits_nm)
-    report.margin(
-        "controller tau_n_nm <= smallest joint torque limit",
-        c.tau_n_nm,
-        "<=",
-        limit,
-        "warning",
-        "controller.tau_n_nm",
-        "the NN budget iota * tau_N assumes more torque than the drives get",
-    )
+    for i, limit in enumerate(p.arm.torque_limits_nm):
+        report.margin(
+            f"controller tau_n_nm <= joint {i} torque limit",
+            c.tau_n_nm,
+            "<=",
+            limit,
+            "warning",
+            f"arm.joints.{i}.torque_limit_nm",
+            "the NN budget iota * tau_N assumes more torque than this joint's drive gets",
+        )
 
 
 def _eso_integration(c: EsoRbfParams | RobustAdaptiveParams, period_s: float, report: ValidationReport) -> None:

@@ -71,6 +71,13 @@ def joints_of(profile: Profile) -> tuple[JointInfo, ...]:
     )
 
 
+def torque_limit_value(joints: tuple[JointInfo, ...]) -> float | list[float]:
+    """The log's ``torque_limit_nm``: one number when every joint shares it (the form older logs and
+    scripts know), else one entry per joint, in joint order."""
+    limits = [float(j.torque_limit_nm) for j in joints]
+    return limits[0] if len(set(limits)) == 1 else limits
+
+
 class _StatusPublisher:
     """Rewrites this deployment's status file about once a second from a side thread."""
 
@@ -108,7 +115,7 @@ def _metadata(loaded: LoadedProfile, joints: tuple[JointInfo, ...]) -> dict[str,
         "overrides": json.dumps(list(loaded.overrides)),
         "rate_hz": repr(dep.rate_hz),
         "period_s": repr(dep.period_s),
-        "torque_limit_nm": repr(min(j.torque_limit_nm for j in joints)),
+        "torque_limit_nm": json.dumps(torque_limit_value(joints)),
         "clock": "lockstep" if profile.lockstep else "realtime",
         "link": profile.link.kind,
         "joints": json.dumps([j.name for j in joints]),

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, PositiveFloat, model_validator
 
 from hilctl.config.plant import DEFAULT_TIMESTEP_S, GaussianTorqueNoise, steps_per_period
 from hilctl.control.base import Controller
@@ -33,8 +33,9 @@ class Scenario(BaseModel):
     mass_scale: float = Field(1.0, gt=0)
     # plant lengths = nominal * this (the paper's non-ideal case: 1.5; SPEC 3 item 13)
     length_scale: float = Field(1.0, gt=0)
-    # actuator limit |tau_applied| <= this (Nm); None = unlimited (the nominal case)
-    saturation_nm: float | None = Field(None, gt=0)
+    # actuator limit |tau_applied| <= this (Nm): one for every joint or one per joint; None =
+    # unlimited (the nominal case)
+    saturation_nm: PositiveFloat | tuple[PositiveFloat, ...] | None = None
     # torque noise after the saturation (the profile's sim.disturbance); None = none
     disturbance: GaussianTorqueNoise | None = None
     # std of Gaussian noise on measured q (rad); 0 = ideal sensor
@@ -105,7 +106,7 @@ class ClosedLoopResult:
         e_s = self.e[sel] if sel.any() else self.e[-1:]
         lim = self.scenario.saturation_nm
         if lim is not None and len(self.t):
-            at = (np.abs(self.tau_cmd) >= lim).mean(axis=0)
+            at = (np.abs(self.tau_cmd) >= np.asarray(lim)).mean(axis=0)
         else:
             at = np.zeros(self.e.shape[1])
 
@@ -145,7 +146,7 @@ def run_closed_loop(
     rng = np.random.default_rng(scenario.seed)
     noise_rng = np.random.default_rng([scenario.seed, 1])
     dist = scenario.disturbance
-    lim = scenario.saturation_nm
+    lim = None if scenario.saturation_nm is None else np.broadcast_to(np.asarray(scenario.saturation_nm, float), n)
     out = {k: np.full((n_samples, n), np.nan) for k in ("q", "q_d", "e", "v", "tc", "ta")}
     t_arr: Arr = np.arange(n_samples, dtype=np.float64) * period
     nn = np.full(n_samples, np.nan)

@@ -43,9 +43,7 @@ def virtual_arm_config(profile: Profile, record_path: str | None = None) -> Virt
         raise ValueError("profile has no sim section")
     q0 = sim.q0_rad if sim.q0_rad is not None else tuple(profile.trajectory.sinusoid()(0.0)[0])
     joints = profile.arm.joints
-    drive = DriveConfig(
-        torque_limit_nm=min(j.torque_limit_nm for j in joints), encoder_noise_rad=sim.sensor_noise.position_std_rad
-    )
+    drive = DriveConfig(encoder_noise_rad=sim.sensor_noise.position_std_rad)
     return VirtualArmConfig(
         true_model=sim.true_model or profile.arm.model,
         mass_scale=sim.mass_scale,
@@ -55,6 +53,7 @@ def virtual_arm_config(profile: Profile, record_path: str | None = None) -> Virt
         timestep_s=sim.timestep_s,
         node_ids=tuple(j.node_id for j in joints),
         drive=drive,
+        torque_limits_nm=tuple(j.torque_limit_nm for j in joints),
         disturbance=sim.disturbance,
         seed=sim.seed,
         faults=sim.faults,

@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+from typing import Annotated
 
 import can
 import numpy as np
@@ -72,6 +73,9 @@ class VirtualArmConfig(_Model):
     node_ids: tuple[int, ...] = (1, 2)
     # firmware of the drives (torque limit, watchdog, encoder noise, ...)
     drive: DriveConfig = DriveConfig()
+    # each drive's own torque limit, one per node (an arm's joints rarely share one); None: every
+    # drive uses ``drive.torque_limit_nm``
+    torque_limits_nm: tuple[Annotated[float, Field(gt=0, le=327.0)], ...] | None = None
     # the paper's torque disturbance; None: none
     disturbance: GaussianTorqueNoise | None = None
     # seed of every random draw (noise, disturbance, faults): lock-step runs are reproducible
@@ -94,6 +98,8 @@ class VirtualArmConfig(_Model):
             raise ValueError(f"node_ids must be distinct and in 1..7, got {self.node_ids}")
         if len(self.q0_rad) != len(self.node_ids):
             raise ValueError(f"q0_rad needs {len(self.node_ids)} values, got {len(self.q0_rad)}")
+        if self.torque_limits_nm is not None and len(self.torque_limits_nm) != len(self.node_ids):
+            raise ValueError(f"torque_limits_nm needs {len(self.node_ids)} values, got {len(self.torque_limits_nm)}")
         if self.lag_limit_s + self.period_s >= self.drive.watchdog_timeout_s:
             raise ValueError(
                 f"max_lag_s ({self.lag_limit_s:g}) plus period_s ({self.period_s:g}) must stay "
@@ -118,11 +124,17 @@ class VirtualArmConfig(_Model):
     def plant_params(self) -> TwoLinkParams:
         return self.true_model.params().scaled(self.mass_scale, self.length_scale)
 
+    def drive_configs(self) -> tuple[DriveConfig, ...]:
+        """Each node's firmware: ``drive`` with that joint's torque limit."""
+        if self.torque_limits_nm is None:
+            return (self.drive,) * len(self.node_ids)
+        return tuple(self.drive.model_copy(update={"torque_limit_nm": lim}) for lim in self.torque_limits_nm)
+
     def joint_infos(self) -> tuple[JointInfo, ...]:
         """What a host driver should be told about this arm's joints."""
         return tuple(
-            JointInfo(f"joint{i + 1}", n, self.drive.torque_limit_nm, -math.pi, math.pi)
-            for i, n in enumerate(self.node_ids)
+            JointInfo(f"joint{i + 1}", n, d.torque_limit_nm, -math.pi, math.pi)
+            for i, (n, d) in enumerate(zip(self.node_ids, self.drive_configs()))
         )
 
 
@@ -135,7 +147,8 @@ class VirtualArm:
         self.arm = MujocoArm(config.plant_params(), config.timestep_s)
         self.arm.reset(np.array(config.q0_rad, dtype=np.float64))
         seeds = np.random.SeedSequence(config.seed).spawn(len(config.node_ids) + 2)
-        self.drives = [JointDrive(n, config.drive, np.random.default_rng(s)) for n, s in zip(config.node_ids, seeds)]
+        firmware = config.drive_configs()
+        self.drives = [JointDrive(n, d, np.random.default_rng(s)) for n, d, s in zip(config.node_ids, firmware, seeds)]
         self._by_node = {d.node: d for d in self.drives}
         self._dist_rng = np.random.default_rng(seeds[-2])
         self.faults = FaultInjector(config.faults, int(seeds[-1].generate_state(1)[0]))
