@@ -22,12 +22,12 @@ from hilctl.control.factory import build_controller
 from hilctl.control.kalman import KalmanFrontEnd, make_joint_filter
 from hilctl.control.model import TwoLinkModel
 from hilctl.control.params import (
-    ControllerParams,
     EsoRbfParams,
     KalmanParams,
     PidParams,
     RobustAdaptiveParams,
 )
+from hilctl.control.registry import ControllerParams
 from hilctl.control.trajectory import Sinusoid
 from hilctl_sim.closed_loop import Scenario, run_closed_loop
 

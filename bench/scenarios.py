@@ -11,12 +11,12 @@ from hilctl.config.plant import PAPER_TORQUE_NOISE as PAPER_NOISE
 from hilctl.control.factory import build_controller
 from hilctl.control.model import TwoLinkModel
 from hilctl.control.params import (
-    ControllerParams,
     EsoRbfParams,
     KalmanParams,
     PidParams,
     RobustAdaptiveParams,
 )
+from hilctl.control.registry import ControllerParams
 from hilctl.control.trajectory import Sinusoid
 from hilctl_sim.closed_loop import Scenario, run_closed_loop
 

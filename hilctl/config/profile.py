@@ -18,8 +18,10 @@ from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, field_val
 
 from hilctl.bounds import FiniteFloat, NonNegativeFinite
 from hilctl.config.plant import SimConfig, TwoLinkModelConfig, steps_per_period
+from hilctl.control import registry as controllers
 from hilctl.control.model import TwoLinkParams
-from hilctl.control.params import ControllerParams, EsoRbfParams, KalmanParams, PidParams, RobustAdaptiveParams
+from hilctl.control.params import KalmanParams
+from hilctl.control.registry import ControllerParams
 from hilctl.control.trajectory import Sinusoid
 from hilctl.recorder.options import RecorderOptions
 from hilctl_drivers.echo import MAX_ECHO_AGE
@@ -492,7 +494,8 @@ class Profile(_Section):
         problems: list[str] = []
         if self.trajectory.n_joints != n:
             problems.append(f"trajectory: has {self.trajectory.n_joints} entries per list, arm.joints lists {n}")
-        for field, values in _per_joint_gains(self.controller):
+        for field in controllers.get(self.controller.kind).per_joint:
+            values = getattr(self.controller, field)
             if len(values) != n:
                 problems.append(f"controller.{field}: has {len(values)} entries, arm.joints lists {n}")
         if self.sim is not None and self.sim.q0_rad is not None and len(self.sim.q0_rad) != n:
@@ -562,13 +565,3 @@ class Profile(_Section):
 
 LOCKSTEP_OVERRIDES: tuple[str, ...] = ("link={kind: sim-in-process}",)
 """``--set`` overrides that turn a sim profile into its lock-step twin (the CLI's ``--lockstep``)."""
-
-
-def _per_joint_gains(
-    params: EsoRbfParams | PidParams | RobustAdaptiveParams,
-) -> list[tuple[str, tuple[FiniteFloat, ...]]]:
-    """The controller's per-joint tuples (their lengths must match the arm)."""
-    return [(name, value) for name, value in params if isinstance(value, tuple) and name in _PER_JOINT]
-
-
-_PER_JOINT = frozenset({"K1", "K2", "iota"})

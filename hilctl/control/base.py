@@ -29,7 +29,8 @@ class ControlTelemetry:
     """Per-cycle internals; zeros where a controller has no such quantity.
 
     ``xhat`` is (n, 3): observer position, velocity and scaled disturbance per joint
-    (for PID: filtered position, filtered velocity, 0).
+    (for PID: filtered position, filtered velocity, 0). ``qdot_est`` is the velocity estimate the
+    host's velocity check judges: each controller says which of its signals that is.
     """
 
     q_d: Vec
@@ -40,11 +41,12 @@ class ControlTelemetry:
     r: Vec
     chi: Vec
     nn_norm: float
+    qdot_est: Vec
 
     @classmethod
     def zeros(cls, n: int) -> ControlTelemetry:
         z = np.zeros(n)
-        return cls(z.copy(), z.copy(), z.copy(), z.copy(), np.zeros((n, 3)), z.copy(), z.copy(), 0.0)
+        return cls(z.copy(), z.copy(), z.copy(), z.copy(), np.zeros((n, 3)), z.copy(), z.copy(), 0.0, z.copy())
 
 
 class Controller(ABC):

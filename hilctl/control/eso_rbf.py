@@ -26,6 +26,7 @@ from hilctl.control.eso import FalEso, fal, observer_input, substeps_for
 from hilctl.control.kalman import KalmanFrontEnd
 from hilctl.control.model import ArmModel, model_terms
 from hilctl.control.params import EsoRbfParams, KalmanParams, RobustAdaptiveParams
+from hilctl.control.registry import ControllerKind, register
 from hilctl.control.trajectory import Sinusoid
 from hilctl.exceptions import ControllerStateError
 
@@ -290,4 +291,15 @@ class EsoRbfController(Controller):
             r=flat[4 * n : 5 * n],
             chi=flat[5 * n : 6 * n],
             nn_norm=math.sqrt(float(np.einsum("ij,ij->", self.W, self.W))),
+            qdot_est=xhat[:, 1],
         )
+
+
+register(
+    ControllerKind(
+        params=EsoRbfParams,
+        reference=EsoRbfController,
+        compiled="hilctl.control.compiled.controllers:CompiledEsoRbfController",
+        per_joint=frozenset({"K1", "K2", "iota"}),
+    )
+)

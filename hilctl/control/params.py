@@ -1,7 +1,8 @@
 """Parameter models of the controllers and of the Kalman front end (defaults = the paper's simulation).
 
-The profile tree composes these; ``ControllerParams`` is discriminated by ``kind`` so a profile picks
-a controller by name. Per-joint gains are tuples (one entry per joint).
+Each kind's module registers its model (``hilctl.control.registry``); the profile's ``controller``
+is the union of the registered models, discriminated by ``kind``, so a profile picks a controller by
+name. Per-joint gains are tuples (one entry per joint).
 """
 
 from __future__ import annotations
@@ -31,14 +32,16 @@ class KalmanParams(_Frozen):
     initial_velocity_std_rad_s: float = Field(1.0, gt=0)
 
 
-class _ControllerFields(_Frozen):
+class ControllerFields(_Frozen):
     """What every controller has."""
 
+    # the kind's name; each kind's model narrows it to a literal with that default
+    kind: str
     # compiled (numba) kernels, or the pure-Python reference they are tested equal to
     core: Literal["compiled", "reference"] = "compiled"
 
 
-class _EsoFields(_ControllerFields):
+class _EsoFields(ControllerFields):
     """The fal-ESO settings (SPEC 2 steps 6-7), shared by every controller that uses the observer."""
 
     # observer bandwidth l; linear-region poles scale with it
@@ -75,7 +78,7 @@ class _EsoFields(_ControllerFields):
 class EsoRbfParams(_EsoFields):
     """The paper's controller: fal-ESO + tanh auxiliary signals + RBF-NN (eqs. 13-32, section 6 gains)."""
 
-    # discriminator of ControllerParams
+    # discriminator of the profile's controller union
     kind: Literal["eso-rbf"] = "eso-rbf"
     # K1 of eqs. (21) and (32), per joint
     K1: PerJoint = (1.8, 1.8)
@@ -106,10 +109,10 @@ class EsoRbfParams(_EsoFields):
     nn_clip: bool = True
 
 
-class PidParams(_ControllerFields):
+class PidParams(ControllerFields):
     """The experiment's baseline: per-joint PID on the Kalman-filtered position (SPEC 5)."""
 
-    # discriminator of ControllerParams
+    # discriminator of the profile's controller union
     kind: Literal["pid"] = "pid"
     # proportional gain (Nm/rad)
     kp: float = Field(3.5, ge=0)
@@ -124,7 +127,7 @@ class PidParams(_ControllerFields):
 class RobustAdaptiveParams(_EsoFields):
     """Stand-in for the paper's ref. 38: Slotine-Li adaptive + PD + robust tanh term (SPEC 4)."""
 
-    # discriminator of ControllerParams
+    # discriminator of the profile's controller union
     kind: Literal["robust-adaptive"] = "robust-adaptive"
     # position gain Kp; Lambda = Kp/Kd
     kp: float = Field(10.6, gt=0)
@@ -140,6 +143,3 @@ class RobustAdaptiveParams(_EsoFields):
     gamma_z: float = Field(12.5, ge=0)
     # velocity fed to the law: the ESO's x2-hat (fair comparison) or the Kalman filter's
     velocity_source: Literal["eso", "kalman"] = "eso"
-
-
-ControllerParams = Annotated[EsoRbfParams | PidParams | RobustAdaptiveParams, Field(discriminator="kind")]

@@ -12,6 +12,7 @@ from hilctl.control.base import Controller, ControlTelemetry, Vec
 from hilctl.control.kalman import KalmanFrontEnd
 from hilctl.control.model import ArmModel
 from hilctl.control.params import KalmanParams, PidParams
+from hilctl.control.registry import ControllerKind, register
 from hilctl.control.trajectory import Sinusoid
 from hilctl.exceptions import ControllerStateError
 
@@ -66,6 +67,7 @@ class PidController(Controller):
             r=np.zeros(self._n),
             chi=np.zeros(self._n),
             nn_norm=0.0,
+            qdot_est=np.array(vf),
         )
         return tau
 
@@ -78,3 +80,12 @@ class PidController(Controller):
 
     def telemetry(self) -> ControlTelemetry:
         return self._tel
+
+
+register(
+    ControllerKind(
+        params=PidParams,
+        reference=PidController,
+        compiled="hilctl.control.compiled.controllers:CompiledPidController",
+    )
+)

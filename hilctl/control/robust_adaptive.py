@@ -21,6 +21,7 @@ from hilctl.control.eso_rbf import cycle_substeps
 from hilctl.control.kalman import KalmanFrontEnd
 from hilctl.control.model import ArmModel, TwoLinkModel
 from hilctl.control.params import KalmanParams, RobustAdaptiveParams
+from hilctl.control.registry import ControllerKind, register
 from hilctl.control.trajectory import Sinusoid
 from hilctl.exceptions import ControllerStateError
 
@@ -142,6 +143,7 @@ class RobustAdaptiveController(Controller):
             r=np.array(s),
             chi=np.zeros(2),
             nn_norm=0.0,
+            qdot_est=np.array(v),
         )
         return np.array(tau)
 
@@ -180,3 +182,12 @@ class RobustAdaptiveController(Controller):
 
     def telemetry(self) -> ControlTelemetry:
         return self._tel
+
+
+register(
+    ControllerKind(
+        params=RobustAdaptiveParams,
+        reference=RobustAdaptiveController,
+        compiled="hilctl.control.compiled.controllers:CompiledRobustAdaptiveController",
+    )
+)

@@ -108,7 +108,7 @@ def run_loop(
         verdict = watchdogs.check(
             q=q,
             tau_cmd=tau_cmd,
-            qdot_est=tel.xhat[:, 1],
+            qdot_est=tel.qdot_est,
             error=tel.e,
             sample=sample,
             overruns_in_a_row=timer.overruns_in_a_row,

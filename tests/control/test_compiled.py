@@ -25,13 +25,13 @@ from hilctl.control.eso_rbf import EsoRbfController
 from hilctl.control.factory import build_controller
 from hilctl.control.model import TwoLinkModel
 from hilctl.control.params import (
-    ControllerParams,
     EsoRbfParams,
     KalmanParams,
     PidParams,
     RobustAdaptiveParams,
 )
 from hilctl.control.pid import PidController
+from hilctl.control.registry import ControllerParams
 from hilctl.control.robust_adaptive import RobustAdaptiveController
 from hilctl.control.trajectory import Sinusoid
 from hilctl_sim.closed_loop import Scenario, run_closed_loop

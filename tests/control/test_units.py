@@ -9,18 +9,19 @@ import numpy as np
 import pytest
 from pydantic import TypeAdapter, ValidationError
 
+from hilctl.control import registry
 from hilctl.control.conditions import gain_conditions, model_bounds, torque_budget, trajectory_torque
 from hilctl.control.eso import FalEso, ellipsoid, fal, linear_poles, substeps_for
-from hilctl.control.factory import REGISTRY, build_controller
+from hilctl.control.factory import build_controller
 from hilctl.control.kalman import KalmanFrontEnd, make_joint_filter
 from hilctl.control.model import TwoLinkModel, TwoLinkParams
 from hilctl.control.params import (
-    ControllerParams,
     EsoRbfParams,
     KalmanParams,
     PidParams,
     RobustAdaptiveParams,
 )
+from hilctl.control.registry import ControllerParams
 from hilctl.control.trajectory import Sinusoid
 from hilctl.exceptions import ControllerStateError
 from hilctl_sim.plant import MujocoArm
@@ -202,7 +203,7 @@ def test_params_discriminated_forbid_extra_and_ranges() -> None:
 def test_factory_registry_labels_and_errors() -> None:
     m, ref = TwoLinkModel(), Sinusoid()
     ta = TypeAdapter(ControllerParams)
-    labels = {k: build_controller(ta.validate_python({"kind": k}), m, ref, 1e-3, OFF).label for k in REGISTRY}
+    labels = {k: build_controller(ta.validate_python({"kind": k}), m, ref, 1e-3, OFF).label for k in registry.kinds()}
     assert labels["robust-adaptive"] == "robust-adaptive (stand-in for ref. 38)"
     assert labels["eso-rbf"] == "eso-rbf"
     with pytest.raises(ValueError, match="K1 needs 2"):
@@ -213,7 +214,7 @@ def test_factory_registry_labels_and_errors() -> None:
         build_controller(RobustAdaptiveParams(velocity_source="kalman"), m, ref, 1e-3, OFF)
 
 
-@pytest.mark.parametrize("kind", sorted(REGISTRY))
+@pytest.mark.parametrize("kind", sorted(registry.kinds()))
 def test_compute_does_not_advance_and_order_is_enforced(kind: str) -> None:
     params = TypeAdapter(ControllerParams).validate_python({"kind": kind})
     ctrl = build_controller(params, TwoLinkModel(), Sinusoid(), 1e-3, KalmanParams())
@@ -227,6 +228,8 @@ def test_compute_does_not_advance_and_order_is_enforced(kind: str) -> None:
     assert np.isfinite(ctrl.compute(1e-3, q)).all()
     tel = ctrl.telemetry()
     assert tel.xhat.shape == (2, 3) and np.isfinite(tel.xhat).all()
+    # every built-in kind's velocity estimate is its observer's (or filter's) x2
+    np.testing.assert_array_equal(tel.qdot_est, tel.xhat[:, 1])
 
 
 @pytest.mark.parametrize("scale", [(1.0, 1.0), (1.5, 1.5), (1.5, 1.0)])

@@ -6,7 +6,6 @@ this package imports numba, so the reference path never does.
 """
 
 from hilctl.control.compiled.controllers import (
-    COMPILED,
     CompiledController,
     CompiledEsoRbfController,
     CompiledPidController,
@@ -15,7 +14,6 @@ from hilctl.control.compiled.controllers import (
 )
 
 __all__ = [
-    "COMPILED",
     "CompiledController",
     "CompiledEsoRbfController",
     "CompiledPidController",

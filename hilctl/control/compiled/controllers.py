@@ -17,11 +17,12 @@ from __future__ import annotations
 
 import time
 from abc import abstractmethod
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
 from typing import Any, ClassVar
 
 import numpy as np
 
+from hilctl.control import registry
 from hilctl.control.base import Controller, ControlTelemetry, Vec
 from hilctl.control.compiled import kernels as K
 from hilctl.control.eso import FalEso
@@ -100,6 +101,7 @@ class CompiledController(Controller):
             r=w[K.W_R],
             chi=w[K.W_CHI],
             nn_norm=0.0,
+            qdot_est=w[K.W_XH + 1],
         )
         self._pending = False
         self._dt = -1.0
@@ -302,30 +304,17 @@ class CompiledPidController(CompiledController):
         K.pid_advance(self._tau_a, dt, self.p, self.x, self.s, self.work)
 
 
-#: kind -> compiled class (the factory's table for core="compiled")
-COMPILED: dict[str, Callable[..., CompiledController]] = {
-    "eso-rbf": CompiledEsoRbfController,
-    "pid": CompiledPidController,
-    "robust-adaptive": CompiledRobustAdaptiveController,
-}
-
-_DEFAULTS: dict[str, Callable[[], Any]] = {
-    "eso-rbf": EsoRbfParams,
-    "pid": PidParams,
-    "robust-adaptive": RobustAdaptiveParams,
-}
-
-
 def warm_up(kinds: Iterable[str] | None = None) -> float:
-    """Compile or load from cache the kernels of ``kinds`` (default: all) before any cycle runs.
+    """Compile or load from cache the kernels of ``kinds`` (default: every registered kind with a
+    compiled core) before any cycle runs.
 
     Returns the seconds this process spent on them (the first time; later calls add nothing), so a
     daemon can report it at start-up. Building a compiled controller warms its own kind anyway.
     """
-    names = list(COMPILED) if kinds is None else list(kinds)
+    table = registry.kinds()
+    names = [k for k, entry in table.items() if entry.compiled] if kinds is None else list(kinds)
     for kind in names:
-        if kind not in COMPILED:
-            raise ValueError(f"unknown controller kind {kind!r}; known: {sorted(COMPILED)}")
+        entry = registry.get(kind)
         if kind not in _READY:
-            COMPILED[kind](_DEFAULTS[kind](), TwoLinkModel(), Sinusoid(), 1e-3, KalmanParams())
+            entry.builder("compiled")(entry.params.model_validate({}), TwoLinkModel(), Sinusoid(), 1e-3, KalmanParams())
     return sum(_READY[k] for k in names)
