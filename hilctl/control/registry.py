@@ -36,6 +36,7 @@ BUILTIN = (
     "hilctl.control.eso_rbf",
     "hilctl.control.pid",
     "hilctl.control.robust_adaptive",
+    "hilctl.control.computed_torque",
 )
 
 #: (params, model, trajectory, period_s, kalman) -> controller
