@@ -3,7 +3,7 @@ JointState encoder against mcap_ros2's serializer, writer process throughput (ev
 cycle + three JointState messages per record), file size, and bulk decode speed. Prints figures;
 asserts nothing.
 
-Run: python bench/bench_recorder.py [--records N] [--joints N]
+Run: python bench/bench_recorder.py [--records N] [--joints N] [--chunks]
 """
 
 from __future__ import annotations
@@ -97,11 +97,48 @@ def _joint_state_ratio(recs: np.ndarray, rounds: int = 7, batch: int = 2000) -> 
     )
 
 
+def _chunk_sizes(recs: np.ndarray, flips: int = 15) -> None:
+    """What the chunk size costs and buys: file size per 10k records, writer time, and the cycles
+    one flipped bit (at a random place in the data section) takes with it, for the default
+    time-based flush (``flush_interval_s``) at 1 kHz."""
+    import random
+
+    with tempfile.TemporaryDirectory() as tmp:
+        for size in (4096, 16384, 65536, 262144, 1 << 20):
+            opts = RecorderOptions(ring_capacity=len(recs) + 16, chunk_size_bytes=size)
+            rec = Recorder(Path(tmp), f"chunk{size}", recs["q"].shape[1], metadata={}, profile_yaml="", options=opts)
+            rec.start()
+            t0 = time.perf_counter()
+            for r in recs:
+                rec.record(r)
+            path = rec.finish().paths[0]
+            t_total = time.perf_counter() - t0
+            data = path.read_bytes()
+            rng = random.Random(0)
+            lost = []
+            for k in range(flips):
+                flipped = bytearray(data)
+                pos = rng.randrange(len(flipped) // 10, len(flipped) * 9 // 10)
+                flipped[pos] ^= 1 << rng.randrange(8)
+                bad = Path(tmp) / f"flip{k}.mcap"
+                bad.write_bytes(flipped)
+                lost.append(len(recs) - len(read_log(bad).cycles))
+            print(
+                f"chunk {size // 1024:5d} KiB     : {len(data) / len(recs) * 1e4 / 1024:7.1f} KiB per 10k records, "
+                f"{t_total:5.2f} s for {len(recs)}; one flipped bit loses median {np.median(lost):.0f}, "
+                f"max {max(lost)} cycles of {len(recs)}"
+            )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--records", type=int, default=50_000)
     ap.add_argument("--joints", type=int, default=2)
+    ap.add_argument("--chunks", action="store_true", help="only the chunk-size measurement (20k records)")
     args = ap.parse_args()
+    if args.chunks:
+        _chunk_sizes(_realistic(args.joints, 20_000))
+        return
     n, count = args.joints, args.records
     layout = cycle_layout(n)
     recs = _realistic(n, count)

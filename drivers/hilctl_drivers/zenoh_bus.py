@@ -48,6 +48,16 @@ ROLES: tuple[Role, Role] = ("host", "drives")
 RING_CAPACITY = 4096
 #: granularity of a timed wait on the receive ring (sleep between polls, GIL released)
 POLL_S = 20e-6
+#: bounds on what peers can hold open (``transport.unicast`` of eclipse-zenoh 1.10): a bus has two
+#: ends, so a few sessions, one link each; a handshake not done in 2 s (loopback takes ms) is
+#: dropped, and at most 16 wait at once (Zenoh's defaults: 1000 sessions, 100 pending, 10 s)
+TRANSPORT_BOUNDS: dict[str, int] = {
+    "max_sessions": 8,
+    "max_links": 1,
+    "accept_pending": 16,
+    "accept_timeout": 2000,
+    "open_timeout": 2000,
+}
 
 _HEAD = struct.Struct("<IBB")
 _EXT, _RTR, _ERR, _FD, _BRS, _ESI = 0x01, 0x02, 0x04, 0x08, 0x10, 0x20
@@ -128,7 +138,7 @@ def zenoh_config(
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
         # low-latency transport (no QoS priorities, no fragmentation: CAN batches are tiny);
         # every peer of the bus must use it, which every ZenohBus does
-        "transport": {"unicast": {"lowlatency": True, "qos": {"enabled": False}}, "link": link},
+        "transport": {"unicast": {"lowlatency": True, "qos": {"enabled": False}, **TRANSPORT_BOUNDS}, "link": link},
     }
     if acl is not None:
         cfg["access_control"] = acl

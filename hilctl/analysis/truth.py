@@ -11,6 +11,7 @@ trajectory changes velocity by under 1e-3 rad/s in that time), not meant for pos
 from __future__ import annotations
 
 import dataclasses
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -44,7 +45,10 @@ def with_truth(log: RunLog) -> RunLog:
         or "clock_anchor_epoch_ns" not in meta
     ):
         return log
-    truth = load_truth(path)
+    try:
+        truth = load_truth(path)
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile, EOFError):  # not whole: the log stands alone
+        return log
     if "mono_ns" not in truth or len(truth["mono_ns"]) == 0:
         return log
     t_mono = truth["mono_ns"].astype(np.int64)

@@ -41,10 +41,12 @@ class RecorderOptions(BaseModel):
     out_dir: Path = Path("logs")
     # also record every raw CAN frame on /hil/can (about 4 frames per cycle for 2 joints)
     can: bool = False
-    # uncompressed bytes gathered before a zstd chunk is closed (bigger = better ratio)
-    chunk_size_bytes: int = Field(1024 * 1024, ge=4096, le=64 * 1024 * 1024)
-    # a chunk is closed and the file flushed at least this often: a killed run loses at most this
-    flush_interval_s: FiniteFloat = Field(1.0, gt=0.0, le=10.0)
+    # uncompressed bytes gathered before a zstd chunk is closed: 64 KiB (about 68 cycles of 2
+    # joints) is within 1 % of 1 MiB's file size, and a flipped bit costs one chunk
+    # (bench/bench_recorder.py --chunks: 68 of 20000 cycles, against 1084 with 1 MiB)
+    chunk_size_bytes: int = Field(64 * 1024, ge=4096, le=64 * 1024 * 1024)
+    # a chunk is closed and the file flushed at least this often: a killed writer loses at most this
+    flush_interval_s: FiniteFloat = Field(0.1, gt=0.0, le=10.0)
     # start a new segment file after this much log time (None = no time-based rotation)
     segment_max_s: FiniteFloat | None = Field(None, gt=0.0)
     # start a new segment once the file reaches this size, checked as chunks close (None = off)

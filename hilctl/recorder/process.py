@@ -34,7 +34,7 @@ from hilctl.recorder.clock import EpochClock
 from hilctl.recorder.options import EVENT_JSON_MAX, EVENT_KINDS, RecorderOptions
 from hilctl.recorder.record import CAN_DATA_MAX, can_dtype, cycle_dtype, record_buffer
 from hilctl.recorder.ring import ShmRing
-from hilctl.recorder.writer import WriterSpec, event_dtype, segment_path, writer_main
+from hilctl.recorder.writer import WriterSpec, event_dtype, rescue, segment_path, writer_main
 
 _ID_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$")
 #: keys the recorder itself writes into the "hilctl" metadata record
@@ -119,6 +119,7 @@ class Recorder:
         self._events: ShmRing | None = None
         self._frames: ShmRing | None = None
         self._proc: multiprocessing.process.BaseProcess | None = None
+        self._spec: WriterSpec | None = None
         self._spawned_at = 0.0
         self._result: RecorderResult | None = None
         self._ev_buf = np.zeros((), event_dtype(EVENT_JSON_MAX))
@@ -186,6 +187,7 @@ class Recorder:
                 start_ns=self.clock.now_ns(),
                 urdf=self._urdf,
             )
+            self._spec = spec
             # spawn: a fresh interpreter, safe from a parent that runs threads (Zenoh, rich)
             ctx = multiprocessing.get_context("spawn")
             self._proc = ctx.Process(
@@ -257,6 +259,7 @@ class Recorder:
             self._proc.join(10.0)
         exitcode = self._proc.exitcode
         frames = self._frames
+        rescue_failure = self._rescue(exitcode) if exitcode != 0 else ""
         result = RecorderResult(
             paths=self._paths(),
             records_written=self._cycles.popped,
@@ -269,8 +272,22 @@ class Recorder:
         self._release_rings()
         self._result = result
         if exitcode != 0:
-            raise RecorderError(f"recorder writer exited with code {exitcode}; log may be truncated")
+            raise RecorderError(f"recorder writer exited with code {exitcode}; log may be truncated{rescue_failure}")
         return result
+
+    def _rescue(self, exitcode: int | None) -> str:
+        """The writer died: append what the rings still hold to the log ourselves; "" or why not."""
+        paths = self._paths()
+        cycles, events, spec = self._cycles, self._events, self._spec
+        if not paths or cycles is None or events is None or spec is None:
+            return ""
+        if not any(len(r) for r in (cycles, events, self._frames) if r is not None):
+            return ""
+        try:
+            rescue(spec, paths[-1], cycles, events, self._frames, f"writer exited with code {exitcode}")
+        except OSError as exc:
+            return f"; the records it left could not be saved either: {exc}"
+        return ""
 
     def _paths(self) -> list[Path]:
         if not self.options.rotating:

@@ -9,6 +9,7 @@ messages (events on ``/rosout``, CAN FD frames) go through ``mcap_ros2``'s decod
 
 from __future__ import annotations
 
+import bisect
 import io
 import json
 import mmap
@@ -110,13 +111,23 @@ MAX_CHUNK_RATIO = 1024
 """Largest decompressed/compressed ratio of a chunk (cycle records compress 3-10x)."""
 MAX_RECORD_BYTES = 256 * 1024 * 1024
 """Largest record read; a longer length field is damage (resynchronised past)."""
+INFLATE_SLACK_BYTES = 16 * 1024 * 1024
+INFLATE_FILE_RATIO = 16
+"""A file inflates to at most ``INFLATE_SLACK_BYTES + INFLATE_FILE_RATIO * its size`` in all (a
+hilctl log inflates about 2.5x): many chunks each under the per-chunk ratio cannot add up to a bomb."""
+RECORDS_SLACK = 65536
+RECORD_MIN_FILE_BYTES = 8
+"""A file holds at most ``RECORDS_SLACK + size / RECORD_MIN_FILE_BYTES`` records in its chunks (a
+hilctl log takes about 80 bytes of file per record): bounds the per-record work on a small file."""
+MAX_EVENTS = 100_000
+"""Events decoded per file at most (a run logs tens to thousands); the rest are counted as damage."""
 _MAGIC = b"\x89MCAP0\r\n"
 _CHUNK_FIXED = 8 + 8 + 8 + 4 + 4 + 8  # times, size, crc, compression length, records length
 _u64 = struct.Struct("<Q").unpack_from
 _u32 = struct.Struct("<I").unpack_from
 
 
-def _decompress(chunk: Chunk, path: Path) -> bytes:
+def _decompress(chunk: Chunk, path: Path, budget: _Budget) -> bytes:
     """The chunk's records, with the declared size capped before any byte is inflated (zstd bombs)."""
     size, packed = chunk.uncompressed_size, len(chunk.data)
     if size > MAX_CHUNK_BYTES or size > MAX_CHUNK_RATIO * packed + 65536:
@@ -124,6 +135,7 @@ def _decompress(chunk: Chunk, path: Path) -> bytes:
             f"{path}: a chunk declares {size} bytes from {packed} compressed (limits "
             f"{MAX_CHUNK_BYTES} bytes, ratio {MAX_CHUNK_RATIO}): refused as a decompression bomb"
         )
+    budget.inflate(size)
     if chunk.compression == "zstd":
         data = zstandard.ZstdDecompressor().decompress(chunk.data, max_output_size=size)
     elif chunk.compression == "":
@@ -137,15 +149,19 @@ def _decompress(chunk: Chunk, path: Path) -> bytes:
     return data
 
 
-def _walk_chunk(chunk: Chunk, content: _FileContent, path: Path) -> None:
+def _walk_chunk(chunk: Chunk, content: _FileContent, path: Path, budget: _Budget) -> None:
     """Decompress one chunk (CRC checked), register its schemas/channels, index its messages."""
-    data = _decompress(chunk, path)
+    data = _decompress(chunk, path, budget)
     rows: list[tuple[int, int, int]] = []
     schemas: list[Schema] = []
     channels: list[Channel] = []
     pos, end = 0, len(data)
     unpack_h = struct.Struct("<H").unpack_from
+    count, limit = 0, budget.records_left
     while pos + 9 <= end:
+        count += 1
+        if count > limit:
+            budget.records(count)  # refuses: past what a file of this size can hold
         opcode = data[pos]
         (length,) = _u64(data, pos + 1)
         body = pos + 9
@@ -164,6 +180,7 @@ def _walk_chunk(chunk: Chunk, content: _FileContent, path: Path) -> None:
         pos = body + length
     if pos != end:
         raise McapError("chunk ends inside a record header")
+    budget.records(count)
     content.schemas.update((sc.id, sc) for sc in schemas)  # all or nothing: a damaged chunk adds none
     content.channels.update((ch.id, ch) for ch in channels)
     content.chunks.append((data, np.array(rows, dtype=np.int64).reshape(-1, 3)))
@@ -184,23 +201,89 @@ def _plausible_chunk(buf: mmap.mmap, pos: int) -> bool:
     return bool(28 + 4 + comp_len + 8 + records_len == length)
 
 
-def _next_chunk(buf: mmap.mmap, pos: int, known: list[int]) -> int:
-    """Where reading resumes after damage at ``pos``: the next indexed chunk, else the next plausible one."""
-    later = [off for off in known if off > pos and _plausible_chunk(buf, off)]
-    if later:
-        return min(later)
-    p = pos + 1
-    while (p := buf.find(bytes([Opcode.CHUNK]), p)) >= 0:
-        if _plausible_chunk(buf, p):
-            return p
-        p += 1
-    return len(buf)
+class _ChunkFinder:
+    """Where reading resumes after damage: the next chunk the summary lists, else the next bytes that
+    frame exactly as a chunk. Linear in the file however much of it is damaged: the summary's
+    offsets are checked once, and the bytes are scanned once, forward, a block at a time (numpy)."""
+
+    BLOCK = 1 << 20
+
+    def __init__(self, buf: mmap.mmap, known: list[int]) -> None:
+        self.buf = buf
+        self.arr = np.frombuffer(buf, np.uint8)
+        self.known = sorted({off for off in known if _plausible_chunk(buf, off)})
+        self.found: list[int] = []  # plausible offsets in the bytes scanned so far, ascending
+        self.scanned = 0  # bytes before this offset have been scanned
+
+    def release(self) -> None:
+        del self.arr
+
+    def after(self, pos: int) -> int:
+        """The first chunk offset beyond ``pos`` (the file's length when there is none)."""
+        i = bisect.bisect_right(self.known, pos)
+        if i < len(self.known):
+            return self.known[i]
+        n = len(self.buf)
+        self.scanned = max(self.scanned, pos + 1)
+        while True:
+            j = bisect.bisect_right(self.found, pos)
+            if j < len(self.found):
+                return self.found[j]
+            if self.scanned >= n:
+                return n
+            stop = min(n, self.scanned + self.BLOCK)
+            self.found += self._scan(self.scanned, stop)
+            self.scanned = stop
+
+    def _field(self, offsets: np.ndarray, width: int) -> np.ndarray:
+        """The little-endian unsigned field of ``width`` bytes at each offset."""
+        raw = self.arr[offsets[:, None] + np.arange(width)]
+        out: np.ndarray = raw.view(f"<u{width}").reshape(-1).astype(np.uint64)
+        return out
+
+    def _scan(self, start: int, stop: int) -> list[int]:
+        """Offsets in [start, stop) where a chunk record frames exactly (``_plausible_chunk``, vectorised)."""
+        n = len(self.buf)
+        cand = np.flatnonzero(self.arr[start:stop] == Opcode.CHUNK).astype(np.int64) + start
+        cand = cand[cand + 9 + _CHUNK_FIXED <= n]
+        length = self._field(cand + 1, 8)
+        room = (n - cand - 9).astype(np.uint64)
+        ok = (length >= _CHUNK_FIXED) & (length <= np.minimum(room, MAX_RECORD_BYTES))
+        cand, length = cand[ok], length[ok]
+        comp_len = self._field(cand + 9 + 28, 4)
+        ok = (comp_len <= 16) & (comp_len + 40 <= length)
+        cand, length, comp_len = cand[ok], length[ok], comp_len[ok]
+        records_len = self._field(cand + 9 + 32 + comp_len.astype(np.int64), 8)
+        found: list[int] = cand[records_len == length - 40 - comp_len].tolist()
+        return found
 
 
-def _take(opcode: int, body: bytes, content: _FileContent, path: Path) -> None:
+class _Budget:
+    """What one file may still inflate to and hold (``INFLATE_*``, ``RECORDS_*``); refused past it."""
+
+    def __init__(self, path: Path, size: int) -> None:
+        self.path = path
+        self.bytes_left = INFLATE_SLACK_BYTES + INFLATE_FILE_RATIO * size
+        self.records_left = RECORDS_SLACK + size // RECORD_MIN_FILE_BYTES
+
+    def inflate(self, declared: int) -> None:
+        self.bytes_left -= declared
+        if self.bytes_left < 0:
+            raise RecorderError(
+                f"{self.path}: its chunks inflate to more than {INFLATE_FILE_RATIO}x the file "
+                f"(+{INFLATE_SLACK_BYTES} bytes): refused as a decompression bomb"
+            )
+
+    def records(self, count: int) -> None:
+        self.records_left -= count
+        if self.records_left < 0:
+            raise RecorderError(f"{self.path}: more records than a file of its size can hold: refused")
+
+
+def _take(opcode: int, body: bytes, content: _FileContent, path: Path, budget: _Budget) -> None:
     rs = ReadDataStream(io.BytesIO(body))
     if opcode == Opcode.CHUNK:
-        _walk_chunk(Chunk.read(rs), content, path)
+        _walk_chunk(Chunk.read(rs), content, path, budget)
     elif opcode == Opcode.SCHEMA:
         schema = Schema.read(rs)
         content.schemas[schema.id] = schema
@@ -236,6 +319,36 @@ def _open_regular(path: Path) -> io.BufferedReader:
     return os.fdopen(fd, "rb")
 
 
+def _scan_records(
+    buf: mmap.mmap,
+    pos: int,
+    content: _FileContent,
+    path: Path,
+    budget: _Budget,
+    finder: _ChunkFinder,
+    damaged_at: list[int],
+) -> tuple[int, bool]:
+    """One forward pass over the records from ``pos``; (where it stopped, whether at a footer)."""
+    n, footer = len(buf), False
+    while pos + 9 <= n and not footer:
+        opcode = buf[pos]
+        (length,) = _u64(buf, pos + 1)
+        end = pos + 9 + length
+        if not (0 < opcode <= 0x10 and length <= MAX_RECORD_BYTES and end <= n):
+            damaged_at.append(pos)  # the framing itself is broken: resynchronise
+            pos = finder.after(pos)
+            continue
+        try:
+            _take(opcode, buf[pos + 9 : end], content, path, budget)
+        except _DAMAGE:
+            damaged_at.append(pos)  # framing intact, content bad: skip exactly this record
+        footer = opcode == Opcode.FOOTER
+        pos = end
+        if footer and pos + len(_MAGIC) < n:  # more after the closing magic: a rescue appended
+            footer, pos = False, pos + len(_MAGIC)
+    return pos, footer
+
+
 def _read_file(path: Path) -> _FileContent:
     """Every intact record of one file; damaged chunks are skipped and counted, not the end of the read."""
     content = _FileContent()
@@ -243,22 +356,15 @@ def _read_file(path: Path) -> _FileContent:
         if os.fstat(f.fileno()).st_size < len(_MAGIC) or f.read(len(_MAGIC)) != _MAGIC:
             raise RecorderError(f"{path}: not an MCAP file (bad magic)")
         known, expected, why = _summary(f)
+        size = os.fstat(f.fileno()).st_size
+        budget = _Budget(path, size)
         with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as buf:
-            pos, n, footer, damaged_at = len(_MAGIC), len(buf), False, []
-            while pos + 9 <= n and not footer:
-                opcode = buf[pos]
-                (length,) = _u64(buf, pos + 1)
-                end = pos + 9 + length
-                if not (0 < opcode <= 0x10 and length <= MAX_RECORD_BYTES and end <= n):
-                    damaged_at.append(pos)  # the framing itself is broken: resynchronise
-                    pos = _next_chunk(buf, pos, known)
-                    continue
-                try:
-                    _take(opcode, buf[pos + 9 : end], content, path)
-                except _DAMAGE:
-                    damaged_at.append(pos)  # framing intact, content bad: skip exactly this record
-                footer = opcode == Opcode.FOOTER
-                pos = end
+            finder = _ChunkFinder(buf, known)
+            damaged_at: list[int] = []
+            try:
+                pos, footer = _scan_records(buf, len(_MAGIC), content, path, budget, finder, damaged_at)
+            finally:
+                finder.release()  # the map cannot close while numpy views it
     content.damaged_records = len(damaged_at)
     content.expected_messages = expected
     truncated = not footer
@@ -374,6 +480,7 @@ def _event_json(text: bytes | str, content: _FileContent) -> dict[str, Any] | No
 def _events(content: _FileContent) -> list[dict[str, Any]]:
     """hilctl's events: the JSON text of its ``/rosout`` messages (``/hil/events`` in older logs)."""
     texts: list[bytes | str] = []
+    budget = MAX_EVENTS
     for ch, schema in _channels(content, EVENTS_TOPIC, LEGACY_EVENTS_TOPIC):
         if ch.topic == LEGACY_EVENTS_TOPIC:
             texts += list(_payloads(content, ch.id))
@@ -381,6 +488,10 @@ def _events(content: _FileContent) -> list[dict[str, Any]]:
             decode = _DECODERS.decoder_for(MessageEncoding.CDR, schema)
             assert decode is not None
             for payload in _payloads(content, ch.id):
+                budget -= 1
+                if budget < 0:  # past MAX_EVENTS: counted, not decoded
+                    content.damaged_records += 1
+                    continue
                 try:
                     log = decode(payload)
                 except Exception:

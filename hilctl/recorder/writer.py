@@ -2,8 +2,12 @@
 
 Runs in its own interpreter (spawned by ``Recorder.start``) so chunk compression never holds the
 control loop's GIL. It finishes the file cleanly when the control process asks (stop word in the
-ring), on SIGTERM, and when the control process dies (its parent pid changes); SIGINT is ignored
-because the control process owns Ctrl-C and will ask.
+ring), on SIGTERM, and when the control process dies (its parent pid changes, and the kernel sends
+SIGTERM then); SIGINT is ignored because the control process owns Ctrl-C and will ask.
+
+What a killed writer can lose is bounded: the file is flushed every ``flush_interval_s`` (0.1 s)
+and at once after a ``fault`` or ``state`` event, and the control process appends whatever the
+rings still hold when it finds the writer dead (``rescue``).
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ from mcap.well_known import MessageEncoding, Profile, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 
 import hilctl
+from hilctl.lifetime import die_with_parent
 from hilctl.recorder import native, ros2
 from hilctl.recorder.live import open_live
 from hilctl.recorder.msgdefs import full_text
@@ -45,6 +50,8 @@ META_RESULT = "hilctl.result"
 
 #: how the control process's final driver-counters event starts (``Recorder.event`` writes this order)
 DRIVER_EVENT_TAG = b'"kind":"driver"'
+#: events flushed to the file as soon as they are written: what a fault or a safe state was
+URGENT_EVENT_TAGS = (b'"kind":"fault"', b'"kind":"state"')
 _BATCH = 4096
 _IDLE_SLEEP_S = 0.002
 
@@ -111,9 +118,10 @@ class _SegmentWriter:
     the ``ros2`` profile: what rosbag2's MCAP plugin writes, so ROS 2 readers accept the file.
     """
 
-    def __init__(self, spec: WriterSpec) -> None:
+    def __init__(self, spec: WriterSpec, append_to: Path | None = None) -> None:
         self.spec = spec
         self.opts = spec.options
+        self._append_to = append_to  # a rescue: one more MCAP after the end of this file, no rotation
         self.cycle_layout: WireLayout = cycle_layout(spec.n_joints)
         names = ros2.joint_names(spec.metadata, spec.n_joints)
         self.joint_state = ros2.joint_state_layout(names)
@@ -138,11 +146,17 @@ class _SegmentWriter:
         return full_text(type_name)
 
     def _open(self, index: int) -> _Segment:
-        path = segment_path(self.spec.out_dir, self.spec.deployment_id, index, self.opts.rotating)
-        # 0640 and O_NOFOLLOW: a log holds the profile and host info, and a planted symlink must not
-        # turn a (root) daemon's log into a write to another file; fchmod also tightens a reused name
-        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_NOFOLLOW | os.O_CLOEXEC, LOG_FILE_MODE)
-        os.fchmod(fd, LOG_FILE_MODE)
+        if self._append_to is not None:
+            path = self._append_to
+            fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_NOFOLLOW | os.O_CLOEXEC)
+            os.lseek(fd, 0, os.SEEK_END)  # offsets in the appended index are the file's
+        else:
+            path = segment_path(self.spec.out_dir, self.spec.deployment_id, index, self.opts.rotating)
+            # 0640 and O_NOFOLLOW: a log holds the profile and host info, and a planted symlink must not
+            # turn a (root) daemon's log into a write to another file; O_EXCL: two runs never share a log
+            flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC
+            fd = os.open(path, flags, LOG_FILE_MODE)
+            os.fchmod(fd, LOG_FILE_MODE)
         stream = os.fdopen(fd, "wb")
         w = Writer(stream, chunk_size=self.opts.chunk_size_bytes, compression=CompressionType.ZSTD)
         w.start(profile=Profile.ROS2, library=f"hilctl/{hilctl.__version__}")
@@ -208,7 +222,7 @@ class _SegmentWriter:
         add, chs = self.seg.mcap.add_message, self.seg.channels
         seqs = (recs["cycle"] & 0xFFFFFFFF).tolist()
         for i, (t_ns, seq) in enumerate(zip(recs["t_ns"].tolist(), seqs)):
-            if rotating:
+            if rotating and self._append_to is None:
                 self._maybe_rotate(t_ns)
                 add, chs = self.seg.mcap.add_message, self.seg.channels
             for topic, rows, payloads in derived:
@@ -218,9 +232,12 @@ class _SegmentWriter:
 
     def write_events(self, evs: np.ndarray) -> list[tuple[int, bytes]]:
         """Each event as an ``rcl_interfaces/msg/Log`` on ``/rosout``, its JSON text as ``msg``;
-        returns (log time, payload) of each for the live view."""
+        returns (log time, payload) of each for the live view. A fault or state event is flushed
+        to the file before this returns."""
         written = []
+        urgent = False
         for t_ns, cyc, text in zip(evs["t_ns"].tolist(), evs["cycle"].tolist(), evs["json"].tolist()):
+            urgent = urgent or any(tag in text for tag in URGENT_EVENT_TAGS)
             if DRIVER_EVENT_TAG in text:  # the driver's final counters also go in the result metadata
                 self.state.driver_json = text.decode()
             data = ros2.encode_log(t_ns, json.loads(text)["kind"], text.decode())
@@ -233,6 +250,8 @@ class _SegmentWriter:
             )
             written.append((t_ns, data))
         self.state.events += len(evs)
+        if urgent:
+            self.flush()
         return written
 
     def write_frames(self, frames: np.ndarray) -> None:
@@ -265,6 +284,51 @@ class _SegmentWriter:
         self._close(self.seg, final)
 
 
+def _final_metadata(
+    reason: str, state: _State, cycles: ShmRing, events: ShmRing, frames: ShmRing | None
+) -> dict[str, str]:
+    """The ``hilctl.result`` record: how the recording ended and what it holds."""
+    final = {
+        "clean": "true" if reason == "finished" else "false",
+        "reason": reason,
+        "records_written": str(state.cycles),
+        "records_dropped": str(cycles.dropped),
+        "events_written": str(state.events),
+        "events_dropped": str(events.dropped),
+        "can_frames_written": str(state.frames),
+        "can_frames_dropped": str(frames.dropped if frames is not None else 0),
+        "segments": str(len(state.segments)),
+    }
+    if state.driver_json is not None:
+        final["driver"] = state.driver_json
+    return final
+
+
+def rescue(spec: WriterSpec, path: Path, cycles: ShmRing, events: ShmRing, frames: ShmRing | None, why: str) -> int:
+    """After the writer died: what the rings still hold, appended to ``path`` as one more MCAP.
+
+    Runs in the control process (the rings' only reader now). The reader resynchronises onto the
+    appended chunks past the dead writer's last flush; the records saved are returned. Raises
+    ``OSError`` when the file cannot take them either (disk full).
+    """
+    sw = _SegmentWriter(spec, append_to=path)
+    try:
+        while True:
+            batch, evs = cycles.pop_many(_BATCH), events.pop_many(_BATCH)
+            fr = frames.pop_many(_BATCH) if frames is not None else batch[:0]
+            if len(batch):
+                sw.write_cycles(batch)
+            if len(evs):
+                sw.write_events(evs)
+            if frames is not None and len(fr):
+                sw.write_frames(fr)
+            if not (len(batch) or len(evs) or (frames is not None and len(fr))):
+                break
+    finally:
+        sw.finish(_final_metadata(f"{why}; the rest saved by the control process", sw.state, cycles, events, frames))
+    return sw.state.cycles
+
+
 def writer_main(spec: WriterSpec) -> None:
     """Entry point of the writer process."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -274,6 +338,7 @@ def writer_main(spec: WriterSpec) -> None:
         state_box["sigterm"] = True
 
     signal.signal(signal.SIGTERM, _on_term)
+    die_with_parent(spec.parent_pid)  # SIGTERM the moment the control process dies, wherever we block
     if spec.options.writer_nice:
         with contextlib.suppress(OSError):
             os.nice(spec.options.writer_nice)
@@ -331,19 +396,7 @@ def writer_main(spec: WriterSpec) -> None:
         reason = f"writer error: {exc!r}"
         raise
     finally:
-        final = {
-            "clean": "true" if reason == "finished" else "false",
-            "reason": reason,
-            "records_written": str(sw.state.cycles),
-            "records_dropped": str(cycles.dropped),
-            "events_written": str(sw.state.events),
-            "events_dropped": str(events.dropped),
-            "can_frames_written": str(sw.state.frames),
-            "can_frames_dropped": str(frames.dropped if frames is not None else 0),
-            "segments": str(len(sw.state.segments)),
-        }
-        if sw.state.driver_json is not None:
-            final["driver"] = sw.state.driver_json
+        final = _final_metadata(reason, sw.state, cycles, events, frames)
         if live is not None:
             live.close()
         try:

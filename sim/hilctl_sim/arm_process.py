@@ -22,12 +22,12 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import can
-import psutil
 import yaml
 from pydantic import ValidationError
 
 from hilctl.daemon.realtime import LOOP_SWITCH_INTERVAL_S, set_timer_slack
 from hilctl.exceptions import CredentialsError
+from hilctl.lifetime import raise_open_file_limit, remove_private_dir, watch_process
 from hilctl.stop_signals import stop_on_signals
 from hilctl_drivers.tls import HOST_CN, add_tls_arguments, tls_from_args
 from hilctl_drivers.zenoh_bus import ZenohBus
@@ -59,27 +59,23 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--orphan-linger-s",
         type=float,
-        default=2.0,
+        default=1.0,
         help="time left to the drive watchdogs after the host died (safe-hold, torque-off)",
     )
+    p.add_argument("--private-dir", type=Path, default=None, help="the run's credentials folder: removed at exit")
     add_tls_arguments(p, peer_cn=HOST_CN)
     return p
 
 
-def _host_alive(pid: int) -> bool:
-    try:
-        return bool(psutil.Process(pid).status() != psutil.STATUS_ZOMBIE)
-    except psutil.NoSuchProcess:  # also when it exits between the lookup and the status
-        return False
-
-
 def _watch_host(pid: int, linger_s: float, stop: threading.Event) -> None:
     """A killed daemon leaves the arm to its drive watchdogs; stop once they have had their time."""
-    while not stop.wait(0.1):
-        if not _host_alive(pid):
-            print(f"arm_process: host pid {pid} is gone; drives left to their watchdogs", file=sys.stderr)
-            stop.wait(linger_s)
-            stop.set()
+
+    def _orphaned() -> None:
+        print(f"arm_process: host pid {pid} is gone; drives left to their watchdogs", file=sys.stderr)
+        stop.wait(linger_s)
+        stop.set()
+
+    watch_process(pid, _orphaned, name="host-watch")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -90,8 +86,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"arm_process: bad config {args.config}: {e}", file=sys.stderr)
         return 2
     stop = threading.Event()
-    with stop_on_signals(stop):
-        return _serve(args, config, stop)
+    raise_open_file_limit()  # a connection flood meets the bus's bounds, not the file limit
+    try:
+        with stop_on_signals(stop):
+            return _serve(args, config, stop)
+    finally:
+        if args.private_dir is not None:  # also when the daemon was killed and cannot
+            remove_private_dir(args.private_dir)
 
 
 def _serve(args: argparse.Namespace, config: VirtualArmConfig, stop: threading.Event) -> int:
@@ -105,9 +106,7 @@ def _serve(args: argparse.Namespace, config: VirtualArmConfig, stop: threading.E
         print("arm_process: warning: unauthenticated bus: anyone who reaches it commands the arm", file=sys.stderr)
     timer = threading.Timer(args.duration, stop.set) if args.duration else None
     if args.host_pid is not None:
-        threading.Thread(
-            target=_watch_host, args=(args.host_pid, args.orphan_linger_s, stop), name="host-watch", daemon=True
-        ).start()
+        _watch_host(args.host_pid, args.orphan_linger_s, stop)
     arm = VirtualArm(config, bus)
     try:
         gc.freeze()  # the loop allocates little; keep collections of setup garbage out of it

@@ -13,10 +13,8 @@
 from __future__ import annotations
 
 import os
-import shutil
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -25,6 +23,8 @@ import can
 from hilctl.config.profile import Profile, SimOwnProcessLinkConfig
 from hilctl.daemon.timer import CycleTimer, LockstepTimer
 from hilctl.exceptions import DriverError
+from hilctl.lifetime import private_dir as private_dir_for
+from hilctl.lifetime import remove_private_dir
 from hilctl_drivers.base import DriveState
 from hilctl_drivers.bus import open_bus
 from hilctl_drivers.inproc_bus import InProcessBus
@@ -123,7 +123,7 @@ class OwnProcessSimLink(ArmLink):
         from hilctl_drivers.zenoh_bus import free_loopback_endpoint  # zenoh only for this link
 
         listen = list(link.listen) if link.listen is not None else [free_loopback_endpoint("tls")]
-        private_dir = Path(tempfile.mkdtemp(prefix=f"hilctl-{context.deployment_id}-"))  # 0700
+        private_dir = private_dir_for(context.deployment_id)  # 0700, swept by the next run if left
         try:
             creds = create_deployment_credentials(private_dir / "tls", names=_listen_names(listen))
             cfg_file = private_dir / "arm.json"
@@ -131,6 +131,7 @@ class OwnProcessSimLink(ArmLink):
             cfg_file.write_text(cfg.model_dump_json())
             argv = [sys.executable, "-m", "hilctl_sim.arm_process", "--config", str(cfg_file)]
             argv += ["--channel", link.channel, "--host-pid", str(os.getpid()), *tls_arguments(creds.drives)]
+            argv += ["--private-dir", str(private_dir)]
             for endpoint in listen:
                 argv += ["--zenoh-listen", endpoint]
             proc = subprocess.Popen(
@@ -141,13 +142,13 @@ class OwnProcessSimLink(ArmLink):
                 env={**os.environ, "PYTHONUNBUFFERED": "1"},
             )
         except BaseException:
-            shutil.rmtree(private_dir, ignore_errors=True)
+            remove_private_dir(private_dir)
             raise
         try:
             bus = open_bus("zenoh", link.channel, connect=[listen[0]], role="host", tls=creds.host)
         except BaseException:
             _stop_process(proc)
-            shutil.rmtree(private_dir, ignore_errors=True)
+            remove_private_dir(private_dir)
             raise
         self = cls(bus, proc, private_dir)
         try:
@@ -165,7 +166,7 @@ class OwnProcessSimLink(ArmLink):
             self.bus.shutdown()
         finally:
             _stop_process(self._proc)
-            shutil.rmtree(self._private_dir, ignore_errors=True)
+            remove_private_dir(self._private_dir)
 
 
 def _listen_names(listen: list[str]) -> tuple[str, ...]:

@@ -8,6 +8,9 @@ own-process arm.
 
 from __future__ import annotations
 
+import contextlib
+import os
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -17,6 +20,8 @@ from numpy.typing import NDArray
 from hilctl_drivers.base import DriveState
 
 TRUTH_FIELDS = ("t_s", "q_rad", "qdot_rad_s", "tau_applied_nm", "tau_disturbance_nm", "states", "mono_ns")
+#: the run's log mode (``hilctl.recorder.writer.LOG_FILE_MODE``): owner writes, group may analyse
+TRUTH_FILE_MODE = 0o640
 _PER_JOINT = ("q_rad", "qdot_rad_s", "tau_applied_nm", "tau_disturbance_nm")
 
 
@@ -80,11 +85,24 @@ class TruthRecorder:
 
     def save(self, path: str | Path) -> Path:
         """Write ``t_s``, ``q_rad``, ``qdot_rad_s``, ``tau_applied_nm``, ``tau_disturbance_nm``,
-        ``states`` (int) and ``mono_ns`` to ``path`` (npz); returns the path."""
+        ``states`` (int) and ``mono_ns`` to ``path`` (npz, the log's mode 0640); returns the path.
+
+        Atomic: a fresh temporary file beside it, renamed into place once whole, so a full disk or
+        a kill leaves the complete file or none (``OSError`` then, with nothing left behind)."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        with path.open("wb") as f:
-            np.savez(f, **self.arrays())  # type: ignore[arg-type]
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        try:
+            os.fchmod(fd, TRUTH_FILE_MODE)
+            with os.fdopen(fd, "wb") as f:
+                np.savez(f, **self.arrays())  # type: ignore[arg-type]
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
+        except BaseException:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+            raise
         return path
 
 

@@ -18,6 +18,7 @@ saturation: tau_plant = sat(tau) + w.
 from __future__ import annotations
 
 import math
+import sys
 import threading
 import time
 
@@ -363,4 +364,8 @@ class VirtualArm:
     def close(self) -> None:
         """Save the ground truth if asked (idempotent); the bus stays the caller's."""
         if self._recorder is not None and self.config.record_path:
-            self._recorder.save(self.config.record_path)
+            recorder, self._recorder = self._recorder, None
+            try:
+                recorder.save(self.config.record_path)
+            except OSError as exc:  # disk full: one line; the atomic save left no partial file
+                print(f"virtual arm: ground truth not saved to {self.config.record_path}: {exc}", file=sys.stderr)
