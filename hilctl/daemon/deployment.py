@@ -297,6 +297,8 @@ def _run(
                     progress=on_cycle,
                 )
                 # at once, still on the loop's cadence: the drive watchdogs expect a command every cycle
+                if result.fault and not recorder.alive():  # saved by ``Recorder.finish``'s rescue
+                    recorder.event("fault", cause=result.reason.removeprefix("fault: "), check="recorder")
                 if result.fault:
                     code = hold_safe(driver, recorder, timer, listen_cycles, ESTOP_HOST_FAULT, link.true_states)
                 else:

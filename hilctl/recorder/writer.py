@@ -3,7 +3,7 @@
 Runs in its own interpreter (spawned by ``Recorder.start``) so chunk compression never holds the
 control loop's GIL. It finishes the file cleanly when the control process asks (stop word in the
 ring), on SIGTERM, and when the control process dies (its parent pid changes, and the kernel sends
-SIGTERM then); SIGINT is ignored because the control process owns Ctrl-C and will ask.
+SIGHUP then); SIGINT is ignored because the control process owns Ctrl-C and will ask.
 
 What a killed writer can lose is bounded: the file is flushed every ``flush_interval_s`` (0.1 s)
 and at once after a ``fault`` or ``state`` event, and the control process appends whatever the
@@ -332,13 +332,17 @@ def rescue(spec: WriterSpec, path: Path, cycles: ShmRing, events: ShmRing, frame
 def writer_main(spec: WriterSpec) -> None:
     """Entry point of the writer process."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    state_box: dict[str, Any] = {"sigterm": False}
+    state_box: dict[str, Any] = {"sigterm": False, "orphaned": False}
 
     def _on_term(signum: int, frame: object) -> None:
         state_box["sigterm"] = True
 
+    def _on_orphaned(signum: int, frame: object) -> None:
+        state_box["orphaned"] = True
+
     signal.signal(signal.SIGTERM, _on_term)
-    die_with_parent(spec.parent_pid)  # SIGTERM the moment the control process dies, wherever we block
+    signal.signal(signal.SIGHUP, _on_orphaned)
+    die_with_parent(spec.parent_pid, signal.SIGHUP)  # the moment the control process dies, wherever we block
     if spec.options.writer_nice:
         with contextlib.suppress(OSError):
             os.nice(spec.options.writer_nice)
@@ -357,7 +361,7 @@ def writer_main(spec: WriterSpec) -> None:
         dirty = False
         while True:
             stopping = cycles.stop_requested or state_box["sigterm"]
-            parent_died = os.getppid() != spec.parent_pid
+            parent_died = state_box["orphaned"] or os.getppid() != spec.parent_pid
             busy = False
             batch = cycles.pop_many(_BATCH)
             if len(batch):

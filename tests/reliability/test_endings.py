@@ -84,6 +84,13 @@ def test_a_killed_recorder_is_a_fault_with_a_summary_and_a_readable_log(
     log = read_log(str(summary["log"]))
     assert log.recovered and len(log.cycles) == summary["cycles"]
     assert abs(log.cycles["tau_applied"]).max() <= 40.0
+    # nothing the run did after the kill is lost: the control process saved what the rings held,
+    # so the fault and the safe state that followed it are in the log, and the last cycles too
+    kinds = [(e["kind"], e.get("state"), str(e.get("cause", ""))) for e in log.events]
+    fault_at = next(i for i, k in enumerate(kinds) if k[0] == "fault" and "recorder" in k[2])
+    assert ("state", "safe", "") in kinds[fault_at:], kinds
+    result = log.metadata["hilctl.result"]
+    assert result["reason"].endswith("saved by the control process") and int(result["records_written"]) > 0
 
 
 @pytest.fixture
