@@ -106,7 +106,16 @@ def bench_zenoh(cycles: int) -> None:
         cfg_file = Path(tmp) / "arm.json"
         cfg_file.write_text(cfg.model_dump_json())
         proc = subprocess.Popen(
-            [sys.executable, "-m", "hilctl_sim.arm_process", "--config", str(cfg_file), "--zenoh-listen", endpoint],
+            [
+                sys.executable,
+                "-m",
+                "hilctl_sim.arm_process",
+                "--config",
+                str(cfg_file),
+                "--zenoh-listen",
+                endpoint,
+                "--no-auth",
+            ],
             stdout=subprocess.PIPE,
             text=True,
         )
@@ -154,7 +163,16 @@ class _CallbackQueueBus(ZenohBus):
 def _arm(tmp: Path, cfg: VirtualArmConfig, endpoint: str, tls: TlsFiles | None) -> Iterator[None]:
     cfg_file = tmp / f"arm-{endpoint.rsplit(':', 1)[1]}.json"
     cfg_file.write_text(cfg.model_dump_json())
-    argv = [sys.executable, "-m", "hilctl_sim.arm_process", "--config", str(cfg_file), "--zenoh-listen", endpoint]
+    argv = [
+        sys.executable,
+        "-m",
+        "hilctl_sim.arm_process",
+        "--config",
+        str(cfg_file),
+        "--zenoh-listen",
+        endpoint,
+        "--no-auth",
+    ]
     proc = subprocess.Popen(argv + (tls_arguments(tls) if tls else []), stdout=subprocess.PIPE, text=True)
     try:
         assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"

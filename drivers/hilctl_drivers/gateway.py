@@ -6,7 +6,8 @@
 The gateway is the bus's ``drives`` role, with the operator's own CA and certificates: mutual TLS,
 and Zenoh access control lets only the peer whose certificate carries ``--tls-peer-cn`` (default
 ``hilctl-host``) send commands to the arm or hear its feedback. Without ``--tls-*`` it refuses to
-start unless told ``--no-auth`` (then anyone who reaches the endpoint commands the arm).
+start unless told ``--no-auth`` (then anyone who reaches the endpoint commands the arm), and it
+listens on a loopback address only unless told ``--allow-remote`` (every interface: never).
 Frames are forwarded both ways unchanged; neither bus echoes its own frames, so nothing loops.
 Stops cleanly on SIGTERM/SIGINT.
 """
@@ -23,6 +24,7 @@ import can
 from hilctl.exceptions import CredentialsError, DriverNotAvailableError
 from hilctl.stop_signals import stop_on_signals
 from hilctl_drivers.bus import open_bus
+from hilctl_drivers.endpoints import add_exposure_arguments, exposure_error
 from hilctl_drivers.tls import HOST_CN, add_tls_arguments, tls_from_args
 from hilctl_drivers.zenoh_bus import ZenohBus
 
@@ -58,7 +60,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--zenoh-listen", action="append", default=[], help="endpoint to listen on (repeatable)")
     p.add_argument("--zenoh-connect", action="append", default=[], help="endpoint to connect to (repeatable)")
     add_tls_arguments(p, peer_cn=HOST_CN)
-    p.add_argument("--no-auth", action="store_true", help="run without TLS: anyone who reaches the endpoint commands")
+    add_exposure_arguments(p)
     return p
 
 
@@ -67,8 +69,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not args.zenoh_listen and not args.zenoh_connect:
         print("gateway: give --zenoh-listen and/or --zenoh-connect", file=sys.stderr)
         return 2
-    if args.tls_ca is None and not args.no_auth:
-        print("gateway: give --tls-ca, --tls-cert and --tls-key (or --no-auth for an open bus)", file=sys.stderr)
+    if (refused := exposure_error(args.zenoh_listen, args.tls_ca is not None, args)) is not None:
+        print(f"gateway: {refused}", file=sys.stderr)
         return 2
     stop = threading.Event()
     with stop_on_signals(stop):

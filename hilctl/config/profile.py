@@ -9,9 +9,6 @@ paper's conditions, feasibility and bus load are checked by ``hilctl.config.vali
 
 from __future__ import annotations
 
-import ipaddress
-import re
-import socket
 from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, field_validator, model_validator
@@ -23,6 +20,7 @@ from hilctl.control.params import ControllerParams, EsoRbfParams, KalmanParams, 
 from hilctl.control.trajectory import Sinusoid
 from hilctl.recorder.options import RecorderOptions
 from hilctl_drivers.echo import MAX_ECHO_AGE
+from hilctl_drivers.endpoints import check_endpoint
 from hilctl_drivers.link import BUILTIN_LINKS
 
 Policy = Literal["off", "warn", "clamp", "trip"]
@@ -143,54 +141,6 @@ class TrajectoryConfig(_Section):
 
     def sinusoid(self) -> Sinusoid:
         return Sinusoid(self.amplitude_rad, self.omega_rad_s, self.phase_rad, self.offset_rad)
-
-
-_ENDPOINT = re.compile(r"^(tcp|udp|tls|quic)/(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):(\d{1,5})$")
-
-
-def _numeric_host(host: str) -> ipaddress.IPv4Address | ipaddress.IPv6Address | None:
-    """The address a numeric host means to the OS, in every spelling it accepts, else None (a name).
-
-    ``inet_aton`` (which the resolver falls back to) reads ``0``, ``0x0``, ``0.0``, ``017.0.0.1``
-    (octal) and ``127.1`` as IPv4 addresses; an IPv4-mapped IPv6 address means its IPv4 one.
-    """
-    try:
-        addr: ipaddress.IPv4Address | ipaddress.IPv6Address = ipaddress.ip_address(host)
-    except ValueError:
-        if ":" in host:
-            raise ValueError(f"{host!r} is not an IPv6 address") from None
-        try:
-            addr = ipaddress.IPv4Address(socket.inet_aton(host))
-        except OSError:
-            return None
-    if isinstance(addr, ipaddress.IPv6Address) and addr.ipv4_mapped is not None:
-        return addr.ipv4_mapped
-    return addr
-
-
-def check_endpoint(endpoint: str) -> str:
-    """A Zenoh endpoint ``proto/host:port``; wildcard, broadcast and multicast addresses are refused."""
-    m = _ENDPOINT.match(endpoint)
-    if m is None:
-        raise ValueError(f"{endpoint!r} is not a Zenoh endpoint like 'tcp/127.0.0.1:7447'")
-    host, port = m.group(2).strip("[]"), int(m.group(3))
-    if not 1 <= port <= 65535:
-        raise ValueError(f"{endpoint!r}: port must be in 1..65535")
-    try:
-        addr = _numeric_host(host)
-    except ValueError as exc:
-        raise ValueError(f"{endpoint!r}: {exc}") from None
-    if addr is None:
-        return endpoint  # a host name: resolved by Zenoh
-    if addr.is_unspecified:
-        raise ValueError(
-            f"{endpoint!r} binds every interface ({addr}); name an explicit address (127.0.0.1 by default)"
-        )
-    if addr.is_multicast or addr == ipaddress.IPv4Address("255.255.255.255"):
-        raise ValueError(
-            f"{endpoint!r} is a multicast or broadcast address ({addr}); hilctl never enables Zenoh multicast"
-        )
-    return endpoint
 
 
 Endpoint = Annotated[str, Field(min_length=1)]

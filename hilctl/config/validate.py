@@ -22,7 +22,6 @@ Warnings (sufficient conditions of the paper, or risks):
 
 from __future__ import annotations
 
-import ipaddress
 import math
 from dataclasses import asdict, dataclass, field
 from typing import Literal
@@ -38,6 +37,7 @@ from hilctl.control.model import TwoLinkModel
 from hilctl.control.params import EsoRbfParams, RobustAdaptiveParams
 from hilctl.exceptions import ProfileError
 from hilctl_drivers.busload import bus_load
+from hilctl_drivers.endpoints import is_loopback
 
 Level = Literal["error", "warning"]
 
@@ -367,16 +367,18 @@ def _watchdogs_and_network(p: Profile, report: ValidationReport) -> None:
             ("link.bus.zenoh.listen", p.link.bus.zenoh.listen),
             ("link.bus.zenoh.connect", p.link.bus.zenoh.connect),
         ]
+        if p.link.bus.zenoh.tls is None:
+            report.add(
+                "warning",
+                "link.bus.zenoh.tls",
+                "null: the bus is unauthenticated; any process that reaches its endpoints can command the arm "
+                "and hear its feedback (docs/safety.md, trust boundaries)",
+            )
     elif isinstance(p.link, SimOwnProcessLinkConfig) and p.link.listen is not None:
         groups = [("link.listen", p.link.listen)]
     for kind, endpoints in groups:
         for i, ep in enumerate(endpoints):
-            host = ep.split("/", 1)[1].rsplit(":", 1)[0].strip("[]")
-            try:
-                remote = not ipaddress.ip_address(host).is_loopback
-            except ValueError:
-                remote = host != "localhost"
-            if remote:
+            if not is_loopback(ep):
                 report.add(
                     "warning", f"{kind}.{i}", f"{ep} is not loopback: remote operation is reachable from the network"
                 )

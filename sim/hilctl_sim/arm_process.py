@@ -8,8 +8,9 @@
 bus is up; stops cleanly on SIGTERM/SIGINT (or after ``--duration``) and then writes the ground
 truth to ``--record`` (or the config's ``record_path``) so a realtime run can be compared to it.
 The arm is the bus's ``drives`` role: with ``--tls-*`` only the peer whose certificate carries
-``--tls-peer-cn`` (the daemon, ``hilctl-host``) can command it; without them the bus is
-unauthenticated (tests and benchmarks on loopback), which it says on stderr.
+``--tls-peer-cn`` (the daemon, ``hilctl-host``) can command it; without them it refuses to start
+unless told ``--no-auth`` (tests and benchmarks on loopback). It listens on loopback only unless
+told ``--allow-remote``; an address of every interface is always refused.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from hilctl.daemon.realtime import LOOP_SWITCH_INTERVAL_S, set_timer_slack
 from hilctl.exceptions import CredentialsError
 from hilctl.lifetime import raise_open_file_limit, remove_private_dir, watch_process
 from hilctl.stop_signals import stop_on_signals
+from hilctl_drivers.endpoints import add_exposure_arguments, exposure_error
 from hilctl_drivers.tls import HOST_CN, add_tls_arguments, tls_from_args
 from hilctl_drivers.zenoh_bus import ZenohBus
 from hilctl_sim.virtual_arm import VirtualArm, VirtualArmConfig
@@ -64,6 +66,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--private-dir", type=Path, default=None, help="the run's credentials folder: removed at exit")
     add_tls_arguments(p, peer_cn=HOST_CN)
+    add_exposure_arguments(p)
     return p
 
 
@@ -84,6 +87,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         config = load_config(args.config, args.record)
     except (OSError, yaml.YAMLError, ValidationError) as e:
         print(f"arm_process: bad config {args.config}: {e}", file=sys.stderr)
+        return 2
+    if (refused := exposure_error(args.zenoh_listen, args.tls_ca is not None, args)) is not None:
+        print(f"arm_process: {refused}", file=sys.stderr)
         return 2
     stop = threading.Event()
     raise_open_file_limit()  # a connection flood meets the bus's bounds, not the file limit

@@ -45,6 +45,7 @@ def arm_process(tmp_path: Path) -> Iterator[tuple[subprocess.Popen[str], str, Vi
             endpoint,
             "--record",
             str(truth),
+            "--no-auth",
         ],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
@@ -130,7 +131,16 @@ def test_a_stalled_arm_process_pauses_its_simulation_instead_of_tripping_its_dri
     cfg_file.write_text(cfg.model_dump_json())
     endpoint = free_loopback_endpoint()
     proc = subprocess.Popen(
-        [sys.executable, "-m", "hilctl_sim.arm_process", "--config", str(cfg_file), "--zenoh-listen", endpoint],
+        [
+            sys.executable,
+            "-m",
+            "hilctl_sim.arm_process",
+            "--config",
+            str(cfg_file),
+            "--zenoh-listen",
+            endpoint,
+            "--no-auth",
+        ],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
