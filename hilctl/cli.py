@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import gc
-import json
 import os
 import subprocess
 import sys
@@ -17,6 +16,16 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
+from hilctl.analysis import commands as log_tools
+from hilctl.cli_support import (
+    MissingExtra,
+    SuggestingParser,
+    err,
+    import_error_hint,
+    missing_extra,
+    print_json,
+    subparsers,
+)
 from hilctl.exceptions import (
     CampaignError,
     DeploymentError,
@@ -25,7 +34,7 @@ from hilctl.exceptions import (
     RecorderError,
     UnknownDeploymentError,
 )
-from hilctl.exit_codes import EXIT_ERROR, EXIT_INPUT, EXIT_OK
+from hilctl.exit_codes import EXIT_ERROR, EXIT_INPUT, EXIT_OK, help_text
 
 DEFAULT_PROFILE = "sim-nominal"
 #: commands that hand their arguments, unparsed, to a module's own parser (its --help too)
@@ -34,22 +43,7 @@ PASSTHROUGH = ("sim-arm", "gateway")
 DEFAULT_LIVE = ("127.0.0.1", 8765)
 
 
-def _print_json(obj: Any) -> None:
-    sys.stdout.write(json.dumps(obj, indent=2, allow_nan=False) + "\n")
-
-
-def _err(message: str) -> None:
-    sys.stderr.write(f"hilctl: {message}\n")
-
-
-def _missing_extra(module: str, extra: str, what: str) -> bool:
-    """True (and says which ``pip install``) when an optional extra's module is not installed."""
-    import importlib.util
-
-    if importlib.util.find_spec(module) is not None:
-        return False
-    _err(f"{what} needs the extra '{extra}': pip install 'hilctl[{extra}]'")
-    return True
+_print_json, _err = print_json, err
 
 
 def _add_set_option(p: argparse.ArgumentParser) -> None:
@@ -80,7 +74,12 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="hilctl", description=__doc__.splitlines()[0] if __doc__ else None)
+    parser = SuggestingParser(
+        prog="hilctl",
+        description=__doc__.splitlines()[0] if __doc__ else None,
+        epilog=help_text(),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     parser.add_argument("--version", action="version", version=f"hilctl {_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
 
@@ -114,6 +113,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--settle", type=float, default=2.0, metavar="S", help="steady-state metrics after S s (2)")
 
     sub.add_parser("profiles", help="list shipped profiles")
+
+    log_tools.add_parsers(sub)
 
     p = sub.add_parser("export", help="write a log as a table (csv, parquet) or its CAN frames (candump, asc, blf)")
     p.add_argument("log", type=Path, help="the run's .mcap file")
@@ -191,12 +192,19 @@ def _live_address(text: str) -> tuple[str, int]:
 def _checked_profile(a: argparse.Namespace) -> tuple[Any, list[str]]:
     """Load and validate as ``validate`` does: errors refuse the run (exit 1, field named); warnings
     are printed to stderr."""
+    from hilctl.cli_support import by_design, needs_sim_extra
     from hilctl.config.validate import check_profile
 
     overrides = _overrides(a)
     loaded, report = check_profile(a.profile, tuple(overrides))
+    if needs_sim_extra(loaded):
+        raise MissingExtra
+    known = by_design(loaded)
     for issue in report.warnings:
-        _err(f"warning: {issue.path}: {issue.message}")
+        if (issue.path, issue.message) not in known:
+            _err(f"warning: {issue.path}: {issue.message}")
+    if known:
+        _err(f"note: {len(known)} warning(s) hold for '{loaded.name}' by design: `hilctl validate {loaded.name}`")
     return loaded, overrides
 
 
@@ -204,7 +212,7 @@ def cmd_run(a: argparse.Namespace) -> int:
     from hilctl.daemon.console import Console
     from hilctl.daemon.deployment import RunOptions, run_deployment
 
-    if a.live is not None and _missing_extra("foxglove", "live", "--live"):
+    if a.live is not None and missing_extra("foxglove", "--live"):
         return EXIT_INPUT
     loaded, _ = _checked_profile(a)
     console = Console(quiet=a.json)
@@ -323,7 +331,7 @@ def cmd_analyze(a: argparse.Namespace) -> int:
     from hilctl.daemon.console import Console
     from hilctl.recorder.reader import read_log
 
-    if a.plots is not None and _missing_extra("matplotlib", "plot", "--plots"):
+    if a.plots is not None and missing_extra("matplotlib", "--plots"):
         return EXIT_INPUT
     log = with_truth(read_log(a.log))
     summary = summarize(log, settle_s=a.settle)
@@ -359,7 +367,7 @@ def cmd_profiles(a: argparse.Namespace) -> int:
 
 
 def cmd_reproduce(a: argparse.Namespace) -> int:
-    if _missing_extra("mujoco", "sim", "reproduce") or _missing_extra("matplotlib", "plot", "reproduce"):
+    if missing_extra("mujoco", "reproduce") or missing_extra("matplotlib", "reproduce"):
         return EXIT_INPUT
     from hilctl.campaign.cases import load_cases
     from hilctl.campaign.progress import progress_bar
@@ -378,7 +386,7 @@ def cmd_reproduce(a: argparse.Namespace) -> int:
 
 
 def cmd_sweep(a: argparse.Namespace) -> int:
-    if _missing_extra("mujoco", "sim", "sweep") or _missing_extra("pyarrow", "export", "sweep"):
+    if missing_extra("mujoco", "sweep") or missing_extra("pyarrow", "sweep"):
         return EXIT_INPUT
     from contextlib import ExitStack
 
@@ -419,7 +427,12 @@ def cmd_gateway(a: argparse.Namespace) -> int:
 def cmd_completion(a: argparse.Namespace) -> int:
     import shtab
 
-    sys.stdout.write(shtab.complete(_parser(), shell=a.shell))
+    from hilctl.cli_support import tag_completions
+    from hilctl.config.loader import shipped_names
+
+    parser = _parser()
+    preamble = tag_completions(parser, shipped_names())
+    sys.stdout.write(shtab.complete(parser, shell=a.shell, preamble=preamble))  # type: ignore[arg-type]
     return EXIT_OK
 
 
@@ -437,6 +450,7 @@ COMMANDS = {
     "sim-arm": cmd_sim_arm,
     "gateway": cmd_gateway,
     "completion": cmd_completion,
+    **log_tools.COMMANDS,
 }
 
 
@@ -446,15 +460,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     if a.command in PASSTHROUGH:
         a.args = rest
     elif rest:
-        parser.error(f"unrecognized arguments: {' '.join(rest)}")
+        subparsers(parser)[a.command].error(f"unrecognized arguments: {' '.join(rest)}")
     try:
         return COMMANDS[a.command](a)
     except ProfileError as exc:
         _err(str(exc))
         return EXIT_INPUT
+    except MissingExtra:
+        return EXIT_INPUT
+    except ImportError as exc:  # an extra missing deeper down (a link backend, a figure)
+        hint = import_error_hint(exc, f"hilctl {a.command}")
+        _err(f"{type(exc).__name__}: {exc}" + (f"\n{hint}" if hint else ""))
+        return EXIT_INPUT if hint else EXIT_ERROR
     except (RecorderError, FileNotFoundError, IsADirectoryError) as exc:
         _err(str(exc))
-        return EXIT_INPUT if a.command == "analyze" else EXIT_ERROR
+        return EXIT_INPUT if a.command in log_tools.LOG_COMMANDS else EXIT_ERROR
     except (DeploymentIdError, UnknownDeploymentError, CampaignError) as exc:
         _err(str(exc))
         return EXIT_INPUT

@@ -137,3 +137,33 @@ def write_plots(log: RunLog, out_dir: Path) -> list[Path]:
         _lateness(log, out),
     ]
     return [p for p in paths if p is not None]
+
+
+def _overlay(logs: list[RunLog], labels: list[str], field: str, ylabel: str, title: str, path: Path) -> Path:
+    """One figure with every log's ``field`` (per joint when it is a vector) on shared axes."""
+    per_joint = logs[0].cycles[field].ndim == 2
+    n = logs[0].cycles[field].shape[1] if per_joint else 1
+    fig, axes = plt.subplots(n, 1, figsize=(8, 2.4 * n + 0.8), sharex=True, squeeze=False)
+    for log, label in zip(logs, labels):
+        x = log.cycles[field]
+        for i, ax in enumerate(axes[:, 0]):
+            if not per_joint or i < x.shape[1]:
+                ax.plot(_time(log), x[:, i] if per_joint else x, lw=0.8, label=label)
+    for i, ax in enumerate(axes[:, 0]):
+        ax.set_ylabel(f"joint {i + 1}\n{ylabel}" if per_joint else ylabel)
+        ax.grid(True, alpha=0.3)
+    axes[0, 0].legend(loc="best", fontsize=7)
+    axes[0, 0].set_title(title)
+    axes[-1, 0].set_xlabel("time (s)")
+    return _save(fig, path)
+
+
+def write_overlays(logs: list[RunLog], labels: list[str], out_dir: Path) -> list[Path]:
+    """``hilctl compare --plots``: tracking error, commanded torque and ||W|| of every log overlaid."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    return [
+        _overlay(logs, labels, "e", "e (rad)", "Tracking error", out / "compare_error.png"),
+        _overlay(logs, labels, "tau_cmd", "torque (Nm)", "Commanded torque", out / "compare_torque.png"),
+        _overlay(logs, labels, "nn_norm", "||W||", "NN weight norm", out / "compare_nn_norm.png"),
+    ]

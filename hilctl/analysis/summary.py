@@ -112,7 +112,7 @@ def summarize(log: RunLog, settle_s: float = 2.0) -> dict[str, Any]:
         if len(c) and np.isfinite(c["compute_s"]).any()
         else None,
         "events": len(log.events),
-        "link_events": _link_events(log.events),
+        "link_events": link_event_counts(log.events),
         "driver": _driver_counters(log.events, result),
         "segments": [str(p) for p in log.paths],
         "truncated_reason": log.truncated_reason,
@@ -127,7 +127,7 @@ def summarize(log: RunLog, settle_s: float = 2.0) -> dict[str, Any]:
     return cleaned
 
 
-def _link_events(events: list[dict[str, Any]]) -> dict[str, int]:
+def link_event_counts(events: list[dict[str, Any]]) -> dict[str, int]:
     """How many link events of each type (loss, restore, late, gap, drive fault) the run logged."""
     counts: dict[str, int] = {}
     for e in events:

@@ -234,16 +234,20 @@ def _controller(p: Profile, report: ValidationReport) -> None:
     for m, path in zip(gains.items, ("controller.alpha", "controller.K1", "controller.K2", "controller.K2")):
         report.margin(m.name, m.value, m.relation, m.bound, "warning", path, why)
     budget = torque_budget(c, traj, bounds)
-    for i, m in enumerate(budget.per_joint):
-        report.margin(
-            m.name,
-            m.value,
-            m.relation,
-            m.bound,
+    before = len(report.warnings)
+    items = [
+        report.margin(m.name, m.value, m.relation, m.bound, "warning", f"controller.iota.{i}")
+        for i, m in enumerate(budget.per_joint)
+    ]
+    del report.warnings[before:]  # said once below, for every failing joint
+    failing = [(i, m) for i, m in enumerate(items) if not m.ok]
+    if failing:  # one line for every joint: it holds for the paper's own gains (SPEC 3 item 12)
+        report.add(
             "warning",
-            f"controller.iota.{i}",
-            "the torque bound of Theorem 3 is not guaranteed; the final saturation to tau_N "
-            "still holds (SPEC 3 item 12)",
+            "controller.iota",
+            "(37) torque bound not guaranteed: "
+            + ", ".join(f"iota_{i + 1} {m.value:.4g} <= {m.bound:.4g} fails" for i, m in failing)
+            + "; the final saturation to tau_N still holds (SPEC 3 item 12)",
         )
     limit = min(p.arm.torque_limits_nm)
     report.margin(

@@ -5,7 +5,8 @@ file verbatim, then each dependency not yet written, depth first in sorted order
 ``"\n"``, a line of 80 ``=`` and ``MSG: <type as spelled in the field>``. Tools that build decoders
 from the file (Foxglove, ``mcap_ros2``, ``rosbags``) need exactly that text, so the ``.msg`` files
 are kept here byte for byte: ROS 2 Jazzy ``sensor_msgs``/``std_msgs`` (ros2/common_interfaces) and
-``builtin_interfaces``/``rcl_interfaces`` (ros2/rcl_interfaces), Apache-2.0; ``can_msgs``
+``builtin_interfaces``/``rcl_interfaces`` (ros2/rcl_interfaces), ``geometry_msgs`` (ros2/common_interfaces)
+and ``tf2_msgs`` (ros2/geometry2), Apache-2.0; ``can_msgs``
 (ros-industrial/ros_canopen, ROS 2 branch), BSD; ``ros2_socketcan_msgs`` (autowarefoundation/
 ros2_socketcan), Apache-2.0; ``foxglove_msgs``: the fields of the foxglove-sdk's schemas.
 """
@@ -144,6 +145,55 @@ uint8[<=64] data
 # However if you would like to continue using this please use the equivalent in example_msgs.
 
 string data
+""",
+    "tf2_msgs/TFMessage": """\
+geometry_msgs/TransformStamped[] transforms
+""",
+    "geometry_msgs/TransformStamped": """\
+# This expresses a transform from coordinate frame header.frame_id
+# to the coordinate frame child_frame_id at the time of header.stamp
+#
+# This message is mostly used by the
+# <a href="https://docs.ros.org/en/rolling/p/tf2/">tf2</a> package.
+# See its documentation for more information.
+#
+# The child_frame_id is necessary in addition to the frame_id
+# in the Header to communicate the full reference for the transform
+# in a self contained message.
+
+# The frame id in the header is used as the reference frame of this transform.
+std_msgs/Header header
+
+# The frame id of the child frame to which this transform points.
+string child_frame_id
+
+# Translation and rotation in 3-dimensions of child_frame_id from header.frame_id.
+Transform transform
+""",
+    "geometry_msgs/Transform": """\
+# This represents the transform between two coordinate frames in free space.
+
+Vector3 translation
+Quaternion rotation
+""",
+    "geometry_msgs/Vector3": """\
+# This represents a vector in free space.
+
+# This is semantically different than a point.
+# A vector is always anchored at the origin.
+# When a transform is applied to a vector, only the rotational component is applied.
+
+float64 x
+float64 y
+float64 z
+""",
+    "geometry_msgs/Quaternion": """\
+# This represents an orientation in free space in quaternion form.
+
+float64 x 0
+float64 y 0
+float64 z 0
+float64 w 1
 """,
     # Foxglove's own schemas in their ROS 2 form (foxglove_msgs, as the foxglove-sdk defines them)
     "foxglove_msgs/JointStates": """\

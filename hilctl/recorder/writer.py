@@ -23,8 +23,8 @@ from mcap.well_known import MessageEncoding, Profile, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 
 import hilctl
-from hilctl.recorder import native, ros2
-from hilctl.recorder.live import open_live
+from hilctl.recorder import native, ros2, tf
+from hilctl.recorder.live import decimate, open_live
 from hilctl.recorder.msgdefs import full_text
 from hilctl.recorder.options import RecorderOptions
 from hilctl.recorder.record import WireLayout, can_dtype, cycle_layout
@@ -124,8 +124,12 @@ class _SegmentWriter:
             native.JOINTS_TOPIC: (native.JOINT_STATES, ros2.DEFAULT_QOS),
             EVENTS_TOPIC: (ros2.LOG, ros2.ROSOUT_QOS),
         }
+        #: /tf from the URDF and each kept cycle's q (decimated to tf.TF_RATE_HZ of log time)
+        self.tf = tf.TfEncoder(spec.urdf, names) if spec.urdf else None
+        self._tf_period_ns, self._tf_bin = round(1e9 / tf.TF_RATE_HZ), -1
         if spec.urdf:
             self.topics[native.ROBOT_DESCRIPTION_TOPIC] = (native.STRING, native.ROBOT_DESCRIPTION_QOS)
+            self.topics[tf.TF_TOPIC] = (tf.TF, ros2.DEFAULT_QOS)
         if spec.can_ring:
             self.topics[CAN_TOPIC] = (ros2.CAN_FRAME, ros2.DEFAULT_QOS)
             self.topics[CAN_FD_TOPIC] = (ros2.CAN_FD_FRAME, ros2.DEFAULT_QOS)
@@ -186,8 +190,9 @@ class _SegmentWriter:
             self.seg = self._open(len(self.state.segments) + 1)
             self.seg.first_t_ns = t_ns
 
-    def encode_cycles(self, recs: np.ndarray) -> Encoded:
-        """Every message a batch of records gives: ``/hil/cycle``, ``/hil/joints``, the JointState topics."""
+    def encode_cycles(self, recs: np.ndarray, tf_rows: np.ndarray | None = None) -> Encoded:
+        """Every message a batch of records gives: ``/hil/cycle``, ``/hil/joints``, the JointState
+        topics, and ``/tf`` for the ``tf_rows`` (None = every record)."""
         count = len(recs)
         encoded: Encoded = [
             (CYCLE_TOPIC, None, self.cycle_layout.encode_many(recs)),
@@ -199,11 +204,16 @@ class _SegmentWriter:
             elif mask.any():
                 sel = {k: v[mask] for k, v in columns.items()}
                 encoded.append((topic, mask.tolist(), self.joint_state.encode_many(int(mask.sum()), sel)))
+        if self.tf is not None and (tf_rows is None or tf_rows.any()):
+            kept = recs if tf_rows is None else recs[tf_rows]
+            rows = None if tf_rows is None else tf_rows.tolist()
+            encoded.append((tf.TF_TOPIC, rows, self.tf.encode(kept["t_ns"], kept["q"])))
         return encoded
 
     def write_cycles(self, recs: np.ndarray) -> None:
         """Each record's messages (``encode_cycles``), interleaved in time order."""
-        derived = [(topic, rows, iter(payloads)) for topic, rows, payloads in self.encode_cycles(recs)]
+        tf_rows, self._tf_bin = decimate(recs["t_ns"], self._tf_period_ns, self._tf_bin)
+        derived = [(topic, rows, iter(payloads)) for topic, rows, payloads in self.encode_cycles(recs, tf_rows)]
         rotating = self.opts.rotating
         add, chs = self.seg.mcap.add_message, self.seg.channels
         seqs = (recs["cycle"] & 0xFFFFFFFF).tolist()
