@@ -22,14 +22,16 @@ from numpy.typing import NDArray
 from hilctl.checks import Check
 from hilctl_drivers.base import DriveState, JointSample
 from hilctl_drivers.supervision import (
+    CommandMismatch,
     CommLoss,
     CommRestored,
     DriveFault,
     FaultCleared,
+    Foreign,
     ForeignCommand,
-    ForeignEnable,
     ForeignFrame,
     HeartbeatLost,
+    ResetRefused,
     SeqGap,
 )
 
@@ -297,7 +299,7 @@ class Watchdogs:
                 fault_now = f"node {ev.node} reported {ev.name}"
             elif isinstance(ev, FaultCleared):
                 self._faulted_nodes.discard(ev.node)
-            elif foreign is None and isinstance(ev, ForeignFrame | ForeignCommand | ForeignEnable):
+            elif foreign is None and isinstance(ev, Foreign):
                 foreign = _foreign(ev)
         if foreign is not None and cfg.foreign_commander.policy != "off":
             node, detail = foreign
@@ -342,12 +344,19 @@ class Watchdogs:
         return Verdict(np.array(out), flags, self._trip, self._messages or _NO_MESSAGES)
 
 
-def _foreign(ev: ForeignFrame | ForeignCommand | ForeignEnable) -> tuple[int | None, str]:
+def _foreign(ev: Foreign) -> tuple[int | None, str]:
     """The node (None for a broadcast) and what a foreign-commander event proves."""
     if isinstance(ev, ForeignFrame):
         return (ev.node or None), f"frame 0x{ev.arbitration_id:03x} [{ev.data_hex}] sent by another commander"
     if isinstance(ev, ForeignCommand):
         return ev.node, f"node {ev.node} echoes seq bits {ev.seq_echo} the host never sent (newest {ev.last_seq})"
+    if isinstance(ev, CommandMismatch):
+        return ev.node, (
+            f"node {ev.node} applies {ev.applied_nm:.2f} Nm for seq bits {ev.seq_echo}, "
+            f"the host sent {ev.sent_nm:.2f} Nm"
+        )
+    if isinstance(ev, ResetRefused):
+        return ev.node, f"node {ev.node} refused a reset or claim without its session"
     return ev.node, f"node {ev.node} enabled without the host asking"
 
 

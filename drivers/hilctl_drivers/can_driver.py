@@ -14,10 +14,22 @@ included, carries the newest values the host has, so it fills the sample; only t
 answer makes it ``fresh``. Supervision judges the data by its age in commands;
 ``late_feedback`` counts the answers that were not fresh.
 
+An answer whose echo steps back (overtaken on the way) is ``reordered``: counted
+(``reordered_feedback``, a ``ReorderedFeedback`` event per episode) and dropped, since the host
+already has newer data. FEEDBACK's position wraps every 16.78 rad; the driver unwraps it against
+its last value and anchors it on the drive's POSITION frame (the whole counter), and a joint is
+fresh only once anchored.
+
 One commander: the host knows what it sent, so it reports (``ForeignFrame``, ``ForeignCommand``,
-``ForeignEnable``) any COMMAND, SYNC or ESTOP it hears on the bus (buses here never deliver a
-sender's own frames), a feedback echoing a seq past its newest, and a drive reporting ENABLED
-after the host disabled or ESTOPped it. Each costs the hot path one list lookup per feedback.
+``ForeignEnable``, ``CommandMismatch``) any COMMAND, SYNC or ESTOP it hears on the bus (buses
+here never deliver a sender's own frames), a feedback echoing a seq past its newest, a drive
+reporting ENABLED after the host disabled or ESTOPped it, and an enabled drive reporting a torque
+other than the one the host sent with the seq it echoes (a second commander that follows the echo
+and gets its command latched first). Each costs the hot path a few list lookups per feedback.
+
+Ownership: ``enable()`` draws a session value (32 random bits) per call and claims every drive
+with it (SESSION frames); a latched drive (ESTOP, watchdog, fault) is reset only with the value
+that claimed it (``docs/safety.md``, "ESTOP latch").
 
 The driver does not know what is behind the bus: ``sync()`` drains and sends SYNC, ``collect()``
 waits for the answers up to ``feedback_timeout_s`` (an in-process simulated arm answers inside
@@ -27,6 +39,7 @@ the first ``recv``, so nothing waits). Supervision and stamps read ``clock_ns``,
 
 from __future__ import annotations
 
+import secrets
 import time
 from collections.abc import Callable
 from typing import Any
@@ -42,7 +55,10 @@ from hilctl_drivers.codec import (
     COMMAND_BASE,
     ESTOP_ID,
     FEEDBACK_BASE,
+    FEEDBACK_TORQUE_NM_PER_LSB,
     NODE_IDS,
+    POSITION_WINDOW_RAD,
+    SESSION_BASE,
     SYNC_ID,
     TORQUE_NM_PER_LSB,
     CommandEncoder,
@@ -50,18 +66,31 @@ from hilctl_drivers.codec import (
     Emcy,
     Estop,
     Heartbeat,
+    Position,
+    Session,
+    SessionAction,
     Status,
     message,
     sync_message,
 )
-from hilctl_drivers.echo import ECHO_MASK, EchoTracker
-from hilctl_drivers.supervision import ForeignCommand, ForeignEnable, ForeignFrame, LinkSupervisor
+from hilctl_drivers.echo import ECHO_MASK, MAX_CANDIDATE_AGE, EchoTracker
+from hilctl_drivers.supervision import (
+    CommandMismatch,
+    ForeignCommand,
+    ForeignEnable,
+    ForeignFrame,
+    LinkSupervisor,
+    ReorderedFeedback,
+)
 
 #: frames one collect() handles at most, per joint (a cycle brings a few: feedback, EMCY, STATUS)
 MAX_FRAMES_PER_JOINT = 32
 _NOT_ENABLED_RECOVERABLE = (DriveState.FAULT, DriveState.TORQUE_OFF, DriveState.SAFE_HOLD)
 #: ids only a host sends: hearing one means another commander is on the bus
-_HOST_IDS = frozenset({ESTOP_ID, SYNC_ID, *(COMMAND_BASE + n for n in NODE_IDS)})
+_HOST_IDS = frozenset({ESTOP_ID, SYNC_ID, *(COMMAND_BASE + n for n in NODE_IDS), *(SESSION_BASE + n for n in NODE_IDS)})
+#: an applied torque this close to the one sent is the same command (both grids' rounding)
+APPLIED_TOLERANCE_NM = FEEDBACK_TORQUE_NM_PER_LSB / 2 + TORQUE_NM_PER_LSB / 2 + 1e-6
+_SENT_RING = MAX_CANDIDATE_AGE + 1  # torques sent, per joint, by command count mod this
 
 
 class CanArmDriver(ArmDriver):
@@ -114,6 +143,14 @@ class CanArmDriver(ArmDriver):
         self._fresh = [False] * n
         self._heard = [False] * n  # any answer since the last SYNC, late ones included
         self._echoes = [EchoTracker() for _ in range(n)]
+        self._anchor: list[float | None] = [None] * n  # a POSITION waiting for its FEEDBACK
+        self._anchored = [False] * n  # the position has been anchored on a POSITION frame
+        self._sent_nm = [[0.0] * _SENT_RING for _ in range(n)]  # torque sent, by command count
+        self._mismatch = [False] * n  # in an episode of applied torque != sent
+        self._reordered = [False] * n  # in an episode of reordered answers
+        # a drive may saturate below the host's clamp, at no less than the smallest joint limit
+        self._clamp_floor_nm = min(j.torque_limit_nm for j in joints) - APPLIED_TOLERANCE_NM
+        self._claimed: list[int | None] = [None] * n  # the session value each drive was claimed with
         self._enable_heard = [False] * n  # answered during enable(): a dead drive vs a refusing one
         self._collecting = False
         self._sync_counter = 0
@@ -134,6 +171,7 @@ class CanArmDriver(ArmDriver):
         )
         self.status: list[Status | None] = [None] * n
         self.late_feedback = 0
+        self.reordered_feedback = 0
 
     @property
     def decoder(self) -> Decoder:
@@ -145,7 +183,7 @@ class CanArmDriver(ArmDriver):
     def _handle(self, msg: can.Message, t_ns: int) -> None:
         i = self._feedback_index.get(msg.arbitration_id)
         if i is not None and not msg.is_extended_id:  # the hot path: no frame object
-            values = self._decoder.feedback(msg.data)
+            values = self._decoder.feedback(msg.arbitration_id, msg.data)
             if values is not None:
                 self._on_feedback(i, *values)
             return
@@ -167,19 +205,34 @@ class CanArmDriver(ArmDriver):
             self._supervisor.heartbeat(i, t_ns)
             if not self._want_enabled[i]:
                 self._unasked(i, frame.state)
+        elif isinstance(frame, Position):
+            self._anchor[self._index[frame.node]] = frame.position_rad
         elif isinstance(frame, Status):
             self.status[self._index[frame.node]] = frame
 
     def _on_feedback(self, i: int, state: DriveState, echo: int, q: float, qd: float, tau: float) -> None:
         self._heard[i] = self._enable_heard[i] = True
         # answers come in order: each one is the newest, even a second one in this cycle
-        tracker = self._echoes[i]
-        echoed = tracker.answer(echo, self._cmds, self._collecting)
+        tracker, cmds = self._echoes[i], self._cmds
+        echoed = tracker.answer(echo, cmds)
+        if tracker.reordered:  # older than what the host has: counted, never used
+            self.reordered_feedback += 1
+            if not self._reordered[i]:
+                self._reordered[i] = True
+                self._supervisor.event(ReorderedFeedback(self._nodes[i], cmds - echoed, self._sync_t_ns))
+            return
+        self._reordered[i] = False
         if tracker.foreign:
-            self._supervisor.foreign(ForeignCommand(self._nodes[i], echo, self._cmds & ECHO_MASK, self._sync_t_ns))
+            self._supervisor.foreign(ForeignCommand(self._nodes[i], echo, cmds & ECHO_MASK, self._sync_t_ns))
+        q = self._unwrap(i, q)
         if not self._want_enabled[i]:
             self._unasked(i, state)
-        if self._collecting and echoed == self._cmds:
+        if state is DriveState.ENABLED and not tracker.foreign:
+            if not tracker.certain and self._collecting:
+                self._prove_age(i, tracker, cmds, tau)
+            if tracker.certain and tracker.echoed > 0 and cmds - tracker.echoed < _SENT_RING:
+                self._check_applied(i, tracker.echoed, tau)
+        if self._collecting and tracker.certain and tracker.echoed == cmds and self._anchored[i]:
             self._fresh[i] = True
         else:
             self.late_feedback += 1
@@ -187,6 +240,41 @@ class CanArmDriver(ArmDriver):
         self._qd[i] = qd
         self._tau[i] = tau
         self._states[i] = state
+
+    def _unwrap(self, i: int, q: float) -> float:
+        """The whole position from FEEDBACK's wrapping field: the POSITION frame sent just before
+        it when there is one (and it agrees with the field), else the turn nearest the last value."""
+        anchor = self._anchor[i]
+        if anchor is not None:
+            self._anchor[i] = None
+            turns = round((anchor - q) / POSITION_WINDOW_RAD)
+            if abs(q + turns * POSITION_WINDOW_RAD - anchor) < 1e-6:
+                self._anchored[i] = True
+                return anchor
+        if self._anchored[i]:
+            return q + POSITION_WINDOW_RAD * round((float(self._q[i]) - q) / POSITION_WINDOW_RAD)
+        return q
+
+    def _prove_age(self, i: int, tracker: EchoTracker, cmds: int, tau: float) -> None:
+        """An uncertain count is restored when the applied torque matches exactly one candidate."""
+        sent = self._sent_nm[i]
+        matches = [
+            c
+            for c in tracker.candidates(cmds)
+            if cmds - c < _SENT_RING and abs(sent[c % _SENT_RING] - tau) <= APPLIED_TOLERANCE_NM
+        ]
+        if len(matches) == 1:
+            tracker.anchor(matches[0])
+
+    def _check_applied(self, i: int, count: int, tau: float) -> None:
+        """An enabled drive applies what the host sent with the seq it echoes (or saturates it)."""
+        sent = self._sent_nm[i][count % _SENT_RING]
+        ok = abs(tau - sent) <= APPLIED_TOLERANCE_NM or (
+            tau * sent > 0 and abs(tau) < abs(sent) and abs(tau) >= self._clamp_floor_nm
+        )
+        if not ok and not self._mismatch[i]:
+            self._supervisor.foreign(CommandMismatch(self._nodes[i], count & ECHO_MASK, sent, tau, self._sync_t_ns))
+        self._mismatch[i] = not ok
 
     def _unasked(self, i: int, state: DriveState) -> None:
         """A state report while the host does not want joint ``i`` enabled: ENABLED after it was seen
@@ -269,6 +357,7 @@ class CanArmDriver(ArmDriver):
         """Base counters plus late answers, refused frames by reason and each drive's last STATUS."""
         out = super().counters()
         out["late_feedback"] = self.late_feedback
+        out["reordered_feedback"] = self.reordered_feedback
         out["rejected_frames"] = dict(self._decoder.rejected)
         out["last_status"] = {
             str(node): (
@@ -291,6 +380,9 @@ class CanArmDriver(ArmDriver):
     ) -> None:
         self._cmds += 1
         torques = tau.tolist() if isinstance(tau, np.ndarray) else tau
+        slot = self._cmds % _SENT_RING
+        for i, t in enumerate(torques):
+            self._sent_nm[i][slot] = t
         frames = self._encoder.encode(torques, enable, fault_reset or self._no_reset, self._cmds)
         if self._coalesce:
             self._unsent += frames
@@ -298,11 +390,15 @@ class CanArmDriver(ArmDriver):
             send_all(self._bus, frames)
 
     def _enable(self) -> None:
-        """Fault-reset what needs it, then enable, until every drive reports ENABLED."""
+        """Reset latched drives with the session that claimed them, claim every drive not enabled
+        with this call's new session, then enable, until every drive reports ENABLED."""
         deadline = time.monotonic() + self._enable_timeout_s
-        zero = np.zeros(len(self._nodes))
-        self._enable_heard = [False] * len(self._nodes)
-        self._want_enabled = [True] * len(self._nodes)
+        n = len(self._nodes)
+        zero = np.zeros(n)
+        session = secrets.randbits(32)  # per enable(): a stranger cannot guess it, a second host not count to it
+        previous = list(self._claimed)  # what the latched drives were claimed with
+        self._enable_heard = [False] * n
+        self._want_enabled = [True] * n
         sample = self._internal_cycle()
         while True:
             if all(sample.fresh) and all(s is DriveState.ENABLED for s in sample.states):
@@ -311,9 +407,20 @@ class CanArmDriver(ArmDriver):
                 dead = [n for n, heard in zip(self._nodes, self._enable_heard) if not heard]
                 if dead:
                     raise CommLossError(f"no feedback from drives {dead} while enabling")
-                raise DriveFaultError(f"drives did not enable: states {[s.name for s in sample.states]}")
-            reset = [s in _NOT_ENABLED_RECOVERABLE for s in sample.states]
-            self._send_commands(zero, enable=[not r for r in reset], fault_reset=reset)
+                raise DriveFaultError(
+                    f"drives did not enable: states {[s.name for s in sample.states]}"
+                    " (a drive latched by another session stays latched until it is power-cycled)"
+                )
+            frames: list[can.Message] = []
+            for i, (node, state) in enumerate(zip(self._nodes, sample.states)):
+                claimed = previous[i]
+                if state in _NOT_ENABLED_RECOVERABLE and claimed is not None:
+                    frames.append(message(Session(node, claimed, SessionAction.RESET)))
+                if state is not DriveState.ENABLED:
+                    frames.append(message(Session(node, session, SessionAction.CLAIM)))
+                    self._claimed[i] = session
+            send_all(self._bus, frames)  # ahead of the enable commands
+            self._send_commands(zero, enable=[True] * n)
             sample = self._internal_cycle()
 
     def _disable(self) -> None:

@@ -4,6 +4,11 @@
 through this codec and cantools reading the DBC, field by field. Values are physical units in the
 frames (rad, rad/s, Nm) and quantised on encode to the protocol's resolution.
 
+Every frame that moves the arm or reports its state carries a CRC-8 over its id and bytes 0-6
+(COMMAND, SESSION one way; FEEDBACK, POSITION the other). FEEDBACK's position is the low 24 bits
+of the drive's position counter: it wraps (every 16.777216 rad) instead of saturating, the host
+unwraps it, and POSITION carries the whole counter (48 bits) to anchor it.
+
 A frame the decoder rejects (bad CRC, stale command seq, wrong length, unknown id, bad field value)
 is counted per reason and returned as ``None``: it is never applied.
 """
@@ -27,18 +32,28 @@ EMCY_BASE = 0x080
 FEEDBACK_BASE = 0x180
 COMMAND_BASE = 0x200
 STATUS_BASE = 0x280
+SESSION_BASE = 0x300
+POSITION_BASE = 0x380
 HEARTBEAT_BASE = 0x700
 ESTOP_MAGIC = 0xE5
 #: the joint protocol version (the DBC's VERSION and ``ProtocolVersion`` attribute)
-PROTOCOL_VERSION = 2
-#: FEEDBACK byte 0: drive state in bits 0-2, the seq echo in bits 3-7 (protocol 2)
+PROTOCOL_VERSION = 3
+#: FEEDBACK byte 0: drive state in bits 0-2, the seq echo in bits 3-7 (since protocol 2)
 STATE_MASK = 0x07
 SEQ_ECHO_BITS = 5
 SEQ_ECHO_MASK = (1 << SEQ_ECHO_BITS) - 1
 
 POSITION_RAD_PER_LSB = 1e-6
-VELOCITY_RAD_S_PER_LSB = 1e-3
+#: FEEDBACK's position field wraps after this many radians (2**24 counts)
+POSITION_WINDOW_RAD = (1 << 24) * POSITION_RAD_PER_LSB
+#: the whole position counter (POSITION, 48 bits) saturates here: beyond it a drive reports EMCY 0x7300
+POSITION_LIMIT_RAD = ((1 << 47) - 1) * POSITION_RAD_PER_LSB
+VELOCITY_RAD_S_PER_LSB = 0.02
+#: FEEDBACK's velocity field (12 bits) holds at most this; beyond it a drive reports EMCY 0x7300
+VELOCITY_LIMIT_RAD_S = ((1 << 11) - 1) * VELOCITY_RAD_S_PER_LSB
 TORQUE_NM_PER_LSB = 0.01
+#: FEEDBACK's torque (12 bits) covers the COMMAND's whole range on a coarser grid
+FEEDBACK_TORQUE_NM_PER_LSB = 0.16
 DAMPING_NMS_PER_LSB = 1e-3
 VOLTAGE_V_PER_LSB = 0.01
 TEMP_OFFSET_C = -40
@@ -46,15 +61,20 @@ TEMP_OFFSET_C = -40
 FLAG_ENABLE = 0x01
 FLAG_FAULT_RESET = 0x02
 
-_I24_MAX = (1 << 23) - 1
+_I48_MAX = (1 << 47) - 1
 _I16_MAX = (1 << 15) - 1
+_I12_MAX = (1 << 11) - 1
+_U24 = (1 << 24) - 1
 
 _ESTOP = struct.Struct("<BB")
 _SYNC = struct.Struct("<B")
 _EMCY = struct.Struct("<HBBHH")
-_FEEDBACK = struct.Struct("<ihh")  # bytes 0-3 as one i32: low byte state|seq, high 24 bits position
+# bytes 0-3 as one i32 (low byte state|seq, high 24 bits position), bytes 4-6 velocity|torque, CRC
+_FEEDBACK = struct.Struct("<iHBB")
 _COMMAND = struct.Struct("<hBHBBB")
 _STATUS = struct.Struct("<HHBBH")
+_SESSION = struct.Struct("<IBHB")
+_POSITION = struct.Struct("<IHBB")  # the 48-bit counter as u32 + u16, reserved, CRC
 _HEARTBEAT = struct.Struct("<B")
 
 
@@ -64,7 +84,18 @@ class EmcyCode(enum.IntEnum):
     CLEARED = 0x0000
     OVERCURRENT = 0x2310
     OVERTEMP = 0x4210
+    #: a sensor reads outside what its field carries (or not a number): the drive faults
+    SENSOR = 0x7300
     WATCHDOG = 0x8130
+    #: a reset or claim the drive refused (wrong session, rate limit, drive in use)
+    RESET_REFUSED = 0xFF01
+
+
+class SessionAction(enum.IntEnum):
+    """What a SESSION frame asks of a drive."""
+
+    CLAIM = 1  # a free drive (disabled, not latched) takes this session value
+    RESET = 2  # clears the latch of the session it names
 
 
 class RejectReason(enum.Enum):
@@ -122,20 +153,26 @@ _POW = _crc_powers()
 
 
 def _crc_body(register: int, body: bytes | bytearray) -> int:
-    """Finish a COMMAND CRC from ``register`` over bytes 0-6 of ``body``."""
+    """Finish a frame CRC from ``register`` over bytes 0-6 of ``body``."""
     p7, p6, p5, p4, p3, p2, p1 = _POW[7], _POW[6], _POW[5], _POW[4], _POW[3], _POW[2], _POW[1]
     return (
         p7[register] ^ p7[body[0]] ^ p6[body[1]] ^ p5[body[2]] ^ p4[body[3]] ^ p3[body[4]] ^ p2[body[5]] ^ p1[body[6]]
     ) ^ 0xFF
 
 
-def command_crc(arbitration_id: int, body: bytes | bytearray) -> int:
-    """The COMMAND CRC: over the 11-bit id as 2 little-endian bytes, then bytes 0-6."""
+def frame_crc(arbitration_id: int, body: bytes | bytearray) -> int:
+    """The CRC of COMMAND, SESSION, FEEDBACK and POSITION: over the 11-bit id as 2 little-endian
+    bytes, then bytes 0-6 (so a frame replayed on another id fails)."""
     return _crc_body(_crc_after_id(arbitration_id), body)
 
 
+def _with_crc(arbitration_id: int, body: bytes) -> bytes:
+    return body[:7] + bytes((frame_crc(arbitration_id, body),))
+
+
 def _q(value: float, lsb: float, limit: int) -> int:
-    """Quantise to the nearest count, saturating at the field's range (never wraps)."""
+    """Quantise to the nearest count, saturating at the field's range (a drive flags what it cannot
+    carry: EMCY 0x7300)."""
     n = round(value / lsb)
     return limit if n > limit else (-limit - 1 if n < -limit - 1 else n)
 
@@ -188,6 +225,9 @@ class Emcy:
 
 @dataclass(frozen=True, slots=True)
 class Feedback:
+    """A drive's answer to a SYNC. ``position_rad`` is carried modulo ``POSITION_WINDOW_RAD`` (it
+    decodes into +-8.388608 rad); ``torque_nm`` is what the drive applies from this SYNC on."""
+
     node: int
     state: DriveState
     seq_echo: int
@@ -200,17 +240,72 @@ class Feedback:
         return FEEDBACK_BASE + self.node
 
     def encode(self) -> bytes:
-        return _feedback_bytes(self.state, self.seq_echo, self.position_rad, self.velocity_rad_s, self.torque_nm)
+        return _feedback_bytes(
+            _POW[7][_crc_after_id(self.arbitration_id)] ^ 0xFF,
+            self.state,
+            self.seq_echo,
+            self.position_rad,
+            self.velocity_rad_s,
+            self.torque_nm,
+        )
 
 
 def _feedback_bytes(
-    state: DriveState, seq_echo: int, position_rad: float, velocity_rad_s: float, torque_nm: float
+    crc_id: int, state: DriveState, seq_echo: int, position_rad: float, velocity_rad_s: float, torque_nm: float
 ) -> bytes:
-    pos = _q(position_rad, POSITION_RAD_PER_LSB, _I24_MAX)
-    head = (pos << 8) | ((seq_echo & SEQ_ECHO_MASK) << 3) | (int(state) & STATE_MASK)
-    return _FEEDBACK.pack(
-        head, _q(velocity_rad_s, VELOCITY_RAD_S_PER_LSB, _I16_MAX), _q(torque_nm, TORQUE_NM_PER_LSB, _I16_MAX)
+    """FEEDBACK's bytes; ``crc_id`` is the id's CRC term (``T^7[crc after id] ^ 0xFF``)."""
+    pos = round(position_rad / POSITION_RAD_PER_LSB) & _U24  # wraps: the host unwraps it
+    b0 = ((seq_echo & SEQ_ECHO_MASK) << 3) | (int(state) & STATE_MASK)
+    w = (_q(velocity_rad_s, VELOCITY_RAD_S_PER_LSB, _I12_MAX) & 0xFFF) | (
+        (_q(torque_nm, FEEDBACK_TORQUE_NM_PER_LSB, _I12_MAX) & 0xFFF) << 12
     )
+    p = _POW
+    crc = (
+        crc_id
+        ^ p[7][b0]
+        ^ p[6][pos & 0xFF]
+        ^ p[5][(pos >> 8) & 0xFF]
+        ^ p[4][pos >> 16]
+        ^ p[3][w & 0xFF]
+        ^ p[2][(w >> 8) & 0xFF]
+        ^ p[1][w >> 16]
+    )
+    head = (pos << 8) | b0
+    return _FEEDBACK.pack(head - (1 << 32) if head >> 31 else head, w & 0xFFFF, w >> 16, crc)
+
+
+@dataclass(frozen=True, slots=True)
+class Position:
+    """The whole position counter of a drive at a SYNC, sent just before that SYNC's FEEDBACK (on
+    every SYNC while the drive is not enabled, at 10 Hz while it is): it anchors the host's unwrapping."""
+
+    node: int
+    position_rad: float
+
+    @property
+    def arbitration_id(self) -> int:
+        return POSITION_BASE + self.node
+
+    def encode(self) -> bytes:
+        c = _q(self.position_rad, POSITION_RAD_PER_LSB, _I48_MAX) & ((1 << 48) - 1)
+        return _with_crc(self.arbitration_id, _POSITION.pack(c & 0xFFFFFFFF, c >> 32, 0, 0))
+
+
+@dataclass(frozen=True, slots=True)
+class Session:
+    """The host's session value for one drive: ``CLAIM`` when it enables a free drive, ``RESET``
+    to clear the latch an ESTOP or a fault set under that session (``docs/safety.md``)."""
+
+    node: int
+    session: int
+    action: SessionAction
+
+    @property
+    def arbitration_id(self) -> int:
+        return SESSION_BASE + self.node
+
+    def encode(self) -> bytes:
+        return _with_crc(self.arbitration_id, _SESSION.pack(self.session & 0xFFFFFFFF, int(self.action), 0, 0))
 
 
 @dataclass(frozen=True, slots=True)
@@ -238,7 +333,7 @@ class Command:
             0,
             0,
         )
-        return body[:7] + bytes((command_crc(COMMAND_BASE + self.node, body),))
+        return _with_crc(self.arbitration_id, body)
 
 
 @dataclass(frozen=True, slots=True)
@@ -277,7 +372,7 @@ class Heartbeat:
         return _HEARTBEAT.pack(int(self.state))
 
 
-Frame = Estop | Sync | Emcy | Feedback | Command | Status | Heartbeat
+Frame = Estop | Sync | Emcy | Feedback | Command | Status | Heartbeat | Position | Session
 #: a FEEDBACK's fields as ``Decoder.feedback`` returns them: state, seq echo, rad, rad/s, Nm
 FeedbackValues = tuple[DriveState, int, float, float, float]
 #: a COMMAND's fields as ``Decoder.command`` returns them: Nm, enable, fault reset, seq, Nm s/rad, mode
@@ -352,11 +447,13 @@ class FeedbackEncoder:
     """A drive set's FEEDBACK frames of one SYNC in one call (the virtual arm's hot path)."""
 
     def __init__(self, nodes: Sequence[int]) -> None:
-        self._ids = [FEEDBACK_BASE + n for n in nodes]
+        self._ids = [(FEEDBACK_BASE + n, _POW[7][_crc_after_id(FEEDBACK_BASE + n)] ^ 0xFF) for n in nodes]
 
     def encode(self, rows: Sequence[FeedbackValues]) -> list[can.Message]:
         """One message per node, in node order, from (state, seq echo, rad, rad/s, Nm) rows."""
-        out: list[can.Message] = [DataFrame(arb, _feedback_bytes(*row)) for arb, row in zip(self._ids, rows)]
+        out: list[can.Message] = [
+            DataFrame(arb, _feedback_bytes(crc_id, *row)) for (arb, crc_id), row in zip(self._ids, rows)
+        ]
         return out
 
 
@@ -373,6 +470,8 @@ class _Kind(enum.Enum):
     COMMAND = enum.auto()
     STATUS = enum.auto()
     HEARTBEAT = enum.auto()
+    SESSION = enum.auto()
+    POSITION = enum.auto()
 
 
 _LENGTH = {
@@ -383,7 +482,10 @@ _LENGTH = {
     _Kind.COMMAND: _COMMAND.size,
     _Kind.STATUS: _STATUS.size,
     _Kind.HEARTBEAT: _HEARTBEAT.size,
+    _Kind.SESSION: _SESSION.size,
+    _Kind.POSITION: _POSITION.size,
 }
+_ACTIONS = {int(a): a for a in SessionAction}
 
 
 class Decoder:
@@ -404,6 +506,8 @@ class Decoder:
             kinds[COMMAND_BASE + n] = (_Kind.COMMAND, n)
             kinds[STATUS_BASE + n] = (_Kind.STATUS, n)
             kinds[HEARTBEAT_BASE + n] = (_Kind.HEARTBEAT, n)
+            kinds[SESSION_BASE + n] = (_Kind.SESSION, n)
+            kinds[POSITION_BASE + n] = (_Kind.POSITION, n)
         # id -> (kind, node, length): the length is looked up with the id (an enum-keyed dict costs more)
         self._table = {fid: (kind, node, _LENGTH[kind]) for fid, (kind, node) in kinds.items()}
         self._last_seq: dict[int, int] = {}
@@ -421,29 +525,34 @@ class Decoder:
     def _reject(self, reason: RejectReason) -> None:
         self.rejected[reason] += 1
 
-    def feedback(self, data: bytes | bytearray) -> FeedbackValues | None:
-        """A FEEDBACK frame's fields (state, seq echo, rad, rad/s, Nm) without building a frame:
-        the host's hot path, for an id it knows is a FEEDBACK of one of its nodes."""
+    def feedback(self, arbitration_id: int, data: bytes | bytearray) -> FeedbackValues | None:
+        """A FEEDBACK frame's fields (state, seq echo, rad within the window, rad/s, Nm) without
+        building a frame: the host's hot path, for an id it knows is a FEEDBACK of one of its nodes."""
         if len(data) != _FEEDBACK.size:
             self._reject(RejectReason.WRONG_LENGTH)
             return None
-        values = self._feedback(data)
+        values = self._feedback(arbitration_id, data)
         if values is not None:
             self.accepted += 1
         return values
 
-    def _feedback(self, data: bytes | bytearray) -> FeedbackValues | None:
-        head, vel, tau = _FEEDBACK.unpack(data)
+    def _feedback(self, arbitration_id: int, data: bytes | bytearray) -> FeedbackValues | None:
+        if frame_crc(arbitration_id, data) != data[7]:
+            self._reject(RejectReason.BAD_CRC)
+            return None
+        head, w_lo, w_hi, _crc = _FEEDBACK.unpack(data)
         state = _STATES[head & STATE_MASK]
         if state is None:
             self._reject(RejectReason.BAD_VALUE)
             return None
+        vel = w_lo & 0xFFF
+        tau = (w_lo >> 12) | (w_hi << 4)
         return (
             state,
             (head >> 3) & SEQ_ECHO_MASK,
             (head >> 8) * POSITION_RAD_PER_LSB,
-            vel * VELOCITY_RAD_S_PER_LSB,
-            tau * TORQUE_NM_PER_LSB,
+            (vel - ((vel & 0x800) << 1)) * VELOCITY_RAD_S_PER_LSB,
+            (tau - ((tau & 0x800) << 1)) * FEEDBACK_TORQUE_NM_PER_LSB,
         )
 
     def sync(self, data: bytes | bytearray) -> int | None:
@@ -466,7 +575,7 @@ class Decoder:
         return values
 
     def _command(self, node: int, arbitration_id: int, data: bytes | bytearray) -> CommandValues | None:
-        if command_crc(arbitration_id, data) != data[7]:
+        if frame_crc(arbitration_id, data) != data[7]:
             self._reject(RejectReason.BAD_CRC)
             return None
         tau, flags, damping, seq, _res, _crc = _COMMAND.unpack(data)
@@ -500,8 +609,10 @@ class Decoder:
 
     def _decode(self, kind: _Kind, node: int, arbitration_id: int, data: bytes) -> Frame | None:
         if kind is _Kind.FEEDBACK:
-            values = self._feedback(data)
+            values = self._feedback(arbitration_id, data)
             return None if values is None else Feedback(node, *values)
+        if kind is _Kind.SESSION or kind is _Kind.POSITION:
+            return self._crc_framed(kind, node, arbitration_id, data)
         if kind is _Kind.COMMAND:
             fields = self._command(node, arbitration_id, data)
             return None if fields is None else Command(node, *fields)
@@ -528,3 +639,18 @@ class Decoder:
             self._reject(RejectReason.BAD_VALUE)
             return None
         return Heartbeat(node, state)
+
+    def _crc_framed(self, kind: _Kind, node: int, arbitration_id: int, data: bytes) -> Session | Position | None:
+        if frame_crc(arbitration_id, data) != data[7]:
+            self._reject(RejectReason.BAD_CRC)
+            return None
+        if kind is _Kind.POSITION:
+            lo, hi, _res, _crc = _POSITION.unpack(data)
+            c = lo | (hi << 32)
+            return Position(node, (c - ((c & (1 << 47)) << 1)) * POSITION_RAD_PER_LSB)
+        session, action, _res16, _crc = _SESSION.unpack(data)
+        act = _ACTIONS.get(action)
+        if act is None:
+            self._reject(RejectReason.BAD_VALUE)
+            return None
+        return Session(node, session, act)

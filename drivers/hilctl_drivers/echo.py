@@ -1,25 +1,26 @@
 """Which command a joint's 5-bit seq echo names, unwrapped against the host's command count.
 
-FEEDBACK carries no SYNC counter, only the low 5 bits (protocol 2; 4 in protocol 1) of the seq
-of the command the drive latched at the SYNC it answers. Frames keep their order, so the host
-can follow the echo per joint:
+FEEDBACK carries no SYNC counter, only the low 5 bits of the seq of the command the drive
+latched at the SYNC it answers. Frames keep their order on every bus here, so the host can follow
+the echo per joint:
 
 - unchanged: it names the same command as before. Commands sent meanwhile make it *held*; held
   twice in a row is a drive that does not get its commands (once can be timing: no command went
   out between two SYNCs). It never passes for fresh when the count wraps past it (every 32).
-- moving: it advances by as little as its low bits allow, so an answer that comes late (a burst
-  after a stall) never looks newer than it is.
+- moving forward: by as little as its low bits allow, so an answer that comes late (a burst after
+  a stall) never looks newer than it is.
+- moving back (by at most ``REORDER_WINDOW``): an answer older than one already seen, overtaken on
+  the way: ``reordered``; it changes nothing (its data is older than what the host has).
+- moving past the newest command sent: ``foreign`` (a second commander's seq latched by the drive).
 - the first answer names the newest command with its low bits; one that names none of ours yet (a
   drive that still echoes an earlier host) is provisional until its echo first moves.
-- after 32 or more answers or commands went missing, the least advance can fall a multiple of 32
-  behind for good; two on-time answers in consecutive cycles whose echo moved to the last
-  command's low bits re-anchor it (a burst of late answers never has two: their bits differ by
-  one from frame to frame, and an unchanged echo never counts).
-Ages of 32 commands or more cannot be told from 5 bits; supervision trips on staleness before
-(``stale_feedback_cycles`` is at most 31), so an answer 16 or 32 commands late never passes for fresh.
 
-An echo that moves past the newest command sent names a command the host never sent: ``foreign``
-says so for that answer (a second commander's seq latched by the drive).
+When the echo moves while 32 or more commands went by since the one it named, its bits cannot
+tell how far it moved: the count is then ``uncertain`` (the least advance is kept, so the data
+looks as old as it can be, never fresher) and the answer is never fresh. Bits alone never restore
+it: an answer 32 or 64 commands late has the same bits as a current one. The driver restores it
+with ``anchor()`` when the torque the drive reports applying matches the torque sent with exactly
+one of the candidate commands (``candidates()``): the data then proves its own age.
 """
 
 from __future__ import annotations
@@ -29,6 +30,10 @@ from hilctl_drivers.codec import SEQ_ECHO_MASK
 ECHO_MASK = SEQ_ECHO_MASK
 #: data ages (in commands) the echo tells apart: 0..31
 MAX_ECHO_AGE = ECHO_MASK
+#: an echo this many commands behind the newest one seen (or fewer) is a reordered answer
+REORDER_WINDOW = 15
+#: how far back a lost count is searched for the command an answer names (``candidates``)
+MAX_CANDIDATE_AGE = 255
 
 
 class EchoTracker:
@@ -37,31 +42,46 @@ class EchoTracker:
     def __init__(self) -> None:
         self.echoed = 0  # the command count the newest answer echoes
         self.stuck = False  # held twice or more
+        self.certain = True  # ``echoed`` is the command the drive latched, not only its least advance
+        self.foreign = False  # the last answer's echo named a command past the newest one sent
+        self.reordered = False  # the last answer was older than one already seen
         self._raw: int | None = None
         self._held = 0
         self._cmds_at_answer = 0
-        self._wrapped = 0  # consecutive on-time moving answers matching the last command, 16+ behind
         self._provisional = False  # the first answer named none of our commands
-        self.foreign = False  # the last answer's echo named a command past the newest one sent
 
-    def answer(self, echo: int, cmds: int, on_time: bool) -> int:
-        """Account an answer echoing ``echo`` when ``cmds`` commands have been sent (``on_time``: it
-        came while the host waited for this SYNC's); return the command count it echoes."""
-        moved = self._raw is not None and echo != self._raw
-        newest = cmds - ((cmds - echo) & ECHO_MASK)
-        if on_time and moved and echo == cmds & ECHO_MASK and cmds - self.echoed > MAX_ECHO_AGE:
-            self._wrapped = self._wrapped + 1 if cmds == self._cmds_at_answer + 1 else 1
+    def answer(self, echo: int, cmds: int) -> int:
+        """Account an answer echoing ``echo`` when ``cmds`` commands have been sent; return the
+        command count it echoes (for a reordered answer: the older command it names)."""
+        raw = self._raw
+        self.foreign = self.reordered = False
+        if raw is None or (self._provisional and echo != raw):
+            newest = cmds - ((cmds - echo) & ECHO_MASK)
+            self._provisional = raw is None and newest < 0
+            self.echoed, self._held, self.certain = max(newest, 0), 0, True
+        elif echo == raw:
+            self._held += 1 if cmds > self._cmds_at_answer else 0
         else:
-            self._wrapped = 0
-        if self._raw is None or (self._provisional and moved) or self._wrapped >= 2:
-            self._provisional = self._raw is None and newest < 0
-            echoed, held, self._wrapped = max(newest, 0), 0, 0
-        elif not moved:
-            echoed = self.echoed
-            held = self._held + (1 if cmds > self._cmds_at_answer else 0)
-        else:
-            echoed, held = self.echoed + ((echo - self._raw) & ECHO_MASK), 0
-        self.foreign = echoed > cmds
-        self.echoed = max(newest, 0) if self.foreign else echoed  # never a command not sent yet
-        self._raw, self._held, self.stuck, self._cmds_at_answer = echo, held, held >= 2, cmds
+            step = (echo - raw) & ECHO_MASK
+            if self.echoed + step > cmds:
+                back = ECHO_MASK + 1 - step
+                if back <= REORDER_WINDOW:
+                    self.reordered = True
+                    return self.echoed - back
+                self.foreign = True  # the drive latched a seq past the newest one sent
+                return self.echoed + step
+            if cmds - self.echoed > MAX_ECHO_AGE:
+                self.certain = False  # it may have moved 32 more (or 64, ...) than its bits say
+            self.echoed += step
+            self._held = 0
+        self._raw, self.stuck, self._cmds_at_answer = echo, self._held >= 2, cmds
         return self.echoed
+
+    def candidates(self, cmds: int) -> range:
+        """Uncertain count: the commands the last answer may name (its low bits, newest first)."""
+        newest = cmds - ((cmds - self.echoed) & ECHO_MASK)
+        return range(newest, max(newest - MAX_CANDIDATE_AGE, 0) - 1, -(ECHO_MASK + 1))
+
+    def anchor(self, count: int) -> None:
+        """The last answer is proved to name command ``count``: the count is certain again."""
+        self.echoed, self.certain = count, True

@@ -18,10 +18,14 @@ answer echoes, unwrapped from the 5-bit echo; one command per cycle in the loop)
 - ``HeartbeatLost``: no HEARTBEAT from a node for ``heartbeat_timeout_s`` while the host was
   listening: after a pause of the host itself (``listen`` calls further apart than that, e.g. its
   realtime set-up locking memory), heartbeat ages restart instead of blaming the drives.
-- ``ForeignFrame`` / ``ForeignCommand`` / ``ForeignEnable``: another commander: a frame only the
-  host sends (COMMAND, SYNC, ESTOP) heard on the bus, a feedback echoing a seq the host never
-  sent, a drive reporting ENABLED after the host disabled or ESTOPped it (see docs/safety.md,
-  "One commander"). Each is reported as it is seen, with what proves it.
+- ``ReorderedFeedback``: an answer older than one already seen (overtaken on the way): dropped,
+  counted, logged once per episode; never a foreign commander.
+- ``ForeignFrame`` / ``ForeignCommand`` / ``ForeignEnable`` / ``CommandMismatch`` /
+  ``ResetRefused``: another commander: a frame only the host sends (COMMAND, SYNC, ESTOP,
+  SESSION) heard on the bus, a feedback echoing a seq the host never sent, a drive reporting
+  ENABLED after the host disabled or ESTOPped it, an enabled drive applying a torque other than
+  the one sent with the seq it echoes, a drive refusing a reset or claim (EMCY 0xFF01) (see
+  docs/safety.md, "One commander"). Each is reported as it is seen, with what proves it.
 Each other event fires once on its transition, and again only after the condition has cleared.
 """
 
@@ -122,6 +126,36 @@ class ForeignCommand:
 
 
 @dataclass(frozen=True, slots=True)
+class CommandMismatch:
+    """Enabled ``node`` applies ``applied_nm`` where the host sent ``sent_nm`` with the seq it echoes
+    (``seq_echo``): it latched another commander's command."""
+
+    node: int
+    seq_echo: int
+    sent_nm: float
+    applied_nm: float
+    t_ns: int
+
+
+@dataclass(frozen=True, slots=True)
+class ResetRefused:
+    """``node`` refused a reset or claim (EMCY 0xFF01): someone without its session tried."""
+
+    node: int
+    state: DriveState
+    t_ns: int
+
+
+@dataclass(frozen=True, slots=True)
+class ReorderedFeedback:
+    """``node`` answered with data ``behind`` commands older than an answer already seen."""
+
+    node: int
+    behind: int
+    t_ns: int
+
+
+@dataclass(frozen=True, slots=True)
 class ForeignEnable:
     """``node`` reported ENABLED after the host disabled or ESTOPped it (and saw it leave ENABLED)."""
 
@@ -140,7 +174,12 @@ LinkEvent = (
     | ForeignFrame
     | ForeignCommand
     | ForeignEnable
+    | CommandMismatch
+    | ResetRefused
+    | ReorderedFeedback
 )
+#: the events that prove another commander (the ``foreign_commander`` check)
+Foreign = ForeignFrame | ForeignCommand | ForeignEnable | CommandMismatch | ResetRefused
 
 
 def fault_name(code: int) -> str:
@@ -189,15 +228,21 @@ class LinkSupervisor:
         self.events: list[LinkEvent] = []
 
     def emcy(self, frame: Emcy, t_ns: int) -> None:
-        if frame.code == EmcyCode.CLEARED:
+        if frame.code == EmcyCode.RESET_REFUSED:
+            self.events.append(ResetRefused(frame.node, frame.state, t_ns))
+        elif frame.code == EmcyCode.CLEARED:
             self.events.append(FaultCleared(frame.node, t_ns))
         else:
             self.events.append(
                 DriveFault(frame.node, frame.code, fault_name(frame.code), frame.state, frame.fault_bits, t_ns)
             )
 
-    def foreign(self, event: ForeignFrame | ForeignCommand | ForeignEnable) -> None:
+    def foreign(self, event: Foreign) -> None:
         """Another commander showed itself; reported in this cycle's events."""
+        self.events.append(event)
+
+    def event(self, event: LinkEvent) -> None:
+        """Something the driver classified (e.g. a reordered answer); reported in this cycle's events."""
         self.events.append(event)
 
     def heartbeat(self, index: int, t_ns: int) -> None:

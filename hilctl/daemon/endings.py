@@ -2,7 +2,8 @@
 
 - A clean end (the duration ran out, ``hilctl stop``, Ctrl-C) ramps the last command down to zero
   over ``RAMP_S`` on the loop's own cadence, then disables every drive explicitly: the drives never
-  wait for their watchdog (which would put them in safe-hold and raise EMCY 0x8130).
+  wait for their watchdog (which would put them in safe-hold and raise EMCY 0x8130). A drive that
+  does not disable (and is not safe on its own) is ESTOPped, as after a fault.
 - A fault ESTOPs the drives and listens for the profile's ``deployment.safe_listen_s`` on the
   link's timer, so the log shows the drives reach safe-hold / torque-off. What was observed decides
   the exit status: safe drives give ``EXIT_FAULT``; a drive still reported enabled, or not heard at
@@ -24,6 +25,8 @@ from hilctl_drivers.base import ArmDriver, DriveState, JointSample
 RAMP_S = 0.05
 #: cycles a clean end waits for every drive to report DISABLED
 DISABLE_CHECKS = 5
+#: the ESTOP reason of a clean end whose disable did not take
+ESTOP_DISABLE_FAILED = 2
 SAFE_STATES = frozenset({DriveState.SAFE_HOLD, DriveState.TORQUE_OFF, DriveState.FAULT, DriveState.DISABLED})
 
 
@@ -55,12 +58,14 @@ def ramp_down_and_disable(driver: ArmDriver, recorder: Recorder, timer: CycleTim
     recorder.event(
         "fault",
         cause="the drives did not disable on the host's command at the end"
-        + (" (they reached their safe state on their own: the host stalled)" if safe else ""),
+        + (" (they reached their safe state on their own: the host stalled)" if safe else ": ESTOP"),
         check="drive_fault",
         drive_states=names,
     )
-    recorder.event("state", state="safe" if safe else "not seen safe", drive_states=names)
-    return EXIT_FAULT if safe else EXIT_UNSAFE
+    if not safe:  # no end leaves a drive enabled: what does not disable is ESTOPped (and latched)
+        return hold_safe(driver, recorder, timer, 2 * DISABLE_CHECKS, ESTOP_DISABLE_FAILED)
+    recorder.event("state", state="safe", drive_states=names)
+    return EXIT_FAULT
 
 
 def hold_safe(

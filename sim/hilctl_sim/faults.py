@@ -28,12 +28,14 @@ from hilctl_drivers.codec import (
     ESTOP_ID,
     FEEDBACK_BASE,
     HEARTBEAT_BASE,
+    POSITION_BASE,
+    SESSION_BASE,
     STATUS_BASE,
     SYNC_ID,
     EmcyCode,
 )
 
-FrameKind = Literal["any", "sync", "command", "feedback", "emcy", "status", "heartbeat", "estop"]
+FrameKind = Literal["any", "sync", "command", "feedback", "emcy", "status", "heartbeat", "estop", "session", "position"]
 
 
 class _Model(BaseModel):
@@ -125,6 +127,8 @@ def frame_kind(arbitration_id: int) -> tuple[str, int | None]:
         return "sync", None
     for base, kind in (
         (HEARTBEAT_BASE, "heartbeat"),
+        (POSITION_BASE, "position"),
+        (SESSION_BASE, "session"),
         (STATUS_BASE, "status"),
         (COMMAND_BASE, "command"),
         (FEEDBACK_BASE, "feedback"),

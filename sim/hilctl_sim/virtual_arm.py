@@ -37,6 +37,7 @@ from hilctl_drivers.codec import (
     Feedback,
     FeedbackEncoder,
     Frame,
+    Session,
     message,
     messages,
 )
@@ -205,11 +206,7 @@ class VirtualArm:
         drive = self._by_command_id.get(msg.arbitration_id)
         if drive is not None and not msg.is_extended_id:  # the hot path: no frame object
             if drive.state is not DriveState.ENABLED:
-                latched = drive.next_seq_while_latched
-                if latched is None:
-                    self.decoder.reset_seq(drive.node)  # a re-arming drive accepts a restarted host's seq
-                else:
-                    self.decoder.set_last_seq(drive.node, latched - 1)  # only the owner's stream, not a stranger's
+                self.decoder.reset_seq(drive.node)  # a re-arming drive accepts a restarted host's seq
             values = self.decoder.command(drive.node, msg.data)
             if values is not None:
                 drive.on_command(values, t_s)
@@ -222,6 +219,8 @@ class VirtualArm:
         if isinstance(frame, Estop):
             for d in self.drives:
                 d.on_estop(t_s)
+        elif isinstance(frame, Session):
+            self._by_node[frame.node].on_session(frame, t_s)
 
     def _on_sync(self, t_s: float) -> None:
         self.syncs += 1
@@ -234,10 +233,13 @@ class VirtualArm:
             position = faults.position
             qs = [position(d.node, t_s, qs[i]) for i, d in enumerate(self.drives)]
         rows = [d.on_sync(t_s, qs[i], qds[i]) for i, d in enumerate(self.drives)]
+        anchors = [d.anchor for d in self.drives if d.anchor is not None]  # each ahead of its FEEDBACK
         if faults.touches_tx:  # frame faults act on frames
-            self._flush(t_s, [Feedback(d.node, *row) for d, row in zip(self.drives, rows)])
+            self._flush(t_s, [*anchors, *(Feedback(d.node, *row) for d, row in zip(self.drives, rows))])
             return
         out = self._feedback.encode(rows)
+        if anchors:
+            out = messages(anchors) + out
         queued = self._queued()
         if queued:
             out += messages(queued)

@@ -11,7 +11,20 @@ import pytest
 
 from hilctl_drivers import codec
 from hilctl_drivers.base import DriveState
-from hilctl_drivers.codec import Command, Decoder, Emcy, Estop, Feedback, Heartbeat, RejectReason, Status, Sync
+from hilctl_drivers.codec import (
+    Command,
+    Decoder,
+    Emcy,
+    Estop,
+    Feedback,
+    Heartbeat,
+    Position,
+    RejectReason,
+    Session,
+    SessionAction,
+    Status,
+    Sync,
+)
 
 N = 300
 
@@ -44,11 +57,13 @@ def _random_frames(rng: np.random.Generator) -> list[codec.Frame]:
             Feedback(
                 n,
                 _state(rng),
-                int(rng.integers(16)),
+                int(rng.integers(32)),
                 int(rng.integers(-(2**23), 2**23)) * 1e-6,
-                int(rng.integers(-(2**15), 2**15)) * 1e-3,
-                int(rng.integers(-(2**15), 2**15)) * 0.01,
+                int(rng.integers(-(2**11), 2**11)) * codec.VELOCITY_RAD_S_PER_LSB,
+                int(rng.integers(-(2**11), 2**11)) * codec.FEEDBACK_TORQUE_NM_PER_LSB,
             ),
+            Position(n, int(rng.integers(-(2**47), 2**47)) * 1e-6),
+            Session(n, int(rng.integers(2**32)), SessionAction(int(rng.integers(1, 3)))),
             Command(
                 n,
                 int(rng.integers(-(2**15), 2**15)) * 0.01,
@@ -105,11 +120,14 @@ SIGNALS = {
         "bus_voltage_v": "bus_voltage",
     },
     Heartbeat: {"state": "state"},
+    Position: {"position_rad": "position"},
+    Session: {"session": "session", "action": "action"},
 }
 
 
 def _close(a: object, b: object) -> bool:
-    return bool(np.isclose(float(a), float(b), rtol=0, atol=1e-9))  # type: ignore[arg-type]
+    # 48-bit positions at 1 urad: a float's rounding of 1.4e8 rad is about 3e-8
+    return bool(np.isclose(float(a), float(b), rtol=1e-15, atol=1e-9))  # type: ignore[arg-type]
 
 
 def test_crc8_sae_j1850_check_value() -> None:
@@ -127,8 +145,8 @@ def test_codec_matches_dbc_both_ways(db: cantools.database.Database) -> None:
             assert _close(getattr(frame, field), signals[sig]), (frame, field, signals)
         if isinstance(frame, Estop):
             assert signals["magic"] == codec.ESTOP_MAGIC
-        if isinstance(frame, Command):
-            assert signals["crc"] == codec.command_crc(fid, data)
+        if isinstance(frame, Command | Feedback | Position | Session):
+            assert signals["crc"] == codec.frame_crc(fid, data) == data[7]
         # the other way: cantools encodes, the codec decodes
         fresh = Decoder()
         back = fresh.decode(fid, msg.encode(signals))
@@ -140,7 +158,7 @@ def test_codec_matches_dbc_both_ways(db: cantools.database.Database) -> None:
 
 def test_codec_ids_and_lengths_are_the_dbcs(db: cantools.database.Database) -> None:
     ids = {m.frame_id: m.length for m in db.messages}
-    assert len(ids) == 2 + 5 * 7
+    assert len(ids) == 2 + 7 * 7
     for n in codec.NODE_IDS:
         for frame in (
             Emcy(n, 0, 0, DriveState.DISABLED, 0, 0),
@@ -148,21 +166,37 @@ def test_codec_ids_and_lengths_are_the_dbcs(db: cantools.database.Database) -> N
             Command(n, 0, False, False, 0),
             Status(n, 0, 0, 0, 0, 0),
             Heartbeat(n, DriveState.DISABLED),
+            Position(n, 0.0),
+            Session(n, 0, SessionAction.CLAIM),
         ):
             assert ids[frame.arbitration_id] == len(frame.encode())
 
 
-def test_encode_saturates_instead_of_wrapping() -> None:
+def test_feedback_position_wraps_and_position_frame_carries_it_whole() -> None:
+    """FEEDBACK's 24-bit position wraps (the host unwraps it); velocity and torque saturate (a drive
+    flags a velocity it cannot carry: EMCY 0x7300); POSITION carries 100 rad as 100 rad."""
     d = Decoder()
     fb = d.decode(0x181, Feedback(1, DriveState.ENABLED, 0, 100.0, -100.0, 1e6).encode())
     assert isinstance(fb, Feedback)
-    assert fb.position_rad == pytest.approx((2**23 - 1) * 1e-6)
-    assert fb.velocity_rad_s == pytest.approx(-(2**15) * 1e-3)
-    assert fb.torque_nm == pytest.approx((2**15 - 1) * 0.01)
+    assert fb.position_rad == pytest.approx(100.0 - 6 * codec.POSITION_WINDOW_RAD)
+    assert fb.velocity_rad_s == pytest.approx(-(2**11) * codec.VELOCITY_RAD_S_PER_LSB)
+    assert fb.torque_nm == pytest.approx((2**11 - 1) * codec.FEEDBACK_TORQUE_NM_PER_LSB)
+    pos = d.decode(0x381, Position(1, 100.0).encode())
+    assert isinstance(pos, Position) and pos.position_rad == pytest.approx(100.0, abs=1e-9)
 
 
 def _cmd(seq: int, tau: float = 1.0) -> bytes:
     return Command(1, tau, True, False, seq).encode()
+
+
+def _with_crc(fid: int, body: bytes) -> bytes:
+    return body[:7] + bytes([codec.frame_crc(fid, body)])
+
+
+def _fb_bits_flipped() -> bytes:
+    data = bytearray(Feedback(1, DriveState.ENABLED, 3, 1.0, 0.0, 2.0).encode())
+    data[2] ^= 0x10  # one position bit: 184 Nm or 8.4 rad off would pass without the CRC
+    return bytes(data)
 
 
 @pytest.mark.parametrize(
@@ -176,7 +210,12 @@ def _cmd(seq: int, tau: float = 1.0) -> bytes:
         (0x080, bytes(2), RejectReason.WRONG_LENGTH),
         (0x123, bytes(8), RejectReason.UNKNOWN_ID),
         (0x188, bytes(8), RejectReason.UNKNOWN_ID),  # node 8 does not exist
-        (0x181, bytes([0x0F]) + bytes(7), RejectReason.BAD_VALUE),  # state 15 is not a drive state
+        (0x181, bytes(8), RejectReason.BAD_CRC),  # FEEDBACK carries a CRC too (protocol 3)
+        (0x181, _fb_bits_flipped(), RejectReason.BAD_CRC),
+        (0x182, Feedback(1, DriveState.ENABLED, 3, 1.0, 0.0, 2.0).encode(), RejectReason.BAD_CRC),
+        (0x181, _with_crc(0x181, bytes([0x07]) + bytes(7)), RejectReason.BAD_VALUE),  # state 7 is not one
+        (0x301, _with_crc(0x301, bytes(4) + bytes([9]) + bytes(3)), RejectReason.BAD_VALUE),  # action 9
+        (0x381, bytes(8), RejectReason.BAD_CRC),
         (0x001, bytes([0x00, 0x01]), RejectReason.BAD_VALUE),  # ESTOP without its magic
     ],
 )
@@ -232,7 +271,7 @@ def test_crc_by_power_tables_equals_the_byte_loop() -> None:
     for _ in range(2000):
         fid = int(rng.integers(0x201, 0x208))
         body = bytes(rng.integers(256, size=8).tolist())
-        assert codec.command_crc(fid, body) == codec.crc8_j1850(fid.to_bytes(2, "little") + body[:7])
+        assert codec.frame_crc(fid, body) == codec.crc8_j1850(fid.to_bytes(2, "little") + body[:7])
 
 
 def test_feedback_encoder_and_command_fast_path_match_the_frames() -> None:
@@ -240,7 +279,7 @@ def test_feedback_encoder_and_command_fast_path_match_the_frames() -> None:
     nodes = [2, 3]
     enc = codec.FeedbackEncoder(nodes)
     for _ in range(200):
-        rows = [(_state(rng), int(rng.integers(32)), *(float(x) for x in rng.uniform(-10, 10, 3))) for _ in nodes]
+        rows = [(_state(rng), int(rng.integers(32)), *(float(x) for x in rng.uniform(-30, 30, 3))) for _ in nodes]
         frames = [Feedback(n, *row) for n, row in zip(nodes, rows)]
         assert [(m.arbitration_id, bytes(m.data)) for m in enc.encode(rows)] == [
             (f.arbitration_id, f.encode()) for f in frames
@@ -283,18 +322,20 @@ def test_data_frame_is_the_message_python_can_builds() -> None:
 
 def test_feedback_fast_path_counts_as_decode() -> None:
     d = Decoder([1])
-    fb = Feedback(1, DriveState.ENABLED, 5, 0.25, -1.5, 3.0)
-    assert d.feedback(fb.encode()) == (fb.state, fb.seq_echo, fb.position_rad, fb.velocity_rad_s, fb.torque_nm)
+    fb = Feedback(1, DriveState.ENABLED, 5, 0.25, -1.5, 3.2)
+    assert d.feedback(0x181, fb.encode()) == (fb.state, fb.seq_echo, fb.position_rad, fb.velocity_rad_s, fb.torque_nm)
     assert d.decode(0x181, fb.encode()) == fb
-    assert d.feedback(bytes(7)) is None and d.rejected[RejectReason.WRONG_LENGTH] == 1
+    assert d.feedback(0x181, bytes(7)) is None and d.rejected[RejectReason.WRONG_LENGTH] == 1
+    assert d.feedback(0x181, _fb_bits_flipped()) is None and d.rejected[RejectReason.BAD_CRC] == 1
     assert d.accepted == 2
 
 
 def test_the_dbc_names_the_codec_protocol_version(db: cantools.database.Database) -> None:
-    """Protocol 2: FEEDBACK state in 3 bits, seq echo in 5; the DBC's VERSION and attribute say so."""
+    """Protocol 3 (FEEDBACK state in 3 bits, seq echo in 5, a CRC); the DBC's VERSION and attribute say so."""
     assert db.version == f"hilctl joint protocol {codec.PROTOCOL_VERSION}"
     assert db.dbc is not None and db.dbc.attributes["ProtocolVersion"].value == codec.PROTOCOL_VERSION
     fb = db.get_message_by_name("FEEDBACK_1")
     echo = fb.get_signal_by_name("seq_echo")
     assert (echo.start, echo.length) == (3, codec.SEQ_ECHO_BITS)
     assert fb.get_signal_by_name("state").length == 3
+    assert fb.get_signal_by_name("crc").start == 56

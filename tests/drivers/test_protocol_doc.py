@@ -8,7 +8,15 @@ from pathlib import Path
 import cantools
 
 DOC = Path(__file__).resolve().parents[2] / "docs" / "protocol.md"
-PER_NODE = {"EMCY": 0x080, "FEEDBACK": 0x180, "COMMAND": 0x200, "STATUS": 0x280, "HEARTBEAT": 0x700}
+PER_NODE = {
+    "EMCY": 0x080,
+    "FEEDBACK": 0x180,
+    "COMMAND": 0x200,
+    "STATUS": 0x280,
+    "SESSION": 0x300,
+    "POSITION": 0x380,
+    "HEARTBEAT": 0x700,
+}
 
 
 def _signal(s: cantools.database.can.Signal) -> str:

@@ -1,4 +1,5 @@
-"""One commander (issue 9 item 2): a second commander is detected within 2 cycles, in lock-step.
+"""One commander (issue 9 item 2, issue 19 item 2): a second commander is detected within 2 cycles,
+in lock-step (the realtime case: ``test_latch.py``).
 
 On the in-process link a frame sent through the arm's end of the bus is what a third party on the
 wire shows the host; one sent through the host's end reaches the drives as if a second host with
@@ -22,15 +23,15 @@ from hilctl.exit_codes import EXIT_FAULT, EXIT_UNSAFE
 from hilctl.recorder.process import Recorder
 from hilctl.watchdogs import Watchdogs
 from hilctl_drivers.base import DriveState, JointSample
-from hilctl_drivers.codec import Command, Estop, Sync
+from hilctl_drivers.codec import Command, Estop, Session, SessionAction, Sync
 from hilctl_drivers.inproc_bus import InProcessBus
-from hilctl_drivers.supervision import ForeignCommand, ForeignEnable, ForeignFrame
+from hilctl_drivers.supervision import CommandMismatch, ForeignCommand, ForeignEnable, ForeignFrame
 from tests.sim.conftest import Rig, lockstep  # noqa: F401  (the fixture)
 
 BOUND_CYCLES = 1  # measured: every case shows in the first sample after the injection (issue bound: 2)
 
 
-def _msg(frame: Command | Estop | Sync) -> can.Message:
+def _msg(frame: Command | Estop | Sync | Session) -> can.Message:
     return can.Message(arbitration_id=frame.arbitration_id, data=frame.encode(), is_extended_id=False)
 
 
@@ -84,8 +85,8 @@ def _verdict(wd: Watchdogs, sample: JointSample) -> Check:
 
 @pytest.mark.parametrize(
     "frame",
-    [Command(1, 300.0, True, False, 77), Estop(3), Sync(9)],
-    ids=["command", "estop", "sync"],
+    [Command(1, 300.0, True, False, 77), Estop(3), Sync(9), Session(2, 12345, SessionAction.RESET)],
+    ids=["command", "estop", "sync", "session"],
 )
 def test_a_frame_on_the_wire_the_host_did_not_send(lockstep: Callable[..., Rig], frame: Any) -> None:  # noqa: F811
     rig = _running(lockstep)
@@ -106,25 +107,32 @@ def test_a_latched_command_the_host_never_sent(lockstep: Callable[..., Rig]) -> 
     assert Check.FOREIGN_COMMANDER in _verdict(_watchdogs(), sample)
 
 
-def _reenable(rig: Rig, node: int, seq: int) -> None:
-    """A second commander's fault reset then enable, each latched by its own SYNC."""
-    rig.host_bus.send(_msg(Command(node, 0.0, False, True, seq & 0xFF)))
-    rig.host_bus.send(_msg(Sync(0)))
-    rig.host_bus.send(_msg(Command(node, 30.0, True, False, (seq + 1) & 0xFF)))
+def _reenable(rig: Rig, node: int, session: int) -> None:
+    """A second commander that read the owner's session off the wire (the documented limit of a
+    raw bus): reset, claim, then enable, latched by a SYNC."""
+    rig.host_bus.send(_msg(Session(node, session, SessionAction.RESET)))
+    rig.host_bus.send(_msg(Session(node, 99, SessionAction.CLAIM)))
+    rig.host_bus.send(_msg(Command(node, 30.0, True, False, 200)))
     rig.host_bus.send(_msg(Sync(0)))
     rig.arm.handle_frames()
 
 
-def test_a_blind_second_commander_cannot_clear_the_estop_latch(lockstep: Callable[..., Rig]) -> None:  # noqa: F811
+def test_an_echo_following_commander_is_detected_within_2_cycles(lockstep: Callable[..., Rig]) -> None:  # noqa: F811
+    """It reads each FEEDBACK and sends the host's next seq first, with its own torque: the drive
+    latches it and drops the host's as a repeat. Its echo is the host's own; the torque is not."""
     rig = _running(lockstep)
-    rig.driver.estop(1)
-    rig.read()
-    _reenable(rig, 1, rig.driver._cmds + 7)  # not the owner's next seq
-    for _ in range(20):
-        rig.read()
-    drive = rig.arm.drives[0]
-    assert drive.estop_latched and drive.state is not DriveState.ENABLED
-    assert drive.refused_commands == 2
+    cycles = 0
+    while cycles < 10:
+        cycles += 1
+        rig.host_bus.send(_msg(Command(1, -40.0, True, False, (rig.driver._cmds + 1) & 0xFF)))
+        rig.driver.write([0.0, 0.0])
+        sample = rig.read()
+        if any(isinstance(e, CommandMismatch) for e in sample.events):
+            break
+    assert cycles <= BOUND_CYCLES  # latched at this SYNC, reported by its FEEDBACK
+    ev = next(e for e in sample.events if isinstance(e, CommandMismatch))
+    assert (ev.node, ev.sent_nm) == (1, 0.0) and ev.applied_nm == pytest.approx(-40.0, abs=0.1)
+    assert Check.FOREIGN_COMMANDER in _verdict(_watchdogs(), sample)
 
 
 def test_the_owner_clears_the_latch_by_its_reset_handshake(lockstep: Callable[..., Rig]) -> None:  # noqa: F811
@@ -151,8 +159,8 @@ def test_a_drive_re_enabled_after_the_estop_is_detected_and_ends_unsafe(lockstep
     for _ in range(3):
         rig.read()
     assert rig.arm.drives[0].state is DriveState.SAFE_HOLD
-    # a second commander that follows the owner's stream (it watches the bus) does get through
-    _reenable(rig, 1, rig.driver._cmds + 1)
+    # a second commander that read the session off the wire does get through (a raw bus's limit)
+    _reenable(rig, 1, rig.arm.drives[0].session or 0)
     assert rig.arm.drives[0].state is DriveState.ENABLED
     k, _ = _cycles_until(rig, ForeignEnable)
     assert k <= BOUND_CYCLES
@@ -168,7 +176,7 @@ def test_hold_safe_reports_a_drive_re_enabled_during_the_listen(lockstep: Callab
         rig.timer.wait()
         if not attacked and rig.arm.drives[0].state is DriveState.SAFE_HOLD:
             attacked = True
-            _reenable(rig, 1, rig.driver._cmds + 1)
+            _reenable(rig, 1, rig.arm.drives[0].session or 0)
 
     timer = cast(Any, type("T", (), {"wait": staticmethod(wait), "period_s": rig.timer.period_s})())
     code = hold_safe(rig.driver, cast(Recorder, log), timer, 20, 1)

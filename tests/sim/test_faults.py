@@ -13,7 +13,15 @@ from pydantic import ValidationError
 from hilctl.control.model import TwoLinkModel
 from hilctl_drivers.base import DriveState, JointSample
 from hilctl_drivers.codec import RejectReason
-from hilctl_drivers.supervision import CommLoss, CommRestored, DriveFault, FaultCleared, SeqGap
+from hilctl_drivers.supervision import (
+    CommLoss,
+    CommRestored,
+    DriveFault,
+    FaultCleared,
+    Foreign,
+    ReorderedFeedback,
+    SeqGap,
+)
 from hilctl_sim.faults import FaultConfig
 from hilctl_sim.truth import TruthRecorder, load_truth
 from hilctl_sim.virtual_arm import VirtualArmConfig
@@ -117,8 +125,8 @@ def test_lost_commands_show_as_a_stuck_seq_echo(lockstep: RigFactory) -> None:
     assert _events(samples, CommLoss) == []  # answered every time, and old by 8 < 10 commands
 
 
-def test_a_stuck_echo_never_passes_for_fresh_when_its_4_bits_wrap(lockstep: RigFactory) -> None:
-    # 40 commands lost: the stuck echo equals the last command's low 4 bits again at 16 and 32
+def test_a_stuck_echo_never_passes_for_fresh_and_an_ambiguous_move_stays_uncertain(lockstep: RigFactory) -> None:
+    # 40 commands lost: the stuck echo equals the last command's low 5 bits again at 32
     rig = lockstep(
         faults={
             "frames": [
@@ -128,12 +136,15 @@ def test_a_stuck_echo_never_passes_for_fresh_when_its_4_bits_wrap(lockstep: RigF
     )
     samples, _ = _run(rig, 300)
     stale = [i for i, s in enumerate(samples) if not s.fresh[0]]
-    # 40 lost, plus the first answer after: it moves by the least its bits allow (still 32 behind)
-    # and only the second on-time match re-anchors
-    assert len(stale) == 41 and stale == list(range(stale[0], stale[0] + 41))
+    # the drive's watchdog tripped after 20 ms (safe-hold: latched, so it applies no command torque);
+    # when its echo moves again, its bits cannot tell 8 commands from 40: the count is uncertain and
+    # nothing the drive reports can prove it, so its data is never taken for fresh again
+    assert stale == list(range(stale[0], 300)) and stale[0] == 100
+    assert rig.arm.drives[0].state in (DriveState.SAFE_HOLD, DriveState.TORQUE_OFF)
     assert [(e.node, e.late, e.missed_cycles) for e in _events(samples, CommLoss)] == [(1, True, 10)]
-    assert len(_events(samples, CommRestored)) == 1  # once, when commands get through again
+    assert _events(samples, CommRestored) == []
     assert [(e.node, e.lag) for e in _events(samples, SeqGap)] == [(1, 3)]
+    assert all(s.fresh[1] for s in samples)
 
 
 def test_corrupted_commands_are_rejected_by_crc(lockstep: RigFactory) -> None:
@@ -256,3 +267,38 @@ def test_ground_truth_recorded_per_physics_step(lockstep: RigFactory, tmp_path: 
     for _ in range(20):
         rec.append(rig.arm.truth(), 0)
     assert len(rec) == 20 and rec.arrays()["q_rad"].shape == (20, 2)
+
+
+def test_corrupted_feedback_is_rejected_by_crc_counted_and_never_used(lockstep: RigFactory) -> None:
+    """One flipped bit in a FEEDBACK (the injector's corruption) fails its CRC: protocol 2 took
+    184 Nm and positions 8.4 rad off as measurements."""
+    rig = lockstep(faults={"frames": [{"action": "corrupt", "direction": "tx", "frame": "feedback", "rate": 0.2}]})
+    samples, truths = _run(rig, 500)
+    corrupt = rig.arm.faults.counts["corrupt"]
+    assert rig.driver.decoder.rejected == {RejectReason.BAD_CRC: corrupt} and 120 < corrupt < 280
+    assert rig.driver.counters()["rejected_frames"] == {RejectReason.BAD_CRC: corrupt}
+    for s, truth in zip(samples, truths):
+        fresh = s.fresh
+        # every value the host holds came from an intact frame: fresh ones are this SYNC's truth
+        assert np.abs(s.q_rad[fresh] - truth.q_rad[fresh]).max(initial=0.0) <= 0.5e-6 + 1e-12
+    assert 0.1 < np.mean([not s.fresh.all() for s in samples]) < 0.5
+
+
+def test_reordered_and_late_feedback_is_classified_never_a_foreign_commander(lockstep: RigFactory) -> None:
+    """A third of node 1's answers held back 1.5 periods: they arrive after newer ones (reordered)
+    or after their SYNC (late); a burst window delays every answer. None is a foreign commander."""
+    delay = {"action": "delay", "direction": "tx", "frame": "feedback", "node": 1}
+    rig = lockstep(
+        faults={
+            "frames": [
+                {**delay, "delay_s": 0.0015, "rate": 0.33, "start_s": 0.05, "duration_s": 0.2},
+                {**delay, "delay_s": 0.004, "start_s": 0.3, "duration_s": 0.05},
+            ]
+        }
+    )
+    samples, _ = _run(rig, 500)
+    events = [e for s in samples for e in s.events]
+    assert not [e for e in events if isinstance(e, Foreign)]
+    assert rig.driver.reordered_feedback > 10 and _events(samples, ReorderedFeedback)
+    assert rig.driver.late_feedback > 10
+    assert all(s.fresh.all() for s in samples[400:])  # and the link is fresh again after the bursts

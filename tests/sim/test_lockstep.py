@@ -14,7 +14,7 @@ from hilctl.control.model import TwoLinkModel
 from hilctl.exceptions import DriverStateError
 from hilctl_drivers.base import DriverState, DriveState, JointInfo
 from hilctl_drivers.can_driver import CanArmDriver
-from hilctl_drivers.codec import Command
+from hilctl_drivers.codec import FEEDBACK_TORQUE_NM_PER_LSB, VELOCITY_RAD_S_PER_LSB, Command
 from hilctl_drivers.echo import MAX_ECHO_AGE
 from hilctl_drivers.supervision import CommLoss, DriveFault, HeartbeatLost
 
@@ -46,8 +46,10 @@ def test_stream_torque_2s_feedback_matches_mujoco_within_resolution(lockstep: Ri
     q_true_a = np.array(q_true)
     assert np.ptp(q_true_a, axis=0).min() > 0.05  # the arm really moved
     assert np.abs(np.array(q_fb) - q_true_a).max() <= 0.5e-6 + 1e-12
-    assert np.abs(np.array(qd_fb) - np.array(qd_true)).max() <= 0.5e-3 + 1e-12
-    assert np.abs(np.array(tau_fb) - np.array(tau_true)).max() <= 0.005 + 1e-12
+    assert np.abs(np.array(qd_fb) - np.array(qd_true)).max() <= VELOCITY_RAD_S_PER_LSB / 2 + 1e-12
+    # FEEDBACK k reports the torque applied from SYNC k on: the truth over the period after it
+    tau_err = np.array(tau_fb[:-1]) - np.array(tau_true[1:])
+    assert np.abs(tau_err).max() <= FEEDBACK_TORQUE_NM_PER_LSB / 2 + 1e-12
     assert not drv.decoder.rejected and not arm.decoder.rejected
 
 
