@@ -9,20 +9,21 @@ paper's conditions, feasibility and bus load are checked by ``hilctl.config.vali
 
 from __future__ import annotations
 
-import ipaddress
 import re
-import socket
 from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, field_validator, model_validator
 
 from hilctl.bounds import FiniteFloat, NonNegativeFinite
 from hilctl.config.plant import SimConfig, TwoLinkModelConfig, steps_per_period
+from hilctl.control import registry as controllers
 from hilctl.control.model import TwoLinkParams
-from hilctl.control.params import ControllerParams, EsoRbfParams, KalmanParams, PidParams, RobustAdaptiveParams
+from hilctl.control.params import KalmanParams
+from hilctl.control.registry import ControllerParams
 from hilctl.control.trajectory import Sinusoid
 from hilctl.recorder.options import RecorderOptions
 from hilctl_drivers.echo import MAX_ECHO_AGE
+from hilctl_drivers.endpoints import check_endpoint
 from hilctl_drivers.link import BUILTIN_LINKS
 
 Policy = Literal["off", "warn", "clamp", "trip"]
@@ -143,54 +144,6 @@ class TrajectoryConfig(_Section):
 
     def sinusoid(self) -> Sinusoid:
         return Sinusoid(self.amplitude_rad, self.omega_rad_s, self.phase_rad, self.offset_rad)
-
-
-_ENDPOINT = re.compile(r"^(tcp|udp|tls|quic)/(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):(\d{1,5})$")
-
-
-def _numeric_host(host: str) -> ipaddress.IPv4Address | ipaddress.IPv6Address | None:
-    """The address a numeric host means to the OS, in every spelling it accepts, else None (a name).
-
-    ``inet_aton`` (which the resolver falls back to) reads ``0``, ``0x0``, ``0.0``, ``017.0.0.1``
-    (octal) and ``127.1`` as IPv4 addresses; an IPv4-mapped IPv6 address means its IPv4 one.
-    """
-    try:
-        addr: ipaddress.IPv4Address | ipaddress.IPv6Address = ipaddress.ip_address(host)
-    except ValueError:
-        if ":" in host:
-            raise ValueError(f"{host!r} is not an IPv6 address") from None
-        try:
-            addr = ipaddress.IPv4Address(socket.inet_aton(host))
-        except OSError:
-            return None
-    if isinstance(addr, ipaddress.IPv6Address) and addr.ipv4_mapped is not None:
-        return addr.ipv4_mapped
-    return addr
-
-
-def check_endpoint(endpoint: str) -> str:
-    """A Zenoh endpoint ``proto/host:port``; wildcard, broadcast and multicast addresses are refused."""
-    m = _ENDPOINT.match(endpoint)
-    if m is None:
-        raise ValueError(f"{endpoint!r} is not a Zenoh endpoint like 'tcp/127.0.0.1:7447'")
-    host, port = m.group(2).strip("[]"), int(m.group(3))
-    if not 1 <= port <= 65535:
-        raise ValueError(f"{endpoint!r}: port must be in 1..65535")
-    try:
-        addr = _numeric_host(host)
-    except ValueError as exc:
-        raise ValueError(f"{endpoint!r}: {exc}") from None
-    if addr is None:
-        return endpoint  # a host name: resolved by Zenoh
-    if addr.is_unspecified:
-        raise ValueError(
-            f"{endpoint!r} binds every interface ({addr}); name an explicit address (127.0.0.1 by default)"
-        )
-    if addr.is_multicast or addr == ipaddress.IPv4Address("255.255.255.255"):
-        raise ValueError(
-            f"{endpoint!r} is a multicast or broadcast address ({addr}); hilctl never enables Zenoh multicast"
-        )
-    return endpoint
 
 
 Endpoint = Annotated[str, Field(min_length=1)]
@@ -510,7 +463,8 @@ class Profile(_Section):
         problems: list[str] = []
         if self.trajectory.n_joints != n:
             problems.append(f"trajectory: has {self.trajectory.n_joints} entries per list, arm.joints lists {n}")
-        for field, values in _per_joint_gains(self.controller):
+        for field in controllers.get(self.controller.kind).per_joint:
+            values = getattr(self.controller, field)
             if len(values) != n:
                 problems.append(f"controller.{field}: has {len(values)} entries, arm.joints lists {n}")
         if self.sim is not None and self.sim.q0_rad is not None and len(self.sim.q0_rad) != n:
@@ -580,13 +534,3 @@ class Profile(_Section):
 
 LOCKSTEP_OVERRIDES: tuple[str, ...] = ("link={kind: sim-in-process}",)
 """``--set`` overrides that turn a sim profile into its lock-step twin (the CLI's ``--lockstep``)."""
-
-
-def _per_joint_gains(
-    params: EsoRbfParams | PidParams | RobustAdaptiveParams,
-) -> list[tuple[str, tuple[FiniteFloat, ...]]]:
-    """The controller's per-joint tuples (their lengths must match the arm)."""
-    return [(name, value) for name, value in params if isinstance(value, tuple) and name in _PER_JOINT]
-
-
-_PER_JOINT = frozenset({"K1", "K2", "iota"})

@@ -16,10 +16,8 @@
 from __future__ import annotations
 
 import os
-import shutil
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -28,6 +26,8 @@ import can
 from hilctl.config.profile import Profile, SimOwnProcessLinkConfig
 from hilctl.daemon.timer import CycleTimer, LockstepTimer
 from hilctl.exceptions import DriverError
+from hilctl.lifetime import private_dir as private_dir_for
+from hilctl.lifetime import remove_private_dir
 from hilctl_drivers.base import DriveState
 from hilctl_drivers.bus import open_bus
 from hilctl_drivers.inproc_bus import InProcessBus
@@ -46,9 +46,7 @@ def virtual_arm_config(profile: Profile, record_path: str | None = None) -> Virt
         raise ValueError("profile has no sim section")
     q0 = sim.q0_rad if sim.q0_rad is not None else tuple(profile.trajectory.sinusoid()(0.0)[0])
     joints = profile.arm.joints
-    drive = DriveConfig(
-        torque_limit_nm=min(j.torque_limit_nm for j in joints), encoder_noise_rad=sim.sensor_noise.position_std_rad
-    )
+    drive = DriveConfig(encoder_noise_rad=sim.sensor_noise.position_std_rad)
     return VirtualArmConfig(
         true_model=sim.true_model or profile.arm.model,
         mass_scale=sim.mass_scale,
@@ -58,6 +56,7 @@ def virtual_arm_config(profile: Profile, record_path: str | None = None) -> Virt
         timestep_s=sim.timestep_s,
         node_ids=tuple(j.node_id for j in joints),
         drive=drive,
+        torque_limits_nm=tuple(j.torque_limit_nm for j in joints),
         disturbance=sim.disturbance,
         seed=sim.seed,
         faults=sim.faults,
@@ -124,13 +123,13 @@ class OwnProcessSimLink(ArmLink):
     def open(cls, profile: Profile, context: LinkContext) -> OwnProcessSimLink:
         link = profile.link
         assert isinstance(link, SimOwnProcessLinkConfig)
-        private_dir = Path(tempfile.mkdtemp(prefix=f"hilctl-{context.deployment_id[:40]}-"))  # 0700
+        private_dir = private_dir_for(context.deployment_id)  # 0700, swept by the next run if left
         try:
             cfg_file = private_dir / "arm.json"
             cfg = virtual_arm_config(profile, record_path=str(context.out_dir / f"{context.deployment_id}.truth.npz"))
             cfg_file.write_text(cfg.model_dump_json())
             argv = [sys.executable, "-m", "hilctl_sim.arm_process", "--config", str(cfg_file)]
-            argv += ["--host-pid", str(os.getpid()), *_firmware_priority(profile)]
+            argv += ["--host-pid", str(os.getpid()), "--private-dir", str(private_dir), *_firmware_priority(profile)]
             if link.bus == "unix":
                 channel_dir = private_dir / link.channel
                 channel_dir.mkdir(mode=0o700)
@@ -148,7 +147,7 @@ class OwnProcessSimLink(ArmLink):
                 env={**os.environ, "PYTHONUNBUFFERED": "1"},
             )
         except BaseException:
-            shutil.rmtree(private_dir, ignore_errors=True)
+            remove_private_dir(private_dir)
             raise
         try:
             if link.bus == "unix":  # only the arm process may send to the daemon's socket
@@ -157,7 +156,7 @@ class OwnProcessSimLink(ArmLink):
                 bus = open_bus("zenoh", link.channel, connect=connect, role="host", tls=host_tls)
         except BaseException:
             _stop_process(proc)
-            shutil.rmtree(private_dir, ignore_errors=True)
+            remove_private_dir(private_dir)
             raise
         self = cls(bus, proc, private_dir, auth)
         try:
@@ -175,7 +174,7 @@ class OwnProcessSimLink(ArmLink):
             self.bus.shutdown()
         finally:
             _stop_process(self._proc)
-            shutil.rmtree(self._private_dir, ignore_errors=True)
+            remove_private_dir(self._private_dir)
 
 
 def _firmware_priority(profile: Profile) -> list[str]:

@@ -52,7 +52,7 @@ def _start_arm(tmp_path: Path, cfg: VirtualArmConfig, bus: str, *extra: str) -> 
             return UnixCanBus(str(channel))
     else:
         endpoint = free_loopback_endpoint()
-        argv += ["--zenoh-listen", endpoint]
+        argv += ["--zenoh-listen", endpoint, "--no-auth"]
 
         def open_bus() -> can.BusABC:
             return ZenohBus("hil0", connect=[endpoint])
