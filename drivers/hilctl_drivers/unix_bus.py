@@ -7,8 +7,9 @@ microseconds; the Zenoh bus takes hundreds, through its runtime's threads).
 
 - **The channel is a directory** only the deployment's user can enter: created ``0700`` when
   missing; an existing one must be a real directory of this uid that no one else can read or
-  enter. Each member binds its own datagram socket there (``<pid>-<n>.sock``) and a send reaches
-  every other member, as a frame on a CAN bus reaches every node. Own frames are never heard.
+  enter. Each member binds its own datagram socket there (``<pid>-<n>.sock``, named through the
+  directory's descriptor, so a deep directory is no problem) and a send reaches every other
+  member, as a frame on a CAN bus reaches every node. Own frames are never heard.
 - **Frames travel in SocketCAN's layout**: ``struct can_frame`` (16 bytes) or ``canfd_frame``
   (72 bytes), native byte order, so the bytes are what a kernel ``vcan`` would carry (packed
   with ``struct``: python-can's socketcan helpers cost 4 us a frame here, a third of a round
@@ -16,9 +17,9 @@ microseconds; the Zenoh bus takes hundreds, through its runtime's threads).
   frames as one datagram, one write per peer); the first frame's ``CANFD_FDF`` flag tells the
   kind. A datagram of any other length is counted and dropped.
 - **Sender credentials are checked** (``SO_PASSCRED``: the kernel attaches the sender's pid and
-  uid to every datagram). A datagram from another uid, from a socket outside the channel
-  directory (or unbound), or from a socket whose name does not carry the sender's pid (one
-  process posing as a member), or from a pid not in ``members`` when that is given, is dropped,
+  uid to every datagram). A datagram from another uid, from an unbound socket, from a socket whose
+  name does not carry the sender's pid (one process posing as another) or that is not in the
+  channel directory, or from a pid not in ``members`` when that is given, is dropped,
   counted in ``foreign_dropped`` and kept for ``take_foreign()``: the CAN driver reports it as a
   foreign frame, which the ``foreign_commander`` check sees.
 - **Receive blocks in the kernel** (``select`` with the timeout at microsecond resolution, then
@@ -51,8 +52,6 @@ from can.util import CAN_FD_DLC
 
 __all__ = ["ForeignDatagram", "UnixCanBus"]
 
-#: AF_UNIX path limit (``sun_path``) on Linux, with its terminating NUL
-MAX_SOCKET_PATH = 107
 #: largest datagram read at once: a batch of FD frames
 MAX_DATAGRAM = 64 * CANFD_MTU
 #: how often a sender looks for members that joined or left (a member that joins is heard this soon)
@@ -175,9 +174,12 @@ class UnixCanBus(can.BusABC):
         check_channel_dir(self._dir)
         self._pid, self._uid = os.getpid(), os.geteuid()
         self._name = f"{self._pid}-{next(_NUMBER)}.sock"
-        self._path = str(self._dir / self._name)
-        if len(self._path.encode()) > MAX_SOCKET_PATH:
-            raise can.CanInitializationError(f"bus socket path {self._path} is longer than {MAX_SOCKET_PATH} bytes")
+        self.socket_path = str(self._dir / self._name)
+        # sockets are named through the directory's descriptor (/proc/self/fd/N/NAME): an AF_UNIX
+        # path holds 107 bytes, a deployment's private directory may be deeper than that
+        self._dir_fd = os.open(self._dir, os.O_PATH | os.O_DIRECTORY)
+        self._via = f"/proc/self/fd/{self._dir_fd}/"
+        self._path = self._via + self._name
         self._members = None if members is None else frozenset(members)
         self.channel_info = f"unix datagram CAN bus {self._dir} as {self._name}"
         self._sock: socket.socket | None = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
@@ -188,7 +190,8 @@ class UnixCanBus(can.BusABC):
         except OSError as e:
             self._sock.close()
             self._sock = None
-            raise can.CanInitializationError(f"cannot bind {self._path}: {e.strerror}") from e
+            os.close(self._dir_fd)
+            raise can.CanInitializationError(f"cannot bind {self.socket_path}: {e.strerror}") from e
         self._fd = self._sock.fileno()
         self.channel = str(self._dir)
         self._peers: list[str] = []
@@ -214,17 +217,25 @@ class UnixCanBus(can.BusABC):
             if mtime != self._dir_mtime_ns:
                 self._dir_mtime_ns = mtime
                 with os.scandir(self._dir) as entries:
-                    self._peers = [e.path for e in entries if e.name.endswith(".sock") and e.name != self._name]
+                    names = [e.name for e in entries if e.name.endswith(".sock") and e.name != self._name]
+                self._peers = [self._via + n for n in names]
         return self._peers
 
     def _refusal(self, address: str, pid: int, uid: int) -> str | None:
         """Why a sender is not a member (None: it is)."""
         if uid != self._uid:
             return f"uid {uid} is not the bus owner's {self._uid}"
-        if not address or os.path.dirname(address) != str(self._dir):
-            return f"socket {address or '(unbound)'} is not in the bus directory"
-        if not os.path.basename(address).startswith(f"{pid}-"):
-            return f"pid {pid} sends from another member's socket {os.path.basename(address)}"
+        if not address:
+            return "socket (unbound) is not in the bus directory"
+        name = os.path.basename(address)  # the sender's own spelling of its path: only the name is ours to check
+        if not name.startswith(f"{pid}-"):
+            return f"pid {pid} sends from another member's socket {name}"
+        try:
+            in_dir = stat.S_ISSOCK(os.stat(self._via + name).st_mode)
+        except OSError:
+            in_dir = False
+        if not in_dir:
+            return f"socket {address} is not in the bus directory"
         if self._members is not None and pid not in self._members:
             return f"pid {pid} is not a member"
         return None
@@ -336,4 +347,5 @@ class UnixCanBus(can.BusABC):
             sock.close()
             with suppress(FileNotFoundError):
                 os.unlink(self._path)
+            os.close(self._dir_fd)
         super().shutdown()

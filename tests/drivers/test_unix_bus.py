@@ -161,7 +161,7 @@ def test_the_channel_directory_is_private(tmp_path: Path) -> None:
 def test_a_frame_from_another_uid_is_dropped_counted_and_reported(channel: Path) -> None:
     bus = UnixCanBus(str(channel))
     try:
-        _stranger(bus._path, bind=str(channel / "PID-0.sock"), uid=NOBODY, payload=_raw_frame(0x080, b"\x01"))
+        _stranger(bus.socket_path, bind=str(channel / "PID-0.sock"), uid=NOBODY, payload=_raw_frame(0x080, b"\x01"))
         assert bus.recv(0.2) is None
         assert bus.foreign_dropped == 1
         (refused,) = bus.take_foreign()
@@ -186,7 +186,7 @@ def test_a_process_that_is_not_a_member_is_refused(
     bus = UnixCanBus(str(channel))
     where = {None: None, "OUTSIDE": str(tmp_path / "PID-0.sock"), "1-0.sock": str(channel / "1-0.sock")}[bind]
     try:
-        _stranger(bus._path, bind=where, payload=_raw_frame(0x201, bytes(8)))
+        _stranger(bus.socket_path, bind=where, payload=_raw_frame(0x201, bytes(8)))
         assert bus.recv(0.2) is None
         (refused,) = bus.take_foreign()
         assert reason in refused.reason and refused.arbitration_id == 0x201
@@ -208,7 +208,7 @@ def test_members_admit_only_the_pids_given(channel: Path) -> None:
 def test_a_datagram_that_is_no_whole_frame_is_counted_and_dropped(pair: tuple[can.BusABC, can.BusABC]) -> None:
     a, b = pair
     assert isinstance(a, UnixCanBus) and isinstance(b, UnixCanBus)
-    a._sock.sendto(b"\x00" * 10, b._path)  # type: ignore[union-attr]
+    a._sock.sendto(b"\x00" * 10, b.socket_path)  # type: ignore[union-attr]
     a.send(SYNC)
     rx = b.recv(1.0)
     assert rx is not None and rx.arbitration_id == 0x080 and b.bad_datagrams == 1
@@ -244,7 +244,7 @@ def test_the_driver_reports_a_refused_sender_as_a_foreign_frame(channel: Path) -
     driver = CanArmDriver(bus, (JointInfo("j1", 1, 40.0, -3.0, 3.0),), feedback_timeout_s=0.001, own_bus=True)
     try:
         driver.open()
-        _stranger(bus._path, bind=str(channel / "PID-0.sock"), uid=NOBODY, payload=_raw_frame(0x201, bytes(8)))
+        _stranger(bus.socket_path, bind=str(channel / "PID-0.sock"), uid=NOBODY, payload=_raw_frame(0x201, bytes(8)))
         deadline = time.monotonic() + 5
         events: list[object] = []
         while not events and time.monotonic() < deadline:
@@ -252,3 +252,18 @@ def test_the_driver_reports_a_refused_sender_as_a_foreign_frame(channel: Path) -
         assert events and events[0].arbitration_id == 0x201 and events[0].node == 1
     finally:
         driver.close()
+
+
+def test_a_directory_deeper_than_a_socket_path_works(tmp_path: Path) -> None:
+    """AF_UNIX paths hold 107 bytes; the bus names its sockets through the directory's descriptor."""
+    deep = tmp_path / ("d" * 60) / ("e" * 60)
+    deep.parent.mkdir()
+    a, b = UnixCanBus(str(deep)), UnixCanBus(str(deep))
+    try:
+        assert len(a.socket_path) > 107
+        a.send(SYNC)
+        assert b.recv(1.0) is not None and b.foreign_dropped == 0
+    finally:
+        a.shutdown()
+        b.shutdown()
+    assert list(deep.iterdir()) == []

@@ -231,7 +231,8 @@ def test_a_squatter_on_the_arm_endpoint_hears_nothing_from_the_host(tmp_path: Pa
 
 
 def test_the_default_realtime_deployment_runs_over_mtls(tmp_path: Path) -> None:
-    """``hilctl run sim-nominal --duration 2``: arm process on the mTLS bus, cycles, a summary, exit 0.
+    """``hilctl run sim-nominal --duration 2 --set link.bus=zenoh``: arm process on the mTLS bus, cycles,
+    a summary, exit 0.
 
     On 2 shared cores under heavy load (load average 7+) the realtime run loses the link within
     the first second whatever the bus (measured with the unauthenticated bus too): up to three
@@ -240,6 +241,7 @@ def test_the_default_realtime_deployment_runs_over_mtls(tmp_path: Path) -> None:
     private_tmp.mkdir()
     env = {**os.environ, "HILCTL_STATE_DIR": str(tmp_path / "state"), "TMPDIR": str(private_tmp)}
     argv = [sys.executable, "-m", "hilctl", "run", "sim-nominal", "--duration", "2", "--json", "--out", str(tmp_path)]
+    argv += ["--set", "link.bus=zenoh"]  # the default bus is the kernel-socket one
     for _ in range(3):
         proc = subprocess.run(argv, capture_output=True, text=True, env=env, timeout=180, stdin=subprocess.DEVNULL)
         summary = json.loads(proc.stdout)

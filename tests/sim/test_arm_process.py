@@ -38,15 +38,18 @@ class ArmProcess:
     open_bus: Callable[[], can.BusABC]
 
 
-def _start_arm(tmp_path: Path, cfg: VirtualArmConfig, bus: str, *extra: str) -> ArmProcess:
-    """The arm process on ``bus`` (``unix``: its directory under ``tmp_path``; ``zenoh``: a fresh port)."""
+def _start_arm(tmp_path: Path, cfg: VirtualArmConfig, bus: str, *, fifo: bool = True) -> ArmProcess:
+    """The arm process on ``bus`` (``unix``: its directory under ``tmp_path``, FIFO as a deployment runs
+    it unless ``fifo`` is False; ``zenoh``: a fresh port)."""
     cfg_file = tmp_path / "arm.json"
     cfg_file.write_text(cfg.model_dump_json())
     truth = tmp_path / "truth.npz"
     argv = [sys.executable, "-m", "hilctl_sim.arm_process", "--config", str(cfg_file), "--record", str(truth)]
     if bus == "unix":
         channel = tmp_path / "can"
-        argv += ["--unix-channel", str(channel), "--host-pid", str(os.getpid()), "--sched-fifo", "81"]
+        argv += ["--unix-channel", str(channel), "--host-pid", str(os.getpid())]
+        if fifo:
+            argv += ["--sched-fifo", "81"]
 
         def open_bus() -> can.BusABC:
             return UnixCanBus(str(channel))
@@ -57,7 +60,7 @@ def _start_arm(tmp_path: Path, cfg: VirtualArmConfig, bus: str, *extra: str) -> 
         def open_bus() -> can.BusABC:
             return ZenohBus("hil0", connect=[endpoint])
 
-    proc = subprocess.Popen([*argv, *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"
     return ArmProcess(proc, cfg, truth, open_bus)
 
@@ -140,7 +143,8 @@ def test_a_stalled_arm_process_pauses_its_simulation_instead_of_tripping_its_dri
     # the simulating process is stopped for 45 ms with the host commanding all along: bursting
     # through the stall would show the drives 45 ms of simulated silence (watchdog 30 ms)
     cfg = VirtualArmConfig(q0_rad=tuple(Q_HOLD), drive={"watchdog_timeout_s": 0.03})
-    arm = _start_arm(tmp_path, cfg, "unix")
+    # at normal priority like this test's host: a FIFO arm would judge a host stalled by the machine
+    arm = _start_arm(tmp_path, cfg, "unix", fifo=False)
     proc = arm.proc
     try:
         bus = arm.open_bus()
