@@ -16,7 +16,9 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
+from hilctl.config.profile import RealtimeConfig
 from hilctl.control.model import TwoLinkModel
+from hilctl.daemon.realtime import realtime_section
 from hilctl_drivers.base import DriveState
 from hilctl_drivers.can_driver import CanArmDriver
 from hilctl_drivers.supervision import CommLoss, SeqGap
@@ -38,18 +40,16 @@ class ArmProcess:
     open_bus: Callable[[], can.BusABC]
 
 
-def _start_arm(tmp_path: Path, cfg: VirtualArmConfig, bus: str, *, fifo: bool = True) -> ArmProcess:
+def _start_arm(tmp_path: Path, cfg: VirtualArmConfig, bus: str) -> ArmProcess:
     """The arm process on ``bus`` (``unix``: its directory under ``tmp_path``, FIFO as a deployment runs
-    it unless ``fifo`` is False; ``zenoh``: a fresh port)."""
+    it; ``zenoh``: a fresh port)."""
     cfg_file = tmp_path / "arm.json"
     cfg_file.write_text(cfg.model_dump_json())
     truth = tmp_path / "truth.npz"
     argv = [sys.executable, "-m", "hilctl_sim.arm_process", "--config", str(cfg_file), "--record", str(truth)]
     if bus == "unix":
         channel = tmp_path / "can"
-        argv += ["--unix-channel", str(channel), "--host-pid", str(os.getpid())]
-        if fifo:
-            argv += ["--sched-fifo", "81"]
+        argv += ["--unix-channel", str(channel), "--host-pid", str(os.getpid()), "--sched-fifo", "81"]
 
         def open_bus() -> can.BusABC:
             return UnixCanBus(str(channel))
@@ -143,8 +143,9 @@ def test_a_stalled_arm_process_pauses_its_simulation_instead_of_tripping_its_dri
     # the simulating process is stopped for 45 ms with the host commanding all along: bursting
     # through the stall would show the drives 45 ms of simulated silence (watchdog 30 ms)
     cfg = VirtualArmConfig(q0_rad=tuple(Q_HOLD), drive={"watchdog_timeout_s": 0.03})
-    # at normal priority like this test's host: a FIFO arm would judge a host stalled by the machine
-    arm = _start_arm(tmp_path, cfg, "unix", fifo=False)
+    # the arm FIFO above this test's host loop, itself FIFO (as a deployment runs them): the SIGSTOP
+    # is then the stall, not the machine's other work
+    arm = _start_arm(tmp_path, cfg, "unix")
     proc = arm.proc
     try:
         bus = arm.open_bus()
@@ -154,7 +155,9 @@ def test_a_stalled_arm_process_pauses_its_simulation_instead_of_tripping_its_dri
         )  # link events are not this test
         model = TwoLinkModel()
         states = []
-        with drv:
+        with drv, realtime_section(RealtimeConfig(sched_fifo=True, priority=80, mlockall=False)) as refused:
+            if refused:
+                pytest.skip(f"the host loop cannot run FIFO here: {refused}")
             drv.enable()
             deadline = time.monotonic()
             for k in range(1000):
