@@ -136,6 +136,8 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--duration", type=float, default=30.0, metavar="S", help="simulated seconds per run")
     p.add_argument("--jobs", type=int, metavar="N", help="worker processes (default: the CPUs available)")
+    p.add_argument("--set", action="append", default=[], metavar="PATH=VALUE", help="override every run (repeatable)")
+    p.add_argument("--seeds", type=int, default=1, metavar="N", help="seeds of noisy runs: mean and 95 %% interval")
     p.add_argument("--json", action="store_true", help="print the claims and file paths as one JSON object")
 
     p = sub.add_parser("sweep", help="run a campaign over profile fields and seeds: results table, maps, gain search")
@@ -366,9 +368,10 @@ def cmd_reproduce(a: argparse.Namespace) -> int:
     from hilctl.campaign.report import claims_table
     from hilctl.campaign.reproduce import READINGS, reproduce
 
-    total = len(load_cases().run_keys()) * len(READINGS)
+    cases = load_cases()
+    total = sum(len(cases.readings_of(k, READINGS)) for k in cases.run_keys())
     with progress_bar(total, "reproduce", enabled=not a.json) as advance:
-        result = reproduce(a.out, a.duration, a.jobs, on_result=advance)
+        result = reproduce(a.out, a.duration, a.jobs, advance, a.set, a.seeds)
     if a.json:
         _print_json(result.to_dict())
     else:

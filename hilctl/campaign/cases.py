@@ -7,7 +7,7 @@ or a case is added by editing YAML, not code.
 from __future__ import annotations
 
 import importlib.resources
-from typing import Literal
+from typing import Any, Literal
 
 import yaml
 from pydantic import BaseModel, ConfigDict, ValidationError, model_validator
@@ -15,7 +15,9 @@ from pydantic import BaseModel, ConfigDict, ValidationError, model_validator
 from hilctl.campaign.points import Point, Reading
 from hilctl.exceptions import CampaignError
 
-Quantity = Literal["error", "torque", "nn_norm", "velocity_error"]
+Quantity = Literal["error", "torque", "nn_norm", "velocity_error", "cost"]
+#: reproduce's default --duration: a run with its own length runs it in full from here on
+FULL_DURATION_S = 30.0
 Relation = Literal["<", "<=", ">", ">="]
 
 
@@ -28,6 +30,8 @@ class FigureSpec(_Data):
     number: str | None
     # what is plotted per joint
     quantity: Quantity
+    # the case's runs drawn (None: every run)
+    runs: tuple[str, ...] | None = None
 
 
 class RunSpec(_Data):
@@ -39,6 +43,15 @@ class RunSpec(_Data):
     presets: tuple[str, ...] = ()
     # the run's own --set overrides
     set: tuple[str, ...] = ()
+    # the readings this run is computed in (None: every reading reproduce runs)
+    readings: tuple[Reading, ...] | None = None
+    # a fixed length (Fig. 3's 100 s) instead of --duration; scaled by --duration/30 below 30 s
+    duration_s: float | None = None
+
+    def length_s(self, duration_s: float) -> float:
+        if self.duration_s is None:
+            return duration_s
+        return self.duration_s * min(1.0, duration_s / FULL_DURATION_S)
 
 
 class CaseSpec(_Data):
@@ -66,16 +79,32 @@ class Cases(_Data):
         spec = self.cases[case].runs[run]
         return (*(o for p in spec.presets for o in self.presets[p]), *spec.set)
 
-    def points(self, duration_s: float, readings: tuple[Reading, ...]) -> list[Point]:
-        """Every run of every case in every reading, ``duration_s`` long, keeping their series."""
-        out: list[Point] = []
+    def run(self, key: str) -> RunSpec:
+        case, run = key.split("/")
+        return self.cases[case].runs[run]
+
+    def readings_of(self, key: str, readings: tuple[Reading, ...]) -> tuple[Reading, ...]:
+        own = self.run(key).readings
+        return readings if own is None else tuple(r for r in readings if r in own)
+
+    def points(
+        self, duration_s: float, readings: tuple[Reading, ...], extra: tuple[str, ...] = (), seed: int | None = None
+    ) -> list[tuple[str, Point]]:
+        """(run key, point) of every run of every case in each of its readings, keeping their series.
+
+        ``extra`` overrides (reproduce's ``--set``) apply after the run's own; ``seed`` sets
+        ``sim.seed`` and names the points ``KEY.sN``.
+        """
+        out: list[tuple[str, Point]] = []
         for key in self.run_keys():
             case, run = key.split("/")
-            overrides = (*self.overrides(case, run), f"deployment.duration_s={duration_s!r}")
-            out.extend(
-                Point(point_key(key, r), self.cases[case].runs[run].profile, overrides, r, keep_series=True)
-                for r in readings
-            )
+            spec = self.run(key)
+            overrides = (*self.overrides(case, run), *extra, f"deployment.duration_s={spec.length_s(duration_s)!r}")
+            if seed is not None:
+                overrides = (*overrides, f"sim.seed={seed}")
+            for r in self.readings_of(key, readings):
+                name = point_key(key, r) + (f".s{seed}" if seed is not None else "")
+                out.append((key, Point(name, spec.profile, overrides, r, keep_series=True)))
         return out
 
 
@@ -88,6 +117,8 @@ class Check(_Data):
     bound: float | None = None
     # compare against this run's value of the same metric and window instead of a fixed bound
     versus: str | None = None
+    # the reading the verdict rests on (the others stand beside it)
+    reading: Reading = "continuous"
 
     @model_validator(mode="after")
     def _one_reference(self) -> Check:
@@ -102,6 +133,10 @@ class Claim(_Data):
     claim: str
     check: Check | None = None
     not_rerunnable: str | None = None
+    # a convention the paper leaves open, judged too: name -> {run key: the run under it}
+    conventions: dict[str, dict[str, str]] = {}
+    # why the claim cannot be judged here (its case is infeasible, or it cannot pass): numbers, no verdict
+    ill_posed: str | None = None
 
     @model_validator(mode="after")
     def _check_or_why(self) -> Claim:
@@ -109,8 +144,25 @@ class Claim(_Data):
             raise ValueError(f"{self.id}: give a check or not_rerunnable, not both")
         return self
 
+    def checks(self) -> dict[str, Check]:
+        """The check under the default convention ("as run") and under each named one."""
+        if self.check is None:
+            return {}
+        out = {"": self.check}
+        for name, swap in self.conventions.items():
+            c = self.check
+            out[name] = c.model_copy(
+                update={
+                    "runs": tuple(swap.get(r, r) for r in c.runs),
+                    "versus": swap.get(c.versus, c.versus) if c.versus else None,
+                }
+            )
+        return out
+
 
 class Claims(_Data):
+    # YAML anchors the claims refer to (conventions, reasons): not read otherwise
+    shared: dict[str, Any] = {}
     claims: tuple[Claim, ...]
 
 
@@ -139,8 +191,8 @@ def load_claims(cases: Cases) -> Claims:
         raise CampaignError(f"claims.yaml: {exc}") from None
     known = set(cases.run_keys())
     for c in claims.claims:
-        if c.check is not None:
-            refs = {*c.check.runs, *([c.check.versus] if c.check.versus else [])}
+        for check in c.checks().values():
+            refs = {*check.runs, *([check.versus] if check.versus else [])}
             if unknown := refs - known:
                 raise CampaignError(f"claims.yaml: {c.id}: unknown runs {sorted(unknown)}")
     return claims

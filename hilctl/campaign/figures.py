@@ -23,10 +23,14 @@ NO_SATURATION_NM = 327.0
 _DPI = 110
 _YLABEL: dict[Quantity, str] = {
     "error": "e (rad)",
-    "torque": "tau commanded (Nm)",
+    "torque": "tau (Nm): commanded -, applied --",
     "nn_norm": "||W||_F",
     "velocity_error": "x2-hat - qdot (rad/s)",
+    "cost": "J(t) (rad)",
 }
+#: the transient the torque figures show on an axis of their own (the paper's Figs. 4 and 7)
+TRANSIENT_S = 0.5
+Curve = tuple[str, Sequence[Series]]  # legend, one series per seed
 
 
 def figure_name(case: str, spec: FigureSpec) -> str:
@@ -36,43 +40,85 @@ def figure_name(case: str, spec: FigureSpec) -> str:
     return f"fig{number}_{spec.quantity}.png"
 
 
-def _values(s: Series, quantity: Quantity) -> Arr:
+def _values(s: Series, quantity: Quantity, applied: bool = False) -> Arr:
     if quantity == "error":
         return s.e_rad
     if quantity == "torque":
-        return s.tau_cmd_nm
+        return s.tau_applied_nm if applied else s.tau_cmd_nm
     if quantity == "velocity_error":
         return s.velocity_error_rad_s
+    if quantity == "cost":
+        cost: Arr = np.sqrt(0.5 * np.sum(s.e_rad**2, axis=1))[:, None]
+        return cost
     return s.nn_norm[:, None]
 
 
-def overlay(
-    path: Path, title: str, quantity: Quantity, curves: Sequence[tuple[str, Series]], joints: Sequence[str]
-) -> Path:
-    """One panel per joint (one for ||W||), every curve on each; torque panels show the limit if finite."""
-    panels = 1 if quantity == "nn_norm" else len(joints)
-    fig = Figure(figsize=(8.0, 2.6 * panels + 0.6))
-    axes = fig.subplots(panels, 1, sharex=True, squeeze=False)[:, 0]
-    for label, s in curves:
-        y = _values(s, quantity)
-        for i, ax in enumerate(axes):
-            ax.plot(s.t_s, y[:, i], lw=1.0, label=label)
-    for i, ax in enumerate(axes):
-        name = "all joints" if quantity == "nn_norm" else joints[i]
-        ax.set_ylabel(f"{name}: {_YLABEL[quantity]}")
-        ax.grid(True, alpha=0.3)
-        if quantity == "error":
-            ax.set_yscale("symlog", linthresh=1e-3)
-        if quantity == "torque":
-            for lim in {s.torque_limit_nm for _, s in curves if s.torque_limit_nm < NO_SATURATION_NM}:
-                ax.axhline(lim, color="k", lw=0.6, ls=":")
-                ax.axhline(-lim, color="k", lw=0.6, ls=":")
-    axes[0].set_title(title, fontsize=10)
-    axes[0].legend(fontsize=8, loc="best")
-    axes[-1].set_xlabel("t (s)")
+def _band(runs: Sequence[Series], quantity: Quantity, applied: bool = False) -> tuple[Arr, Arr, Arr | None]:
+    """(t, mean over seeds, (lo, hi) of the 95 % spread over seeds or None for one seed)."""
+    rows = min(len(s.t_s) for s in runs)
+    stack = np.stack([_values(s, quantity, applied)[:rows] for s in runs])
+    mean = stack.mean(axis=0)
+    if len(runs) < 2:
+        return runs[0].t_s[:rows], mean, None
+    sd = stack.std(axis=0, ddof=1)
+    return runs[0].t_s[:rows], mean, np.stack([mean - 1.96 * sd, mean + 1.96 * sd])
+
+
+def overlay(path: Path, title: str, quantity: Quantity, curves: Sequence[Curve], joints: Sequence[str]) -> Path:
+    """One row per joint (one for ||W|| and J), every curve on each, the spread over seeds as a band.
+
+    Torque figures have two columns, the first 0.5 s on its own axis beside the whole run, with the
+    applied torque (dashed) beside the commanded and the limit (dotted) where it is finite.
+    """
+    panels = 1 if quantity in ("nn_norm", "cost") else len(joints)
+    cols = 2 if quantity == "torque" else 1
+    fig = Figure(figsize=(8.0 if cols == 1 else 11.0, 2.6 * panels + 0.6))
+    axes = fig.subplots(panels, cols, squeeze=False)
+    for k, (label, runs) in enumerate(curves):
+        if not runs:
+            continue
+        colour = f"C{k % 10}"
+        t, mean, band = _band(runs, quantity)
+        applied = _band(runs, quantity, applied=True) if quantity == "torque" else None
+        for i in range(panels):
+            for c in range(cols):
+                ax = axes[i, c]
+                sel = t < TRANSIENT_S if cols == 2 and c == 0 else slice(None)
+                ax.plot(t[sel], mean[sel, i], lw=1.0, color=colour, label=label if (i, c) == (0, cols - 1) else None)
+                if band is not None:
+                    ax.fill_between(t[sel], band[0][sel, i], band[1][sel, i], color=colour, alpha=0.25, lw=0)
+                if applied is not None:
+                    ax.plot(applied[0][sel], applied[1][sel, i], lw=0.8, ls="--", color=colour)
+    for i in range(panels):
+        name = "all joints" if quantity in ("nn_norm", "cost") else joints[i]
+        for c in range(cols):
+            ax = axes[i, c]
+            ax.grid(True, alpha=0.3)
+            if c == 0:
+                ax.set_ylabel(f"{name}: {_YLABEL[quantity]}", fontsize=8)
+            if quantity in ("error", "cost"):
+                ax.set_yscale("symlog", linthresh=1e-3)
+            if quantity == "torque":
+                for lim in {s.torque_limit_nm for _, runs in curves for s in runs[:1]}:
+                    if lim < NO_SATURATION_NM:
+                        ax.axhline(lim, color="k", lw=0.6, ls=":")
+                        ax.axhline(-lim, color="k", lw=0.6, ls=":")
+    if cols == 2:
+        axes[0, 0].set_title(f"transient, 0-{TRANSIENT_S:g} s", fontsize=9)
+        axes[0, 1].set_title(title, fontsize=10)
+    else:
+        axes[0, 0].set_title(title, fontsize=10)
+    axes[0, cols - 1].legend(fontsize=7, loc="best")
+    for c in range(cols):
+        axes[-1, c].set_xlabel("t (s)")
     fig.tight_layout()
     fig.savefig(path, dpi=_DPI)
     return path
+
+
+def readings_figure(path: Path, quantity: Quantity, curves: Sequence[Curve], joints: Sequence[str]) -> Path:
+    """One run in each reading, overlaid (sampled vs zero-order hold vs continuous)."""
+    return overlay(path, "sampled vs zero-order hold vs continuous", quantity, curves, joints)
 
 
 def heatmap(path: Path, rows: Sequence[Mapping[str, Any]], x: str, y: str, metric: str, title: str) -> Path:

@@ -16,6 +16,13 @@ from hilctl.campaign.series import Arr, Series
 
 WINDOWS_S: tuple[tuple[float, float], ...] = ((0.0, 0.5), (0.5, 2.0), (2.0, 10.0), (10.0, 15.0), (15.0, 30.0))
 AT_LIMIT_FRACTION = 1.0 - 1e-3  # |tau_applied| within 0.1 % of the limit counts as "at the limit"
+#: "reaches a small error": |e| inside this band (rad) from the settling time on
+SETTLE_BAND_RAD = 0.05
+#: a "switch between +limit and -limit": the applied torque goes from above this share of the
+#: limit to below minus it (or back)
+SWITCH_FRACTION = 0.9
+#: "settles": drift over this last share of the run
+DRIFT_TAIL = 0.2
 
 
 def window_label(lo: float, hi: float) -> str:
@@ -51,7 +58,51 @@ def _window(s: Series, sel: NDArray[np.bool_], period_s: float) -> dict[str, Any
         "torque_slew_rms_nm_s": _rows_rms(slew),
         "nn_norm_max": float(np.nanmax(nn)) if len(nn) else None,
         "nn_norm_end": float(nn[-1]) if len(nn) else None,
+        "chi_norm_max": float(np.nanmax(np.linalg.norm(s.chi[sel], axis=1))) if len(e) else None,
+        "settle_time_s": _settle_times(s.t_s[sel], e),
+        "limit_switches_per_s": _switch_rates(s.t_s[sel], tau_a, s.torque_limit_nm),
+        "overshoot_rad": _overshoots(e),
     }
+
+
+def _settle_times(t: Arr, e: Arr) -> list[float | None]:
+    """Per joint: the first time from which |e| stays inside SETTLE_BAND_RAD (the window's last
+    sample when it is still outside there: "not by then")."""
+    out: list[float | None] = []
+    for j in range(e.shape[1]):
+        outside = np.flatnonzero(~(np.abs(e[:, j]) <= SETTLE_BAND_RAD))
+        if not len(outside):
+            out.append(float(t[0]) if len(t) else None)
+        else:
+            out.append(float(t[min(outside[-1] + 1, len(t) - 1)]))
+    return out
+
+
+def _switch_rates(t: Arr, tau: Arr, limit: float) -> list[float | None]:
+    """Per joint: switches per second between +-SWITCH_FRACTION * limit (the bang-bang of Fig. 7)."""
+    span = float(t[-1] - t[0]) if len(t) > 1 else 0.0
+    if not np.isfinite(limit) or span <= 0.0:
+        return [None] * tau.shape[1]
+    out: list[float | None] = []
+    for j in range(tau.shape[1]):
+        side = np.where(tau[:, j] >= SWITCH_FRACTION * limit, 1, np.where(tau[:, j] <= -SWITCH_FRACTION * limit, -1, 0))
+        extremes = side[side != 0]
+        out.append(float(np.count_nonzero(np.diff(extremes))) / span)
+    return out
+
+
+def _overshoots(e: Arr) -> list[float | None]:
+    """Per joint: the largest |e| after the error first crosses zero (0 when it never does)."""
+    out: list[float | None] = []
+    for j in range(e.shape[1]):
+        x = e[:, j]
+        x = x[np.isfinite(x)]
+        if not len(x):
+            out.append(None)
+            continue
+        crossed = np.flatnonzero(np.sign(x) != np.sign(x[0]))
+        out.append(float(np.abs(x[crossed[0] :]).max()) if len(crossed) else 0.0)
+    return out
 
 
 def windowed(s: Series) -> dict[str, dict[str, Any]]:
@@ -72,9 +123,12 @@ def windowed(s: Series) -> dict[str, dict[str, Any]]:
 
 
 def _nn_drift(nn: Arr, t: Arr) -> float | None:
-    """How far ||W|| still moves over the run's last third, relative to its peak: ~0 when it settled."""
-    peak = float(np.nanmax(nn)) if len(nn) else 0.0
-    if peak <= 0.0:
-        return 0.0 if len(nn) else None
-    tail = nn[t >= t[-1] * 2.0 / 3.0]
+    """How far ||W|| still moves over the run's last DRIFT_TAIL, relative to its end value: ~0 when settled."""
+    if not len(nn):
+        return None
+    end = float(abs(nn[-1]))
+    if end <= 0.0:
+        return 0.0
+    tail = nn[t >= t[-1] * (1.0 - DRIFT_TAIL)]
+    peak = end
     return float((np.nanmax(tail) - np.nanmin(tail)) / peak)

@@ -5,8 +5,15 @@ A point is a profile plus ``--set`` overrides and a reading:
 - ``sampled``: a lock-step deployment through the whole stack (driver, CAN codec, virtual arm, host
   watchdogs, recorder), its own MCAP in the campaign's folder; the torque computed at a SYNC acts one
   period later, as on the bus.
-- ``continuous``: the closed-loop harness (``hilctl_sim.closed_loop``) on the same plant and
-  controller: measurement and torque at the same instant, no CAN delay (the paper's idealised loop).
+- ``zoh``: zero-order hold, the closed-loop harness (``hilctl_sim.closed_loop``) at the profile's
+  rate: measure, compute, hold the torque over the sample, no CAN delay.
+- ``continuous``: the paper's loop (``hilctl_sim.continuous``): the controller evaluated inside the
+  plant's ODE at every RK4 stage (0.5 ms), no sample at all. A sampled controller or filter (PID,
+  the Kalman front end, sensor noise) has none: the point says so (``applicable: false``).
+
+Every sampled point is checked for a measurement that was not the arm's: a drive's sensor-range
+fault (EMCY 0x7300) or measured q departing from the simulation's truth by far more than the
+encoder's grid; ``measurement_valid`` and ``measurement_invalid_reason`` say so.
 
 ``run_point`` is a plain top-level function of picklable values, so a process pool and a Dask worker
 run it unchanged; results come back as values (summary dict, optional series).
@@ -21,20 +28,25 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
+import numpy as np
+
 from hilctl.analysis.summary import summarize
 from hilctl.analysis.truth import with_truth
 from hilctl.campaign.series import Series, from_closed_loop, from_log
 from hilctl.config.loader import LoadedProfile
 from hilctl.config.profile import LOCKSTEP_OVERRIDES
 from hilctl.config.validate import check_profile
-from hilctl.control.factory import build_controller
+from hilctl.control.factory import REGISTRY, build_controller
 from hilctl.control.model import TwoLinkModel
 from hilctl.daemon.deployment import RunOptions, run_deployment
-from hilctl.recorder.reader import read_log
+from hilctl.recorder.reader import RunLog, read_log
 from hilctl_sim.closed_loop import Scenario, run_closed_loop
+from hilctl_sim.continuous import NotContinuous, run_continuous
 from hilctl_sim.link import virtual_arm_config
 
-Reading = Literal["sampled", "continuous"]
+Reading = Literal["sampled", "zoh", "continuous"]
+#: 0x7300 "sensor out of range" (the drives' EMCY code; the host logs a drive_fault event with it)
+SENSOR_RANGE_EMCY = 0x7300
 
 #: the summary metrics that depend on simulated time only (no wall clock): a sweep's table columns
 SIM_TIME_METRICS = (
@@ -71,14 +83,16 @@ class Point:
 class PointResult:
     key: str
     summary: dict[str, Any]
-    series: Series | None = None
+    series: Series | None = None  # None: kept only on request, or the reading does not apply
     sim_s: float = 0.0
     wall_s: float = 0.0
 
 
 def load_point(point: Point, out_dir: Path) -> LoadedProfile:
-    """The point's resolved profile: lock-step, logging into ``out_dir``; refused as ``validate`` would."""
-    overrides = (*point.overrides, *LOCKSTEP_OVERRIDES, f"recorder.out_dir={out_dir}")
+    """The point's resolved profile: lock-step, logging into ``out_dir`` from a writer thread;
+    refused as ``validate`` would."""
+    # the writer as a thread of the worker: a point starts no process of its own
+    overrides = (*point.overrides, *LOCKSTEP_OVERRIDES, f"recorder.out_dir={out_dir}", "recorder.writer=thread")
     loaded, _ = check_profile(point.profile, overrides)
     return loaded
 
@@ -95,8 +109,8 @@ def run_point(point: Point, out_dir: str) -> PointResult:
     """Run one point to its end and summarise it (an error propagates to the caller as is)."""
     loaded = load_point(point, Path(out_dir))
     t0 = time.perf_counter()
-    if point.reading == "continuous":
-        summary, series = _continuous(loaded, point.settle_s)
+    if point.reading != "sampled":
+        summary, series = _harness(loaded, point.settle_s, point.reading)
     else:
         summary, series = _sampled(loaded, point)
     return PointResult(
@@ -113,11 +127,41 @@ def _sampled(loaded: LoadedProfile, point: Point) -> tuple[dict[str, Any], Serie
     log = with_truth(read_log(outcome.summary["segments"]))
     summary = {**outcome.summary, **summarize(log, settle_s=point.settle_s)}
     summary.update(exit_code=outcome.exit_code, reading="sampled")
+    noise = virtual_arm_config(loaded.profile).drive.encoder_noise_rad
+    reason = measurement_invalid(log, noise)
+    summary.update(measurement_valid=reason is None, measurement_invalid_reason=reason)
     return summary, from_log(log, min(loaded.profile.arm.torque_limits_nm))
 
 
-def _continuous(loaded: LoadedProfile, settle_s: float) -> tuple[dict[str, Any], Series]:
-    """The same plant and controller in the harness: what the paper's Simulink loop computes."""
+def measurement_invalid(log: RunLog, noise_std_rad: float) -> str | None:
+    """Why the controller did not see the arm's position, or None when it did.
+
+    A drive's sensor-range fault (a ``drive_fault`` event with code 0x7300), or measured q off the
+    truth by more than 1 mrad plus ten times the sensor noise (the encoder's grid is 1 urad).
+    """
+    for ev in log.events:
+        code = ev.get("code")
+        if isinstance(code, str):
+            code = int(code, 0) if code.strip().lower().startswith("0x") else None
+        if code == SENSOR_RANGE_EMCY and "drive_fault" in (ev.get("kind"), ev.get("check"), ev.get("event")):
+            return f"drive sensor out of range (EMCY 0x7300) at t = {ev.get('t_s', '?')} s"
+    c = log.cycles
+    if len(c) and np.isfinite(c["q_true"]).any():
+        off = np.abs(np.asarray(c["q"], dtype=float) - np.asarray(c["q_true"], dtype=float))
+        limit = 1e-3 + 10.0 * noise_std_rad
+        bad = np.nanmax(off, axis=1) > limit
+        if bad.any():
+            first = int(np.argmax(bad))
+            share = float(bad.mean())
+            return (
+                f"measured q departs from the truth by up to {float(np.nanmax(off)):.3g} rad (> {limit:.3g}) "
+                f"from t = {float(c['t_s'][first]):.3g} s, {share:.1%} of the cycles"
+            )
+    return None
+
+
+def _harness(loaded: LoadedProfile, settle_s: float, reading: Reading) -> tuple[dict[str, Any], Series | None]:
+    """The same plant and controller in the zero-order-hold harness or as one ODE (continuous)."""
     p = loaded.profile
     arm = virtual_arm_config(p)
     scenario = Scenario(
@@ -132,14 +176,26 @@ def _continuous(loaded: LoadedProfile, settle_s: float) -> tuple[dict[str, Any],
         physics_dt_s=arm.timestep_s,
         seed=arm.seed,
     )
-    controller = build_controller(
-        p.controller, TwoLinkModel(p.nominal_params()), p.trajectory.sinusoid(), p.deployment.period_s, p.filter
-    )
-    result = run_closed_loop(controller, scenario, nominal=arm.true_model.params())
+    model, trajectory = TwoLinkModel(p.nominal_params()), p.trajectory.sinusoid()
+    if reading == "zoh":
+        controller = build_controller(p.controller, model, trajectory, p.deployment.period_s, p.filter)
+        result = run_closed_loop(controller, scenario, nominal=arm.true_model.params())
+    else:
+        reference = p.controller.model_copy(update={"core": "reference"})
+        controller = REGISTRY[p.controller.kind](reference, model, trajectory, p.deployment.period_s, p.filter)
+        try:
+            if scenario.sensor_noise_std_rad:
+                raise NotContinuous("sensor noise is drawn per sample: no continuous reading")
+            result = run_continuous(controller, scenario, nominal=arm.true_model.params())
+        except NotContinuous as exc:
+            why = f"not applicable: {exc}"
+            return {"reading": reading, "applicable": False, "exit_reason": why, "duration_s": 0.0}, None
     m = result.metrics(settle_s)
     series = from_closed_loop(result)
     summary: dict[str, Any] = {
-        "reading": "continuous",
+        "reading": reading,
+        "applicable": True,
+        "measurement_valid": True,
         "profile": loaded.name,
         "controller": p.controller.kind,
         "cycles": len(result.t),

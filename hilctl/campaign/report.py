@@ -11,9 +11,12 @@ from hilctl.campaign.claims import ClaimResult
 
 READING_TEXT = {
     "sampled": "lock-step deployment through the whole stack (CAN codec, drives, host watchdogs, "
-    "recorder); the torque computed at a SYNC acts one period later",
-    "continuous": "closed-loop harness (sim/closed_loop.py): measurement and torque at the same "
-    "instant, no CAN delay, the paper's idealised loop",
+    "recorder); the torque computed at a SYNC acts one period later; its error is the true one",
+    "zoh": "zero-order hold: the closed-loop harness (hilctl_sim/closed_loop.py) at the profile's rate; "
+    "measure, compute, hold the torque over the sample, no CAN delay",
+    "continuous": "the paper's loop: controller evaluated inside the plant's ODE at every RK4 stage "
+    "(hilctl_sim/continuous.py, 0.5 ms; halving it moves no metric by 1 %); matches an independent "
+    "reference of the paper's equations (tests/sim/paper_reference.py) in every window",
 }
 
 
@@ -43,18 +46,39 @@ def _check_text(r: ClaimResult) -> str:
     return f"{c.metric} [{c.window}] {c.relation} {ref}"
 
 
+def _number(r: ClaimResult, reading: str, ours: dict[str, Any], ref: dict[str, Any], ci: dict[str, Any]) -> str:
+    o = ours.get(reading)
+    versus = r.claim.check is not None and r.claim.check.versus is not None
+    text = fmt(o)
+    if (interval := ci.get(reading)) and interval[1] > interval[0]:
+        text += f" [{fmt(interval[0])}, {fmt(interval[1])}]"
+    if versus and o is not None:
+        text += f" vs {fmt(ref.get(reading))}"
+    return text
+
+
+def _verdicts(r: ClaimResult) -> str:
+    """The verdict under the default convention, and under each other one the claim lists."""
+    out = f"**{r.verdict}**"
+    for name, j in r.conventions.items():
+        out += f"; {name}: **{j.verdict}**"
+    return out
+
+
 def claims_table(results: Sequence[ClaimResult], readings: Sequence[str]) -> list[str]:
-    head = ["claim", "source", "check", *(f"ours ({r})" for r in readings), "verdict", "note"]
+    head = ["claim", "source", "check", "rests on", *(f"ours ({r})" for r in readings), "ratio", "verdict", "note"]
     lines = [_row(head), "|" + "---|" * len(head)]
     for r in results:
-        ours = []
-        for reading in readings:
-            o, ref = r.ours.get(reading), r.reference.get(reading)
-            versus = r.claim.check is not None and r.claim.check.versus is not None
-            ours.append(fmt(o) + (f" vs {fmt(ref)}" if versus and o is not None else ""))
-        verdict = f"**{r.verdict}**"
-        row = [r.claim.claim, r.claim.source, _check_text(r), *ours, verdict, r.note]
-        lines.append(_row(row))
+        ours = [_number(r, reading, r.ours, r.reference, r.ci95) for reading in readings]
+        notes = [r.note] if r.note else []
+        for name, j in r.conventions.items():
+            numbers = ", ".join(
+                f"{k} {_number(r, k, j.ours, j.reference, j.ci95)}" for k in readings if j.ours.get(k) is not None
+            )
+            notes.append(f"{name}: {numbers}" + (f" ({j.note})" if j.note and j.note != r.note else ""))
+        ratio = f"{r.ratio:.2g}x" if r.ratio is not None else ""
+        row = [r.claim.claim, r.claim.source, _check_text(r), r.reading or "-", *ours, ratio, _verdicts(r)]
+        lines.append(_row([*row, "; ".join(notes)]))
     return lines
 
 
@@ -63,8 +87,12 @@ def _runs_table(cases: Cases, metrics: dict[str, Any], readings: Sequence[str]) 
     lines = [_row(head), "|" + "---|" * len(head)]
     for key in cases.run_keys():
         for reading in readings:
+            if reading not in metrics[key]:
+                continue
             s = metrics[key][reading]["summary"]
             end = "finished" if s.get("exit_code") == 0 else str(s.get("exit_reason"))
+            if s.get("measurement_valid") is False:
+                end = f"INVALID measurement: {s.get('measurement_invalid_reason')}"
             row = [key, reading, end, fmt(s.get("steady_rmse_rad")), fmt(s.get("max_abs_error_rad"))]
             row.append(fmt(s.get("max_abs_torque_nm")))
             lines.append(_row(row))
@@ -79,15 +107,21 @@ def write_report(
     results: Sequence[ClaimResult],
     figures: Sequence[tuple[Path, str]],
     readings: Sequence[str],
+    seeds: int = 1,
 ) -> Path:
-    counts = {v: sum(r.verdict == v for r in results) for v in ("reproduced", "refuted", "not rerunnable")}
+    kinds = ("reproduced", "refuted", "ill-posed", "invalid", "n/a", "not rerunnable")
+    counts = {v: sum(r.verdict == v for r in results) for v in kinds}
+    spread = f" Over {seeds} seeds: numbers the noise touches are means, with their 95 % interval." if seeds > 1 else ""
     lines = [
         "# Reproducing the paper",
         "",
         f"`hilctl reproduce --duration {duration_s:g}`: every case of the paper, every controller the paper "
-        "compares there, in two readings. Verdicts are the sampled reading's. "
-        + ", ".join(f"{n} {v}" for v, n in counts.items())
-        + ".",
+        "compares there, in three readings. Each verdict rests on the reading its row names; the ratio column "
+        "gives the largest over the smallest reading's number where it exceeds 1.5. A claim judged under a "
+        "convention the paper leaves open shows each verdict. "
+        + ", ".join(f"{n} {v}" for v, n in counts.items() if n)
+        + "."
+        + spread,
         "",
         *(f"- **{r}**: {READING_TEXT[r]}." for r in readings),
         "",
@@ -95,10 +129,11 @@ def write_report(
         "",
         *claims_table(results, readings),
         "",
-        "## Runs in both readings",
+        "## Runs in every reading",
         "",
         "Per joint `j1 / j2`; steady = after 2 s. Windowed metrics (0-0.5, 0.5-2, 2-10, 10-15, 15-30 s) "
-        "are in `metrics.json`.",
+        "are in `metrics.json`. A run whose measurement was invalid (a sensor out of range) says so; every "
+        "claim resting on it is marked invalid.",
         "",
         *_runs_table(cases, metrics, readings),
         "",

@@ -82,7 +82,8 @@ class SweepSpec(_Spec):
     name: str = Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$")
     # shipped profile name or path (relative to the spec file)
     profile: str
-    # sampled = lock-step deployment through the whole stack; continuous = the closed-loop harness
+    # sampled = lock-step deployment through the whole stack; zoh = the zero-order-hold harness;
+    # continuous = controller inside the plant ODE (hilctl_sim.continuous)
     reading: Reading = "sampled"
     # simulated seconds per point (None: the profile's)
     duration_s: float | None = Field(None, gt=0)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
@@ -63,6 +64,9 @@ class RecorderOptions(BaseModel):
     finish_timeout_s: FiniteFloat = Field(60.0, gt=0.0, le=3600.0)
     # the live view (off by default)
     live: LiveOptions = LiveOptions()
+    # where the writer runs: its own process (a deployment: it keeps writing on the other core), or a
+    # thread of the control process (lock-step campaign points: no interpreter to start per point)
+    writer: Literal["process", "thread"] = "process"
 
     @model_validator(mode="after")
     def _flush_before_rotation(self) -> RecorderOptions:

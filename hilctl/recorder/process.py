@@ -20,6 +20,7 @@ import platform
 import re
 import socket
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -52,6 +53,28 @@ RESERVED_METADATA = (
     "clock_anchor_monotonic_ns",
     "segment",
 )
+
+
+class _WriterThread(threading.Thread):
+    """The writer in a thread of this process, with the part of a Process the recorder uses."""
+
+    def __init__(self, spec: WriterSpec) -> None:
+        super().__init__(name=f"hilctl-recorder-{spec.deployment_id}", daemon=True)
+        self._spec = spec
+        self.exitcode: int | None = None
+
+    def run(self) -> None:
+        try:
+            writer_main(self._spec, in_process=True)
+            self.exitcode = 0
+        except SystemExit as exc:  # the writer's own "exit 1" on a write error
+            self.exitcode = exc.code if isinstance(exc.code, int) else 1
+        except BaseException:
+            self.exitcode = 1
+            raise
+
+    def terminate(self) -> None:
+        """Nothing to signal: the writer stops at the rings' stop request (``finish``)."""
 
 
 @dataclass(frozen=True)
@@ -118,7 +141,7 @@ class Recorder:
         self._cycles: ShmRing | None = None
         self._events: ShmRing | None = None
         self._frames: ShmRing | None = None
-        self._proc: multiprocessing.process.BaseProcess | None = None
+        self._proc: multiprocessing.process.BaseProcess | _WriterThread | None = None
         self._spawned_at = 0.0
         self._result: RecorderResult | None = None
         self._ev_buf = np.zeros((), event_dtype(EVENT_JSON_MAX))
@@ -186,14 +209,17 @@ class Recorder:
                 start_ns=self.clock.now_ns(),
                 urdf=self._urdf,
             )
-            # spawn: a fresh interpreter, safe from a parent that runs threads (Zenoh, rich)
-            ctx = multiprocessing.get_context("spawn")
-            self._proc = ctx.Process(
-                target=writer_main,
-                args=(spec,),
-                name=f"hilctl-recorder-{self.deployment_id}",
-                daemon=True,
-            )
+            if opts.writer == "thread":
+                self._proc = _WriterThread(spec)
+            else:
+                # spawn: a fresh interpreter, safe from a parent that runs threads (Zenoh, rich)
+                ctx = multiprocessing.get_context("spawn")
+                self._proc = ctx.Process(
+                    target=writer_main,
+                    args=(spec,),
+                    name=f"hilctl-recorder-{self.deployment_id}",
+                    daemon=True,
+                )
             self._proc.start()
             self._spawned_at = time.monotonic()
         except BaseException:

@@ -265,16 +265,18 @@ class _SegmentWriter:
         self._close(self.seg, final)
 
 
-def writer_main(spec: WriterSpec) -> None:
-    """Entry point of the writer process."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+def writer_main(spec: WriterSpec, in_process: bool = False) -> None:
+    """Entry point of the writer process (or, ``in_process``, of a thread of the control process:
+    no signal handlers, no nice, no parent watch; it stops when the rings ask it to)."""
     state_box: dict[str, Any] = {"sigterm": False}
+    if not in_process:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
 
-    def _on_term(signum: int, frame: object) -> None:
-        state_box["sigterm"] = True
+        def _on_term(signum: int, frame: object) -> None:
+            state_box["sigterm"] = True
 
-    signal.signal(signal.SIGTERM, _on_term)
-    if spec.options.writer_nice:
+        signal.signal(signal.SIGTERM, _on_term)
+    if spec.options.writer_nice and not in_process:
         with contextlib.suppress(OSError):
             os.nice(spec.options.writer_nice)
     cycles = ShmRing.attach(spec.cycle_ring, cycle_layout(spec.n_joints).dtype)
@@ -292,7 +294,7 @@ def writer_main(spec: WriterSpec) -> None:
         dirty = False
         while True:
             stopping = cycles.stop_requested or state_box["sigterm"]
-            parent_died = os.getppid() != spec.parent_pid
+            parent_died = not in_process and os.getppid() != spec.parent_pid
             busy = False
             batch = cycles.pop_many(_BATCH)
             if len(batch):

@@ -98,6 +98,8 @@ class ClosedLoopResult:
     diverged: bool = False
     diverged_at_s: float | None = None
     wall_s: float = field(default=0.0)
+    # the auxiliary signal chi (eq. 21; zeros for a controller without it)
+    chi: Arr = field(default_factory=lambda: np.zeros((0, 0)))
 
     def metrics(self, settle_s: float = 2.0) -> Metrics:
         """RMS error after ``settle_s``, peaks, share of samples with |tau_cmd| at or over the limit."""
@@ -146,7 +148,7 @@ def run_closed_loop(
     noise_rng = np.random.default_rng([scenario.seed, 1])
     dist = scenario.disturbance
     lim = scenario.saturation_nm
-    out = {k: np.full((n_samples, n), np.nan) for k in ("q", "q_d", "e", "v", "tc", "ta")}
+    out = {k: np.full((n_samples, n), np.nan) for k in ("q", "q_d", "e", "v", "tc", "ta", "chi")}
     t_arr: Arr = np.arange(n_samples, dtype=np.float64) * period
     nn = np.full(n_samples, np.nan)
     diverged_at: float | None = None
@@ -171,7 +173,7 @@ def run_closed_loop(
                 break
             out["q"][k], out["q_d"][k], out["e"][k] = q_true, tel.q_d, q_true - tel.q_d
             out["v"][k] = tel.xhat[:, 1] - plant.qdot
-            out["tc"][k], out["ta"][k] = tau, tau_a
+            out["tc"][k], out["ta"][k], out["chi"][k] = tau, tau_a, tel.chi
             nn[k] = tel.nn_norm
             done = k + 1
             if not (np.isfinite(tau).all() and np.isfinite(tel.xhat).all() and np.isfinite(tel.nn_norm)):
@@ -204,4 +206,5 @@ def run_closed_loop(
         diverged=diverged_at is not None,
         diverged_at_s=diverged_at,
         wall_s=wall,
+        chi=out["chi"][s],
     )
