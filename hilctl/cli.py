@@ -464,7 +464,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except DeploymentError as exc:
         _err(str(exc))
         return EXIT_ERROR
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
+        if str(exc):
+            _err(str(exc))
         return 130
     except Exception as exc:
         _err(f"{type(exc).__name__}: {exc}")

@@ -19,15 +19,21 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import signal
+import threading
+import time
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from contextlib import contextmanager
 from typing import Any
 
 from hilctl.campaign.points import Point, PointResult, run_point
 from hilctl.exceptions import CampaignError
+from hilctl.stop_signals import stop_on_signals
 
 LOCAL_CLUSTER_WORKERS = 2
+#: how long a stopped campaign's running points get to end on SIGTERM before SIGKILL
+STOP_GRACE_S = 1.0
 OnResult = Callable[[PointResult], None]
 
 
@@ -54,16 +60,57 @@ def execute(
 
 
 def _pool(points: Sequence[Point], out_dir: str, jobs: int, on_result: OnResult | None) -> dict[str, PointResult]:
+    """Warm spawned workers (imports, compiled core once each); SIGINT/SIGTERM stop it within 2 s.
+
+    On a stop signal the finished points have been handed to ``on_result`` already (a sweep has
+    saved them, so a rerun resumes); queued points are cancelled, running ones get SIGTERM (their
+    deployment ends at the next cycle) and SIGKILL after ``STOP_GRACE_S``; then ``Interrupted``.
+    """
     done: dict[str, PointResult] = {}
     ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=min(jobs, len(points)), mp_context=ctx) as pool:
-        futures = [pool.submit(run_point, p, out_dir) for p in points]
-        for fut in as_completed(futures):
-            result = fut.result()
-            done[result.key] = result
-            if on_result is not None:
-                on_result(result)
+    stop = threading.Event()
+    pool = ProcessPoolExecutor(max_workers=min(jobs, len(points)), mp_context=ctx, initializer=_ignore_sigint)
+    try:
+        with stop_on_signals(stop):
+            futures = [pool.submit(run_point, p, out_dir) for p in points]
+            pending = set(futures)
+            while pending and not stop.is_set():
+                finished, pending = wait(pending, timeout=0.1, return_when=FIRST_COMPLETED)
+                for fut in finished:
+                    result = fut.result()
+                    done[result.key] = result
+                    if on_result is not None:
+                        on_result(result)
+        if stop.is_set():
+            raise Interrupted(f"stopped by a signal: {len(done)} of {len(points)} points finished and kept")
+    finally:
+        if stop.is_set():
+            _stop_workers(pool)
+        pool.shutdown(wait=True, cancel_futures=True)
     return done
+
+
+class Interrupted(KeyboardInterrupt):
+    """A campaign stopped by SIGINT/SIGTERM (exit 130, like Ctrl-C); its finished points are kept."""
+
+
+def _ignore_sigint() -> None:
+    """Workers leave Ctrl-C to the parent, which stops them (a terminal sends it to the whole group)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _stop_workers(pool: ProcessPoolExecutor) -> None:
+    """Cancel the queue, SIGTERM the workers, SIGKILL whoever is left after ``STOP_GRACE_S``."""
+    pool.shutdown(wait=False, cancel_futures=True)
+    workers = multiprocessing.active_children()  # this process's children: the pool's workers
+    for proc in workers:
+        proc.terminate()
+    deadline = time.monotonic() + STOP_GRACE_S
+    for proc in workers:
+        proc.join(max(0.0, deadline - time.monotonic()))
+        if proc.is_alive():
+            proc.kill()
+            proc.join(1.0)
 
 
 def _dask(points: Sequence[Point], out_dir: str, cluster: str, on_result: OnResult | None) -> dict[str, PointResult]:

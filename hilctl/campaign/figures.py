@@ -16,6 +16,7 @@ from matplotlib.figure import Figure
 
 from hilctl.campaign.cases import FigureSpec, Quantity
 from hilctl.campaign.series import Arr, Series
+from hilctl.campaign.sweep_spec import BandSpec
 
 #: a torque limit this high means "no saturation" (cases.yaml's no-saturation preset): not drawn
 NO_SATURATION_NM = 327.0
@@ -144,6 +145,41 @@ def heatmap(path: Path, rows: Sequence[Mapping[str, Any]], x: str, y: str, metri
     ax.set_xlabel(x)
     ax.set_ylabel(y)
     ax.set_title(f"{title}: {metric} (mean over seeds)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=_DPI)
+    return path
+
+
+def interval_plot(path: Path, rows: Sequence[Mapping[str, Any]], band: BandSpec, metric: str, title: str) -> Path:
+    """``metric`` against ``band.x`` per group: mean and 95 % interval (1.96 sd / sqrt n) per x bin."""
+    fig = Figure(figsize=(8.0, 4.2))
+    ax = fig.subplots()
+    usable = [r for r in rows if r.get(metric) is not None and isinstance(r.get(band.x), (int, float))]
+    xs = np.array([float(r[band.x]) for r in usable]) if usable else np.zeros(0)
+    edges = np.linspace(xs.min(), xs.max(), band.bins + 1) if len(xs) else np.zeros(2)
+    groups = sorted({str(r.get(band.group)) if band.group else "" for r in usable})
+    for k, g in enumerate(groups):
+        mine = [r for r in usable if not band.group or str(r.get(band.group)) == g]
+        x = np.array([float(r[band.x]) for r in mine])
+        y = np.array([float(r[metric]) for r in mine])
+        which = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, band.bins - 1)
+        centres, means, halves = [], [], []
+        for b in range(band.bins):
+            vals = y[which == b]
+            if len(vals):
+                centres.append(0.5 * (edges[b] + edges[b + 1]))
+                means.append(float(vals.mean()))
+                halves.append(1.96 * float(vals.std(ddof=1)) / np.sqrt(len(vals)) if len(vals) > 1 else 0.0)
+        colour = f"C{k % 10}"
+        ax.scatter(x, y, s=8, color=colour, alpha=0.35)
+        ax.errorbar(centres, means, yerr=halves, color=colour, capsize=3, lw=1.2, label=g or metric)
+    ax.set_xlabel(band.x)
+    ax.set_ylabel(f"{metric} (mean, 95 % interval per bin)")
+    ax.set_yscale("log")
+    ax.grid(True, alpha=0.3)
+    ax.set_title(f"{title}: {metric} against {band.x}", fontsize=9)
+    if groups:
+        ax.legend(fontsize=7, loc="best")
     fig.tight_layout()
     fig.savefig(path, dpi=_DPI)
     return path

@@ -21,7 +21,7 @@ import pyarrow.csv as pa_csv
 import pyarrow.parquet as pq
 
 from hilctl.campaign.executor import execute
-from hilctl.campaign.figures import heatmap
+from hilctl.campaign.figures import heatmap, interval_plot
 from hilctl.campaign.points import SIM_TIME_METRICS, Point, PointResult, content_hash, load_point
 from hilctl.campaign.sweep_spec import SweepSpec, cell
 from hilctl.config.loader import LoadedProfile
@@ -133,6 +133,9 @@ def run_sweep(
     for m in spec.maps:
         path = out_dir / f"map_{_stem(m.metric)}_{_stem(m.x)}_{_stem(m.y)}.png"
         result.files[f"map:{m.metric}:{m.x}:{m.y}"] = heatmap(path, rows, m.x, m.y, f"{m.metric}.max", spec.name)
+    for b in spec.bands:
+        path = out_dir / f"band_{_stem(b.metric)}_{_stem(b.x)}.png"
+        result.files[f"band:{b.metric}:{b.x}"] = interval_plot(path, rows, b, f"{b.metric}.max", spec.name)
     if spec.search is not None:
         kept = _search(rows, spec)
         result.files.update(_write_table(kept, out_dir, "search"))

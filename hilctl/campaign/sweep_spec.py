@@ -67,6 +67,16 @@ class MapSpec(_Spec):
     metric: str = "steady_rmse_rad"
 
 
+class BandSpec(_Spec):
+    """A PNG of ``metric`` (worst joint) against ``x``: per ``group`` value (e.g. the controller), the
+    mean and its 95 % interval over the points in each of ``bins`` equal bins of x (a Monte-Carlo)."""
+
+    x: str
+    metric: str = "steady_rmse_rad"
+    group: str | None = None
+    bins: int = Field(5, ge=1, le=100)
+
+
 class SearchSpec(_Spec):
     """Keep points whose gains satisfy conditions (33)-(37) and whose ``metric`` is at most ``max``."""
 
@@ -97,6 +107,7 @@ class SweepSpec(_Spec):
     # sim.seed values, each run for every parameter combination
     seeds: tuple[int, ...] = (0,)
     maps: tuple[MapSpec, ...] = ()
+    bands: tuple[BandSpec, ...] = ()
     search: SearchSpec | None = None
 
     @model_validator(mode="after")
