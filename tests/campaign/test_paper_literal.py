@@ -38,3 +38,15 @@ def test_iota_zero_runs_the_model_based_special_case(tmp_path: Path) -> None:
     assert all(r.summary["exit_code"] == 0 for r in runs)
     assert runs[0].summary["max_abs_torque_nm"] == runs[1].summary["max_abs_torque_nm"]
     assert runs[0].summary["steady_rmse_rad"] == runs[1].summary["steady_rmse_rad"]
+
+
+def test_the_paper_literal_profiles_run_to_their_end(tmp_path: Path) -> None:
+    """Shipped sim-nominal exits 3 with the observer at zero, sim-uncertain at its joint limit: these run through."""
+    peaks = {}
+    for profile in ("sim-nominal-paper", "sim-uncertain-paper"):
+        r = run_point(Point(profile, profile), str(tmp_path))
+        assert r.summary["exit_code"] == 0, r.summary["exit_reason"]
+        assert r.summary["cycles"] == 20_000
+        peaks[profile] = max(r.summary["max_abs_applied_torque_nm"])
+    assert peaks["sim-nominal-paper"] > 80.0  # the as-written observer start, applied in full
+    assert peaks["sim-uncertain-paper"] <= 40.0  # the saturation the paper keeps

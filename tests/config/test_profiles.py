@@ -18,11 +18,13 @@ from hilctl_drivers.busload import bus_load
 SHIPPED = [
     "kinova-gen2",
     "sim-nominal",
+    "sim-nominal-paper",
     "sim-pid",
     "sim-pid-100hz",
     "sim-robust",
     "sim-uncertain",
     "sim-uncertain-mass",
+    "sim-uncertain-paper",
 ]
 
 
