@@ -62,7 +62,7 @@ cases:
         profile: sim-nominal
         presets: [no-saturation]
         set: [controller.observer_init=zero]
-        readings: [zoh]
+        readings: [zoh, continuous]
         duration_s: 100
   non-ideal:
     title: "Non-ideal as written: m, l x1.5, N(5, 5) Nm from 15 s, 40 Nm saturation (infeasible)"

@@ -7,7 +7,8 @@ it exceeds ``RATIO_SHOWN``. A claim is judged under each convention it lists (th
 sign, X-hat1(0)), and the verdict says both. No verdict is given where none can stand:
 
 - ``ill-posed``: the claim cannot pass or its case is infeasible (``ill_posed`` says why);
-- ``invalid``: a run it rests on had an invalid measurement (a sensor out of range);
+- ``invalid``: a run it rests on had an invalid measurement (a sensor out of range, q off the
+  truth); a number from such a run in any reading is marked invalid too;
 - ``n/a``: the reading does not apply to a run (a sampled filter has no continuous form), or the
   run did not reach the window.
 """
@@ -43,9 +44,11 @@ class Judged:
     reference: dict[str, float | None]
     note: str = ""
     ci95: dict[str, tuple[float, float] | None] = field(default_factory=dict)
+    invalid: tuple[str, ...] = ()  # readings whose number comes from a run with an invalid measurement
 
     def to_dict(self) -> dict[str, Any]:
         return {
+            "invalid_readings": list(self.invalid),
             "verdict": self.verdict,
             "ours": self.ours,
             "reference": self.reference,
@@ -64,6 +67,7 @@ class ClaimResult:
     conventions: dict[str, Judged] = field(default_factory=dict)  # name -> the verdict under it
     ratio: float | None = None  # largest / smallest reading's number, when > RATIO_SHOWN
     ci95: dict[str, tuple[float, float] | None] = field(default_factory=dict)
+    invalid: tuple[str, ...] = ()  # readings whose number comes from a run with an invalid measurement
 
     @property
     def reading(self) -> str | None:
@@ -79,9 +83,11 @@ class ClaimResult:
             "ours": self.ours,
             "reference": self.reference,
             "relation": self.claim.check.relation if self.claim.check else None,
+            "versus": self.claim.check.versus if self.claim.check else None,
             "note": self.note,
             "ratio_between_readings": self.ratio,
             "ci95": {k: list(v) if v else None for k, v in self.ci95.items()},
+            "invalid_readings": list(self.invalid),
             "conventions": {k: v.to_dict() for k, v in self.conventions.items()},
         }
 
@@ -128,14 +134,25 @@ def _numbers(check: Check, metrics: Metrics, reading: str) -> tuple[float | None
     return ours, check.bound
 
 
+def _runs(check: Check) -> tuple[str, ...]:
+    return (*check.runs, *([check.versus] if check.versus else []))
+
+
+def _invalid(check: Check, metrics: Metrics, reading: str) -> str | None:
+    """Why a run of the check had an invalid measurement in this reading (None: all valid)."""
+    for run in _runs(check):
+        summary = metrics.get(run, {}).get(reading, {}).get("summary") or {}
+        if summary.get("measurement_valid") is False:
+            return f"{run} ({reading}): {summary.get('measurement_invalid_reason')}"
+    return None
+
+
 def _why_not(check: Check, metrics: Metrics) -> tuple[Verdict, str] | None:
-    """An invalid measurement or a reading that does not apply to a run of the check."""
-    for run in (*check.runs, *([check.versus] if check.versus else [])):
+    """A reading that does not apply to a run of the check."""
+    for run in _runs(check):
         summary = metrics.get(run, {}).get(check.reading, {}).get("summary")
         if summary is None:
             return "n/a", f"{run} is not run in the {check.reading} reading"
-        if summary.get("measurement_valid") is False:
-            return "invalid", f"{run}: {summary.get('measurement_invalid_reason')}"
         if summary.get("applicable") is False:
             return "n/a", f"{run}: {summary.get('exit_reason')}"
     return None
@@ -148,15 +165,20 @@ def judge(claim: Claim, check: Check, metrics: Metrics, readings: tuple[str, ...
     for reading in readings:
         ours[reading], ref[reading] = _numbers(check, metrics, reading)
         ci[reading] = _interval(metrics, check.runs, reading, check)
+    invalid = tuple(r for r in readings if _invalid(check, metrics, r) is not None)
+    if (why_invalid := _invalid(check, metrics, check.reading)) is not None:
+        also = f"; and {claim.ill_posed}" if claim.ill_posed else ""
+        return Judged("invalid", ours, ref, f"invalid measurement: {why_invalid}{also}", ci, invalid)
     if claim.ill_posed:
-        return Judged("ill-posed", ours, ref, claim.ill_posed, ci)
+        return Judged("ill-posed", ours, ref, claim.ill_posed, ci, invalid)
     if (why := _why_not(check, metrics)) is not None:
-        return Judged(why[0], ours, ref, why[1], ci)
+        return Judged(why[0], ours, ref, why[1], ci, invalid)
     o, b = ours.get(check.reading), ref.get(check.reading)
     if o is None or b is None:
-        return Judged("n/a", ours, ref, f"window {check.window} not reached (or never settled): run longer", ci)
+        why_none = f"window {check.window} not reached: run longer"
+        return Judged("n/a", ours, ref, why_none, ci, invalid)
     holds = _RELATIONS[check.relation](o, b)
-    return Judged("reproduced" if holds else "refuted", ours, ref, "", ci)
+    return Judged("reproduced" if holds else "refuted", ours, ref, "", ci, invalid)
 
 
 def reading_ratio(ours: dict[str, float | None]) -> float | None:
@@ -186,6 +208,7 @@ def evaluate(claims: Claims, metrics: Metrics, readings: tuple[str, ...]) -> lis
                 judged,
                 reading_ratio(main.ours),
                 main.ci95,
+                main.invalid,
             )
         )
     return out

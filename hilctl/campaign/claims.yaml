@@ -44,7 +44,7 @@ claims:
   - id: fig3-weights-settle
     source: "Sec. 6, Fig. 3"
     claim: "||W||_F settles to a constant over 100 s (moves < 5 % of its end value over the last 20 s)"
-    check: {runs: [nominal-100s/proposed-x0], metric: nn_norm_drift, window: all, relation: "<=", bound: 0.05, reading: zoh}
+    check: {runs: [nominal-100s/proposed-x0], metric: nn_norm_drift, window: all, relation: "<=", bound: 0.05, reading: continuous}
   - id: velocity-estimate
     source: "Sec. 4, Theorem 1"
     claim: "The ESO's velocity estimate converges (RMS error <= 0.01 rad/s from 2 s)"
@@ -60,12 +60,12 @@ claims:
     check: {runs: [nominal/proposed], metric: cond_37, window: conditions, relation: ">=", bound: 1, reading: continuous}
   - id: iota-model-based
     source: "Sec. 8 (iota remark)"
-    claim: "With an exact nominal model, iota = 0 (model-based) tracks at least as well as iota = 0.5 (mean J, 2-10 s)"
-    check: {runs: [nominal/proposed-iota0], metric: mean_cost_J_rad, window: 2-10, relation: "<=", versus: nominal/proposed, reading: continuous}
+    claim: "With an exact nominal model, iota = 0 (model-based) tracks at least as well as iota = 0.5 (mean J, steady: the last window)"
+    check: {runs: [nominal/proposed-iota0], metric: mean_cost_J_rad, window: last, relation: "<=", versus: nominal/proposed, reading: continuous}
   - id: alpha-remark
     source: "Sec. 5, Remark 10"
-    claim: "Smaller alpha gives better error convergence: alpha = 8 tracks better than 11 (mean J, 2-10 s)"
-    check: {runs: [nominal/proposed-alpha8], metric: mean_cost_J_rad, window: 2-10, relation: "<", versus: nominal/proposed, reading: continuous}
+    claim: "Smaller alpha gives better error convergence: alpha = 8 tracks better than 11 (mean J, steady: the last window)"
+    check: {runs: [nominal/proposed-alpha8], metric: mean_cost_J_rad, window: last, relation: "<", versus: nominal/proposed, reading: continuous}
   - id: fig5-robust-unstable
     source: "Sec. 6, Fig. 5"
     claim: "Under mismatch and disturbance the robust controller no longer stabilises (|e| >= 1 rad), as written"

@@ -46,7 +46,14 @@ def _check_text(r: ClaimResult) -> str:
     return f"{c.metric} [{c.window}] {c.relation} {ref}"
 
 
-def _number(r: ClaimResult, reading: str, ours: dict[str, Any], ref: dict[str, Any], ci: dict[str, Any]) -> str:
+def _number(
+    r: ClaimResult,
+    reading: str,
+    ours: dict[str, Any],
+    ref: dict[str, Any],
+    ci: dict[str, Any],
+    invalid: tuple[str, ...] = (),
+) -> str:
     o = ours.get(reading)
     versus = r.claim.check is not None and r.claim.check.versus is not None
     text = fmt(o)
@@ -54,6 +61,8 @@ def _number(r: ClaimResult, reading: str, ours: dict[str, Any], ref: dict[str, A
         text += f" [{fmt(interval[0])}, {fmt(interval[1])}]"
     if versus and o is not None:
         text += f" vs {fmt(ref.get(reading))}"
+    if reading in invalid:
+        text += " (INVALID)"
     return text
 
 
@@ -69,7 +78,7 @@ def claims_table(results: Sequence[ClaimResult], readings: Sequence[str]) -> lis
     head = ["claim", "source", "check", "rests on", *(f"ours ({r})" for r in readings), "ratio", "verdict", "note"]
     lines = [_row(head), "|" + "---|" * len(head)]
     for r in results:
-        ours = [_number(r, reading, r.ours, r.reference, r.ci95) for reading in readings]
+        ours = [_number(r, reading, r.ours, r.reference, r.ci95, r.invalid) for reading in readings]
         notes = [r.note] if r.note else []
         for name, j in r.conventions.items():
             numbers = ", ".join(

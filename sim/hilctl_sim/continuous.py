@@ -46,8 +46,8 @@ def _eso_rbf(ctrl: EsoRbfController) -> tuple[Arr, Torque, Rates]:
     """The paper's controller: [x1, x2, x3, chi, W] and eq. (13) with (16), (21), (31) with projection."""
     n, p = ctrl.n, ctrl.params
     N = p.n_neurons
-    K1, K2, alpha, rho, gamma = np.array(ctrl.K1), np.array(ctrl.K2), p.alpha, p.rho, p.gamma
-    bound = np.array(ctrl.nn_bound)
+    K1, K2, alpha, rho, gamma = ctrl.K1, ctrl.K2, p.alpha, p.rho, p.gamma
+    bound = ctrl.nn_bound
 
     def torque(t: float, q: Arr, x: Arr) -> Arr:
         ctrl.x1, ctrl.x2, ctrl.x3 = x[0:n].tolist(), x[n : 2 * n].tolist(), x[2 * n : 3 * n].tolist()
@@ -58,16 +58,18 @@ def _eso_rbf(ctrl: EsoRbfController) -> tuple[Arr, Torque, Rates]:
     def rates(q: Arr, tau_a: Arr) -> Arr:
         qf = q.tolist()
         d1, d2, d3 = ctrl.eso.deriv(ctrl.x1, ctrl.x2, ctrl.x3, qf, observer_input(ctrl.model, qf, tau_a))
-        r, th = np.array(ctrl._last["r"]), np.array(ctrl._last["th"])
-        dchi = alpha * th - K1 * r - K2 * np.array(ctrl.chi)
+        r, th, chi = ctrl._last["r"], ctrl._last["th"], ctrl.chi
+        dchi = [alpha * th[i] - K1[i] * r[i] - K2[i] * chi[i] for i in range(n)]
         sigma, W = ctrl._sig[0], ctrl.W
-        wdot = np.outer(sigma, r) - rho * W  # eq. (31) before the projection
+        wdot = sigma[:, None] * np.array(r) - rho * W  # eq. (31) before the projection
         y = sigma @ W
         for i in range(n):
-            push = float(sigma @ wdot[:, i])
-            if abs(y[i]) >= bound[i] and math.copysign(1.0, y[i]) * push > 0.0:
-                wdot[:, i] -= sigma * push / float(sigma @ sigma)
-        return np.concatenate([d1, d2, d3, dchi, (gamma * wdot).ravel()])
+            if abs(y[i]) >= bound[i]:
+                push = float(sigma @ wdot[:, i])
+                if math.copysign(1.0, y[i]) * push > 0.0:
+                    wdot[:, i] -= sigma * push / float(sigma @ sigma)
+        wdot *= gamma
+        return np.concatenate([d1 + d2 + d3 + dchi, wdot.ravel()])
 
     x0 = np.concatenate([ctrl.x1, ctrl.x2, ctrl.x3, ctrl.chi, ctrl.W.ravel()])
     return x0, torque, rates
