@@ -55,11 +55,11 @@ def overhead(n_points: int, duration_s: float) -> None:
                 wall_ns = read_log(Path(r.summary["log"])).cycles["wall_ns"]
                 loops.append((int(wall_ns[-1]) - int(wall_ns[0])) / 1e9)
         sim = sum(r.sim_s for r in results)
-        in_worker = float(np.mean([r.wall_s - loop for r, loop in zip(results, loops)]))
+        in_worker = float(np.median([r.wall_s - loop for r, loop in zip(results, loops)]))
         start = wall * jobs - sum(r.wall_s for r in results)
         print(
             f"campaign, {jobs} worker(s): {len(results)} points x {duration_s:g} s in {wall:.2f} s wall "
-            f"({sim / wall:.2f} sim-s per wall-s); per-point overhead in a warm worker {in_worker:.3f} s "
+            f"({sim / wall:.2f} sim-s per wall-s); per-point overhead in a warm worker {in_worker:.3f} s (median) "
             f"(target <= 0.3 s; loop {np.mean(loops):.3f} s a point); worker start and idle "
             f"{start:.2f} worker-s in all; {load()}",
             flush=True,

@@ -33,7 +33,7 @@ from hilctl.stop_signals import stop_on_signals
 
 LOCAL_CLUSTER_WORKERS = 2
 #: how long a stopped campaign's running points get to end on SIGTERM before SIGKILL
-STOP_GRACE_S = 1.0
+STOP_GRACE_S = 0.3
 OnResult = Callable[[PointResult], None]
 
 

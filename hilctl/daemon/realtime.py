@@ -133,13 +133,15 @@ def short_gil_switch(interval_s: float = LOOP_SWITCH_INTERVAL_S) -> Iterator[Non
 
 
 @contextmanager
-def gc_frozen() -> Iterator[None]:
-    """Collect once, move every live object to the permanent generation and disable the GC.
-
-    Inside, no collection pause can land in a control cycle; on exit the GC is restored.
+def gc_frozen(collect: bool = True) -> Iterator[None]:
+    """Collect once (unless ``collect`` is False: a simulated run, where a warm campaign worker's
+    full collection costs 0.2-0.7 s a point), move every live object to the permanent generation
+    and disable the GC. Inside, no collection pause can land in a control cycle; on exit the GC is
+    restored.
     """
     was_enabled = gc.isenabled()
-    gc.collect()
+    if collect:
+        gc.collect()
     gc.freeze()
     gc.disable()
     try:
@@ -171,7 +173,7 @@ def realtime_section(cfg: RealtimeSettings, enabled: bool = True) -> Iterator[li
         applied(warning)
     pinned = [t for t in tids if cfg.cpu_affinity is not None and applied(set_cpu_affinity(cfg.cpu_affinity, t))]
     try:
-        with gc_frozen(), short_gil_switch():
+        with gc_frozen(collect=enabled), short_gil_switch():
             yield warnings
     finally:
         for tid in fifo:
