@@ -156,9 +156,9 @@ def sync_to_feedback(cycles: int) -> dict[str, float]:
     """SYNC out to both FEEDBACK frames in, against ``python -m hilctl_sim.arm_process`` at 1 kHz."""
     from hilctl.config.loader import load_profile
     from hilctl.daemon.deployment import joints_of
-    from hilctl.daemon.timer import LoopTimer
     from hilctl_drivers.can_driver import CanArmDriver
     from hilctl_drivers.link import LinkContext
+    from hilctl_drivers.timer import LoopTimer
     from hilctl_sim.link import OwnProcessSimLink
 
     profile = load_profile("sim-nominal", []).profile

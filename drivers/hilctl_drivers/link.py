@@ -1,8 +1,9 @@
-"""What sits behind the bus, as one seam: a real CAN bus, or a virtual arm in-process or in its own process.
+"""What sits behind the wire, as one seam: a real CAN bus, a virtual arm, or any arm a plugin reaches.
 
-The daemon talks to one ``ArmLink`` whatever answers on the wire. A link owns:
+The daemon talks to one ``ArmLink`` whatever answers. A link owns:
 
-- ``bus``: the host's end of the python-can bus the ``CanArmDriver`` runs on;
+- ``driver(supervision, wrap_bus)``: the ``ArmDriver`` the loop runs on (a ``BusLink`` builds the
+  ``CanArmDriver`` on its python-can bus; a link without a CAN bus brings its own driver);
 - ``clock_ns``: the drives' clock, which link supervision and the log read (the monotonic clock
   for a real or own-process arm, simulated time for a lock-step one: a stalled host then changes
   nothing but wall time);
@@ -10,10 +11,14 @@ The daemon talks to one ``ArmLink`` whatever answers on the wire. A link owns:
 - ``truth()``: the plant's state at the instant the drives sampled the last SYNC, when known;
 - ``close()``: idempotent; stops an arm process, saves its ground truth.
 
-Backends are named by the profile's ``link.kind`` and found in a lazy table, extensible through the
-``hilctl.link`` entry-point group (``name = "package.module:Class"``); a backend's class is built
-with ``Class.open(profile, context)``. The daemon never imports ``hilctl_sim``: the sim backends
-are entries of the table like any plugin.
+Link kinds are registered by name (``register_link(LinkKind(...))``), one module per kind: its
+options model (the profile's ``link`` section, whose ``kind`` literal names it), the
+``module:Class`` of its backend (imported only when a link of that kind opens), whether a virtual
+arm (the profile's ``sim`` section) or simulated time stand behind it, and the wire ``validate``
+judges (bus load and endpoints: only where there is a CAN bus). The profile's ``link`` union and
+``validate`` read this table; ``link.kind`` is looked up here and nowhere else. The built-in kinds'
+modules are in ``BUILTIN``; another package adds a kind through the ``hilctl.link`` entry-point
+group (``name = "package.module"``, a module that registers).
 """
 
 from __future__ import annotations
@@ -21,32 +26,136 @@ from __future__ import annotations
 import importlib
 import time
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 from importlib.metadata import entry_points
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, ClassVar
+from types import MappingProxyType
+from typing import TYPE_CHECKING, Annotated, Any, ClassVar, Union, get_args
 
 import can
 import numpy as np
 from numpy.typing import NDArray
+from pydantic import BaseModel, ConfigDict, Field
 
 from hilctl.exceptions import DriverNotAvailableError
-from hilctl_drivers.base import DriveState
-from hilctl_drivers.bus import open_bus
-from hilctl_drivers.tls import TlsFiles
+from hilctl_drivers.base import ArmDriver, DriveState, JointInfo
+from hilctl_drivers.can_driver import CanArmDriver
+from hilctl_drivers.timer import CycleTimer, LoopTimer
 
 if TYPE_CHECKING:
-    from hilctl.config.profile import Profile
-    from hilctl.daemon.timer import CycleTimer
+    from hilctl.config.profile import Profile  # a type only: the link layer sits below the profile
 
 ENTRY_POINT_GROUP = "hilctl.link"
 
-#: built-in backends: link.kind -> "module:Class" (imported only when used)
-BUILTIN_LINKS: dict[str, str] = {
-    "can": "hilctl_drivers.link:CanLink",
-    "sim-in-process": "hilctl_sim.link:InProcessSimLink",
-    "sim-own-process": "hilctl_sim.link:OwnProcessSimLink",
-}
+#: the modules of the built-in kinds (each registers itself); the one list to extend for a new one
+BUILTIN = ("hilctl_drivers.can_link", "hilctl_sim.links")
+
+
+class LinkOptions(BaseModel):
+    """Base of every link kind's profile section."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    # the kind's name; each kind's model narrows it to a literal
+    kind: str
+
+
+if TYPE_CHECKING:
+    LinkConfig = LinkOptions
+    """The profile's ``link``: at run time the discriminated union of every registered kind's options."""
+
+
+@dataclass(frozen=True)
+class Wire:
+    """The CAN bus a link's frames cross, as ``validate`` judges it."""
+
+    # the profile field a bus-load problem names
+    field: str
+    bitrate: int = 1_000_000
+    fd: bool = False
+    # (profile field, endpoints) of the bus's network endpoints: a non-loopback one is warned about
+    endpoints: tuple[tuple[str, tuple[str, ...]], ...] = ()
+
+
+@dataclass(frozen=True)
+class LinkKind:
+    """What hilctl knows of one link kind."""
+
+    # pydantic model of its profile section
+    options: type[LinkOptions]
+    # "module:Class" of its ``ArmLink``, imported when a link of this kind opens
+    backend: str
+    # the arm behind it is the profile's virtual arm (``sim`` section required, else refused)
+    plant: bool = False
+    # the arm runs on simulated time, stepped by the loop (lock-step)
+    simulated_time: bool = False
+    # the CAN bus its frames cross (bus load, endpoints); None: no CAN bus, nothing to judge
+    wire: Callable[[Any], Wire | None] = field(default=lambda options: None)
+
+    @property
+    def kind(self) -> str:
+        names = get_args(self.options.model_fields["kind"].annotation)
+        if len(names) != 1 or not isinstance(names[0], str):
+            raise TypeError(f"{self.options.__name__}.kind needs one literal string (the kind's name)")
+        return names[0]
+
+    def backend_class(self) -> type[ArmLink]:
+        """The backend, imported now; ``DriverNotAvailableError`` when it cannot be."""
+        module_name, _, attr = self.backend.partition(":")
+        try:
+            cls = getattr(importlib.import_module(module_name), attr)
+        except (ImportError, AttributeError) as e:
+            raise DriverNotAvailableError(f"arm link {self.kind!r} ({self.backend}) is not available: {e}") from None
+        if not (isinstance(cls, type) and issubclass(cls, ArmLink)):
+            raise DriverNotAvailableError(f"arm link {self.kind!r} ({self.backend}) is not an ArmLink")
+        return cls
+
+
+_KINDS: dict[str, LinkKind] = {}
+_loaded = False
+
+
+def register_link(entry: LinkKind) -> LinkKind:
+    """Add a kind (at import of its module); a second kind of the same name is refused."""
+    known = _KINDS.get(entry.kind)
+    if known is not None and known != entry:
+        raise ValueError(f"link kind {entry.kind!r} is registered twice")
+    _KINDS[entry.kind] = entry
+    return entry
+
+
+def link_kinds() -> Mapping[str, LinkKind]:
+    """Every registered kind, the built-in ones and the entry points' imported on the first call."""
+    global _loaded
+    if not _loaded:
+        _loaded = True
+        for module_name in BUILTIN:
+            importlib.import_module(module_name)
+        for ep in entry_points(group=ENTRY_POINT_GROUP):
+            importlib.import_module(ep.value)
+    return MappingProxyType(_KINDS)
+
+
+def link_kind(kind: str) -> LinkKind:
+    """The registered ``kind``; ``DriverNotAvailableError`` naming the known ones."""
+    table = link_kinds()
+    try:
+        return table[kind]
+    except KeyError:
+        raise DriverNotAvailableError(f"no arm link of kind {kind!r}; known: {', '.join(sorted(table))}") from None
+
+
+def options_union() -> Any:
+    """The profile's ``link`` type: the registered options models, discriminated by ``kind``."""
+    models = tuple(k.options for k in link_kinds().values())
+    return Annotated[Union[models], Field(discriminator="kind")]  # noqa: UP007 (a runtime tuple of types)
+
+
+def __getattr__(name: str) -> Any:
+    if name == "LinkConfig":
+        return options_union()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 @dataclass(frozen=True)
@@ -58,6 +167,23 @@ class LinkContext:
 
 
 @dataclass(frozen=True)
+class Supervision:
+    """What the daemon asks of any driver: the joints, and when to call the link lost."""
+
+    joints: tuple[JointInfo, ...]
+    # the longest ``collect()`` waits for a joint's feedback
+    feedback_timeout_s: float
+    # comm loss after this many SYNCs in a row a joint did not answer
+    missing_limit: int = 3
+    # comm loss once a joint's newest data is this many commands old
+    stale_limit: int = 10
+    # a seq echo lagging by more than this is a sequence gap
+    seq_lag_limit: int = 2
+    # a drive silent this long is reported lost
+    heartbeat_timeout_s: float = 0.35
+
+
+@dataclass(frozen=True)
 class Truth:
     """The plant's state at the drives' last sample (views: copy what you keep)."""
 
@@ -65,24 +191,27 @@ class Truth:
     qdot_rad_s: NDArray[np.float64]
 
 
+#: wraps a link's bus (the daemon's frame recorder) before the driver runs on it
+BusWrap = Callable[[can.BusABC], can.BusABC]
+
+
 class ArmLink(ABC):
-    """The host's bus plus everything about the arm behind it that is not a frame."""
+    """Everything about the arm behind the wire that is not a joint sample."""
 
     #: True when the arm runs on simulated time (lock-step): the log's time axis is then simulated
     simulated: ClassVar[bool] = False
-    #: True when a cycle's frames are best one write on this bus (a Zenoh sample, an in-process
-    #: hand-over): the driver then sends a cycle's COMMANDs with the next SYNC, in order, instead of
-    #: at ``write()``. The drives latch on that SYNC either way; a real CAN bus keeps them apart
-    coalesce_commands: ClassVar[bool] = False
 
-    def __init__(self, bus: can.BusABC) -> None:
-        self.bus = bus
+    def __init__(self) -> None:
         self._closed = False
 
     @classmethod
     @abstractmethod
     def open(cls, profile: Profile, context: LinkContext) -> ArmLink:
-        """Open the bus (start the arm) the profile describes; raise ``DriverNotAvailableError``."""
+        """Open the wire (start the arm) the profile's ``link`` describes; raise ``DriverNotAvailableError``."""
+
+    @abstractmethod
+    def driver(self, supervision: Supervision, wrap_bus: BusWrap | None = None) -> ArmDriver:
+        """The driver on this link (not yet open); ``wrap_bus`` taps a CAN bus's frames, if there is one."""
 
     def clock_ns(self) -> int:
         """The drives' clock in ns (monotonic unless simulated)."""
@@ -90,8 +219,6 @@ class ArmLink(ABC):
 
     def timer(self, period_s: float) -> CycleTimer:
         """The timer that paces the loop on this link's clock."""
-        from hilctl.daemon.timer import LoopTimer
-
         return LoopTimer(period_s)
 
     def truth(self) -> Truth | None:
@@ -107,14 +234,14 @@ class ArmLink(ABC):
         return {}
 
     def close(self) -> None:
-        """Release the bus (and stop the arm); idempotent."""
+        """Release the wire (and stop the arm); idempotent."""
         if self._closed:
             return
         self._closed = True
         self._close()
 
-    def _close(self) -> None:
-        self.bus.shutdown()
+    @abstractmethod
+    def _close(self) -> None: ...
 
     def __enter__(self) -> ArmLink:
         return self
@@ -123,48 +250,36 @@ class ArmLink(ABC):
         self.close()
 
 
-class CanLink(ArmLink):
-    """A real arm (or a gateway to one): the profile's python-can bus, nothing else behind it."""
+class BusLink(ArmLink):
+    """A link whose arm speaks the joint protocol on a python-can bus: the driver is ``CanArmDriver``."""
 
-    @classmethod
-    def open(cls, profile: Profile, context: LinkContext) -> CanLink:
-        from hilctl.config.profile import CanLinkConfig
+    #: True when a cycle's frames are best one write on this bus (a Zenoh sample, an in-process
+    #: hand-over): the driver then sends a cycle's COMMANDs with the next SYNC, in order, instead of
+    #: at ``write()``. The drives latch on that SYNC either way; a real CAN bus keeps them apart
+    coalesce_commands: ClassVar[bool] = False
 
-        link = profile.link
-        assert isinstance(link, CanLinkConfig)
-        bus_cfg = link.bus
-        kwargs: dict[str, object] = {"bitrate": bus_cfg.bitrate, "fd": bus_cfg.fd}
-        if bus_cfg.interface == "zenoh":
-            z = bus_cfg.zenoh
-            kwargs = {"connect": list(z.connect), "listen": list(z.listen), "role": "host"}
-            if z.tls is not None:
-                t = z.tls
-                paths = (Path(t.root_ca_certificate), Path(t.certificate), Path(t.private_key))
-                kwargs["tls"] = TlsFiles(*paths, peer_cn=t.peer_common_name)
-        elif bus_cfg.interface == "socketcand":
-            kwargs.update(host=bus_cfg.host, port=bus_cfg.port)
-        return cls(open_bus(bus_cfg.interface, bus_cfg.channel, **kwargs))
+    def __init__(self, bus: can.BusABC) -> None:
+        super().__init__()
+        self.bus = bus
 
+    def driver(self, supervision: Supervision, wrap_bus: BusWrap | None = None) -> CanArmDriver:
+        s = supervision
+        return CanArmDriver(
+            self.bus if wrap_bus is None else wrap_bus(self.bus),
+            s.joints,
+            clock_ns=self.clock_ns,
+            feedback_timeout_s=s.feedback_timeout_s,
+            missing_limit=s.missing_limit,
+            stale_limit=s.stale_limit,
+            seq_lag_limit=s.seq_lag_limit,
+            heartbeat_timeout_s=s.heartbeat_timeout_s,
+            coalesce_commands=self.coalesce_commands,
+        )
 
-def link_class(kind: str) -> type[ArmLink]:
-    """The backend class of ``kind``: built-in table first, then the entry-point group."""
-    target = BUILTIN_LINKS.get(kind)
-    if target is None:
-        found = [ep for ep in entry_points(group=ENTRY_POINT_GROUP) if ep.name == kind]
-        if not found:
-            known = sorted({*BUILTIN_LINKS, *(ep.name for ep in entry_points(group=ENTRY_POINT_GROUP))})
-            raise DriverNotAvailableError(f"no arm link of kind {kind!r}; known: {', '.join(known)}")
-        target = found[0].value
-    module_name, _, attr = target.partition(":")
-    try:
-        cls = getattr(importlib.import_module(module_name), attr)
-    except (ImportError, AttributeError) as e:
-        raise DriverNotAvailableError(f"arm link {kind!r} ({target}) is not available: {e}") from None
-    if not (isinstance(cls, type) and issubclass(cls, ArmLink)):
-        raise DriverNotAvailableError(f"arm link {kind!r} ({target}) is not an ArmLink")
-    return cls
+    def _close(self) -> None:
+        self.bus.shutdown()
 
 
 def open_link(profile: Profile, context: LinkContext) -> ArmLink:
     """Open the link ``profile.link.kind`` names."""
-    return link_class(profile.link.kind).open(profile, context)
+    return link_kind(profile.link.kind).backend_class().open(profile, context)

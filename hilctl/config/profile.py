@@ -1,20 +1,18 @@
 """The profile tree: one frozen pydantic model per section, unknown keys rejected everywhere.
 
 A profile says everything a deployment needs: the loop (``deployment``), the arm and its nominal
-model, the desired trajectory, the CAN driver and bus, the controller and Kalman filter (models
-owned by ``hilctl.control.params``), the host watchdogs, the recorder (``hilctl.recorder.options``),
+model, the desired trajectory, the link behind the wire (each kind owns its options model:
+``hilctl_drivers.link``), the driver's supervision, the controller and Kalman filter (each kind
+owns its model: ``hilctl.control.registry``), the host watchdogs, the recorder (``hilctl.recorder.options``),
 realtime settings and, for simulations, the virtual arm (``sim``). Schema rules live here; the
 paper's conditions, feasibility and bus load are checked by ``hilctl.config.validate``.
 """
 
 from __future__ import annotations
 
-import ipaddress
-import re
-import socket
-from typing import Annotated, Any, Literal
+from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from hilctl.bounds import FiniteFloat, NonNegativeFinite
 from hilctl.config.plant import SimConfig, TwoLinkModelConfig, steps_per_period
@@ -25,7 +23,7 @@ from hilctl.control.registry import ControllerParams
 from hilctl.control.trajectory import Sinusoid
 from hilctl.recorder.options import RecorderOptions
 from hilctl_drivers.echo import MAX_ECHO_AGE
-from hilctl_drivers.link import BUILTIN_LINKS
+from hilctl_drivers.link import LinkConfig, link_kind
 
 Policy = Literal["off", "warn", "clamp", "trip"]
 """off: not checked; warn: flag only; clamp: flag and limit the torque; trip: flag, latch, safe state."""
@@ -147,118 +145,6 @@ class TrajectoryConfig(_Section):
         return Sinusoid(self.amplitude_rad, self.omega_rad_s, self.phase_rad, self.offset_rad)
 
 
-_ENDPOINT = re.compile(r"^(tcp|udp|tls|quic)/(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):(\d{1,5})$")
-
-
-def _numeric_host(host: str) -> ipaddress.IPv4Address | ipaddress.IPv6Address | None:
-    """The address a numeric host means to the OS, in every spelling it accepts, else None (a name).
-
-    ``inet_aton`` (which the resolver falls back to) reads ``0``, ``0x0``, ``0.0``, ``017.0.0.1``
-    (octal) and ``127.1`` as IPv4 addresses; an IPv4-mapped IPv6 address means its IPv4 one.
-    """
-    try:
-        addr: ipaddress.IPv4Address | ipaddress.IPv6Address = ipaddress.ip_address(host)
-    except ValueError:
-        if ":" in host:
-            raise ValueError(f"{host!r} is not an IPv6 address") from None
-        try:
-            addr = ipaddress.IPv4Address(socket.inet_aton(host))
-        except OSError:
-            return None
-    if isinstance(addr, ipaddress.IPv6Address) and addr.ipv4_mapped is not None:
-        return addr.ipv4_mapped
-    return addr
-
-
-def check_endpoint(endpoint: str) -> str:
-    """A Zenoh endpoint ``proto/host:port``; wildcard, broadcast and multicast addresses are refused."""
-    m = _ENDPOINT.match(endpoint)
-    if m is None:
-        raise ValueError(f"{endpoint!r} is not a Zenoh endpoint like 'tcp/127.0.0.1:7447'")
-    host, port = m.group(2).strip("[]"), int(m.group(3))
-    if not 1 <= port <= 65535:
-        raise ValueError(f"{endpoint!r}: port must be in 1..65535")
-    try:
-        addr = _numeric_host(host)
-    except ValueError as exc:
-        raise ValueError(f"{endpoint!r}: {exc}") from None
-    if addr is None:
-        return endpoint  # a host name: resolved by Zenoh
-    if addr.is_unspecified:
-        raise ValueError(
-            f"{endpoint!r} binds every interface ({addr}); name an explicit address (127.0.0.1 by default)"
-        )
-    if addr.is_multicast or addr == ipaddress.IPv4Address("255.255.255.255"):
-        raise ValueError(
-            f"{endpoint!r} is a multicast or broadcast address ({addr}); hilctl never enables Zenoh multicast"
-        )
-    return endpoint
-
-
-Endpoint = Annotated[str, Field(min_length=1)]
-
-
-class ZenohTlsConfig(_Section):
-    """The daemon's own mutual-TLS credentials for a gateway's bus (docs/safety.md: the bus and who drives the arm)."""
-
-    # CA certificate (PEM) the gateway's certificate must chain to
-    root_ca_certificate: str = Field(min_length=1)
-    # the daemon's certificate (PEM), signed by that CA
-    certificate: str = Field(min_length=1)
-    # the daemon's private key (PEM); must not be readable by group or others
-    private_key: str = Field(min_length=1)
-    # common name of the gateway's certificate: the only identity whose feedback is accepted
-    peer_common_name: str = Field("hilctl-drives", min_length=1, max_length=256)
-
-
-def _check_tls_scheme(endpoints: tuple[str, ...], tls: bool) -> None:
-    """A mutual-TLS bus uses only ``tls/`` endpoints, an unauthenticated one none."""
-    for e in endpoints:
-        if e.startswith("tls/") != tls:
-            raise ValueError(f"{e!r}: " + ("give a tls/ endpoint" if tls else "tls/ endpoints need the tls section"))
-
-
-class ZenohConfig(_Section):
-    """Where the Zenoh CAN bus session listens and connects (multicast scouting is always off)."""
-
-    # endpoints this side listens on (the virtual arm usually listens, the daemon connects)
-    listen: tuple[Endpoint, ...] = ()
-    # endpoints this side connects to; loopback by default
-    connect: tuple[Endpoint, ...] = ("tcp/127.0.0.1:7447",)
-    # mutual TLS + access control with these credentials; null: unauthenticated (anyone who
-    # reaches the endpoints drives the arm)
-    tls: ZenohTlsConfig | None = None
-
-    @field_validator("listen", "connect")
-    @classmethod
-    def _endpoints(cls, v: tuple[str, ...]) -> tuple[str, ...]:
-        return tuple(check_endpoint(e) for e in v)
-
-    @model_validator(mode="after")
-    def _tls_endpoints(self) -> ZenohConfig:
-        _check_tls_scheme(self.listen + self.connect, self.tls is not None)
-        return self
-
-
-class BusConfig(_Section):
-    """The python-can bus the driver opens."""
-
-    # python-can interface: virtual (in-process), zenoh (across processes), socketcan (a real arm)
-    interface: Literal["virtual", "zenoh", "socketcan", "socketcand"]
-    # bus/channel name: "can0" for socketcan, any shared name for virtual and zenoh
-    channel: str = Field("hil0", min_length=1, max_length=64)
-    # nominal (arbitration) bit rate; classic CAN tops out at 1 Mbit/s
-    bitrate: int = Field(1_000_000, ge=10_000, le=1_000_000)
-    # CAN FD frames: refused until the broadcast COMMAND frame exists (docs/protocol.md)
-    fd: bool = False
-    # Zenoh session endpoints (interface zenoh only)
-    zenoh: ZenohConfig = ZenohConfig()
-    # socketcand daemon address (interface socketcand only)
-    host: str = "127.0.0.1"
-    # socketcand daemon port
-    port: int = Field(29536, ge=1, le=65535)
-
-
 #: heartbeat silence is judged only over listening time: its timeout must span several cycles
 HEARTBEAT_TIMEOUT_PERIODS = 3
 
@@ -286,71 +172,6 @@ class DriverConfig(_Section):
                 f"feedback_timeout_cycles ({self.feedback_timeout_cycles})"
             )
         return self
-
-
-class CanLinkConfig(_Section):
-    """A real arm (or a gateway to one) on a python-can bus."""
-
-    kind: Literal["can"]
-    # the bus under the driver
-    bus: BusConfig
-
-
-class SimInProcessLinkConfig(_Section):
-    """The virtual arm in the daemon's process on a copy-free bus, stepped in lock-step (simulated time)."""
-
-    kind: Literal["sim-in-process"]
-
-
-class SimOwnProcessLinkConfig(_Section):
-    """The virtual arm in its own process on its own clock, reached over the Zenoh CAN bus."""
-
-    kind: Literal["sim-own-process"]
-    # Zenoh channel (key prefix) of the bus
-    channel: str = Field("hil0", min_length=1, max_length=64)
-    # tls/ endpoints the arm listens on (the daemon connects to the first); None: a free loopback
-    # port chosen per deployment, so parallel deployments never meet. The bus is always mutual
-    # TLS with a CA made for the deployment (hilctl_drivers.tls)
-    listen: tuple[Endpoint, ...] | None = None
-
-    @field_validator("listen")
-    @classmethod
-    def _endpoints(cls, v: tuple[str, ...] | None) -> tuple[str, ...] | None:
-        if v is not None and not v:
-            raise ValueError("give at least one endpoint, or null for a free loopback port")
-        if v is None:
-            return None
-        checked = tuple(check_endpoint(e) for e in v)
-        _check_tls_scheme(checked, tls=True)
-        return checked
-
-
-class PluginLinkConfig(_Section):
-    """A link backend registered by another package (entry-point group ``hilctl.link``)."""
-
-    # the backend's name in the entry-point group
-    kind: str = Field(pattern=r"^[a-z0-9][a-z0-9_.-]*$", max_length=64)
-    # the backend's own settings, passed through as they are
-    options: dict[str, Any] = {}
-
-
-BUILTIN_LINK_KINDS = tuple(BUILTIN_LINKS)  # the backends' table names them; each has its section above
-SIM_LINK_KINDS = ("sim-in-process", "sim-own-process")
-
-
-def _link_tag(value: Any) -> str:
-    kind = value.get("kind") if isinstance(value, dict) else getattr(value, "kind", None)
-    return kind if kind in BUILTIN_LINK_KINDS else "plugin"
-
-
-LinkConfig = Annotated[
-    Annotated[CanLinkConfig, Tag("can")]
-    | Annotated[SimInProcessLinkConfig, Tag("sim-in-process")]
-    | Annotated[SimOwnProcessLinkConfig, Tag("sim-own-process")]
-    | Annotated[PluginLinkConfig, Tag("plugin")],
-    Discriminator(_link_tag),
-]
-"""What sits behind the bus, picked by ``link.kind`` (``hilctl_drivers.link``)."""
 
 
 class TorqueBoundCheck(_Section):
@@ -501,15 +322,10 @@ class Profile(_Section):
         if self.sim is not None and self.sim.q0_rad is not None and len(self.sim.q0_rad) != n:
             problems.append(f"sim.q0_rad: has {len(self.sim.q0_rad)} entries, arm.joints lists {n}")
         kind = self.link.kind
-        if kind in SIM_LINK_KINDS and self.sim is None:
+        if link_kind(kind).plant and self.sim is None:
             problems.append(f"sim: link.kind {kind} needs a sim section (the plant behind the bus)")
-        if kind not in SIM_LINK_KINDS and self.sim is not None:
+        if not link_kind(kind).plant and self.sim is not None:
             problems.append(f"sim: link.kind {kind} is a real arm; remove the sim section")
-        if isinstance(self.link, CanLinkConfig) and self.link.bus.fd:
-            problems.append(
-                "link.bus.fd: the broadcast CAN FD COMMAND frame is not implemented; "
-                "use classic CAN (fd: false) at a rate the bus carries"
-            )
         if self.sim is not None and steps_per_period(self.deployment.period_s, self.sim.timestep_s) is None:
             problems.append(
                 f"deployment.rate_hz: {self.deployment.rate_hz:g} Hz gives a period of "
@@ -550,7 +366,7 @@ class Profile(_Section):
     @property
     def lockstep(self) -> bool:
         """Simulated time: the in-process virtual arm is stepped by the loop's timer."""
-        return self.link.kind == "sim-in-process"
+        return link_kind(self.link.kind).simulated_time
 
     def nominal_params(self) -> TwoLinkParams:
         """The controller's model."""

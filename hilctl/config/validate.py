@@ -30,7 +30,7 @@ from typing import Literal
 import numpy as np
 
 from hilctl.config.loader import LoadedProfile, load_profile
-from hilctl.config.profile import BusConfig, CanLinkConfig, Profile, SimOwnProcessLinkConfig
+from hilctl.config.profile import Profile
 from hilctl.control.conditions import gain_conditions, model_bounds, torque_budget, trajectory_torque
 from hilctl.control.eso import linear_poles
 from hilctl.control.eso_rbf import cycle_substeps
@@ -38,6 +38,7 @@ from hilctl.control.model import TwoLinkModel
 from hilctl.control.params import EsoRbfParams, RobustAdaptiveParams
 from hilctl.exceptions import ProfileError
 from hilctl_drivers.busload import bus_load
+from hilctl_drivers.link import link_kind
 
 Level = Literal["error", "warning"]
 
@@ -297,12 +298,15 @@ def _eso_integration(c: EsoRbfParams | RobustAdaptiveParams, period_s: float, re
 
 
 def _bus(p: Profile, report: ValidationReport) -> None:
-    # a virtual arm speaks the frames of a classic 1 Mbit/s bus: judged as the real arm would be
-    bus = p.link.bus if isinstance(p.link, CanLinkConfig) else BusConfig(interface="virtual")
-    field = "link.bus" if isinstance(p.link, CanLinkConfig) else "deployment.rate_hz"
-    load = bus_load(p.n_joints, p.deployment.rate_hz, bus.bitrate, bus.fd)
+    # the link kind says which CAN bus its frames cross (a virtual arm's: a classic 1 Mbit/s one,
+    # judged as the real arm's would be); a link without a CAN bus has no bus load
+    wire = link_kind(p.link.kind).wire(p.link)
+    if wire is None:
+        return
+    field = wire.field
+    load = bus_load(p.n_joints, p.deployment.rate_hz, wire.bitrate, wire.fd)
     where = (
-        f"{p.n_joints} joints at {p.deployment.rate_hz:g} Hz on classic CAN at {bus.bitrate / 1e6:g} Mbit/s "
+        f"{p.n_joints} joints at {p.deployment.rate_hz:g} Hz on classic CAN at {wire.bitrate / 1e6:g} Mbit/s "
         f"({p.link.kind} link)"
     )
     item = report.margin(
@@ -361,15 +365,8 @@ def _watchdogs_and_network(p: Profile, report: ValidationReport) -> None:
         report.add(
             "warning", "watchdogs.torque_bound.policy", "off only hides the flag: torque is still saturated to tau_N"
         )
-    groups: list[tuple[str, tuple[str, ...]]] = []
-    if isinstance(p.link, CanLinkConfig) and p.link.bus.interface == "zenoh":
-        groups = [
-            ("link.bus.zenoh.listen", p.link.bus.zenoh.listen),
-            ("link.bus.zenoh.connect", p.link.bus.zenoh.connect),
-        ]
-    elif isinstance(p.link, SimOwnProcessLinkConfig) and p.link.listen is not None:
-        groups = [("link.listen", p.link.listen)]
-    for kind, endpoints in groups:
+    wire = link_kind(p.link.kind).wire(p.link)
+    for kind, endpoints in wire.endpoints if wire is not None else ():
         for i, ep in enumerate(endpoints):
             host = ep.split("/", 1)[1].rsplit(":", 1)[0].strip("[]")
             try:

@@ -31,17 +31,16 @@ from hilctl.daemon import registry
 from hilctl.daemon.can_tap import RecordingBus
 from hilctl.daemon.endings import hold_safe, ramp_down_and_disable
 from hilctl.daemon.loop import run_loop
-from hilctl.daemon.realtime import realtime_section
-from hilctl.daemon.timer import CycleTimer
 from hilctl.exceptions import CommLossError, DriveFaultError, RecorderError
 from hilctl.exit_codes import EXIT_ERROR, EXIT_FAULT, EXIT_OK, EXIT_UNSAFE
 from hilctl.recorder.process import Recorder
 from hilctl.recorder.reader import read_log
 from hilctl.stop_signals import stop_on_signals
 from hilctl.watchdogs import Watchdogs
-from hilctl_drivers.base import DriverState, JointInfo
-from hilctl_drivers.can_driver import CanArmDriver
-from hilctl_drivers.link import ArmLink, LinkContext, open_link
+from hilctl_drivers.base import ArmDriver, DriverState, JointInfo
+from hilctl_drivers.link import ArmLink, LinkContext, Supervision, open_link
+from hilctl_drivers.realtime import realtime_section
+from hilctl_drivers.timer import CycleTimer
 from hilctl_sim.urdf import profile_urdf
 
 ESTOP_HOST_FAULT = 1
@@ -124,20 +123,16 @@ def _metadata(loaded: LoadedProfile, joints: tuple[JointInfo, ...]) -> dict[str,
     }
 
 
-def driver_for(profile: Profile, link: ArmLink, bus: can.BusABC | None = None) -> CanArmDriver:
-    """The daemon's driver on ``link`` (or on ``bus``, a tap of the link's): the profile's joints and
-    supervision thresholds, the link's clock."""
-    period_s = profile.deployment.period_s
-    return CanArmDriver(
-        link.bus if bus is None else bus,
+def supervision_of(profile: Profile) -> Supervision:
+    """What the daemon asks of the link's driver: the profile's joints and supervision thresholds."""
+    d = profile.driver
+    return Supervision(
         joints_of(profile),
-        clock_ns=link.clock_ns,
-        feedback_timeout_s=FEEDBACK_WAIT_FRACTION * period_s,
-        missing_limit=profile.driver.feedback_timeout_cycles,
-        stale_limit=profile.driver.stale_feedback_cycles,
-        seq_lag_limit=profile.driver.max_seq_lag,
-        heartbeat_timeout_s=profile.driver.heartbeat_timeout_s,
-        coalesce_commands=link.coalesce_commands,
+        feedback_timeout_s=FEEDBACK_WAIT_FRACTION * profile.deployment.period_s,
+        missing_limit=d.feedback_timeout_cycles,
+        stale_limit=d.stale_feedback_cycles,
+        seq_lag_limit=d.max_seq_lag,
+        heartbeat_timeout_s=d.heartbeat_timeout_s,
     )
 
 
@@ -239,7 +234,7 @@ def _run(
     profile = loaded.profile
     dep = profile.deployment
     listen_cycles = round(dep.safe_listen_s / dep.period_s)
-    driver: CanArmDriver | None = None
+    driver: ArmDriver | None = None
     link: ArmLink | None = None
     timer: CycleTimer | None = None
     with ExitStack() as stack:
@@ -253,11 +248,13 @@ def _run(
                 recorder.clock.follow(link.clock_ns)  # the log's time axis is simulated time
             for key, value in link.info().items():
                 recorder.event("info", message=f"link {key}: {value}", **{key: value})
-            bus = link.bus
-            if recorder.can_enabled:
-                bus = RecordingBus(link.bus, recorder)
-                stack.callback(bus.shutdown)
-            driver = driver_for(profile, link, bus)
+
+            def tap(bus: can.BusABC) -> can.BusABC:
+                recording = RecordingBus(bus, recorder)
+                stack.callback(recording.shutdown)
+                return recording
+
+            driver = link.driver(supervision_of(profile), tap if recorder.can_enabled else None)
             stack.callback(_record_counters, recorder, driver)  # after close: its disable is counted
             stack.callback(driver.close)
             t0 = time.perf_counter()
@@ -336,6 +333,6 @@ def _run(
             raise
 
 
-def _record_counters(recorder: Recorder, driver: CanArmDriver) -> None:
+def _record_counters(recorder: Recorder, driver: ArmDriver) -> None:
     """The driver's counters and last drive STATUS: a final event, and the log's result metadata."""
     recorder.event("driver", **driver.counters())

@@ -15,10 +15,10 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-from hilctl.daemon.timer import CycleTimer
 from hilctl.exit_codes import EXIT_FAULT, EXIT_OK, EXIT_UNSAFE
 from hilctl.recorder.process import Recorder
 from hilctl_drivers.base import ArmDriver, DriveState, JointSample
+from hilctl_drivers.timer import CycleTimer
 
 #: a clean end takes the torque from its last value to zero over this long
 RAMP_S = 0.05

@@ -23,12 +23,12 @@ import numpy as np
 
 from hilctl.control.base import Controller
 from hilctl.daemon.events import LoopEvents
-from hilctl.daemon.timer import ADVANCE, COLLECT, COMPUTE, RECORD, SYNC, WRITE, CycleTimer
 from hilctl.recorder.process import Recorder
 from hilctl.recorder.record import field_packer
 from hilctl.watchdogs import Watchdogs
 from hilctl_drivers.base import ArmDriver, JointSample
 from hilctl_drivers.link import Truth
+from hilctl_drivers.timer import ADVANCE, COLLECT, COMPUTE, RECORD, SYNC, WRITE, CycleTimer
 
 Progress = Callable[[int, float, float], None]
 PROGRESS_EVERY = 100  # cycles between progress callbacks (status file, console line)

@@ -66,7 +66,7 @@ def cycle_dtype(n: int) -> np.dtype:
             ("watchdog_flags", "<u4"),  # bits of hilctl.checks.Check fired in this cycle
             ("drive_state", "<u1", (n,)),  # DriveState value per joint
             ("wall_ns", "<i8"),  # wall time of the sample (Unix-epoch ns, monotonic anchor)
-            ("sync_s", "<f8"),  # wall time of the cycle's sections (hilctl.daemon.timer.SECTIONS)
+            ("sync_s", "<f8"),  # wall time of the cycle's sections (hilctl_drivers.timer.SECTIONS)
             ("advance_s", "<f8"),
             ("collect_s", "<f8"),
             ("write_s", "<f8"),

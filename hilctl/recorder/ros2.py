@@ -136,7 +136,7 @@ class FixedLayout:
         for name in self.dtype.names or ():
             dt, off = self.dtype.fields[name][:2]  # type: ignore[index]
             const[off : off + dt.itemsize] = False
-        if (wire.reshape(count, -1)[:, const] != self.template[const]).any():
+        if (wire.reshape(count, self.dtype.itemsize)[:, const] != self.template[const]).any():
             raise ValueError("payload does not match the message layout")
         return np.frombuffer(payloads, self.dtype, count=count)
 

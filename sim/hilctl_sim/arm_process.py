@@ -26,9 +26,9 @@ import psutil
 import yaml
 from pydantic import ValidationError
 
-from hilctl.daemon.realtime import LOOP_SWITCH_INTERVAL_S, set_timer_slack
 from hilctl.exceptions import CredentialsError
 from hilctl.stop_signals import stop_on_signals
+from hilctl_drivers.realtime import LOOP_SWITCH_INTERVAL_S, set_timer_slack
 from hilctl_drivers.tls import HOST_CN, add_tls_arguments, tls_from_args
 from hilctl_drivers.zenoh_bus import ZenohBus
 from hilctl_sim.virtual_arm import VirtualArm, VirtualArmConfig

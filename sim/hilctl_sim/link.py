@@ -19,19 +19,23 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import can
 
-from hilctl.config.profile import Profile, SimOwnProcessLinkConfig
-from hilctl.daemon.timer import CycleTimer, LockstepTimer
 from hilctl.exceptions import DriverError
 from hilctl_drivers.base import DriveState
 from hilctl_drivers.bus import open_bus
 from hilctl_drivers.inproc_bus import InProcessBus
-from hilctl_drivers.link import ArmLink, LinkContext, Truth
+from hilctl_drivers.link import BusLink, LinkContext, Truth
+from hilctl_drivers.timer import CycleTimer, LockstepTimer
 from hilctl_drivers.tls import LOOPBACK_NAMES, create_deployment_credentials, tls_arguments
 from hilctl_sim.drive import DriveConfig
+from hilctl_sim.links import SimOwnProcessLinkConfig
 from hilctl_sim.virtual_arm import VirtualArm, VirtualArmConfig
+
+if TYPE_CHECKING:
+    from hilctl.config.profile import Profile  # a type only: the link layer sits below the profile
 
 ARM_START_TIMEOUT_S = 20.0
 
@@ -61,7 +65,7 @@ def virtual_arm_config(profile: Profile, record_path: str | None = None) -> Virt
     )
 
 
-class InProcessSimLink(ArmLink):
+class InProcessSimLink(BusLink):
     """The virtual arm in this process, on simulated time."""
 
     simulated = True
@@ -99,7 +103,7 @@ class InProcessSimLink(ArmLink):
         self._arm_bus.shutdown()
 
 
-class OwnProcessSimLink(ArmLink):
+class OwnProcessSimLink(BusLink):
     """The virtual arm as its own process on the Zenoh CAN bus, paced by its own clock.
 
     The bus is mutual TLS with a CA made for this deployment (``hilctl_drivers.tls``), kept with

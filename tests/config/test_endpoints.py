@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 
 from hilctl.config import load_profile
-from hilctl.config.profile import check_endpoint
 from hilctl.exceptions import ProfileError
+from hilctl_drivers.can_link import check_endpoint
 
 WILDCARD = [
     "tcp/0.0.0.0:7447",

@@ -10,10 +10,12 @@ import yaml
 
 from hilctl.checks import Check
 from hilctl.config import LOCKSTEP_OVERRIDES, check_profile, list_profiles, load_profile, profile_yaml, validate
-from hilctl.config.profile import CanLinkConfig, SimOwnProcessLinkConfig, WatchdogsConfig
+from hilctl.config.profile import WatchdogsConfig
 from hilctl.control.params import EsoRbfParams, PidParams
 from hilctl.exceptions import ProfileError
 from hilctl_drivers.busload import bus_load
+from hilctl_drivers.can_link import CanLinkConfig
+from hilctl_sim.links import SimOwnProcessLinkConfig
 
 SHIPPED = [
     "kinova-gen2",

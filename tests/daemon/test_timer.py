@@ -10,8 +10,8 @@ import sys
 import pytest
 
 from hilctl.config.profile import RealtimeConfig
-from hilctl.daemon.realtime import gc_frozen, realtime_section, set_sched_fifo, set_timer_slack
-from hilctl.daemon.timer import LockstepTimer, LoopTimer
+from hilctl_drivers.realtime import gc_frozen, realtime_section, set_sched_fifo, set_timer_slack
+from hilctl_drivers.timer import LockstepTimer, LoopTimer
 
 
 class FakeClock:
@@ -148,7 +148,7 @@ def test_realtime_section_reaches_every_thread() -> None:
     """Linux schedules threads: a bus thread on the feedback path gets the settings too, then its own back."""
     import threading
 
-    from hilctl.daemon.realtime import threads
+    from hilctl_drivers.realtime import threads
 
     ready, release, tid = threading.Event(), threading.Event(), []
 

@@ -1,4 +1,4 @@
-"""One contract for every link kind, wired as the daemon wires it (``open_link`` + ``driver_for``).
+"""One contract for every link kind, wired as the daemon wires it (``open_link`` + ``link.driver``).
 
 In-process always; the arm in its own process over Zenoh is ``slow``; a real arm on SocketCAN runs
 only with ``HILCTL_HARDWARE=1`` (the ``hardware`` marker, see ``conftest.py``).
@@ -16,12 +16,11 @@ import pytest
 
 from hilctl.config.loader import load_profile
 from hilctl.config.profile import LOCKSTEP_OVERRIDES, Profile
-from hilctl.daemon.deployment import driver_for
-from hilctl.daemon.timer import CycleTimer
+from hilctl.daemon.deployment import supervision_of
 from hilctl.exceptions import DriverStateError
-from hilctl_drivers.base import DriverState, DriveState, JointSample
-from hilctl_drivers.can_driver import CanArmDriver
+from hilctl_drivers.base import ArmDriver, DriverState, DriveState, JointSample
 from hilctl_drivers.link import ArmLink, LinkContext, open_link
+from hilctl_drivers.timer import CycleTimer
 
 SAFE = {DriveState.SAFE_HOLD, DriveState.TORQUE_OFF}
 CHANNEL = os.environ.get("HILCTL_CAN_CHANNEL", "can0")
@@ -36,7 +35,7 @@ KINDS = [
 class Wired:
     profile: Profile
     link: ArmLink
-    driver: CanArmDriver
+    driver: ArmDriver
     timer: CycleTimer
 
     def cycle(self, tau: np.ndarray | None = None) -> JointSample:
@@ -53,7 +52,7 @@ def wired(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Wired]:
     name, overrides = request.param
     profile = load_profile(name, overrides).profile
     link = open_link(profile, LinkContext(f"contract-{request.node.callspec.id}", tmp_path))
-    driver = driver_for(profile, link)
+    driver = link.driver(supervision_of(profile))
     try:
         yield Wired(profile, link, driver, link.timer(profile.deployment.period_s))
     finally:

@@ -12,8 +12,8 @@ from cryptography import x509
 from cryptography.x509.oid import NameOID
 
 from hilctl.config.loader import load_profile
-from hilctl.config.profile import CanLinkConfig, SimOwnProcessLinkConfig
 from hilctl.exceptions import CredentialsError, ProfileError
+from hilctl_drivers.can_link import CanLinkConfig
 from hilctl_drivers.tls import (
     DRIVES_CN,
     HOST_CN,
@@ -24,6 +24,7 @@ from hilctl_drivers.tls import (
     tls_from_args,
 )
 from hilctl_drivers.zenoh_bus import ZenohBus, access_control
+from hilctl_sim.links import SimOwnProcessLinkConfig
 
 
 def _cn(path: Path) -> str:

@@ -8,10 +8,10 @@ from typing import Any
 
 import pytest
 
-from hilctl.daemon.timer import CycleTimer
 from hilctl_drivers.base import JointSample
 from hilctl_drivers.can_driver import CanArmDriver
 from hilctl_drivers.inproc_bus import InProcessBus
+from hilctl_drivers.timer import CycleTimer
 from hilctl_sim.link import InProcessSimLink
 from hilctl_sim.truth import ArmTruth
 from hilctl_sim.virtual_arm import VirtualArm, VirtualArmConfig
