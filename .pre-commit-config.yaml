@@ -18,3 +18,9 @@ repos:
         language: system
         pass_filenames: false
         types: [python]
+      - id: import-linter
+        name: import layers (lint-imports)
+        entry: lint-imports
+        language: system
+        pass_filenames: false
+        types: [python]
