@@ -2,21 +2,20 @@
 
 Its options (``link: {kind: can, bus: {...}}``), its backend (``CanLink``, a ``BusLink`` whose
 driver is ``CanArmDriver``) and its wire (the bus's bit rate, and Zenoh endpoints a bus over
-Zenoh reaches) register here as one ``LinkKind``. The endpoint rules (``check_endpoint``) are
-shared with every link kind that reaches a Zenoh bus.
+Zenoh reaches) register here as one ``LinkKind``. The endpoint rules (``check_endpoint``,
+``hilctl_drivers.endpoints``) and the TLS scheme rule are shared with every link kind that reaches a
+Zenoh bus.
 """
 
 from __future__ import annotations
 
-import ipaddress
-import re
-import socket
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from hilctl_drivers.bus import open_bus
+from hilctl_drivers.endpoints import check_endpoint
 from hilctl_drivers.link import BusLink, LinkContext, LinkKind, LinkOptions, Wire, register_link
 from hilctl_drivers.tls import TlsFiles
 
@@ -26,54 +25,6 @@ if TYPE_CHECKING:
 
 class _Model(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
-
-
-_ENDPOINT = re.compile(r"^(tcp|udp|tls|quic)/(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):(\d{1,5})$")
-
-
-def _numeric_host(host: str) -> ipaddress.IPv4Address | ipaddress.IPv6Address | None:
-    """The address a numeric host means to the OS, in every spelling it accepts, else None (a name).
-
-    ``inet_aton`` (which the resolver falls back to) reads ``0``, ``0x0``, ``0.0``, ``017.0.0.1``
-    (octal) and ``127.1`` as IPv4 addresses; an IPv4-mapped IPv6 address means its IPv4 one.
-    """
-    try:
-        addr: ipaddress.IPv4Address | ipaddress.IPv6Address = ipaddress.ip_address(host)
-    except ValueError:
-        if ":" in host:
-            raise ValueError(f"{host!r} is not an IPv6 address") from None
-        try:
-            addr = ipaddress.IPv4Address(socket.inet_aton(host))
-        except OSError:
-            return None
-    if isinstance(addr, ipaddress.IPv6Address) and addr.ipv4_mapped is not None:
-        return addr.ipv4_mapped
-    return addr
-
-
-def check_endpoint(endpoint: str) -> str:
-    """A Zenoh endpoint ``proto/host:port``; wildcard, broadcast and multicast addresses are refused."""
-    m = _ENDPOINT.match(endpoint)
-    if m is None:
-        raise ValueError(f"{endpoint!r} is not a Zenoh endpoint like 'tcp/127.0.0.1:7447'")
-    host, port = m.group(2).strip("[]"), int(m.group(3))
-    if not 1 <= port <= 65535:
-        raise ValueError(f"{endpoint!r}: port must be in 1..65535")
-    try:
-        addr = _numeric_host(host)
-    except ValueError as exc:
-        raise ValueError(f"{endpoint!r}: {exc}") from None
-    if addr is None:
-        return endpoint  # a host name: resolved by Zenoh
-    if addr.is_unspecified:
-        raise ValueError(
-            f"{endpoint!r} binds every interface ({addr}); name an explicit address (127.0.0.1 by default)"
-        )
-    if addr.is_multicast or addr == ipaddress.IPv4Address("255.255.255.255"):
-        raise ValueError(
-            f"{endpoint!r} is a multicast or broadcast address ({addr}); hilctl never enables Zenoh multicast"
-        )
-    return endpoint
 
 
 Endpoint = Annotated[str, Field(min_length=1)]
@@ -182,9 +133,18 @@ class CanLink(BusLink):
 def _wire(options: CanLinkConfig) -> Wire:
     bus = options.bus
     endpoints: tuple[tuple[str, tuple[str, ...]], ...] = ()
+    warnings: tuple[tuple[str, str], ...] = ()
     if bus.interface == "zenoh":
         endpoints = (("link.bus.zenoh.listen", bus.zenoh.listen), ("link.bus.zenoh.connect", bus.zenoh.connect))
-    return Wire("link.bus", bus.bitrate, bus.fd, endpoints)
+        if bus.zenoh.tls is None:
+            warnings = (("link.bus.zenoh.tls", _UNAUTHENTICATED),)
+    return Wire("link.bus", bus.bitrate, bus.fd, endpoints, warnings)
+
+
+_UNAUTHENTICATED = (
+    "null: the bus is unauthenticated; any process that reaches its endpoints can command the arm "
+    "and hear its feedback (docs/safety.md, trust boundaries)"
+)
 
 
 register_link(LinkKind(options=CanLinkConfig, backend="hilctl_drivers.can_link:CanLink", wire=_wire))

@@ -76,6 +76,8 @@ class Wire:
     fd: bool = False
     # (profile field, endpoints) of the bus's network endpoints: a non-loopback one is warned about
     endpoints: tuple[tuple[str, tuple[str, ...]], ...] = ()
+    # (profile field, message): risks of this bus ``validate`` reports as warnings
+    warnings: tuple[tuple[str, str], ...] = ()
 
 
 @dataclass(frozen=True)

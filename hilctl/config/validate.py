@@ -22,7 +22,6 @@ Warnings (sufficient conditions of the paper, or risks):
 
 from __future__ import annotations
 
-import ipaddress
 import math
 from dataclasses import asdict, dataclass, field
 from typing import Literal
@@ -38,6 +37,7 @@ from hilctl.control.model import TwoLinkModel
 from hilctl.control.params import EsoRbfParams, RobustAdaptiveParams
 from hilctl.exceptions import ProfileError
 from hilctl_drivers.busload import bus_load
+from hilctl_drivers.endpoints import is_loopback
 from hilctl_drivers.link import link_kind
 
 Level = Literal["error", "warning"]
@@ -235,16 +235,20 @@ def _controller(p: Profile, report: ValidationReport) -> None:
     for m, path in zip(gains.items, ("controller.alpha", "controller.K1", "controller.K2", "controller.K2")):
         report.margin(m.name, m.value, m.relation, m.bound, "warning", path, why)
     budget = torque_budget(c, traj, bounds)
-    for i, m in enumerate(budget.per_joint):
-        report.margin(
-            m.name,
-            m.value,
-            m.relation,
-            m.bound,
+    before = len(report.warnings)
+    items = [
+        report.margin(m.name, m.value, m.relation, m.bound, "warning", f"controller.iota.{i}")
+        for i, m in enumerate(budget.per_joint)
+    ]
+    del report.warnings[before:]  # said once below, for every failing joint
+    failing = [(i, m) for i, m in enumerate(items) if not m.ok]
+    if failing:  # one line for every joint: it holds for the paper's own gains (SPEC 3 item 12)
+        report.add(
             "warning",
-            f"controller.iota.{i}",
-            "the torque bound of Theorem 3 is not guaranteed; the final saturation to tau_N "
-            "still holds (SPEC 3 item 12)",
+            "controller.iota",
+            "(37) torque bound not guaranteed: "
+            + ", ".join(f"iota_{i + 1} {m.value:.4g} <= {m.bound:.4g} fails" for i, m in failing)
+            + "; the final saturation to tau_N still holds (SPEC 3 item 12)",
         )
     for i, limit in enumerate(p.arm.torque_limits_nm):
         report.margin(
@@ -366,14 +370,13 @@ def _watchdogs_and_network(p: Profile, report: ValidationReport) -> None:
             "warning", "watchdogs.torque_bound.policy", "off only hides the flag: torque is still saturated to tau_N"
         )
     wire = link_kind(p.link.kind).wire(p.link)
-    for kind, endpoints in wire.endpoints if wire is not None else ():
+    if wire is None:
+        return
+    for path, message in wire.warnings:
+        report.add("warning", path, message)
+    for kind, endpoints in wire.endpoints:
         for i, ep in enumerate(endpoints):
-            host = ep.split("/", 1)[1].rsplit(":", 1)[0].strip("[]")
-            try:
-                remote = not ipaddress.ip_address(host).is_loopback
-            except ValueError:
-                remote = host != "localhost"
-            if remote:
+            if not is_loopback(ep):
                 report.add(
                     "warning", f"{kind}.{i}", f"{ep} is not loopback: remote operation is reachable from the network"
                 )

@@ -6,7 +6,7 @@ import pytest
 
 from hilctl.config import load_profile
 from hilctl.exceptions import ProfileError
-from hilctl_drivers.can_link import check_endpoint
+from hilctl_drivers.endpoints import check_endpoint
 
 WILDCARD = [
     "tcp/0.0.0.0:7447",
