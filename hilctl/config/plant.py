@@ -1,8 +1,9 @@
-"""The one description of a plant: the arm model, the simulated arm's truth, its disturbances and noise.
+"""The plant's shared parts: the arm model, the simulated arm's truth, its disturbances and noise.
 
 The profile's ``arm.model`` and ``sim`` sections, the virtual arm (``hilctl_sim.virtual_arm``) and
-the closed-loop harness (``hilctl_sim.closed_loop``) all use these models, so a plant means the
-same thing (and has the same defaults) wherever it is described.
+the closed-loop harness (``hilctl_sim.closed_loop``) use these models for the arm model and the
+disturbance; the scales, timestep, seed and sensor noise are still declared again by the virtual
+arm's and the harness's own configs (docs/architecture.md).
 """
 
 from __future__ import annotations
