@@ -29,7 +29,6 @@ link:
   bus: {interface: socketcan, channel: can0, bitrate: 1000000, fd: false}
 
 driver:
-  kind: can
   feedback_timeout_cycles: 3
   stale_feedback_cycles: 10
   max_seq_lag: 2

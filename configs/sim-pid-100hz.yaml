@@ -30,7 +30,6 @@ link:
   channel: hil0
 
 driver:
-  kind: can
   feedback_timeout_cycles: 3
   stale_feedback_cycles: 10
   max_seq_lag: 2

@@ -31,7 +31,6 @@ link:
   channel: hil0
 
 driver:
-  kind: can
   # two Python processes on a shared 2-core machine: a process may stall several ms now and then
   # (docs/profiles.md, "Link thresholds"); 15 silent SYNCs still end inside the drive watchdog's
   # 20 ms. A real arm keeps 3 and 10 (kinova-gen2).

@@ -26,7 +26,6 @@ MAX_INT = 2**31 - 1
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False, ge=-MAX_MAGNITUDE, le=MAX_MAGNITUDE)]
 """A float that is finite and at most ``MAX_MAGNITUDE`` in magnitude (add tighter bounds per field)."""
 NonNegativeFinite = Annotated[FiniteFloat, Field(ge=0)]
-PositiveFinite = Annotated[FiniteFloat, Field(gt=0)]
 
 INT_LIMITS: dict[str, int] = {
     "controller.n_neurons": 10_000,  # RBF neurons: each costs work every cycle

@@ -10,8 +10,6 @@
     |   +-- CommLossError (ConnectionError)         feedback timeout / sequence gap beyond limit
     |   +-- DriveFaultError                         a drive reported an EMCY fault
     |   +-- CredentialsError (PermissionError)      TLS credentials of the bus missing, unsafe or not creatable
-    +-- FrameError (ValueError)                     a CAN frame failed decoding (CRC, length, id, seq)
-    +-- WatchdogTrip                                a host watchdog with policy ``trip`` fired
     +-- RecorderError                               the recorder process failed or a log is unreadable
     +-- ExportError                                 a log cannot be exported as asked (no CAN, no pyarrow)
     +-- DeploymentError                             start/stop/status of background deployments
@@ -57,14 +55,6 @@ class DriveFaultError(DriverError):
 
 class CredentialsError(DriverError, PermissionError):
     """The bus's TLS credentials are missing, readable by others, or cannot be created."""
-
-
-class FrameError(HilError, ValueError):
-    """A CAN frame was rejected: bad CRC, wrong length, unknown id or stale sequence."""
-
-
-class WatchdogTrip(HilError):
-    """A host watchdog whose policy is ``trip`` fired."""
 
 
 class RecorderError(HilError):

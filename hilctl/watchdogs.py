@@ -128,11 +128,6 @@ class Watchdogs:
         """The first trip since the last reset (latched)."""
         return self._trip
 
-    @property
-    def last_tau_nm(self) -> Vec:
-        """The torque returned by the previous ``check`` (the slew check's reference)."""
-        return np.array(self._prev)
-
     def policy(self, check: Check) -> str:
         """The configured policy of ``check``."""
         policy: str = getattr(self.cfg, check.key).policy

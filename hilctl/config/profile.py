@@ -150,10 +150,8 @@ HEARTBEAT_TIMEOUT_PERIODS = 3
 
 
 class DriverConfig(_Section):
-    """The CAN arm driver and its link supervision (whatever the link)."""
+    """The driver's link supervision, whatever the link (the link kind picks the driver)."""
 
-    # driver kind; only the joint protocol over CAN exists
-    kind: Literal["can"] = "can"
     # comm loss after this many SYNCs in a row that a joint did not answer at all
     feedback_timeout_cycles: int = Field(3, ge=1, le=100)
     # comm loss once a joint's newest data is this many commands (cycles) old; at most 31, the

@@ -76,11 +76,6 @@ class KalmanFrontEnd:
         self._last_q: list[float] | None = None
         self._dt = period_s
 
-    @property
-    def gains_converged_after(self) -> int:
-        """Number of updates after which the stored gain is constant."""
-        return len(self._gains)
-
     def reset(self, q: Sequence[float]) -> None:
         """Prior at the first measurement: position q, velocity 0."""
         self._k = 0

@@ -127,10 +127,6 @@ class TwoLinkModel:
             [self._g1 * math.cos(q[0]) + self._g2 * c12, self._g2 * c12],
         )
 
-    def inverse_dynamics(self, q: Vec, qd: Vec, qdd: Vec) -> Vec:
-        """tau = M qdd + C qd + F + G."""
-        return self.M(q) @ qdd + self.C(q, qd) @ qd + self.F(qd) + self.G(q)
-
 
 def model_terms(
     model: ArmModel, q: Sequence[float], qd: Sequence[float]

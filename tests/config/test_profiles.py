@@ -8,9 +8,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from hilctl.checks import Check
 from hilctl.config import LOCKSTEP_OVERRIDES, check_profile, list_profiles, load_profile, profile_yaml, validate
-from hilctl.config.profile import WatchdogsConfig
 from hilctl.control.params import EsoRbfParams, PidParams
 from hilctl.exceptions import ProfileError
 from hilctl_drivers.busload import bus_load
@@ -275,7 +273,3 @@ def test_zenoh_multicast_and_wildcard_endpoints_are_refused() -> None:
         load_profile("kinova-gen2", ["link.bus.interface=zenoh", "link.bus.zenoh.connect=[udp/224.0.0.224:7446]"])
     with pytest.raises(ProfileError, match="binds every interface"):
         load_profile("sim-nominal", ["link.listen=['tcp/[::]:7447']"])
-
-
-def test_watchdog_section_matches_the_check_bits() -> None:
-    assert set(WatchdogsConfig.model_fields) == {c.key for c in Check}

@@ -4,7 +4,8 @@ The virtual arm runs in its own process on the Zenoh bus (loopback, a fresh port
 Link-loss trips are turned into warnings here: these tests check the lifecycle and the safety net,
 and a loaded 2-core CI machine may delay a frame by more than three periods. A machine loaded enough
 to stall the daemon past the drives' 20 ms watchdog ends the run in a fault: the test then checks
-that it ended safe with a readable log, and checks the clean path whenever the machine allows it.
+that it ended safe with a readable log and is skipped with that cause (the stop or kill -9 path did
+not run, so it does not pass).
 """
 
 from __future__ import annotations
@@ -14,9 +15,10 @@ import os
 import signal
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
+import pytest
 
 from hilctl.recorder.reader import read_log
 from hilctl_drivers.base import DriveState
@@ -45,14 +47,16 @@ def _wait_for_cycles(dep_id: str, env: dict[str, str], cycles: int, timeout_s: f
     raise AssertionError(f"{dep_id} did not reach {cycles} cycles: {status}")
 
 
-def _assert_ended_safe(status: dict[str, Any], env: dict[str, str]) -> None:
-    """A realtime run that a loaded machine stalled past a watchdog: it must have ended safe, logged."""
+def _ended_safe_then_skip(status: dict[str, Any], env: dict[str, str], path: str) -> NoReturn:
+    """A realtime run that a loaded machine stalled past a watchdog: it must have ended safe, logged;
+    the path under test did not run, so the test is skipped with the measured cause, never passed."""
     assert status["exit_code"] in (3, 5), status
     s = summary_of(hilctl("analyze", status["log"], "--json", env=env))
     assert s["faults"] and max(s["max_abs_applied_torque_nm"]) <= 40.0
     log = read_log(Path(status["log"]))
     ends = [e["state"] for e in log.events if e["kind"] == "state"]
     assert ends[-1] in ("safe", "not seen safe"), ends
+    pytest.skip(f"the machine stalled the run into a fault (ended safe) before the {path}: {s['faults'][0]}")
 
 
 def test_start_status_stop(tmp_path: Path, hil_env: dict[str, str]) -> None:
@@ -64,8 +68,7 @@ def test_start_status_stop(tmp_path: Path, hil_env: dict[str, str]) -> None:
     assert {"id", "profile", "state", "pid", "log", "cycles"} <= running.keys()
     assert running["profile"] == "sim-nominal"
     if running["state"] == "fault":  # the machine stalled the run past a drive watchdog
-        _assert_ended_safe(running, hil_env)
-        return
+        _ended_safe_then_skip(running, hil_env, "stop")
 
     listed = json.loads(hilctl("status", "--json", env=hil_env).stdout)
     assert [s["id"] for s in listed] == [dep_id]
@@ -74,8 +77,7 @@ def test_start_status_stop(tmp_path: Path, hil_env: dict[str, str]) -> None:
     assert stop.returncode == 0, stop.stderr
     final = _status(dep_id, hil_env)
     if final["state"] == "fault":  # stalled between the check above and the stop
-        _assert_ended_safe(final, hil_env)
-        return
+        _ended_safe_then_skip(final, hil_env, "stop")
     assert final["state"] == "stopped" and final["exit_code"] == 0
     assert final["cycles"] >= 1500
 
@@ -103,8 +105,7 @@ def test_kill_9_leaves_the_arm_to_its_drive_watchdog(tmp_path: Path, hil_env: di
     dep_id = proc.stdout.strip()
     running = _wait_for_cycles(dep_id, hil_env, 1000)
     if running["state"] == "fault":  # the machine stalled the run past a drive watchdog first
-        _assert_ended_safe(running, hil_env)
-        return
+        _ended_safe_then_skip(running, hil_env, "kill -9")
     os.kill(running["pid"], signal.SIGKILL)
 
     # the orphaned arm process saves its ground truth once its drives have had their time
