@@ -28,17 +28,16 @@ import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from importlib.metadata import entry_points
 from pathlib import Path
-from types import MappingProxyType
-from typing import TYPE_CHECKING, Annotated, Any, ClassVar, Union, get_args
+from typing import TYPE_CHECKING, Any, ClassVar, get_args
 
 import can
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict
 
 from hilctl.exceptions import DriverNotAvailableError
+from hilctl.kinds import KindTable
 from hilctl_drivers.base import ArmDriver, DriveState, JointInfo
 from hilctl_drivers.can_driver import CanArmDriver
 from hilctl_drivers.timer import CycleTimer, LoopTimer
@@ -114,44 +113,29 @@ class LinkKind:
         return cls
 
 
-_KINDS: dict[str, LinkKind] = {}
-_loaded = False
+_TABLE: KindTable[LinkKind] = KindTable(
+    "link kind", BUILTIN, ENTRY_POINT_GROUP, lambda entry: entry.kind, DriverNotAvailableError
+)
 
 
 def register_link(entry: LinkKind) -> LinkKind:
     """Add a kind (at import of its module); a second kind of the same name is refused."""
-    known = _KINDS.get(entry.kind)
-    if known is not None and known != entry:
-        raise ValueError(f"link kind {entry.kind!r} is registered twice")
-    _KINDS[entry.kind] = entry
-    return entry
+    return _TABLE.register(entry)
 
 
 def link_kinds() -> Mapping[str, LinkKind]:
     """Every registered kind, the built-in ones and the entry points' imported on the first call."""
-    global _loaded
-    if not _loaded:
-        _loaded = True
-        for module_name in BUILTIN:
-            importlib.import_module(module_name)
-        for ep in entry_points(group=ENTRY_POINT_GROUP):
-            importlib.import_module(ep.value)
-    return MappingProxyType(_KINDS)
+    return _TABLE.entries()
 
 
 def link_kind(kind: str) -> LinkKind:
     """The registered ``kind``; ``DriverNotAvailableError`` naming the known ones."""
-    table = link_kinds()
-    try:
-        return table[kind]
-    except KeyError:
-        raise DriverNotAvailableError(f"no arm link of kind {kind!r}; known: {', '.join(sorted(table))}") from None
+    return _TABLE.get(kind)
 
 
 def options_union() -> Any:
     """The profile's ``link`` type: the registered options models, discriminated by ``kind``."""
-    models = tuple(k.options for k in link_kinds().values())
-    return Annotated[Union[models], Field(discriminator="kind")]  # noqa: UP007 (a runtime tuple of types)
+    return _TABLE.union(lambda entry: entry.options)
 
 
 def __getattr__(name: str) -> Any:

@@ -16,14 +16,11 @@ from __future__ import annotations
 import importlib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from importlib.metadata import entry_points
-from types import MappingProxyType
-from typing import TYPE_CHECKING, Annotated, Any, Union
-
-from pydantic import Field
+from typing import TYPE_CHECKING, Any
 
 from hilctl.control.base import Controller
 from hilctl.control.params import ControllerFields
+from hilctl.kinds import KindTable
 
 if TYPE_CHECKING:
     ControllerParams = ControllerFields
@@ -74,45 +71,29 @@ class ControllerKind:
         return built
 
 
-_KINDS: dict[str, ControllerKind] = {}
-_loaded = False
+_TABLE: KindTable[ControllerKind] = KindTable(
+    "controller kind", BUILTIN, ENTRY_POINT_GROUP, lambda entry: entry.kind, ValueError
+)
 
 
 def register(entry: ControllerKind) -> ControllerKind:
     """Add a kind (at import of its module); a second kind of the same name is refused."""
-    name = entry.kind
-    known = _KINDS.get(name)
-    if known is not None and known != entry:
-        raise ValueError(f"controller kind {name!r} is registered twice")
-    _KINDS[name] = entry
-    return entry
+    return _TABLE.register(entry)
 
 
 def kinds() -> Mapping[str, ControllerKind]:
     """Every registered kind, the built-in ones and the entry points' imported on the first call."""
-    global _loaded
-    if not _loaded:
-        _loaded = True
-        for module_name in BUILTIN:
-            importlib.import_module(module_name)
-        for ep in entry_points(group=ENTRY_POINT_GROUP):
-            importlib.import_module(ep.value)
-    return MappingProxyType(_KINDS)
+    return _TABLE.entries()
 
 
 def get(kind: str) -> ControllerKind:
     """The registered ``kind``; ``ValueError`` naming the known ones."""
-    table = kinds()
-    try:
-        return table[kind]
-    except KeyError:
-        raise ValueError(f"unknown controller kind {kind!r}; known: {sorted(table)}") from None
+    return _TABLE.get(kind)
 
 
 def params_union() -> Any:
     """The profile's ``controller`` type: the registered parameter models, discriminated by ``kind``."""
-    models = tuple(k.params for k in kinds().values())
-    return Annotated[Union[models], Field(discriminator="kind")]  # noqa: UP007 (a runtime tuple of types)
+    return _TABLE.union(lambda entry: entry.params)
 
 
 def __getattr__(name: str) -> Any:
