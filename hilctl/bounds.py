@@ -16,14 +16,32 @@ import math
 from collections.abc import Iterator
 from typing import Annotated, Any
 
-from pydantic import BaseModel, Field
+from pydantic import AfterValidator, BaseModel, Field
+from pydantic_core import PydanticCustomError
 
 MAX_MAGNITUDE = 1e6
 """No physical quantity of a profile exceeds this in its unit (slew rates, variances and gains included)."""
 MAX_INT = 2**31 - 1
 """No count or seed of a profile exceeds this."""
 
-FiniteFloat = Annotated[float, Field(allow_inf_nan=False, ge=-MAX_MAGNITUDE, le=MAX_MAGNITUDE)]
+
+def _at_most_max_magnitude(value: float) -> float:
+    """pydantic's own ``le`` / ``ge`` errors for the bounds every ``FiniteFloat`` shares."""
+    if value > MAX_MAGNITUDE:
+        raise PydanticCustomError(
+            "less_than_equal", "Input should be less than or equal to {le}", {"le": int(MAX_MAGNITUDE)}
+        )
+    if value < -MAX_MAGNITUDE:
+        raise PydanticCustomError(
+            "greater_than_equal", "Input should be greater than or equal to {ge}", {"ge": -int(MAX_MAGNITUDE)}
+        )
+    return value
+
+
+# a validator, not Field(ge=..., le=...): pydantic keeps only the last constraint of a kind, so a
+# field's own ``Field(ge=0.01)`` would be replaced by this type's ``ge=-1e6`` (and was: masses of
+# 5e-324 kg and negative gravity passed)
+FiniteFloat = Annotated[float, Field(allow_inf_nan=False), AfterValidator(_at_most_max_magnitude)]
 """A float that is finite and at most ``MAX_MAGNITUDE`` in magnitude (add tighter bounds per field)."""
 NonNegativeFinite = Annotated[FiniteFloat, Field(ge=0)]
 PositiveFinite = Annotated[FiniteFloat, Field(gt=0)]

@@ -23,6 +23,7 @@ from hilctl.exceptions import (
     DeploymentIdError,
     ProfileError,
     RecorderError,
+    StatusFileError,
     UnknownDeploymentError,
 )
 from hilctl.exit_codes import EXIT_ERROR, EXIT_INPUT, EXIT_OK
@@ -194,6 +195,11 @@ def _checked_profile(a: argparse.Namespace) -> tuple[Any, list[str]]:
     from hilctl.config.validate import check_profile
 
     overrides = _overrides(a)
+    if a.lockstep:  # the link section --lockstep replaces is checked too: a broken profile stays broken
+        from hilctl.config.loader import load_profile
+        from hilctl.config.profile import LOCKSTEP_OVERRIDES
+
+        load_profile(a.profile, tuple(o for o in overrides if o not in LOCKSTEP_OVERRIDES))
     loaded, report = check_profile(a.profile, tuple(overrides))
     for issue in report.warnings:
         _err(f"warning: {issue.path}: {issue.message}")
@@ -455,7 +461,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (RecorderError, FileNotFoundError, IsADirectoryError) as exc:
         _err(str(exc))
         return EXIT_INPUT if a.command == "analyze" else EXIT_ERROR
-    except (DeploymentIdError, UnknownDeploymentError, CampaignError) as exc:
+    except (DeploymentIdError, UnknownDeploymentError, StatusFileError, CampaignError) as exc:
         _err(str(exc))
         return EXIT_INPUT
     except DeploymentError as exc:

@@ -17,6 +17,14 @@ from hilctl_sim.faults import FaultConfig
 
 #: the physics step of the virtual arm and the harness (RK4): the paper's fixed-step 1 ms
 DEFAULT_TIMESTEP_S = 1e-3
+#: smallest mass, length and scale factor a profile takes: the scaled plant's tip inertia
+#: m l^2 / 4 stays at least 2.5e-13 kg m^2, far above MuJoCo's mjMINVAL (1e-15) below which it
+#: refuses a body, and the controller's inverse of M(q) stays finite (5e-324 kg divided by zero)
+MIN_MASS_KG = 0.01
+MIN_LENGTH_M = 0.01
+MIN_SCALE = 0.01
+#: smallest physics step: 100 steps per 1 kHz cycle (1e-300 s asked for 1e297 of them)
+MIN_TIMESTEP_S = 1e-5
 
 
 class _Section(BaseModel):
@@ -29,13 +37,13 @@ class TwoLinkModelConfig(_Section):
     # discriminator for future arm models
     kind: Literal["two-link"] = "two-link"
     # tip mass of link 1
-    m1_kg: FiniteFloat = Field(1.7, gt=0, le=1000)
+    m1_kg: FiniteFloat = Field(1.7, ge=MIN_MASS_KG, le=1000)
     # tip mass of link 2
-    m2_kg: FiniteFloat = Field(2.0, gt=0, le=1000)
+    m2_kg: FiniteFloat = Field(2.0, ge=MIN_MASS_KG, le=1000)
     # length of link 1
-    l1_m: FiniteFloat = Field(0.41, gt=0, le=10)
+    l1_m: FiniteFloat = Field(0.41, ge=MIN_LENGTH_M, le=10)
     # length of link 2
-    l2_m: FiniteFloat = Field(0.41, gt=0, le=10)
+    l2_m: FiniteFloat = Field(0.41, ge=MIN_LENGTH_M, le=10)
     # viscous friction F = viscous * qdot
     viscous_nms: FiniteFloat = Field(0.5, ge=0, le=1000)
     # gravity; 0 when the drives compensate gravity in firmware (the host then models none)
@@ -85,9 +93,9 @@ class SimConfig(_Section):
     """The virtual arm: the true plant behind the bus, its disturbances, sensor noise and faults."""
 
     # true plant = (true_model or arm.model) with every mass times this
-    mass_scale: FiniteFloat = Field(1.0, gt=0, le=100)
+    mass_scale: FiniteFloat = Field(1.0, ge=MIN_SCALE, le=100)
     # true plant = (true_model or arm.model) with every length times this
-    length_scale: FiniteFloat = Field(1.0, gt=0, le=100)
+    length_scale: FiniteFloat = Field(1.0, ge=MIN_SCALE, le=100)
     # explicit true parameters; None = the nominal model
     true_model: TwoLinkModelConfig | None = None
     # initial joint positions of the plant; None = q_d(0)
@@ -97,7 +105,7 @@ class SimConfig(_Section):
     # noise on what the drives report
     sensor_noise: SensorNoise = SensorNoise()
     # physics step (RK4); the control period must be a whole number of steps
-    timestep_s: FiniteFloat = Field(DEFAULT_TIMESTEP_S, gt=0, le=0.01)
+    timestep_s: FiniteFloat = Field(DEFAULT_TIMESTEP_S, ge=MIN_TIMESTEP_S, le=0.01)
     # seed of every random draw of the virtual arm
     seed: int = Field(0, ge=0)
     # faults to inject into the link and the drives (``hilctl_sim.faults``)

@@ -33,7 +33,7 @@ from hilctl.daemon.endings import hold_safe, ramp_down_and_disable
 from hilctl.daemon.loop import run_loop
 from hilctl.daemon.realtime import realtime_section
 from hilctl.daemon.timer import CycleTimer
-from hilctl.exceptions import CommLossError, DriveFaultError, RecorderError
+from hilctl.exceptions import CommLossError, DeploymentIdError, DriveFaultError, RecorderError
 from hilctl.exit_codes import EXIT_ERROR, EXIT_FAULT, EXIT_OK, EXIT_UNSAFE
 from hilctl.recorder.process import Recorder
 from hilctl.recorder.reader import read_log
@@ -144,8 +144,16 @@ def run_deployment(
     loaded: LoadedProfile, options: RunOptions = RunOptions(), progress: Progress | None = None
 ) -> RunOutcome:
     """Run the profile's deployment to its end (duration, stop signal or fault) and summarise it."""
-    profile = loaded.profile
     dep_id = options.deployment_id or registry.new_deployment_id(loaded.name)
+    lock = registry.claim(dep_id)  # one run per id; also what proves this process is the run to ``stop``
+    try:
+        return _run_claimed(loaded, dep_id, progress)
+    finally:
+        registry.release(dep_id, lock)
+
+
+def _run_claimed(loaded: LoadedProfile, dep_id: str, progress: Progress | None) -> RunOutcome:
+    profile = loaded.profile
     out_dir = Path(profile.recorder.out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     joints = joints_of(profile)
@@ -158,6 +166,8 @@ def run_deployment(
         options=profile.recorder,
         urdf=profile_urdf(profile),
     )
+    if recorder.log_path.exists():  # the writer creates it O_EXCL too: this is the clear message
+        raise DeploymentIdError(f"{recorder.log_path} exists: a run with id {dep_id!r} wrote there; choose another id")
     publisher = _StatusPublisher(
         registry.DeploymentStatus(
             id=dep_id, profile=loaded.name, state="running", pid=os.getpid(), log=str(recorder.log_path)

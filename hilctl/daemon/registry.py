@@ -12,13 +12,18 @@ into it):
 - writes go to a fresh ``mkstemp`` file (O_EXCL, never a planted symlink) and are renamed into place;
 - reads refuse symlinks, non-regular and foreign files and parse strictly (pydantic); a listing skips
   a bad file with a warning instead of failing for every deployment;
-- a pid counts as the deployment's only when the process has the recorded start time, our uid and a
-  ``hilctl run`` command line (naming this id when it carries ``--id``).
+- a pid counts as the deployment's only when the process has the recorded start time, our uid, a
+  ``hilctl run`` command line, and either names this id (``--id``) or holds this id's lock file
+  open (``claim``: only the run itself can), so a planted status file cannot aim ``stop`` at a
+  foreground run of another id;
+- one run per id: ``claim`` takes an exclusive ``flock`` on ``ID.lock`` for the run's lifetime.
 """
 
 from __future__ import annotations
 
 import contextlib
+import fcntl
+import itertools
 import math
 import os
 import re
@@ -94,6 +99,51 @@ def _is_hilctl_run(cmdline: list[str], deployment_id: str) -> bool:
     return True
 
 
+def _names_id(cmdline: list[str], deployment_id: str) -> bool:
+    """The command line carries ``--id deployment_id`` (``start`` always passes it)."""
+    return any(a == "--id" and b == deployment_id for a, b in itertools.pairwise(cmdline))
+
+
+def _lock_path(deployment_id: str) -> Path:
+    return state_dir() / f"{check_id(deployment_id)}.lock"
+
+
+def _holds_lock(proc: psutil.Process, deployment_id: str) -> bool:
+    """The process has this id's lock file open: a file only the run itself keeps open."""
+    lock = str(_lock_path(deployment_id))
+    return any(f.path == lock for f in proc.open_files())
+
+
+def claim(deployment_id: str) -> int:
+    """This id's lock for the whole run (a descriptor to keep open): ``DeploymentIdError`` when
+    another live run holds it. Also what proves a foreground run's identity to ``stop``."""
+    path = _lock_path(deployment_id)
+    _own_dir(path.parent, create=True)
+    while True:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o600)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            raise DeploymentIdError(
+                f"deployment id {deployment_id!r} is in use by a running deployment; choose another --id"
+            ) from None
+        try:
+            same = os.fstat(fd).st_ino == os.stat(path, follow_symlinks=False).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            return fd
+        os.close(fd)  # a run that ended removed the file between our open and our lock: again
+
+
+def release(deployment_id: str, fd: int) -> None:
+    """Give up the id (``claim``'s descriptor): the lock file goes, then the lock."""
+    with contextlib.suppress(FileNotFoundError):
+        os.unlink(_lock_path(deployment_id))
+    os.close(fd)
+
+
 @dataclass
 class DeploymentStatus:
     """What ``hilctl status --json`` prints for one deployment."""
@@ -121,7 +171,10 @@ class DeploymentStatus:
                     return None
                 if proc.uids().real != os.getuid() or proc.status() == psutil.STATUS_ZOMBIE:
                     return None
-                if self.pid != os.getpid() and not _is_hilctl_run(proc.cmdline(), self.id):
+                cmdline = proc.cmdline()
+                if self.pid != os.getpid() and not (
+                    _is_hilctl_run(cmdline, self.id) and (_names_id(cmdline, self.id) or _holds_lock(proc, self.id))
+                ):
                     return None
             return proc
         except (psutil.Error, OSError):  # gone, or not ours to inspect
@@ -253,10 +306,11 @@ def _read_file(path: Path) -> bytes:
         raise
     except OSError as exc:
         raise StatusFileError(f"{path}: cannot open ({exc.strerror}; a symlink is refused)") from exc
+    st = os.fstat(fd)
+    if not stat.S_ISREG(st.st_mode):  # before fdopen: a folder named X.json must not raise IsADirectoryError
+        os.close(fd)
+        raise StatusFileError(f"{path}: not a regular file")
     with os.fdopen(fd, "rb") as f:
-        st = os.fstat(f.fileno())
-        if not stat.S_ISREG(st.st_mode):
-            raise StatusFileError(f"{path}: not a regular file")
         if st.st_uid != os.getuid():
             raise StatusFileError(f"{path}: belongs to uid {st.st_uid}, not to this user")
         if st.st_mode & 0o022:
@@ -298,6 +352,9 @@ def scan_statuses() -> tuple[list[DeploymentStatus], list[str]]:
     statuses: list[DeploymentStatus] = []
     skipped: list[str] = []
     for p in sorted(folder.glob("*.json")):
+        if p.is_symlink() or not p.is_file():  # a folder, FIFO or link named X.json: never opened
+            skipped.append(f"skipped {p.name}: " + ("a symlink" if p.is_symlink() else "not a regular file"))
+            continue
         try:
             statuses.append(read_status(p.stem))
         except UnknownDeploymentError:
