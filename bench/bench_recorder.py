@@ -3,7 +3,7 @@ JointState encoder against mcap_ros2's serializer, writer process throughput (ev
 cycle + three JointState messages per record), file size, and bulk decode speed. Prints figures;
 asserts nothing.
 
-Run: python bench/bench_recorder.py [--records N] [--joints N] [--chunks]
+Run: python bench/bench_recorder.py [--records N] [--joints N] [--chunks | --hostile]
 """
 
 from __future__ import annotations
@@ -130,12 +130,35 @@ def _chunk_sizes(recs: np.ndarray, flips: int = 15) -> None:
             )
 
 
+def _hostile() -> None:
+    """``read_log`` on each hostile 1 MB file of tests/recorder/helpers.py: time and outcome."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from hilctl.exceptions import RecorderError
+    from tests.recorder.helpers import hostile_logs
+
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, path in hostile_logs(Path(tmp)).items():
+            t0 = time.perf_counter()
+            try:
+                log = read_log(path)
+                outcome = f"read, {len(log.cycles)} cycles, {log.damaged_records} damaged records"
+            except RecorderError as exc:
+                outcome = f"refused: {str(exc).split(': ', 1)[1][:60]}"
+            print(f"hostile {name:14s}: {time.perf_counter() - t0:6.2f} s  {outcome}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--records", type=int, default=50_000)
     ap.add_argument("--joints", type=int, default=2)
     ap.add_argument("--chunks", action="store_true", help="only the chunk-size measurement (20k records)")
+    ap.add_argument("--hostile", action="store_true", help="only the hostile 1 MB files: read time and outcome")
     args = ap.parse_args()
+    if args.hostile:
+        _hostile()
+        return
     if args.chunks:
         _chunk_sizes(_realistic(args.joints, 20_000))
         return

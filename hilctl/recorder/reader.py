@@ -166,9 +166,11 @@ def _walk_chunk(chunk: Chunk, content: _FileContent, path: Path, budget: _Budget
         (length,) = _u64(data, pos + 1)
         body = pos + 9
         if body + length > end:
+            budget.records(count)
             raise McapError(f"record overruns its chunk at offset {pos}")
         if opcode == Opcode.MESSAGE:
             if length < 22:
+                budget.records(count)
                 raise McapError(f"message record of {length} bytes at offset {pos}")
             rows.append((unpack_h(data, body)[0], body + 22, length - 22))
         elif opcode in (Opcode.SCHEMA, Opcode.CHANNEL):
@@ -178,9 +180,9 @@ def _walk_chunk(chunk: Chunk, content: _FileContent, path: Path, budget: _Budget
             else:
                 channels.append(Channel.read(rs))
         pos = body + length
+    budget.records(count)  # charged before any damage verdict: a damaged chunk costs its records too
     if pos != end:
         raise McapError("chunk ends inside a record header")
-    budget.records(count)
     content.schemas.update((sc.id, sc) for sc in schemas)  # all or nothing: a damaged chunk adds none
     content.channels.update((ch.id, ch) for ch in channels)
     content.chunks.append((data, np.array(rows, dtype=np.int64).reshape(-1, 3)))

@@ -12,14 +12,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import zstandard
 
 from hilctl.cli import main
 from hilctl.exit_codes import EXIT_INPUT, EXIT_OK
 from hilctl.recorder.options import RecorderOptions
 from hilctl.recorder.process import Recorder
 from hilctl.recorder.reader import MAX_CHUNK_BYTES, read_log
-from tests.recorder.helpers import random_records
+from tests.recorder.helpers import chunk_record, hostile_logs, random_records
 
 MAGIC = b"\x89MCAP0\r\n"
 META = {"rate_hz": "1000", "period_s": "0.001", "torque_limit_nm": "40", "joints": '["j1","j2"]'}
@@ -42,14 +41,6 @@ def logs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     return {"full": _record(tmp, "full", 2000), "zero": _record(tmp, "zero", 0)}
 
 
-def _chunk_record(records: bytes, declared: int, compression: str = "zstd") -> bytes:
-    data = zstandard.ZstdCompressor().compress(records) if compression == "zstd" else records
-    comp = compression.encode()
-    body = struct.pack("<QQQI", 0, 0, declared, 0) + struct.pack("<I", len(comp)) + comp
-    body += struct.pack("<Q", len(data)) + data
-    return bytes([0x06]) + struct.pack("<Q", len(body)) + body
-
-
 def _analyze(path: Path, capsys: pytest.CaptureFixture[str]) -> tuple[int, dict[str, object] | None, str]:
     rc = main(["analyze", str(path), "--json"])
     out, err = capsys.readouterr()
@@ -68,7 +59,7 @@ def test_decompression_bomb_is_refused_fast(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], declared: int, payload: int
 ) -> None:
     path = tmp_path / "bomb.mcap"
-    path.write_bytes(MAGIC + _chunk_record(bytes(payload), declared))
+    path.write_bytes(MAGIC + chunk_record(bytes(payload), declared))
     t0 = time.perf_counter()
     rc, _, err = _analyze(path, capsys)
     assert rc == EXIT_INPUT and "decompression bomb" in err and str(path) in err
@@ -79,7 +70,7 @@ def test_decompression_bomb_is_refused_fast(
 def test_chunk_inflating_beyond_its_declared_size_is_damage(tmp_path: Path, logs: dict[str, Path]) -> None:
     good = logs["full"].read_bytes()
     path = tmp_path / "liar.mcap"
-    path.write_bytes(good[:8] + _chunk_record(bytes(1 << 20), 1024) + good[8:])
+    path.write_bytes(good[:8] + chunk_record(bytes(1 << 20), 1024) + good[8:])
     log = read_log(path)
     assert log.damaged_records == 1 and len(log.cycles) == 2000
 
@@ -138,3 +129,42 @@ def test_broken_length_field_resynchronises(tmp_path: Path, logs: dict[str, Path
     log = read_log(path)
     assert log.recovered and log.damaged_records >= 1
     assert len(log.cycles) >= 1900, len(log.cycles)
+
+
+#: a bound that says "finished", not "fast": the reader's work on a 1 MB file is capped (16x
+#: inflation, size/8 records, a linear resync); bench/bench_recorder.py --hostile measures it
+HOSTILE_BOUND_S = 60.0
+
+
+def test_any_hostile_megabyte_finishes(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Before: a 623 KB log ran for more than 120 s; 20 MB of one byte value took 96 s to resync."""
+    for name, path in hostile_logs(tmp_path).items():
+        t0 = time.perf_counter()
+        rc, _, err = _analyze(path, capsys)
+        took = time.perf_counter() - t0
+        assert rc in (EXIT_OK, EXIT_INPUT), (name, err)
+        assert took < HOSTILE_BOUND_S, f"{name}: {took:.1f} s"
+
+
+def test_many_chunks_cannot_add_up_to_a_bomb(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = hostile_logs(tmp_path, size=4 << 20)["many-bombs"]
+    rc, _, err = _analyze(path, capsys)
+    assert rc == EXIT_INPUT and "inflate to more than 16x the file" in err
+
+
+def test_a_default_log_loses_at_most_5_percent_to_a_flipped_bit(tmp_path: Path) -> None:
+    """Default options (64 KiB chunks, 0.1 s flush): one chunk is about 68 cycles of 2 joints."""
+    rec = Recorder(tmp_path, "default", 2, metadata=META, profile_yaml="p: 1\n")
+    with rec:
+        for r in random_records(2, 2000, seed=3):
+            rec.record(r)
+    (path,) = rec.finish().paths
+    data = path.read_bytes()
+    for seed in range(8):
+        rng = random.Random(seed)
+        flipped = bytearray(data)
+        pos = rng.randrange(len(flipped) // 10, len(flipped) * 9 // 10)
+        flipped[pos] ^= 1 << rng.randrange(8)
+        bad = tmp_path / f"flip{seed}.mcap"
+        bad.write_bytes(flipped)
+        assert len(read_log(bad).cycles) >= 1900, seed
