@@ -7,6 +7,7 @@ skipped with the reason otherwise).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -16,10 +17,14 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
+import numpy as np
 import psutil
 import pytest
 
+from hilctl.cli import main
 from hilctl.recorder.reader import read_log
+from hilctl_drivers.base import DriveState
+from hilctl_sim.truth import ArmTruth, TruthRecorder, load_truth
 
 TIMEOUT_S = 300
 
@@ -67,8 +72,17 @@ def _finish(proc: subprocess.Popen[str]) -> tuple[dict[str, object], str]:
     return summary, stderr
 
 
+@pytest.fixture
+def private_tmp(tmp_path: Path, hil_env: dict[str, str]) -> Path:
+    """The run's TMPDIR: an ending must leave nothing in it."""
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    hil_env["TMPDIR"] = str(tmp)
+    return tmp
+
+
 def test_a_killed_recorder_is_a_fault_with_a_summary_and_a_readable_log(
-    tmp_path: Path, hil_env: dict[str, str]
+    tmp_path: Path, hil_env: dict[str, str], private_tmp: Path
 ) -> None:
     proc = _start(tmp_path, hil_env)
     writer = _writer_of(proc)
@@ -91,6 +105,7 @@ def test_a_killed_recorder_is_a_fault_with_a_summary_and_a_readable_log(
     assert ("state", "safe", "") in kinds[fault_at:], kinds
     result = log.metadata["hilctl.result"]
     assert result["reason"].endswith("saved by the control process") and int(result["records_written"]) > 0
+    assert list(private_tmp.iterdir()) == []
 
 
 @pytest.fixture
@@ -109,7 +124,9 @@ def small_disk(tmp_path: Path) -> Iterator[Path]:
         subprocess.run(["umount", "-l", str(mount)], capture_output=True)
 
 
-def test_a_full_disk_stops_the_run_safe_and_names_the_cause(small_disk: Path, hil_env: dict[str, str]) -> None:
+def test_a_full_disk_stops_the_run_safe_and_names_the_cause(
+    small_disk: Path, hil_env: dict[str, str], private_tmp: Path
+) -> None:
     proc = _start(small_disk, hil_env)
     summary, stderr = _finish(proc)
     assert proc.returncode == 3, stderr[-2000:]
@@ -118,3 +135,27 @@ def test_a_full_disk_stops_the_run_safe_and_names_the_cause(small_disk: Path, hi
     # what fit on the disk stays readable
     log = read_log(str(summary["log"]))
     assert len(log.cycles) == summary["cycles"] and abs(log.cycles["tau_applied"]).max() <= 40.0
+    assert main(["analyze", str(summary["log"]), "--json"]) == 0  # analyze reads what fit
+    assert list(private_tmp.iterdir()) == [] and not list(small_disk.glob(".*.tmp"))
+
+
+def test_a_truth_file_on_a_full_disk_is_whole_or_absent(small_disk: Path) -> None:
+    filler = small_disk / "filler"
+    fd = os.open(filler, os.O_WRONLY | os.O_CREAT, 0o600)
+    try:  # fill the disk, then give back 16 KiB: the truth of 2000 steps (160 KB) does not fit
+        with contextlib.suppress(OSError):
+            while True:
+                os.write(fd, bytes(65536))
+        os.ftruncate(fd, os.fstat(fd).st_size - 16384)
+    finally:
+        os.close(fd)
+    truth = TruthRecorder(2)
+    state = ArmTruth(0.0, np.zeros(2), np.zeros(2), np.zeros(2), np.zeros(2), (DriveState.ENABLED,) * 2)
+    for k in range(2000):
+        truth.append(state, k)
+    with pytest.raises(OSError):
+        truth.save(small_disk / "run.truth.npz")
+    assert sorted(p.name for p in small_disk.iterdir()) == ["filler"]  # no partial file, no temp file
+    filler.unlink()
+    path = truth.save(small_disk / "run.truth.npz")
+    assert path.stat().st_mode & 0o777 == 0o640 and len(load_truth(path)["t_s"]) == 2000
