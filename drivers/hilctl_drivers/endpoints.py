@@ -37,13 +37,15 @@ def _numeric_host(host: str) -> ipaddress.IPv4Address | ipaddress.IPv6Address | 
     return addr
 
 
-def check_endpoint(endpoint: str) -> str:
-    """A Zenoh endpoint ``proto/host:port``; wildcard, broadcast and multicast addresses are refused."""
+def check_endpoint(endpoint: str, *, any_port: bool = False) -> str:
+    """A Zenoh endpoint ``proto/host:port``; wildcard, broadcast and multicast addresses are refused.
+
+    ``any_port``: port 0 (a listener on any free port) is allowed too."""
     m = _ENDPOINT.match(endpoint)
     if m is None:
         raise ValueError(f"{endpoint!r} is not a Zenoh endpoint like 'tcp/127.0.0.1:7447'")
     host, port = m.group(2).strip("[]"), int(m.group(3))
-    if not 1 <= port <= 65535:
+    if not (0 if any_port else 1) <= port <= 65535:
         raise ValueError(f"{endpoint!r}: port must be in 1..65535")
     try:
         addr = _numeric_host(host)
@@ -68,7 +70,7 @@ LOOPBACK_HOSTS = ("localhost",)
 
 def is_loopback(endpoint: str) -> bool:
     """The endpoint's host is a loopback address (or ``localhost``): nobody off this machine reaches it."""
-    m = _ENDPOINT.match(check_endpoint(endpoint))
+    m = _ENDPOINT.match(check_endpoint(endpoint, any_port=True))
     assert m is not None
     host = m.group(2).strip("[]")
     if host in LOOPBACK_HOSTS:
