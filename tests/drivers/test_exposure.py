@@ -73,3 +73,13 @@ def test_validate_warns_about_an_unauthenticated_zenoh_link() -> None:
     assert "unauthenticated" in warning.message
     _, plain = check_profile("kinova-gen2")
     assert not [w for w in plain.warnings if w.path == "link.bus.zenoh.tls"]
+
+
+def test_zenoh_sessions_are_bounded() -> None:
+    """What a peer can hold open on a bus endpoint (``TRANSPORT_BOUNDS``), as Zenoh reads the config."""
+    from hilctl_drivers.zenoh_bus import TRANSPORT_BOUNDS, zenoh_config
+
+    cfg = zenoh_config([free_loopback_endpoint()], [])
+    for key, value in TRANSPORT_BOUNDS.items():
+        assert cfg.get_json(f"transport/unicast/{key}") == str(value)
+    assert TRANSPORT_BOUNDS["max_sessions"] <= 8 and TRANSPORT_BOUNDS["accept_timeout"] <= 2000

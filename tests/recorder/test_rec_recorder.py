@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 
 import numpy as np
@@ -114,3 +115,26 @@ def test_contract_errors(tmp_path: Path) -> None:
             rec2.event("bogus")
         assert rec2.can_frame(0, 1, b"") is False  # CAN recording off
     assert rec2.finish().paths == [tmp_path / "y.mcap"]
+
+
+def test_a_fault_event_is_on_disk_before_the_time_flush(tmp_path: Path) -> None:
+    """A fault or state event is flushed as soon as the writer takes it, whatever flush_interval_s."""
+    from hilctl.recorder.reader import read_log
+
+    rec = Recorder(tmp_path, "urgent", 2, metadata={}, profile_yaml="", options=RecorderOptions(flush_interval_s=10.0))
+    rec.start()
+    try:
+        buf = rec.record_buffer()
+        for i in range(50):
+            buf["cycle"], buf["t_ns"] = i, rec.clock.now_ns()
+            rec.record(buf)
+        rec.event("fault", cause="test")
+        deadline = time.monotonic() + 30
+        events: list[dict[str, object]] = []
+        while not events and time.monotonic() < deadline:
+            time.sleep(0.05)
+            events = [e for e in read_log(rec.log_path).events if e["kind"] == "fault"]
+        assert events and events[0]["cause"] == "test"
+        assert len(read_log(rec.log_path).cycles) == 50  # the cycles before it went with it
+    finally:
+        rec.finish()
