@@ -28,7 +28,8 @@ from pathlib import Path
 import psutil
 
 _PR_SET_PDEATHSIG = 1
-#: private folders are named ``<pid>-<start time in centiseconds>-<tag>-<random>``
+#: private folders are named ``<pid>-<start time in centiseconds>-<random>``: short, because a
+#: socket inside one must fit ``sun_path`` (107 bytes)
 _SEP = "-"
 
 
@@ -122,7 +123,7 @@ def sweep_stale(root: Path | None = None) -> list[Path]:
     return removed
 
 
-def private_dir(tag: str) -> Path:
+def private_dir() -> Path:
     """A fresh, empty 0700 folder for one run's credentials and temporary files (stale ones swept first)."""
     root = runtime_root()
     for _ in range(3):  # another run may remove the empty root between our mkdir and mkdtemp
@@ -130,7 +131,7 @@ def private_dir(tag: str) -> Path:
         sweep_stale(root)
         started = round(psutil.Process().create_time() * 100)
         try:
-            return Path(tempfile.mkdtemp(prefix=f"{os.getpid()}{_SEP}{started}{_SEP}{tag}{_SEP}", dir=root))
+            return Path(tempfile.mkdtemp(prefix=f"{os.getpid()}{_SEP}{started}{_SEP}", dir=root))
         except FileNotFoundError:
             continue
     raise FileNotFoundError(f"cannot create a private folder in {root}")

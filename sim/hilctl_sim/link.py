@@ -127,7 +127,7 @@ class OwnProcessSimLink(BusLink):
     def open(cls, profile: Profile, context: LinkContext) -> OwnProcessSimLink:
         link = profile.link
         assert isinstance(link, SimOwnProcessLinkConfig)
-        private_dir = private_dir_for(context.deployment_id)  # 0700, swept by the next run if left
+        private_dir = private_dir_for()  # 0700, swept by the next run if left
         try:
             cfg_file = private_dir / "arm.json"
             cfg = virtual_arm_config(profile, record_path=str(context.out_dir / f"{context.deployment_id}.truth.npz"))
