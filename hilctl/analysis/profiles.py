@@ -4,14 +4,15 @@ from __future__ import annotations
 
 import hashlib
 from collections.abc import Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import yaml
-from pydantic import ValidationError
 
-from hilctl.config.profile import Profile
 from hilctl.recorder.reader import RunLog
 from hilctl.recorder.writer import PROFILE_ATTACHMENT
+
+if TYPE_CHECKING:
+    from hilctl.config.profile import Profile
 
 
 def stored_text(attachments: Mapping[str, bytes]) -> str | None:
@@ -38,6 +39,10 @@ def stored_data(log: RunLog) -> dict[str, Any] | None:
 
 def stored_profile(log: RunLog) -> Profile | None:
     """The stored profile as the model (None when absent or from an incompatible hilctl)."""
+    from pydantic import ValidationError
+
+    from hilctl.config.profile import Profile  # pydantic models: imported only by who needs them
+
     data = stored_data(log)
     if data is None:
         return None

@@ -133,6 +133,7 @@ def test_lockstep_run_streams_decimated_channels(tmp_path: Path) -> None:
     assert 5 <= len(stamps) <= 4 * 50 + 1, client.counts
     assert len(np.unique(stamps // 20_000_000)) == len(stamps)
     assert client.counts["/hil/joints"] == len(stamps)
+    assert client.stamps["/tf"] == client.stamps["/hil/cycle"]  # the arm moves in the live 3D panel too
     assert summary_of(proc)["records_dropped"] == 0
 
 
