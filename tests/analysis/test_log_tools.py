@@ -203,3 +203,33 @@ def test_tf_moves_with_q_as_the_urdf_says(logs: dict[str, Path]) -> None:
         assert tip == pytest.approx([expected_x, 0.0, expected_z], abs=1e-9)
         tips.append(tip)
     assert np.ptp(np.array(tips)[:, 0]) > 0.05  # the arm moves
+
+
+def test_tf_follows_urdf_origins_axes_and_prismatic_joints() -> None:
+    """The forward kinematics against scipy's rotations for a URDF with turned origins, an oblique
+    axis, a fixed and a prismatic joint."""
+    from hilctl.recorder.tf import TfEncoder
+
+    urdf = """<robot name="t">
+      <link name="a"/><link name="b"/><link name="c"/><link name="d"/>
+      <joint name="j1" type="revolute"><parent link="a"/><child link="b"/>
+        <origin xyz="0.1 0.2 0.3" rpy="0.3 -0.2 1.1"/><axis xyz="0 0.6 0.8"/></joint>
+      <joint name="fix" type="fixed"><parent link="b"/><child link="c"/><origin xyz="0 0 0.5"/></joint>
+      <joint name="j2" type="prismatic"><parent link="c"/><child link="d"/>
+        <origin xyz="1 0 0" rpy="0 0.5 0"/><axis xyz="1 0 0"/></joint>
+    </robot>"""
+    enc = TfEncoder(urdf, ["j2", "j1"])
+    q = np.array([[0.25, 0.7], [-0.1, -1.3]])  # columns in the profile's order: j2, j1
+    (t1, r1), (t2, r2), (t3, r3) = enc.transforms(q)
+    origin = Rotation.from_euler("xyz", [0.3, -0.2, 1.1])
+    for k in range(2):
+        want = origin * Rotation.from_rotvec(np.array([0, 0.6, 0.8]) * q[k, 1])
+        assert Rotation.from_quat(r1[k]).approx_equal(want, atol=1e-12)
+        assert t1[k] == pytest.approx([0.1, 0.2, 0.3])
+        assert t2[k] == pytest.approx([0, 0, 0.5]) and r2[k] == pytest.approx([0, 0, 0, 1])
+        slide = Rotation.from_euler("xyz", [0, 0.5, 0]).apply([q[k, 0], 0, 0])
+        assert t3[k] == pytest.approx(np.array([1.0, 0, 0]) + slide)
+    payloads = enc.encode(np.array([1_000_000_123, 2_000_000_456]), q)
+    assert len({len(p) for p in payloads}) == 1
+    with pytest.raises(ValueError, match="j1"):
+        TfEncoder(urdf, ["j2"])
