@@ -229,6 +229,7 @@ def test_tf_follows_urdf_origins_axes_and_prismatic_joints() -> None:
         assert t2[k] == pytest.approx([0, 0, 0.5]) and r2[k] == pytest.approx([0, 0, 0, 1])
         slide = Rotation.from_euler("xyz", [0, 0.5, 0]).apply([q[k, 0], 0, 0])
         assert t3[k] == pytest.approx(np.array([1.0, 0, 0]) + slide)
+        assert Rotation.from_quat(r3[k]).approx_equal(Rotation.from_euler("xyz", [0, 0.5, 0]), atol=1e-12)
     payloads = enc.encode(np.array([1_000_000_123, 2_000_000_456]), q)
     assert len({len(p) for p in payloads}) == 1
     with pytest.raises(ValueError, match="j1"):
