@@ -234,3 +234,20 @@ def test_tf_follows_urdf_origins_axes_and_prismatic_joints() -> None:
     assert len({len(p) for p in payloads}) == 1
     with pytest.raises(ValueError, match="j1"):
         TfEncoder(urdf, ["j2"])
+
+
+def test_regressor_is_the_model_linear_in_its_parameters() -> None:
+    """Y(q, qd, qdd) theta and T(l, g) (m1, m2, viscous) reproduce ``TwoLinkModel`` exactly."""
+    from hilctl.analysis.identify import mass_map, physical_to_base, regressor
+    from hilctl.control.model import TwoLinkModel, TwoLinkParams
+
+    rng = np.random.default_rng(7)
+    params = TwoLinkParams(2.1, 1.3, 0.37, 0.52, 9.81, 0.4)
+    model = TwoLinkModel(params)
+    q, qd, qdd = (rng.normal(size=(50, 2)) for _ in range(3))
+    y = regressor(q, qd, qdd)
+    theta = np.array(model.coefficients)
+    for k in range(50):
+        assert y[k] @ theta == pytest.approx(model.inverse_dynamics(q[k], qd[k], qdd[k]), abs=1e-12)
+    mapped = mass_map(params.l1_m, params.l2_m, params.g_m_s2) @ [params.m1_kg, params.m2_kg, params.viscous_nms]
+    assert mapped == pytest.approx(physical_to_base(2.1, 1.3, 0.37, 0.52, 0.4, 9.81))
