@@ -8,8 +8,10 @@ with M11 = a + 2b cos q2, M12 = c + b cos q2, M22 = c, G = (g1 cos q1 + g2 cos(q
 F = viscous qd. Velocities and accelerations come from the logged positions through a
 Savitzky-Golay filter (``scipy.signal.savgol_filter``: a cubic fitted over a centred window, so
 non-causal and without phase lag); the torque goes through the same filter so both sides see the
-same smoothing. A drive reports, at its sample, the torque it applied over the period before it,
-so the torque acting at sample k is the mean of the reports of samples k and k+1.
+same smoothing. The torque is what the host put on the bus (``tau_applied``: exact, where the
+drive's report is quantised at 0.16 Nm): the drives latch a cycle's command at the next SYNC, so
+command k acts from sample k+1 to k+2, and the torque acting at sample k is the mean of commands
+k-2 and k-1.
 
 Intervals are 95 % with a Newey-West (Bartlett, one filter window of lags) covariance: the
 filtered residuals are correlated over a window, and the plain OLS covariance would be far too
@@ -147,8 +149,10 @@ def filtered(log: RunLog, window_s: float, span: tuple[float, float] | None = No
     window = max(2 * POLYORDER + 3, round(window_s / period) | 1)
     if len(c) < 3 * window:
         raise ValueError(f"{len(c)} cycles: identify needs at least {3 * window} (3 filter windows)")
-    meas = c["tau_meas"]
-    acting = np.vstack([(meas[:-1] + meas[1:]) / 2, meas[-1:]])  # torque acting at each sample
+    sent = c["tau_applied"]
+    acting = np.empty_like(sent)  # the torque acting at each sample (the first two rows are cut below)
+    acting[2:] = (sent[:-2] + sent[1:-1]) / 2
+    acting[:2] = sent[:1]
     q = c["q"]
 
     def sg(x: Arr, deriv: int = 0) -> Arr:

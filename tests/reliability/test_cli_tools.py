@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import re
 import shlex
+import socket
 import subprocess
 import sys
 import textwrap
@@ -165,7 +166,10 @@ def test_readme_gateway_line_works_as_written(tmp_path: Path) -> None:
     files = {"--tls-ca": creds.drives.ca, "--tls-cert": creds.drives.certificate, "--tls-key": creds.drives.private_key}
     for flag, path in files.items():
         (tmp_path / words[words.index(flag) + 1]).write_bytes(Path(path).read_bytes())
-    words = [w.replace("PORT", "0") for w in words]
+    with socket.socket() as probe:  # a free port for the line's PORT
+        probe.bind(("127.0.0.1", 0))
+        port = str(probe.getsockname()[1])
+    words = [w.replace("PORT", port) for w in words]
     proc = subprocess.run(
         [sys.executable, "-m", "hilctl", *words[1:]], cwd=tmp_path, capture_output=True, text=True, timeout=60
     )
