@@ -10,8 +10,10 @@ both and the FD CRC field's fixed stuff bits. Under FD the protocol sends ONE br
 frame carrying every joint's 8-byte command (payload padded to an FD length), which is what
 makes 7 joints at 1 kHz fit.
 
-Per cycle: SYNC (1 byte), the commands, one FEEDBACK per joint; per joint STATUS at 100 Hz
-and HEARTBEAT at 10 Hz.
+Per cycle: SYNC (1 byte), the commands, one FEEDBACK per joint; per joint STATUS at 100 Hz,
+POSITION (the whole position, protocol 3) and HEARTBEAT at 10 Hz. That is an enabled arm, the
+case that carries torque. A drive that is not enabled sends POSITION with every FEEDBACK; the
+host then sends commands only while it enables (a few cycles) and none while it holds safe.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 STATUS_RATE_HZ = 100.0
+POSITION_RATE_HZ = 10.0
 HEARTBEAT_RATE_HZ = 10.0
 _FD_LENGTHS = (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64)
 
@@ -81,6 +84,7 @@ def bus_load_breakdown(
     rows += [
         ("FEEDBACK", 8, rate_hz * n_joints),
         ("STATUS", 8, STATUS_RATE_HZ * n_joints),
+        ("POSITION", 8, POSITION_RATE_HZ * n_joints),
         ("HEARTBEAT", 1, HEARTBEAT_RATE_HZ * n_joints),
     ]
     return [MessageLoad(name, n, fps, t(n), fps * t(n)) for name, n, fps in rows]

@@ -130,6 +130,9 @@ def _serve(args: argparse.Namespace, config: VirtualArmConfig, stop: threading.E
         f"arm_process: stopped at t={arm.arm.time_s:.3f} s after {arm.syncs} SYNCs, {arm.overruns} overruns",
         file=sys.stderr,
     )
+    states = ",".join(d.state.name.lower() for d in arm.drives)
+    refused = ",".join(str(d.refused_resets) for d in arm.drives)  # resets and claims without the session
+    print(f"arm_process: drives {states}, refused resets {refused}", file=sys.stderr)
     return 0
 
 

@@ -16,7 +16,7 @@ def test_classic_frame_bits_worst_case() -> None:
 
 
 def test_design_figures() -> None:
-    assert bus_load(2, 1000) == pytest.approx(0.633, abs=0.005)  # DESIGN: about 62 %
+    assert bus_load(2, 1000) == pytest.approx(0.636, abs=0.005)  # DESIGN: about 62 %; protocol 3 adds POSITION
     assert bus_load(7, 1000) > 1.0  # 7 joints do not fit classic CAN at 1 kHz
     assert bus_load(7, 100) < 0.5
     assert bus_load(7, 1000, fd=True) < 0.7  # one broadcast command frame + FD data phase
@@ -25,9 +25,10 @@ def test_design_figures() -> None:
 
 def test_breakdown_sums_and_scales() -> None:
     rows = bus_load_breakdown(2, 1000)
-    assert [r.name for r in rows] == ["SYNC", "COMMAND", "FEEDBACK", "STATUS", "HEARTBEAT"]
+    assert [r.name for r in rows] == ["SYNC", "COMMAND", "FEEDBACK", "STATUS", "POSITION", "HEARTBEAT"]
     assert sum(r.load for r in rows) == pytest.approx(bus_load(2, 1000))
     assert {r.name: r.frames_per_s for r in rows}["FEEDBACK"] == 2000
+    assert {r.name: r.frames_per_s for r in rows}["POSITION"] == 20
     assert bus_load(2, 500) < bus_load(2, 1000) < bus_load(3, 1000)
     fd = {r.name: r for r in bus_load_breakdown(7, 1000, fd=True)}
     assert fd["COMMAND (broadcast)"].payload_bytes == 56 and fd_length(56) == 64
