@@ -18,7 +18,7 @@ import pytest
 
 from hilctl.checks import Check
 from hilctl.config.profile import JointConfig, WatchdogsConfig
-from hilctl.daemon.endings import hold_safe
+from hilctl.daemon.endings import hold_safe, ramp_down_and_disable
 from hilctl.exit_codes import EXIT_FAULT, EXIT_UNSAFE
 from hilctl.recorder.process import Recorder
 from hilctl.watchdogs import Watchdogs
@@ -191,3 +191,23 @@ def test_hold_safe_without_an_attacker_stays_a_fault(lockstep: Callable[..., Rig
     log = _Log()
     assert hold_safe(rig.driver, cast(Recorder, log), rig.timer, 20, 1) == EXIT_FAULT
     assert log.events[-1][1]["state"] == "safe"
+
+
+def test_a_clean_end_that_cannot_disable_the_drives_estops_them(lockstep: Callable[..., Rig]) -> None:  # noqa: F811
+    """A second commander keeps its enable latched ahead of the host's disables (a seq 60 ahead
+    makes the host's stale): the clean end ESTOPs, and the latch holds against its next enables."""
+    rig = _running(lockstep)
+    log = _Log()
+
+    def wait() -> None:
+        rig.timer.wait()
+        rig.host_bus.send(_msg(Command(1, 0.0, True, False, (rig.driver._cmds + 60) & 0xFF)))
+
+    timer = cast(Any, type("T", (), {"wait": staticmethod(wait), "period_s": rig.timer.period_s})())
+    code = ramp_down_and_disable(rig.driver, cast(Recorder, log), timer, rig.timer.period_s)
+    assert code == EXIT_FAULT  # ESTOPped, then seen safe
+    fault = next(f for k, f in log.events if k == "fault")
+    assert fault["drive_states"][0] == "enabled" and "ESTOP" in fault["cause"]
+    assert log.events[-1][0] == "state" and log.events[-1][1]["state"] == "safe"
+    assert all(d.estop_latched and d.state is DriveState.SAFE_HOLD for d in rig.arm.drives)
+    assert rig.arm.drives[0].refused_commands > 0  # its enables after the ESTOP: refused
