@@ -22,7 +22,6 @@ Warnings (sufficient conditions of the paper, or risks):
 
 from __future__ import annotations
 
-import ipaddress
 import math
 from dataclasses import asdict, dataclass, field
 from typing import Literal
@@ -38,6 +37,7 @@ from hilctl.control.model import TwoLinkModel
 from hilctl.control.params import EsoRbfParams, RobustAdaptiveParams
 from hilctl.exceptions import ProfileError
 from hilctl_drivers.busload import bus_load
+from hilctl_drivers.endpoints import is_loopback
 
 Level = Literal["error", "warning"]
 
@@ -234,27 +234,31 @@ def _controller(p: Profile, report: ValidationReport) -> None:
     for m, path in zip(gains.items, ("controller.alpha", "controller.K1", "controller.K2", "controller.K2")):
         report.margin(m.name, m.value, m.relation, m.bound, "warning", path, why)
     budget = torque_budget(c, traj, bounds)
-    for i, m in enumerate(budget.per_joint):
-        report.margin(
-            m.name,
-            m.value,
-            m.relation,
-            m.bound,
+    before = len(report.warnings)
+    items = [
+        report.margin(m.name, m.value, m.relation, m.bound, "warning", f"controller.iota.{i}")
+        for i, m in enumerate(budget.per_joint)
+    ]
+    del report.warnings[before:]  # said once below, for every failing joint
+    failing = [(i, m) for i, m in enumerate(items) if not m.ok]
+    if failing:  # one line for every joint: it holds for the paper's own gains (SPEC 3 item 12)
+        report.add(
             "warning",
-            f"controller.iota.{i}",
-            "the torque bound of Theorem 3 is not guaranteed; the final saturation to tau_N "
-            "still holds (SPEC 3 item 12)",
+            "controller.iota",
+            "(37) torque bound not guaranteed: "
+            + ", ".join(f"iota_{i + 1} {m.value:.4g} <= {m.bound:.4g} fails" for i, m in failing)
+            + "; the final saturation to tau_N still holds (SPEC 3 item 12)",
         )
-    limit = min(p.arm.torque_limits_nm)
-    report.margin(
-        "controller tau_n_nm <= smallest joint torque limit",
-        c.tau_n_nm,
-        "<=",
-        limit,
-        "warning",
-        "controller.tau_n_nm",
-        "the NN budget iota * tau_N assumes more torque than the drives get",
-    )
+    for i, limit in enumerate(p.arm.torque_limits_nm):
+        report.margin(
+            f"controller tau_n_nm <= joint {i} torque limit",
+            c.tau_n_nm,
+            "<=",
+            limit,
+            "warning",
+            f"arm.joints.{i}.torque_limit_nm",
+            "the NN budget iota * tau_N assumes more torque than this joint's drive gets",
+        )
 
 
 def _eso_integration(c: EsoRbfParams | RobustAdaptiveParams, period_s: float, report: ValidationReport) -> None:
@@ -367,16 +371,18 @@ def _watchdogs_and_network(p: Profile, report: ValidationReport) -> None:
             ("link.bus.zenoh.listen", p.link.bus.zenoh.listen),
             ("link.bus.zenoh.connect", p.link.bus.zenoh.connect),
         ]
+        if p.link.bus.zenoh.tls is None:
+            report.add(
+                "warning",
+                "link.bus.zenoh.tls",
+                "null: the bus is unauthenticated; any process that reaches its endpoints can command the arm "
+                "and hear its feedback (docs/safety.md, trust boundaries)",
+            )
     elif isinstance(p.link, SimOwnProcessLinkConfig) and p.link.listen is not None:
         groups = [("link.listen", p.link.listen)]
     for kind, endpoints in groups:
         for i, ep in enumerate(endpoints):
-            host = ep.split("/", 1)[1].rsplit(":", 1)[0].strip("[]")
-            try:
-                remote = not ipaddress.ip_address(host).is_loopback
-            except ValueError:
-                remote = host != "localhost"
-            if remote:
+            if not is_loopback(ep):
                 report.add(
                     "warning", f"{kind}.{i}", f"{ep} is not loopback: remote operation is reachable from the network"
                 )
