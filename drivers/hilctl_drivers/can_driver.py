@@ -91,6 +91,7 @@ _HOST_IDS = frozenset({ESTOP_ID, SYNC_ID, *(COMMAND_BASE + n for n in NODE_IDS),
 #: an applied torque this close to the one sent is the same command (both grids' rounding)
 APPLIED_TOLERANCE_NM = FEEDBACK_TORQUE_NM_PER_LSB / 2 + TORQUE_NM_PER_LSB / 2 + 1e-6
 _SENT_RING = MAX_CANDIDATE_AGE + 1  # torques sent, per joint, by command count mod this
+_HALF_WINDOW_RAD = POSITION_WINDOW_RAD / 2
 
 
 class CanArmDriver(ArmDriver):
@@ -147,6 +148,7 @@ class CanArmDriver(ArmDriver):
         self._echoes = [EchoTracker() for _ in range(n)]
         self._anchor: list[float | None] = [None] * n  # a POSITION waiting for its FEEDBACK
         self._anchored = [False] * n  # the position has been anchored on a POSITION frame
+        self._q_last = [0.0] * n  # the last unwrapped position of each joint
         self._sent_nm = [[0.0] * _SENT_RING for _ in range(n)]  # torque sent, by command count
         self._mismatch = [False] * n  # in an episode of applied torque != sent
         self._reordered = [False] * n  # in an episode of reordered answers
@@ -226,14 +228,24 @@ class CanArmDriver(ArmDriver):
         self._reordered[i] = False
         if tracker.foreign:
             self._supervisor.foreign(ForeignCommand(self._nodes[i], echo, cmds & ECHO_MASK, self._sync_t_ns))
-        q = self._unwrap(i, q)
+        last = self._q_last[i]
+        if self._anchor[i] is None and self._anchored[i]:  # the hot path: unwrap against the last value
+            if not -_HALF_WINDOW_RAD < last - q < _HALF_WINDOW_RAD:
+                q += POSITION_WINDOW_RAD * round((last - q) / POSITION_WINDOW_RAD)
+        else:
+            q = self._unwrap(i, q)
+        self._q_last[i] = q
         if not self._want_enabled[i]:
             self._unasked(i, state)
         if state is DriveState.ENABLED and not tracker.foreign:
             if not tracker.certain and self._collecting:
                 self._prove_age(i, tracker, cmds, tau)
-            if tracker.certain and tracker.echoed > 0 and cmds - tracker.echoed < _SENT_RING:
-                self._check_applied(i, tracker.echoed, tau)
+            count = tracker.echoed
+            if tracker.certain and count > 0 and cmds - count < _SENT_RING:
+                if -APPLIED_TOLERANCE_NM <= tau - self._sent_nm[i][count % _SENT_RING] <= APPLIED_TOLERANCE_NM:
+                    self._mismatch[i] = False  # the hot path: applied as sent
+                else:
+                    self._check_applied(i, count, tau)
         if self._collecting and tracker.certain and tracker.echoed == cmds and self._anchored[i]:
             self._fresh[i] = True
         else:
@@ -254,7 +266,7 @@ class CanArmDriver(ArmDriver):
                 self._anchored[i] = True
                 return anchor
         if self._anchored[i]:
-            return q + POSITION_WINDOW_RAD * round((float(self._q[i]) - q) / POSITION_WINDOW_RAD)
+            return q + POSITION_WINDOW_RAD * round((self._q_last[i] - q) / POSITION_WINDOW_RAD)
         return q
 
     def _prove_age(self, i: int, tracker: EchoTracker, cmds: int, tau: float) -> None:

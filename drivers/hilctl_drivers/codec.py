@@ -150,14 +150,22 @@ def _crc_powers() -> tuple[tuple[int, ...], ...]:
 
 
 _POW = _crc_powers()
+_P7, _P6, _P5, _P4, _P3, _P2, _P1 = _POW[7], _POW[6], _POW[5], _POW[4], _POW[3], _POW[2], _POW[1]
 
 
 def _crc_body(register: int, body: bytes | bytearray) -> int:
     """Finish a frame CRC from ``register`` over bytes 0-6 of ``body``."""
-    p7, p6, p5, p4, p3, p2, p1 = _POW[7], _POW[6], _POW[5], _POW[4], _POW[3], _POW[2], _POW[1]
-    return (
-        p7[register] ^ p7[body[0]] ^ p6[body[1]] ^ p5[body[2]] ^ p4[body[3]] ^ p3[body[4]] ^ p2[body[5]] ^ p1[body[6]]
-    ) ^ 0xFF
+    return _crc_id_term(register) ^ _crc_bytes(body)
+
+
+def _crc_id_term(register: int) -> int:
+    """The constant part of a frame's CRC: the register after its id, through 7 bytes, final xor."""
+    return _P7[register] ^ 0xFF
+
+
+def _crc_bytes(b: bytes | bytearray) -> int:
+    """The part of a frame's CRC that bytes 0-6 contribute (linear: their table powers' sum)."""
+    return _P7[b[0]] ^ _P6[b[1]] ^ _P5[b[2]] ^ _P4[b[3]] ^ _P3[b[4]] ^ _P2[b[5]] ^ _P1[b[6]]
 
 
 def frame_crc(arbitration_id: int, body: bytes | bytearray) -> int:
@@ -241,7 +249,7 @@ class Feedback:
 
     def encode(self) -> bytes:
         return _feedback_bytes(
-            _POW[7][_crc_after_id(self.arbitration_id)] ^ 0xFF,
+            _crc_id_term(_crc_after_id(self.arbitration_id)),
             self.state,
             self.seq_echo,
             self.position_rad,
@@ -259,16 +267,15 @@ def _feedback_bytes(
     w = (_q(velocity_rad_s, VELOCITY_RAD_S_PER_LSB, _I12_MAX) & 0xFFF) | (
         (_q(torque_nm, FEEDBACK_TORQUE_NM_PER_LSB, _I12_MAX) & 0xFFF) << 12
     )
-    p = _POW
     crc = (
         crc_id
-        ^ p[7][b0]
-        ^ p[6][pos & 0xFF]
-        ^ p[5][(pos >> 8) & 0xFF]
-        ^ p[4][pos >> 16]
-        ^ p[3][w & 0xFF]
-        ^ p[2][(w >> 8) & 0xFF]
-        ^ p[1][w >> 16]
+        ^ _P7[b0]
+        ^ _P6[pos & 0xFF]
+        ^ _P5[(pos >> 8) & 0xFF]
+        ^ _P4[pos >> 16]
+        ^ _P3[w & 0xFF]
+        ^ _P2[(w >> 8) & 0xFF]
+        ^ _P1[w >> 16]
     )
     head = (pos << 8) | b0
     return _FEEDBACK.pack(head - (1 << 32) if head >> 31 else head, w & 0xFFFF, w >> 16, crc)
@@ -425,7 +432,7 @@ class CommandEncoder:
 
     def __init__(self, nodes: Sequence[int]) -> None:
         self._ids = [COMMAND_BASE + n for n in nodes]
-        self._crc_id = [_POW[7][_crc_after_id(i)] ^ 0xFF for i in self._ids]
+        self._crc_id = [_crc_id_term(_crc_after_id(i)) for i in self._ids]
 
     def encode(
         self, torques_nm: Sequence[float], enable: Sequence[bool], fault_reset: Sequence[bool], seq: int
@@ -447,7 +454,7 @@ class FeedbackEncoder:
     """A drive set's FEEDBACK frames of one SYNC in one call (the virtual arm's hot path)."""
 
     def __init__(self, nodes: Sequence[int]) -> None:
-        self._ids = [(FEEDBACK_BASE + n, _POW[7][_crc_after_id(FEEDBACK_BASE + n)] ^ 0xFF) for n in nodes]
+        self._ids = [(FEEDBACK_BASE + n, _crc_id_term(_crc_after_id(FEEDBACK_BASE + n))) for n in nodes]
 
     def encode(self, rows: Sequence[FeedbackValues]) -> list[can.Message]:
         """One message per node, in node order, from (state, seq echo, rad, rad/s, Nm) rows."""
@@ -510,6 +517,7 @@ class Decoder:
             kinds[POSITION_BASE + n] = (_Kind.POSITION, n)
         # id -> (kind, node, length): the length is looked up with the id (an enum-keyed dict costs more)
         self._table = {fid: (kind, node, _LENGTH[kind]) for fid, (kind, node) in kinds.items()}
+        self._crc_terms = {fid: _crc_id_term(_crc_after_id(fid)) for fid in kinds}  # CRC's id part
         self._last_seq: dict[int, int] = {}
         self.rejected: Counter[RejectReason] = Counter()
         self.accepted = 0
@@ -521,6 +529,11 @@ class Decoder:
     def set_last_seq(self, node: int, seq: int) -> None:
         """Take ``seq`` as the node's last command seq (a drive holding its window on one stream)."""
         self._last_seq[node] = seq & 0xFF
+
+    def _crc_term(self, arbitration_id: int) -> int:
+        """The id's part of a frame CRC (computed once per id of the decoder's nodes)."""
+        term = self._crc_terms.get(arbitration_id)
+        return _crc_id_term(_crc_after_id(arbitration_id)) if term is None else term
 
     def _reject(self, reason: RejectReason) -> None:
         self.rejected[reason] += 1
@@ -537,7 +550,7 @@ class Decoder:
         return values
 
     def _feedback(self, arbitration_id: int, data: bytes | bytearray) -> FeedbackValues | None:
-        if frame_crc(arbitration_id, data) != data[7]:
+        if self._crc_term(arbitration_id) ^ _crc_bytes(data) != data[7]:
             self._reject(RejectReason.BAD_CRC)
             return None
         head, w_lo, w_hi, _crc = _FEEDBACK.unpack(data)
@@ -575,7 +588,7 @@ class Decoder:
         return values
 
     def _command(self, node: int, arbitration_id: int, data: bytes | bytearray) -> CommandValues | None:
-        if frame_crc(arbitration_id, data) != data[7]:
+        if self._crc_term(arbitration_id) ^ _crc_bytes(data) != data[7]:
             self._reject(RejectReason.BAD_CRC)
             return None
         tau, flags, damping, seq, _res, _crc = _COMMAND.unpack(data)
@@ -641,7 +654,7 @@ class Decoder:
         return Heartbeat(node, state)
 
     def _crc_framed(self, kind: _Kind, node: int, arbitration_id: int, data: bytes) -> Session | Position | None:
-        if frame_crc(arbitration_id, data) != data[7]:
+        if self._crc_term(arbitration_id) ^ _crc_bytes(data) != data[7]:
             self._reject(RejectReason.BAD_CRC)
             return None
         if kind is _Kind.POSITION:

@@ -174,7 +174,7 @@ class JointDrive:
         noise = self.config.encoder_noise_rad
         q = q_rad + (self._rng.normal(0.0, noise) if noise > 0 else 0.0)
         limit = self.config.encoder_range_rad
-        self._sensor_bad = not (abs(q) <= limit and abs(qdot_rad_s) <= VELOCITY_LIMIT_RAD_S)  # NaN too
+        self._sensor_bad = not (-limit <= q <= limit and -VELOCITY_LIMIT_RAD_S <= qdot_rad_s <= VELOCITY_LIMIT_RAD_S)
         if self._sensor_bad:
             if not self.fault_bits & SENSOR_FAULT_BIT:
                 self.inject_fault(EmcyCode.SENSOR, t_s)
@@ -229,7 +229,7 @@ class JointDrive:
             lim = min(c.safe_hold_torque_cap_nm, c.torque_limit_nm)
         else:
             return 0.0
-        return min(max(tau, -lim), lim)
+        return lim if tau > lim else (-lim if tau < -lim else tau)  # comparisons: no builtin calls
 
     def _periodic(self, t_s: float) -> None:
         c = self.config
