@@ -100,7 +100,7 @@ def overlay(path: Path, title: str, quantity: Quantity, curves: Sequence[Curve],
             if quantity in ("error", "cost"):
                 ax.set_yscale("symlog", linthresh=1e-3)
             if quantity == "torque":
-                for lim in {s.torque_limit_nm for _, runs in curves for s in runs[:1]}:
+                for lim in {s.torque_limit_nm[i] for _, runs in curves for s in runs[:1]}:
                     if lim < NO_SATURATION_NM:
                         ax.axhline(lim, color="k", lw=0.6, ls=":")
                         ax.axhline(-lim, color="k", lw=0.6, ls=":")

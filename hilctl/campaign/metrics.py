@@ -45,7 +45,7 @@ def _window(s: Series, sel: NDArray[np.bool_], period_s: float) -> dict[str, Any
     tau_c = s.tau_cmd_nm[sel]
     nn = s.nn_norm[sel]
     cost = np.sqrt(0.5 * np.sum(e**2, axis=1))  # the paper's J(t)
-    at_limit = np.abs(tau_a) >= s.torque_limit_nm * AT_LIMIT_FRACTION
+    at_limit = np.abs(tau_a) >= np.asarray(s.torque_limit_nm) * AT_LIMIT_FRACTION
     slew = np.diff(tau_c, axis=0) / period_s if len(tau_c) > 1 else np.zeros((0, s.n_joints))
     return {
         "max_abs_error_rad": _rows_max(e),
@@ -78,13 +78,15 @@ def _settle_times(t: Arr, e: Arr) -> list[float | None]:
     return out
 
 
-def _switch_rates(t: Arr, tau: Arr, limit: float) -> list[float | None]:
-    """Per joint: switches per second between +-SWITCH_FRACTION * limit (the bang-bang of Fig. 7)."""
+def _switch_rates(t: Arr, tau: Arr, limits: tuple[float, ...]) -> list[float | None]:
+    """Per joint: switches per second between +-SWITCH_FRACTION * its limit (the bang-bang of Fig. 7)."""
     span = float(t[-1] - t[0]) if len(t) > 1 else 0.0
-    if not np.isfinite(limit) or span <= 0.0:
-        return [None] * tau.shape[1]
     out: list[float | None] = []
     for j in range(tau.shape[1]):
+        limit = limits[j]
+        if not np.isfinite(limit) or span <= 0.0:
+            out.append(None)
+            continue
         side = np.where(tau[:, j] >= SWITCH_FRACTION * limit, 1, np.where(tau[:, j] <= -SWITCH_FRACTION * limit, -1, 0))
         extremes = side[side != 0]
         out.append(float(np.count_nonzero(np.diff(extremes))) / span)

@@ -36,7 +36,7 @@ from hilctl.campaign.series import Series, from_closed_loop, from_log
 from hilctl.config.loader import LoadedProfile
 from hilctl.config.profile import LOCKSTEP_OVERRIDES
 from hilctl.config.validate import check_profile
-from hilctl.control.factory import REGISTRY, build_controller
+from hilctl.control.factory import build_controller
 from hilctl.control.model import TwoLinkModel
 from hilctl.daemon.deployment import RunOptions, run_deployment
 from hilctl.recorder.reader import RunLog, read_log
@@ -130,7 +130,7 @@ def _sampled(loaded: LoadedProfile, point: Point) -> tuple[dict[str, Any], Serie
     noise = virtual_arm_config(loaded.profile).drive.encoder_noise_rad
     reason = measurement_invalid(log, noise)
     summary.update(measurement_valid=reason is None, measurement_invalid_reason=reason)
-    return summary, from_log(log, min(loaded.profile.arm.torque_limits_nm))
+    return summary, from_log(log, loaded.profile.arm.torque_limits_nm)
 
 
 def measurement_invalid(log: RunLog, noise_std_rad: float) -> str | None:
@@ -167,7 +167,7 @@ def _harness(loaded: LoadedProfile, settle_s: float, reading: Reading) -> tuple[
     scenario = Scenario(
         mass_scale=arm.mass_scale,
         length_scale=arm.length_scale,
-        saturation_nm=arm.drive.torque_limit_nm,
+        saturation_nm=p.arm.torque_limits_nm,
         disturbance=arm.disturbance,
         sensor_noise_std_rad=arm.drive.encoder_noise_rad,
         rate_hz=p.deployment.rate_hz,
@@ -182,7 +182,7 @@ def _harness(loaded: LoadedProfile, settle_s: float, reading: Reading) -> tuple[
         result = run_closed_loop(controller, scenario, nominal=arm.true_model.params())
     else:
         reference = p.controller.model_copy(update={"core": "reference"})
-        controller = REGISTRY[p.controller.kind](reference, model, trajectory, p.deployment.period_s, p.filter)
+        controller = build_controller(reference, model, trajectory, p.deployment.period_s, p.filter)
         try:
             if scenario.sensor_noise_std_rad:
                 raise NotContinuous("sensor noise is drawn per sample: no continuous reading")

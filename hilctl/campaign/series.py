@@ -21,7 +21,7 @@ Arr = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class Series:
-    """Rows = samples, columns = joints; torques in Nm, the torque limit the actuator saturates at."""
+    """Rows = samples, columns = joints; torques in Nm, the torque limit each joint's actuator saturates at."""
 
     t_s: Arr
     e_rad: Arr
@@ -29,7 +29,7 @@ class Series:
     tau_applied_nm: Arr
     velocity_error_rad_s: Arr  # observer's velocity estimate minus the true velocity (NaN: unknown)
     nn_norm: Arr
-    torque_limit_nm: float
+    torque_limit_nm: tuple[float, ...]  # per joint
     chi: Arr  # the auxiliary signal of eq. (21) (zeros for a controller without it)
 
     @property
@@ -37,7 +37,7 @@ class Series:
         return int(self.e_rad.shape[1])
 
 
-def from_log(log: RunLog, torque_limit_nm: float) -> Series:
+def from_log(log: RunLog, torque_limit_nm: tuple[float, ...]) -> Series:
     """The series of a deployment's log (``with_truth`` applied, so the velocity error is known)."""
     c = log.cycles
     n = log.n_joints
@@ -66,7 +66,9 @@ def from_closed_loop(result: ClosedLoopResult) -> Series:
         tau_applied_nm=result.tau_applied,
         velocity_error_rad_s=result.vel_est_error,
         nn_norm=result.nn_norm,
-        torque_limit_nm=float(limit) if limit is not None else float("inf"),
+        torque_limit_nm=tuple(
+            float(v) for v in np.broadcast_to(np.inf if limit is None else np.asarray(limit, float), result.e.shape[1])
+        ),
         chi=result.chi if result.chi.size else np.zeros_like(result.e),
     )
 
@@ -79,7 +81,8 @@ def save_series(s: Series, path: Path) -> None:
 
 def load_series(path: Path) -> Series:
     with np.load(path) as z:
-        return Series(torque_limit_nm=float(z["torque_limit_nm"]), **{k: np.asarray(z[k]) for k in _ARRAYS})
+        limits = tuple(float(v) for v in np.atleast_1d(z["torque_limit_nm"]))
+        return Series(torque_limit_nm=limits, **{k: np.asarray(z[k]) for k in _ARRAYS})
 
 
 _ARRAYS = ("t_s", "e_rad", "tau_cmd_nm", "tau_applied_nm", "velocity_error_rad_s", "nn_norm", "chi")

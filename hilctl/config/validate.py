@@ -22,7 +22,6 @@ Warnings (sufficient conditions of the paper, or risks):
 
 from __future__ import annotations
 
-import ipaddress
 import math
 from dataclasses import asdict, dataclass, field
 from typing import Literal
@@ -30,7 +29,7 @@ from typing import Literal
 import numpy as np
 
 from hilctl.config.loader import LoadedProfile, load_profile
-from hilctl.config.profile import BusConfig, CanLinkConfig, Profile, SimOwnProcessLinkConfig
+from hilctl.config.profile import Profile
 from hilctl.control.conditions import gain_conditions, model_bounds, torque_budget, trajectory_torque
 from hilctl.control.eso import linear_poles
 from hilctl.control.eso_rbf import cycle_substeps
@@ -38,6 +37,8 @@ from hilctl.control.model import TwoLinkModel
 from hilctl.control.params import EsoRbfParams, RobustAdaptiveParams
 from hilctl.exceptions import ProfileError
 from hilctl_drivers.busload import bus_load
+from hilctl_drivers.endpoints import is_loopback
+from hilctl_drivers.link import link_kind
 
 Level = Literal["error", "warning"]
 
@@ -234,27 +235,31 @@ def _controller(p: Profile, report: ValidationReport) -> None:
     for m, path in zip(gains.items, ("controller.alpha", "controller.K1", "controller.K2", "controller.K2")):
         report.margin(m.name, m.value, m.relation, m.bound, "warning", path, why)
     budget = torque_budget(c, traj, bounds)
-    for i, m in enumerate(budget.per_joint):
-        report.margin(
-            m.name,
-            m.value,
-            m.relation,
-            m.bound,
+    before = len(report.warnings)
+    items = [
+        report.margin(m.name, m.value, m.relation, m.bound, "warning", f"controller.iota.{i}")
+        for i, m in enumerate(budget.per_joint)
+    ]
+    del report.warnings[before:]  # said once below, for every failing joint
+    failing = [(i, m) for i, m in enumerate(items) if not m.ok]
+    if failing:  # one line for every joint: it holds for the paper's own gains (SPEC 3 item 12)
+        report.add(
             "warning",
-            f"controller.iota.{i}",
-            "the torque bound of Theorem 3 is not guaranteed; the final saturation to tau_N "
-            "still holds (SPEC 3 item 12)",
+            "controller.iota",
+            "(37) torque bound not guaranteed: "
+            + ", ".join(f"iota_{i + 1} {m.value:.4g} <= {m.bound:.4g} fails" for i, m in failing)
+            + "; the final saturation to tau_N still holds (SPEC 3 item 12)",
         )
-    limit = min(p.arm.torque_limits_nm)
-    report.margin(
-        "controller tau_n_nm <= smallest joint torque limit",
-        c.tau_n_nm,
-        "<=",
-        limit,
-        "warning",
-        "controller.tau_n_nm",
-        "the NN budget iota * tau_N assumes more torque than the drives get",
-    )
+    for i, limit in enumerate(p.arm.torque_limits_nm):
+        report.margin(
+            f"controller tau_n_nm <= joint {i} torque limit",
+            c.tau_n_nm,
+            "<=",
+            limit,
+            "warning",
+            f"arm.joints.{i}.torque_limit_nm",
+            "the NN budget iota * tau_N assumes more torque than this joint's drive gets",
+        )
 
 
 def _eso_integration(c: EsoRbfParams | RobustAdaptiveParams, period_s: float, report: ValidationReport) -> None:
@@ -297,12 +302,15 @@ def _eso_integration(c: EsoRbfParams | RobustAdaptiveParams, period_s: float, re
 
 
 def _bus(p: Profile, report: ValidationReport) -> None:
-    # a virtual arm speaks the frames of a classic 1 Mbit/s bus: judged as the real arm would be
-    bus = p.link.bus if isinstance(p.link, CanLinkConfig) else BusConfig(interface="virtual")
-    field = "link.bus" if isinstance(p.link, CanLinkConfig) else "deployment.rate_hz"
-    load = bus_load(p.n_joints, p.deployment.rate_hz, bus.bitrate, bus.fd)
+    # the link kind says which CAN bus its frames cross (a virtual arm's: a classic 1 Mbit/s one,
+    # judged as the real arm's would be); a link without a CAN bus has no bus load
+    wire = link_kind(p.link.kind).wire(p.link)
+    if wire is None:
+        return
+    field = wire.field
+    load = bus_load(p.n_joints, p.deployment.rate_hz, wire.bitrate, wire.fd)
     where = (
-        f"{p.n_joints} joints at {p.deployment.rate_hz:g} Hz on classic CAN at {bus.bitrate / 1e6:g} Mbit/s "
+        f"{p.n_joints} joints at {p.deployment.rate_hz:g} Hz on classic CAN at {wire.bitrate / 1e6:g} Mbit/s "
         f"({p.link.kind} link)"
     )
     item = report.margin(
@@ -361,22 +369,14 @@ def _watchdogs_and_network(p: Profile, report: ValidationReport) -> None:
         report.add(
             "warning", "watchdogs.torque_bound.policy", "off only hides the flag: torque is still saturated to tau_N"
         )
-    groups: list[tuple[str, tuple[str, ...]]] = []
-    if isinstance(p.link, CanLinkConfig) and p.link.bus.interface == "zenoh":
-        groups = [
-            ("link.bus.zenoh.listen", p.link.bus.zenoh.listen),
-            ("link.bus.zenoh.connect", p.link.bus.zenoh.connect),
-        ]
-    elif isinstance(p.link, SimOwnProcessLinkConfig) and p.link.listen is not None:
-        groups = [("link.listen", p.link.listen)]
-    for kind, endpoints in groups:
+    wire = link_kind(p.link.kind).wire(p.link)
+    if wire is None:
+        return
+    for path, message in wire.warnings:
+        report.add("warning", path, message)
+    for kind, endpoints in wire.endpoints:
         for i, ep in enumerate(endpoints):
-            host = ep.split("/", 1)[1].rsplit(":", 1)[0].strip("[]")
-            try:
-                remote = not ipaddress.ip_address(host).is_loopback
-            except ValueError:
-                remote = host != "localhost"
-            if remote:
+            if not is_loopback(ep):
                 report.add(
                     "warning", f"{kind}.{i}", f"{ep} is not loopback: remote operation is reachable from the network"
                 )

@@ -31,17 +31,16 @@ from hilctl.daemon import registry
 from hilctl.daemon.can_tap import RecordingBus
 from hilctl.daemon.endings import hold_safe, ramp_down_and_disable
 from hilctl.daemon.loop import run_loop
-from hilctl.daemon.realtime import realtime_section
-from hilctl.daemon.timer import CycleTimer
-from hilctl.exceptions import CommLossError, DriveFaultError, RecorderError
+from hilctl.exceptions import CommLossError, DeploymentIdError, DriveFaultError, RecorderError
 from hilctl.exit_codes import EXIT_ERROR, EXIT_FAULT, EXIT_OK, EXIT_UNSAFE
 from hilctl.recorder.process import Recorder
 from hilctl.recorder.reader import read_log
 from hilctl.stop_signals import stop_on_signals
 from hilctl.watchdogs import Watchdogs
-from hilctl_drivers.base import DriverState, JointInfo
-from hilctl_drivers.can_driver import CanArmDriver
-from hilctl_drivers.link import ArmLink, LinkContext, open_link
+from hilctl_drivers.base import ArmDriver, DriverState, JointInfo
+from hilctl_drivers.link import ArmLink, LinkContext, Supervision, open_link
+from hilctl_drivers.realtime import realtime_section
+from hilctl_drivers.timer import CycleTimer
 from hilctl_sim.urdf import profile_urdf
 
 ESTOP_HOST_FAULT = 1
@@ -69,6 +68,13 @@ def joints_of(profile: Profile) -> tuple[JointInfo, ...]:
         JointInfo(j.name, j.node_id, j.torque_limit_nm, j.position_min_rad, j.position_max_rad)
         for j in profile.arm.joints
     )
+
+
+def torque_limit_value(joints: tuple[JointInfo, ...]) -> float | list[float]:
+    """The log's ``torque_limit_nm``: one number when every joint shares it (the form older logs and
+    scripts know), else one entry per joint, in joint order."""
+    limits = [float(j.torque_limit_nm) for j in joints]
+    return limits[0] if len(set(limits)) == 1 else limits
 
 
 class _StatusPublisher:
@@ -108,7 +114,7 @@ def _metadata(loaded: LoadedProfile, joints: tuple[JointInfo, ...]) -> dict[str,
         "overrides": json.dumps(list(loaded.overrides)),
         "rate_hz": repr(dep.rate_hz),
         "period_s": repr(dep.period_s),
-        "torque_limit_nm": repr(min(j.torque_limit_nm for j in joints)),
+        "torque_limit_nm": json.dumps(torque_limit_value(joints)),
         "clock": "lockstep" if profile.lockstep else "realtime",
         "link": profile.link.kind,
         "joints": json.dumps([j.name for j in joints]),
@@ -117,20 +123,16 @@ def _metadata(loaded: LoadedProfile, joints: tuple[JointInfo, ...]) -> dict[str,
     }
 
 
-def driver_for(profile: Profile, link: ArmLink, bus: can.BusABC | None = None) -> CanArmDriver:
-    """The daemon's driver on ``link`` (or on ``bus``, a tap of the link's): the profile's joints and
-    supervision thresholds, the link's clock."""
-    period_s = profile.deployment.period_s
-    return CanArmDriver(
-        link.bus if bus is None else bus,
+def supervision_of(profile: Profile) -> Supervision:
+    """What the daemon asks of the link's driver: the profile's joints and supervision thresholds."""
+    d = profile.driver
+    return Supervision(
         joints_of(profile),
-        clock_ns=link.clock_ns,
-        feedback_timeout_s=FEEDBACK_WAIT_FRACTION * period_s,
-        missing_limit=profile.driver.feedback_timeout_cycles,
-        stale_limit=profile.driver.stale_feedback_cycles,
-        seq_lag_limit=profile.driver.max_seq_lag,
-        heartbeat_timeout_s=profile.driver.heartbeat_timeout_s,
-        coalesce_commands=link.coalesce_commands,
+        feedback_timeout_s=FEEDBACK_WAIT_FRACTION * profile.deployment.period_s,
+        missing_limit=d.feedback_timeout_cycles,
+        stale_limit=d.stale_feedback_cycles,
+        seq_lag_limit=d.max_seq_lag,
+        heartbeat_timeout_s=d.heartbeat_timeout_s,
     )
 
 
@@ -144,8 +146,16 @@ def run_deployment(
     loaded: LoadedProfile, options: RunOptions = RunOptions(), progress: Progress | None = None
 ) -> RunOutcome:
     """Run the profile's deployment to its end (duration, stop signal or fault) and summarise it."""
-    profile = loaded.profile
     dep_id = options.deployment_id or registry.new_deployment_id(loaded.name)
+    lock = registry.claim(dep_id)  # one run per id; also what proves this process is the run to ``stop``
+    try:
+        return _run_claimed(loaded, dep_id, progress)
+    finally:
+        registry.release(dep_id, lock)
+
+
+def _run_claimed(loaded: LoadedProfile, dep_id: str, progress: Progress | None) -> RunOutcome:
+    profile = loaded.profile
     out_dir = Path(profile.recorder.out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     joints = joints_of(profile)
@@ -158,6 +168,8 @@ def run_deployment(
         options=profile.recorder,
         urdf=profile_urdf(profile),
     )
+    if recorder.log_path.exists():  # the writer creates it O_EXCL too: this is the clear message
+        raise DeploymentIdError(f"{recorder.log_path} exists: a run with id {dep_id!r} wrote there; choose another id")
     publisher = _StatusPublisher(
         registry.DeploymentStatus(
             id=dep_id, profile=loaded.name, state="running", pid=os.getpid(), log=str(recorder.log_path)
@@ -232,7 +244,7 @@ def _run(
     profile = loaded.profile
     dep = profile.deployment
     listen_cycles = round(dep.safe_listen_s / dep.period_s)
-    driver: CanArmDriver | None = None
+    driver: ArmDriver | None = None
     link: ArmLink | None = None
     timer: CycleTimer | None = None
     with ExitStack() as stack:
@@ -246,11 +258,13 @@ def _run(
                 recorder.clock.follow(link.clock_ns)  # the log's time axis is simulated time
             for key, value in link.info().items():
                 recorder.event("info", message=f"link {key}: {value}", **{key: value})
-            bus = link.bus
-            if recorder.can_enabled:
-                bus = RecordingBus(link.bus, recorder)
-                stack.callback(bus.shutdown)
-            driver = driver_for(profile, link, bus)
+
+            def tap(bus: can.BusABC) -> can.BusABC:
+                recording = RecordingBus(bus, recorder)
+                stack.callback(recording.shutdown)
+                return recording
+
+            driver = link.driver(supervision_of(profile), tap if recorder.can_enabled else None)
             stack.callback(_record_counters, recorder, driver)  # after close: its disable is counted
             stack.callback(driver.close)
             t0 = time.perf_counter()
@@ -297,6 +311,8 @@ def _run(
                     progress=on_cycle,
                 )
                 # at once, still on the loop's cadence: the drive watchdogs expect a command every cycle
+                if result.fault and not recorder.alive():  # saved by ``Recorder.finish``'s rescue
+                    recorder.event("fault", cause=result.reason.removeprefix("fault: "), check="recorder")
                 if result.fault:
                     code = hold_safe(driver, recorder, timer, listen_cycles, ESTOP_HOST_FAULT, link.true_states)
                 else:
@@ -329,6 +345,6 @@ def _run(
             raise
 
 
-def _record_counters(recorder: Recorder, driver: CanArmDriver) -> None:
+def _record_counters(recorder: Recorder, driver: ArmDriver) -> None:
     """The driver's counters and last drive STATUS: a final event, and the log's result metadata."""
     recorder.event("driver", **driver.counters())

@@ -116,7 +116,7 @@ def run_continuous(
     q0 = np.array(scenario.q0, dtype=float)
     ctrl.reset(0.0, q0)
     x_ctrl, torque, rates = continuous_form(ctrl)
-    lim = scenario.saturation_nm
+    lim = None if scenario.saturation_nm is None else np.broadcast_to(np.asarray(scenario.saturation_nm, float), n)
     dist = scenario.disturbance
     rng = np.random.default_rng(scenario.seed)
     physics = scenario.physics_dt_s
