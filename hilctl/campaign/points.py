@@ -140,11 +140,15 @@ def measurement_invalid(log: RunLog, noise_std_rad: float) -> str | None:
     truth by more than 1 mrad plus ten times the sensor noise (the encoder's grid is 1 urad).
     """
     for ev in log.events:
+        if "drive_fault" not in (ev.get("kind"), ev.get("check"), ev.get("event")):
+            continue
         code = ev.get("code")
         if isinstance(code, str):
             code = int(code, 0) if code.strip().lower().startswith("0x") else None
-        if code == SENSOR_RANGE_EMCY and "drive_fault" in (ev.get("kind"), ev.get("check"), ev.get("event")):
-            return f"drive sensor out of range (EMCY 0x7300) at t = {ev.get('t_s', '?')} s"
+        text = " ".join(str(ev.get(k, "")) for k in ("detail", "cause", "message"))
+        # the host's watchdog names the EMCY: "node 2 reported sensor" (hilctl_drivers.supervision)
+        if code == SENSOR_RANGE_EMCY or "reported sensor" in text or "0x7300" in text:
+            return f"drive sensor out of range (EMCY 0x7300) at t = {ev.get('t_s', '?')} s: {text.strip()}"
     c = log.cycles
     if len(c) and np.isfinite(c["q_true"]).any():
         off = np.abs(np.asarray(c["q"], dtype=float) - np.asarray(c["q_true"], dtype=float))

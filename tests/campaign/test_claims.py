@@ -77,4 +77,7 @@ def test_a_run_whose_sensor_stuck_or_faulted_is_flagged_invalid(tmp_path: Path) 
     log.events.append({"kind": "fault", "check": "drive_fault", "code": "0x7300", "t_s": 0.2})
     why = measurement_invalid(log, 0.0)
     assert why is not None and "0x7300" in why
+    log.events[-1] = {"kind": "fault", "check": "drive_fault", "detail": "node 2 reported sensor", "t_s": 0.2}
+    why = measurement_invalid(log, 0.0)
+    assert why is not None and "reported sensor" in why
     assert np.isfinite(log.cycles["q_true"]).all()
