@@ -140,6 +140,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=int, metavar="N", help="worker processes (default: the CPUs available)")
     p.add_argument("--set", action="append", default=[], metavar="PATH=VALUE", help="override every run (repeatable)")
     p.add_argument("--seeds", type=int, default=1, metavar="N", help="seeds of noisy runs: mean and 95 %% interval")
+    p.add_argument("--log", choices=["full", "none"], default="full", help="none: keep no MCAP, metrics only")
     p.add_argument("--json", action="store_true", help="print the claims and file paths as one JSON object")
 
     p = sub.add_parser("sweep", help="run a campaign over profile fields and seeds: results table, maps, gain search")
@@ -151,6 +152,7 @@ def _parser() -> argparse.ArgumentParser:
         "--cluster", metavar="ADDRESS|local", help="a Dask scheduler address, or 'local' for a loopback cluster"
     )
     p.add_argument("--out", type=Path, metavar="DIR", help="output folder (default: logs/sweeps/NAME)")
+    p.add_argument("--log", choices=["full", "none"], default="full", help="none: keep no MCAP, metrics only")
     p.add_argument("--json", action="store_true", help="print the outcome and file paths as one JSON object")
 
     # these two parse their own options (``hilctl sim-arm --help``): see ``main``
@@ -385,7 +387,7 @@ def cmd_reproduce(a: argparse.Namespace) -> int:
     cases = load_cases()
     total = sum(len(cases.readings_of(k, READINGS)) for k in cases.run_keys())
     with progress_bar(total, "reproduce", enabled=not a.json) as advance:
-        result = reproduce(a.out, a.duration, a.jobs, advance, a.set, a.seeds)
+        result = reproduce(a.out, a.duration, a.jobs, advance, a.set, a.seeds, a.log)
     if a.json:
         _print_json(result.to_dict())
     else:
@@ -411,7 +413,7 @@ def cmd_sweep(a: argparse.Namespace) -> int:
         def on_plan(todo: int) -> None:
             advance.append(stack.enter_context(progress_bar(todo, f"sweep {spec.name}", enabled=not a.json)))
 
-        result = run_sweep(spec, out, a.jobs, a.cluster, on_result=lambda r: advance[0](r), on_plan=on_plan)
+        result = run_sweep(spec, out, a.jobs, a.cluster, on_result=lambda r: advance[0](r), on_plan=on_plan, log=a.log)
     if a.json:
         _print_json(result.to_dict())
     else:

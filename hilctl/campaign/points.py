@@ -77,6 +77,8 @@ class Point:
     settle_s: float = 2.0
     # return the time series too (reproduce's figures); a sweep keeps only the numbers
     keep_series: bool = False
+    # "none": the sampled point's MCAP is deleted once its metrics are taken (--log none)
+    log: Literal["full", "none"] = "full"
 
 
 @dataclass
@@ -130,7 +132,12 @@ def _sampled(loaded: LoadedProfile, point: Point) -> tuple[dict[str, Any], Serie
     noise = virtual_arm_config(loaded.profile).drive.encoder_noise_rad
     reason = measurement_invalid(log, noise)
     summary.update(measurement_valid=reason is None, measurement_invalid_reason=reason)
-    return summary, from_log(log, loaded.profile.arm.torque_limits_nm)
+    series = from_log(log, loaded.profile.arm.torque_limits_nm)
+    if point.log == "none":  # metrics only: nobody will read this point's log
+        for path in log.paths:
+            path.unlink(missing_ok=True)
+        summary["log"] = None
+    return summary, series
 
 
 def measurement_invalid(log: RunLog, noise_std_rad: float) -> str | None:

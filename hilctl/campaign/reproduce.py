@@ -4,7 +4,8 @@ Writes into the output folder: each sampled run's MCAP , ``metrics.json`` (per r
 reading: the summary, the windowed metrics and, over seeds, their 95 % intervals; the claims'
 verdicts), the paper's figures, and ``report.md``. Every finished point is kept in ``points/``
 (its summary and series, named by the content hash of what it computes), so a rerun of the same
-settings resumes: only points not done yet run. ``--seeds N`` runs every point the noise touches
+settings resumes: only points not done yet run. ``log="none"`` keeps no MCAP (the figures and
+metrics read the kept series). ``--seeds N`` runs every point the noise touches
 (torque disturbance, sensor noise) with ``sim.seed`` 0..N-1; its numbers are the mean over seeds.
 """
 
@@ -13,7 +14,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -105,6 +106,7 @@ def reproduce(
     on_result: OnResult | None = None,
     overrides: Sequence[str] = (),
     seeds: int = 1,
+    log: str = "full",
 ) -> Reproduction:
     """Run (or resume) every point, then judge the claims and draw the figures."""
     if seeds < 1:
@@ -115,7 +117,11 @@ def reproduce(
     done_dir = out_dir / "points"
     done_dir.mkdir(exist_ok=True)
     planned = plan(cases, out_dir, duration_s, tuple(overrides), seeds)
-    todo = [pp.point for pp in planned if not (done_dir / f"{pp.point.key}.json").is_file()]
+    todo = [
+        replace(pp.point, log="none" if log == "none" else "full")
+        for pp in planned
+        if not (done_dir / f"{pp.point.key}.json").is_file()
+    ]
 
     def save(result: PointResult) -> None:
         summary = {k: result.summary.get(k) for k in SUMMARY_KEYS if k in result.summary}

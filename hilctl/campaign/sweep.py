@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -98,6 +98,7 @@ def run_sweep(
     cluster: str | None = None,
     on_result: Callable[[PointResult], None] | None = None,
     on_plan: Callable[[int], None] | None = None,
+    log: str = "full",
 ) -> SweepResult:
     """Run the points not done yet, then write the table, maps and search results of all of them."""
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -120,7 +121,8 @@ def run_sweep(
         if on_result is not None:
             on_result(result)
 
-    execute([pp.point for pp in todo], str(out_dir), jobs, cluster, save)
+    points = [replace(pp.point, log="none" if log == "none" else "full") for pp in todo]
+    execute(points, str(out_dir), jobs, cluster, save)
     ran_keys = {pp.point.key for pp in runnable}
     rows = [
         json.loads((done_dir / f"{pp.point.key}.json").read_text(encoding="utf-8"))

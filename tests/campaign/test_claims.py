@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -81,3 +82,10 @@ def test_a_run_whose_sensor_stuck_or_faulted_is_flagged_invalid(tmp_path: Path) 
     why = measurement_invalid(log, 0.0)
     assert why is not None and "reported sensor" in why
     assert np.isfinite(log.cycles["q_true"]).all()
+
+
+def test_log_none_keeps_the_metrics_and_no_mcap(tmp_path: Path) -> None:
+    point = Point("metrics-only", "sim-nominal", ("deployment.duration_s=0.2",), keep_series=True)
+    r = run_point(replace(point, log="none"), str(tmp_path))
+    assert r.summary["log"] is None and not list(tmp_path.glob("*.mcap"))
+    assert r.summary["cycles"] == 200 and r.series is not None and len(r.series.t_s) == 200
