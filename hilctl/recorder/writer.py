@@ -3,7 +3,7 @@
 Runs in its own interpreter (spawned by ``Recorder.start``) so chunk compression never holds the
 control loop's GIL. It finishes the file cleanly when the control process asks (stop word in the
 ring), on SIGTERM, and when the control process dies (its parent pid changes, and the kernel sends
-SIGHUP then); SIGINT is ignored because the control process owns Ctrl-C and will ask.
+SIGUSR1 then); SIGINT is ignored because the control process owns Ctrl-C and will ask.
 
 What a killed writer can lose is bounded: the file is flushed every ``flush_interval_s`` (0.1 s)
 and at once after a ``fault`` or ``state`` event, and the control process appends whatever the
@@ -351,8 +351,9 @@ def writer_main(spec: WriterSpec) -> None:
         state_box["orphaned"] = True
 
     signal.signal(signal.SIGTERM, _on_term)
-    signal.signal(signal.SIGHUP, _on_orphaned)
-    die_with_parent(spec.parent_pid, signal.SIGHUP)  # the moment the control process dies, wherever we block
+    # SIGUSR1, which nothing else sends (a hang-up of a nohup'd run must not stop the writer)
+    signal.signal(signal.SIGUSR1, _on_orphaned)
+    die_with_parent(spec.parent_pid, signal.SIGUSR1)  # the moment the control process dies, wherever we block
     if spec.options.writer_nice:
         with contextlib.suppress(OSError):
             os.nice(spec.options.writer_nice)
