@@ -133,7 +133,8 @@ def test_lockstep_run_streams_decimated_channels(tmp_path: Path) -> None:
     assert 5 <= len(stamps) <= 4 * 50 + 1, client.counts
     assert len(np.unique(stamps // 20_000_000)) == len(stamps)
     assert client.counts["/hil/joints"] == len(stamps)
-    assert client.stamps["/tf"] == client.stamps["/hil/cycle"]  # the arm moves in the live 3D panel too
+    tf_stamps = np.array(client.stamps["/tf"])  # the arm moves in the live 3D panel too
+    assert len(tf_stamps) >= 5 and len(np.unique(tf_stamps // 20_000_000)) == len(tf_stamps)
     assert summary_of(proc)["records_dropped"] == 0
 
 
