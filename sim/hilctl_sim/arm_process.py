@@ -34,11 +34,11 @@ import can
 import yaml
 from pydantic import ValidationError
 
-from hilctl.daemon.realtime import LOOP_SWITCH_INTERVAL_S, lock_memory, set_sched_fifo, set_timer_slack
 from hilctl.exceptions import CredentialsError
 from hilctl.lifetime import raise_open_file_limit, remove_private_dir, watch_process
 from hilctl.stop_signals import stop_on_signals
 from hilctl_drivers.endpoints import add_exposure_arguments, exposure_error
+from hilctl_drivers.realtime import LOOP_SWITCH_INTERVAL_S, lock_memory, set_sched_fifo, set_timer_slack
 from hilctl_drivers.tls import HOST_CN, add_tls_arguments, tls_from_args
 from hilctl_drivers.unix_bus import UnixCanBus
 from hilctl_drivers.zenoh_bus import ZenohBus

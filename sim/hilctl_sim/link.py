@@ -20,21 +20,25 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import can
 
-from hilctl.config.profile import Profile, SimOwnProcessLinkConfig
-from hilctl.daemon.timer import CycleTimer, LockstepTimer
 from hilctl.exceptions import DriverError
 from hilctl.lifetime import private_dir as private_dir_for
 from hilctl.lifetime import remove_private_dir
 from hilctl_drivers.base import DriveState
 from hilctl_drivers.bus import open_bus
 from hilctl_drivers.inproc_bus import InProcessBus
-from hilctl_drivers.link import ArmLink, LinkContext, Truth
+from hilctl_drivers.link import BusLink, LinkContext, Truth
+from hilctl_drivers.timer import CycleTimer, LockstepTimer
 from hilctl_drivers.tls import LOOPBACK_NAMES, TlsFiles, create_deployment_credentials, tls_arguments
 from hilctl_sim.drive import DriveConfig
+from hilctl_sim.links import SimOwnProcessLinkConfig
 from hilctl_sim.virtual_arm import VirtualArm, VirtualArmConfig
+
+if TYPE_CHECKING:
+    from hilctl.config.profile import Profile  # a type only: the link layer sits below the profile
 
 ARM_START_TIMEOUT_S = 20.0
 
@@ -64,7 +68,7 @@ def virtual_arm_config(profile: Profile, record_path: str | None = None) -> Virt
     )
 
 
-class InProcessSimLink(ArmLink):
+class InProcessSimLink(BusLink):
     """The virtual arm in this process, on simulated time."""
 
     simulated = True
@@ -102,7 +106,7 @@ class InProcessSimLink(ArmLink):
         self._arm_bus.shutdown()
 
 
-class OwnProcessSimLink(ArmLink):
+class OwnProcessSimLink(BusLink):
     """The virtual arm as its own process on a cross-process CAN bus, paced by its own clock.
 
     Everything private to the deployment (the unix bus's directory, or the Zenoh bus's CA and
@@ -123,7 +127,7 @@ class OwnProcessSimLink(ArmLink):
     def open(cls, profile: Profile, context: LinkContext) -> OwnProcessSimLink:
         link = profile.link
         assert isinstance(link, SimOwnProcessLinkConfig)
-        private_dir = private_dir_for(context.deployment_id)  # 0700, swept by the next run if left
+        private_dir = private_dir_for()  # 0700, swept by the next run if left
         try:
             cfg_file = private_dir / "arm.json"
             cfg = virtual_arm_config(profile, record_path=str(context.out_dir / f"{context.deployment_id}.truth.npz"))

@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 
 from hilctl.config.profile import RealtimeConfig
-from hilctl.daemon.realtime import gc_frozen, realtime_section, set_sched_fifo, set_timer_slack
-from hilctl.daemon.timer import LockstepTimer, LoopTimer
+from hilctl_drivers.realtime import gc_frozen, realtime_section, set_sched_fifo, set_timer_slack
+from hilctl_drivers.timer import LockstepTimer, LoopTimer
 
 
 class FakeClock:
@@ -175,7 +175,7 @@ def test_sched_fifo_reaches_the_loop_thread_only() -> None:
 
 def test_fifo_is_refused_while_rt_throttling_is_off(tmp_path: Path) -> None:
     """With sched_rt_runtime_us = -1 a FIFO thread could take a core for good: the guard says so."""
-    from hilctl.daemon.realtime import rt_throttling_off
+    from hilctl_drivers.realtime import rt_throttling_off
 
     knob = tmp_path / "sched_rt_runtime_us"
     knob.write_text("-1\n")

@@ -9,11 +9,14 @@ arm and the recorder's writer notice within a bound, the arm leaves its drives t
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -29,10 +32,18 @@ LENIENT = ["--set", "watchdogs.link_loss.policy=warn", "--set", "watchdogs.overr
 ORPHAN_BOUND_S = 10.0
 
 
-def _env(tmp_path: Path) -> dict[str, str]:
+@pytest.fixture
+def short_tmp() -> Iterator[Path]:
+    """A temporary folder with a short path: the bus's sockets inside must fit sun_path (107 bytes)."""
+    path = Path(tempfile.mkdtemp(prefix="hilo", dir="/tmp"))
+    try:
+        yield path
+    finally:
+        shutil.rmtree(path, ignore_errors=True)
+
+
+def _env(tmp_path: Path, tmp: Path) -> dict[str, str]:
     """A private state folder and temporary folder: what the run leaves there is what we check."""
-    tmp = tmp_path / "tmp"
-    tmp.mkdir()
     env = dict(os.environ, HILCTL_STATE_DIR=str(tmp_path / "state"), TMPDIR=str(tmp))
     env.pop("XDG_RUNTIME_DIR", None)
     return env
@@ -43,8 +54,8 @@ def _wait_gone(procs: list[psutil.Process], timeout_s: float) -> list[psutil.Pro
     return alive
 
 
-def test_kill_9_of_the_daemon_leaves_no_process_and_no_folder(tmp_path: Path) -> None:
-    env = _env(tmp_path)
+def test_kill_9_of_the_daemon_leaves_no_process_and_no_folder(tmp_path: Path, short_tmp: Path) -> None:
+    env = _env(tmp_path, short_tmp)
     out = tmp_path / "logs"
     argv = [sys.executable, "-m", "hilctl", "run", "sim-nominal", "--duration", "60", "--out", str(out), "--json"]
     proc = subprocess.Popen([*argv, *LENIENT], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
@@ -55,7 +66,7 @@ def test_kill_9_of_the_daemon_leaves_no_process_and_no_folder(tmp_path: Path) ->
             assert time.monotonic() < deadline, "the deployment did not start"
             time.sleep(0.1)
         children = psutil.Process(proc.pid).children(recursive=True)
-        runtime = list((tmp_path / "tmp").iterdir())
+        runtime = list(short_tmp.iterdir())
         assert runtime and all(p.stat().st_mode & 0o777 == 0o700 for p in runtime)  # the credentials' folder
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(10)
@@ -67,7 +78,7 @@ def test_kill_9_of_the_daemon_leaves_no_process_and_no_folder(tmp_path: Path) ->
             proc.kill()
             proc.wait()
     assert not alive, f"left running {took:.1f} s after the kill: {[p.cmdline()[:4] for p in alive]}"
-    assert list((tmp_path / "tmp").iterdir()) == [], "the run's folders stayed behind"
+    assert list(short_tmp.iterdir()) == [], "the run's folders stayed behind"
     (truth,) = out.glob("*.truth.npz")
     assert truth.stat().st_mode & 0o777 == 0o640
     states = np.load(truth)["states"]
@@ -132,10 +143,10 @@ def test_private_folders_of_dead_runs_are_swept(tmp_path: Path, monkeypatch: pyt
     monkeypatch.setenv("TMPDIR", str(tmp_path))
     monkeypatch.delenv("XDG_RUNTIME_DIR", raising=False)
     monkeypatch.setattr("tempfile.tempdir", None)
-    mine = lifetime.private_dir("dep")
+    mine = lifetime.private_dir()
     assert mine.stat().st_mode & 0o777 == 0o700 and mine.parent.stat().st_mode & 0o777 == 0o700
     dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
-    stale = mine.parent / f"{dead.stdout.strip()}-123-dep-x"
+    stale = mine.parent / f"{dead.stdout.strip()}-123-x"
     stale.mkdir()
     (stale / "host.key").write_text("secret")
     other = mine.parent / "not-ours"
@@ -145,7 +156,7 @@ def test_private_folders_of_dead_runs_are_swept(tmp_path: Path, monkeypatch: pyt
     lifetime.remove_private_dir(mine)
     assert not mine.exists() and mine.parent.exists()  # "not-ours" keeps the runtime folder
     other.rmdir()
-    lifetime.remove_private_dir(lifetime.private_dir("dep"))
+    lifetime.remove_private_dir(lifetime.private_dir())
     assert not mine.parent.exists()
 
 
@@ -157,7 +168,7 @@ def test_a_planted_runtime_folder_is_refused(tmp_path: Path, monkeypatch: pytest
     target.mkdir()
     lifetime.runtime_root().symlink_to(target)
     with pytest.raises(PermissionError, match="not a folder of this user"):
-        lifetime.private_dir("dep")
+        lifetime.private_dir()
 
 
 def test_the_open_file_limit_is_raised_within_the_hard_limit() -> None:
