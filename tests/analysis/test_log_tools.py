@@ -248,6 +248,7 @@ def test_regressor_is_the_model_linear_in_its_parameters() -> None:
     y = regressor(q, qd, qdd)
     theta = np.array(model.coefficients)
     for k in range(50):
-        assert y[k] @ theta == pytest.approx(model.inverse_dynamics(q[k], qd[k], qdd[k]), abs=1e-12)
+        tau = model.M(q[k]) @ qdd[k] + model.C(q[k], qd[k]) @ qd[k] + model.F(qd[k]) + model.G(q[k])
+        assert y[k] @ theta == pytest.approx(tau, abs=1e-12)
     mapped = mass_map(params.l1_m, params.l2_m, params.g_m_s2) @ [params.m1_kg, params.m2_kg, params.viscous_nms]
     assert mapped == pytest.approx(physical_to_base(2.1, 1.3, 0.37, 0.52, 0.4, 9.81))
