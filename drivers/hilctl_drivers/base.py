@@ -28,7 +28,7 @@ from hilctl.exceptions import DriverStateError
 
 
 class DriveState(enum.IntEnum):
-    """Drive state machine, as encoded in the FEEDBACK (3 bits, protocol 2) and HEARTBEAT frames."""
+    """Drive state machine, as encoded in the FEEDBACK (3 bits since protocol 2) and HEARTBEAT frames."""
 
     DISABLED = 0
     ENABLED = 1

@@ -219,7 +219,12 @@ class CanArmDriver(ArmDriver):
         # answers come in order: each one is the newest, even a second one in this cycle
         tracker, cmds = self._echoes[i], self._cmds
         echoed = tracker.answer(echo, cmds)
-        if tracker.reordered:  # older than what the host has: counted, never used
+        late = tracker.reordered
+        if tracker.foreign and state is DriveState.ENABLED:
+            ours = self._sent_with(i, echo, cmds, tau)
+            if ours is not None:  # its torque is one we sent with those bits: ours, late, not foreign
+                echoed, late = ours, True
+        if late:  # older than what the host has: counted, never used
             self.reordered_feedback += 1
             if not self._reordered[i]:
                 self._reordered[i] = True
@@ -239,13 +244,15 @@ class CanArmDriver(ArmDriver):
             self._unasked(i, state)
         if state is DriveState.ENABLED and not tracker.foreign:
             if not tracker.certain and self._collecting:
-                self._prove_age(i, tracker, cmds, tau)
+                proved = self._sent_with(i, tracker.echoed & ECHO_MASK, cmds, tau)
+                if proved is not None:
+                    tracker.anchor(proved)
             count = tracker.echoed
             if tracker.certain and count > 0 and cmds - count < _SENT_RING:
                 if -APPLIED_TOLERANCE_NM <= tau - self._sent_nm[i][count % _SENT_RING] <= APPLIED_TOLERANCE_NM:
                     self._mismatch[i] = False  # the hot path: applied as sent
                 else:
-                    self._check_applied(i, count, tau)
+                    self._check_applied(i, tracker, cmds, tau)
         if self._collecting and tracker.certain and tracker.echoed == cmds and self._anchored[i]:
             self._fresh[i] = True
         else:
@@ -269,23 +276,28 @@ class CanArmDriver(ArmDriver):
             return q + POSITION_WINDOW_RAD * round((self._q_last[i] - q) / POSITION_WINDOW_RAD)
         return q
 
-    def _prove_age(self, i: int, tracker: EchoTracker, cmds: int, tau: float) -> None:
-        """An uncertain count is restored when the applied torque matches exactly one candidate."""
-        sent = self._sent_nm[i]
-        matches = [
-            c
-            for c in tracker.candidates(cmds)
-            if cmds - c < _SENT_RING and abs(sent[c % _SENT_RING] - tau) <= APPLIED_TOLERANCE_NM
-        ]
-        if len(matches) == 1:
-            tracker.anchor(matches[0])
+    def _sent_with(self, i: int, echo: int, cmds: int, tau: float) -> int | None:
+        """The one command (up to 255 back) with these echo bits whose torque an enabled drive
+        applying ``tau`` was sent; None when none or several match (the torque proves nothing)."""
+        sent, found = self._sent_nm[i], None
+        for c in EchoTracker.candidates(cmds, echo):
+            if -APPLIED_TOLERANCE_NM <= tau - sent[c % _SENT_RING] <= APPLIED_TOLERANCE_NM:
+                if found is not None:
+                    return None
+                found = c
+        return found
 
-    def _check_applied(self, i: int, count: int, tau: float) -> None:
-        """An enabled drive applies what the host sent with the seq it echoes (or saturates it)."""
+    def _check_applied(self, i: int, tracker: EchoTracker, cmds: int, tau: float) -> None:
+        """An enabled drive applies what the host sent with the seq it echoes (or saturates it).
+        A torque we sent with the same bits 32k commands off is ours: the count had slipped."""
+        count = tracker.echoed
         sent = self._sent_nm[i][count % _SENT_RING]
-        ok = abs(tau - sent) <= APPLIED_TOLERANCE_NM or (
-            tau * sent > 0 and abs(tau) < abs(sent) and abs(tau) >= self._clamp_floor_nm
-        )
+        ok = tau * sent > 0 and abs(tau) < abs(sent) and abs(tau) >= self._clamp_floor_nm
+        if not ok:
+            ours = self._sent_with(i, count & ECHO_MASK, cmds, tau)
+            if ours is not None:
+                tracker.anchor(ours)
+                ok = True
         if not ok and not self._mismatch[i]:
             self._supervisor.foreign(CommandMismatch(self._nodes[i], count & ECHO_MASK, sent, tau, self._sync_t_ns))
         self._mismatch[i] = not ok
@@ -393,15 +405,13 @@ class CanArmDriver(ArmDriver):
         }
         return out
 
-    def _send_commands(
-        self, tau: list[float] | NDArray[np.float64], enable: list[bool], fault_reset: list[bool] | None = None
-    ) -> None:
+    def _send_commands(self, tau: list[float] | NDArray[np.float64], enable: list[bool]) -> None:
         self._cmds += 1
         torques = tau.tolist() if isinstance(tau, np.ndarray) else tau
         slot = self._cmds % _SENT_RING
         for i, t in enumerate(torques):
             self._sent_nm[i][slot] = t
-        frames = self._encoder.encode(torques, enable, fault_reset or self._no_reset, self._cmds)
+        frames = self._encoder.encode(torques, enable, self._no_reset, self._cmds)  # resets go by SESSION
         if self._coalesce:
             self._unsent += frames
         else:

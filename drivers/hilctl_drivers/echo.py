@@ -20,7 +20,9 @@ tell how far it moved: the count is then ``uncertain`` (the least advance is kep
 looks as old as it can be, never fresher) and the answer is never fresh. Bits alone never restore
 it: an answer 32 or 64 commands late has the same bits as a current one. The driver restores it
 with ``anchor()`` when the torque the drive reports applying matches the torque sent with exactly
-one of the candidate commands (``candidates()``): the data then proves its own age.
+one of the candidate commands (``candidates()``): the data then proves its own age. The same
+check keeps an answer whose bits read as ahead of the newest command (or whose torque does not
+match) from being called foreign when its torque is one the host sent with those bits.
 """
 
 from __future__ import annotations
@@ -77,10 +79,11 @@ class EchoTracker:
         self._raw, self.stuck, self._cmds_at_answer = echo, self._held >= 2, cmds
         return self.echoed
 
-    def candidates(self, cmds: int) -> range:
-        """Uncertain count: the commands the last answer may name (its low bits, newest first)."""
-        newest = cmds - ((cmds - self.echoed) & ECHO_MASK)
-        return range(newest, max(newest - MAX_CANDIDATE_AGE, 0) - 1, -(ECHO_MASK + 1))
+    @staticmethod
+    def candidates(cmds: int, echo: int) -> range:
+        """The commands (up to ``MAX_CANDIDATE_AGE`` back, newest first) whose seq has these low bits."""
+        newest = cmds - ((cmds - echo) & ECHO_MASK)
+        return range(newest, max(newest - MAX_CANDIDATE_AGE, 1) - 1, -(ECHO_MASK + 1))
 
     def anchor(self, count: int) -> None:
         """The last answer is proved to name command ``count``: the count is certain again."""

@@ -222,7 +222,7 @@ class DriverConfig(_Section):
     # comm loss after this many SYNCs in a row that a joint did not answer at all
     feedback_timeout_cycles: int = Field(3, ge=1, le=100)
     # comm loss once a joint's newest data is this many commands (cycles) old; at most 31, the
-    # oldest the 5-bit seq echo (protocol 2) can tell
+    # oldest the 5-bit seq echo (protocol 2 on) can tell
     stale_feedback_cycles: int = Field(10, ge=1, le=MAX_ECHO_AGE)
     # a seq echo lagging the last command by more than this is a sequence gap
     max_seq_lag: int = Field(2, ge=0, le=7)

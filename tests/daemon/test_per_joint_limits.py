@@ -16,6 +16,7 @@ from hilctl.campaign.series import from_log
 from hilctl.config.loader import load_profile
 from hilctl.config.validate import validate
 from hilctl.recorder.reader import read_log
+from hilctl_drivers.codec import FEEDBACK_TORQUE_NM_PER_LSB
 
 from .conftest import hilctl, summary_of
 
@@ -34,7 +35,7 @@ def test_unequal_limits_end_to_end_in_lockstep(tmp_path: Path, hil_env: dict[str
 
     log = with_truth(read_log(s["log"]))
     measured = np.abs(log.cycles["tau_meas"]).max(axis=0)  # what each emulated drive applied
-    assert measured[1] <= ELBOW_NM + 0.01  # feedback carries 0.01 Nm steps
+    assert measured[1] <= ELBOW_NM + FEEDBACK_TORQUE_NM_PER_LSB / 2  # feedback rounds to its grid
     assert measured[0] > 2 * ELBOW_NM, "the shoulder's drive clamped at the elbow's limit"
 
     series = from_log(log, (40.0, ELBOW_NM))

@@ -24,7 +24,7 @@ def test_a_stuck_echo_ages_past_the_wrap_and_its_count_turns_uncertain_when_it_m
     assert lags[1:41] == list(range(1, 41))  # 16 and 32 commands on it is not taken for current
     # moving again after 41 commands: its bits cannot tell 9 from 41: as old as it can be, uncertain
     assert t.stuck is False and lags[-2:] == [32, 32] and not t.certain
-    assert list(t.candidates(52)) == [52, 20]
+    assert list(t.candidates(52, t.echoed & ECHO_MASK)) == [52, 20]
     t.anchor(52)  # the driver proved it (the applied torque matched command 52 alone)
     assert t.certain and _follow(t, [(53, 53)]) == [0]
 

@@ -302,3 +302,32 @@ def test_reordered_and_late_feedback_is_classified_never_a_foreign_commander(loc
     assert rig.driver.reordered_feedback > 10 and _events(samples, ReorderedFeedback)
     assert rig.driver.late_feedback > 10
     assert all(s.fresh.all() for s in samples[400:])  # and the link is fresh again after the bursts
+
+
+def test_feedback_64_cycles_late_is_never_re_anchored_as_fresh(lockstep: RigFactory) -> None:
+    """A link that delays node 1's answers by 64 periods (twice the 5-bit echo's period): each one's
+    bits name the newest command. Protocol 2 re-anchored it as fresh after two on-time matches; the
+    applied torque it carries is the one sent 64 commands earlier, so it stays 64 old. Once the
+    delay ends, the torque proves the current answers current again."""
+    rig = lockstep(
+        faults={
+            "frames": [
+                {
+                    "action": "delay",
+                    "direction": "tx",
+                    "frame": "feedback",
+                    "node": 1,
+                    "delay_s": 0.064,
+                    "start_s": 0.1,
+                    "duration_s": 0.4,
+                }
+            ]
+        },
+        driver_options={"stale_limit": 31},
+    )
+    samples, _ = _run(rig, 800)
+    fresh = np.array([s.fresh[0] for s in samples])
+    assert not fresh[100:500].any()  # 64 late all along the window: never fresh
+    assert fresh[600:].all()  # and proved current again after it
+    assert [(e.node, e.late) for e in _events(samples, CommLoss)] == [(1, False)]
+    assert not [e for s in samples for e in s.events if isinstance(e, Foreign)]
