@@ -203,3 +203,51 @@ def test_tf_moves_with_q_as_the_urdf_says(logs: dict[str, Path]) -> None:
         assert tip == pytest.approx([expected_x, 0.0, expected_z], abs=1e-9)
         tips.append(tip)
     assert np.ptp(np.array(tips)[:, 0]) > 0.05  # the arm moves
+
+
+def test_tf_follows_urdf_origins_axes_and_prismatic_joints() -> None:
+    """The forward kinematics against scipy's rotations for a URDF with turned origins, an oblique
+    axis, a fixed and a prismatic joint."""
+    from hilctl.recorder.tf import TfEncoder
+
+    urdf = """<robot name="t">
+      <link name="a"/><link name="b"/><link name="c"/><link name="d"/>
+      <joint name="j1" type="revolute"><parent link="a"/><child link="b"/>
+        <origin xyz="0.1 0.2 0.3" rpy="0.3 -0.2 1.1"/><axis xyz="0 0.6 0.8"/></joint>
+      <joint name="fix" type="fixed"><parent link="b"/><child link="c"/><origin xyz="0 0 0.5"/></joint>
+      <joint name="j2" type="prismatic"><parent link="c"/><child link="d"/>
+        <origin xyz="1 0 0" rpy="0 0.5 0"/><axis xyz="1 0 0"/></joint>
+    </robot>"""
+    enc = TfEncoder(urdf, ["j2", "j1"])
+    q = np.array([[0.25, 0.7], [-0.1, -1.3]])  # columns in the profile's order: j2, j1
+    (t1, r1), (t2, r2), (t3, r3) = enc.transforms(q)
+    origin = Rotation.from_euler("xyz", [0.3, -0.2, 1.1])
+    for k in range(2):
+        want = origin * Rotation.from_rotvec(np.array([0, 0.6, 0.8]) * q[k, 1])
+        assert Rotation.from_quat(r1[k]).approx_equal(want, atol=1e-12)
+        assert t1[k] == pytest.approx([0.1, 0.2, 0.3])
+        assert t2[k] == pytest.approx([0, 0, 0.5]) and r2[k] == pytest.approx([0, 0, 0, 1])
+        slide = Rotation.from_euler("xyz", [0, 0.5, 0]).apply([q[k, 0], 0, 0])
+        assert t3[k] == pytest.approx(np.array([1.0, 0, 0]) + slide)
+        assert Rotation.from_quat(r3[k]).approx_equal(Rotation.from_euler("xyz", [0, 0.5, 0]), atol=1e-12)
+    payloads = enc.encode(np.array([1_000_000_123, 2_000_000_456]), q)
+    assert len({len(p) for p in payloads}) == 1
+    with pytest.raises(ValueError, match="j1"):
+        TfEncoder(urdf, ["j2"])
+
+
+def test_regressor_is_the_model_linear_in_its_parameters() -> None:
+    """Y(q, qd, qdd) theta and T(l, g) (m1, m2, viscous) reproduce ``TwoLinkModel`` exactly."""
+    from hilctl.analysis.identify import mass_map, physical_to_base, regressor
+    from hilctl.control.model import TwoLinkModel, TwoLinkParams
+
+    rng = np.random.default_rng(7)
+    params = TwoLinkParams(2.1, 1.3, 0.37, 0.52, 9.81, 0.4)
+    model = TwoLinkModel(params)
+    q, qd, qdd = (rng.normal(size=(50, 2)) for _ in range(3))
+    y = regressor(q, qd, qdd)
+    theta = np.array(model.coefficients)
+    for k in range(50):
+        assert y[k] @ theta == pytest.approx(model.inverse_dynamics(q[k], qd[k], qdd[k]), abs=1e-12)
+    mapped = mass_map(params.l1_m, params.l2_m, params.g_m_s2) @ [params.m1_kg, params.m2_kg, params.viscous_nms]
+    assert mapped == pytest.approx(physical_to_base(2.1, 1.3, 0.37, 0.52, 0.4, 9.81))
