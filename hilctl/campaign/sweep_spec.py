@@ -67,6 +67,16 @@ class MapSpec(_Spec):
     metric: str = "steady_rmse_rad"
 
 
+class BandSpec(_Spec):
+    """A PNG of ``metric`` (worst joint) against ``x``: per ``group`` value (e.g. the controller), the
+    mean and its 95 % interval over the points in each of ``bins`` equal bins of x (a Monte-Carlo)."""
+
+    x: str
+    metric: str = "steady_rmse_rad"
+    group: str | None = None
+    bins: int = Field(5, ge=1, le=100)
+
+
 class SearchSpec(_Spec):
     """Keep points whose gains satisfy conditions (33)-(37) and whose ``metric`` is at most ``max``."""
 
@@ -82,7 +92,8 @@ class SweepSpec(_Spec):
     name: str = Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$")
     # shipped profile name or path (relative to the spec file)
     profile: str
-    # sampled = lock-step deployment through the whole stack; continuous = the closed-loop harness
+    # sampled = lock-step deployment through the whole stack; zoh = the zero-order-hold harness;
+    # continuous = controller inside the plant ODE (hilctl_sim.continuous)
     reading: Reading = "sampled"
     # simulated seconds per point (None: the profile's)
     duration_s: float | None = Field(None, gt=0)
@@ -96,6 +107,7 @@ class SweepSpec(_Spec):
     # sim.seed values, each run for every parameter combination
     seeds: tuple[int, ...] = (0,)
     maps: tuple[MapSpec, ...] = ()
+    bands: tuple[BandSpec, ...] = ()
     search: SearchSpec | None = None
 
     @model_validator(mode="after")

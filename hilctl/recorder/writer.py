@@ -339,24 +339,26 @@ def rescue(spec: WriterSpec, path: Path, cycles: ShmRing, events: ShmRing, frame
     return sw.state.cycles
 
 
-def writer_main(spec: WriterSpec) -> None:
-    """Entry point of the writer process."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+def writer_main(spec: WriterSpec, in_process: bool = False) -> None:
+    """Entry point of the writer process (or, ``in_process``, of a thread of the control process:
+    no signal handlers, no nice, no parent watch; it stops when the rings ask it to)."""
     state_box: dict[str, Any] = {"sigterm": False, "orphaned": False}
+    if not in_process:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
 
-    def _on_term(signum: int, frame: object) -> None:
-        state_box["sigterm"] = True
+        def _on_term(signum: int, frame: object) -> None:
+            state_box["sigterm"] = True
 
-    def _on_orphaned(signum: int, frame: object) -> None:
-        state_box["orphaned"] = True
+        def _on_orphaned(signum: int, frame: object) -> None:
+            state_box["orphaned"] = True
 
-    signal.signal(signal.SIGTERM, _on_term)
-    # SIGUSR1, which nothing else sends (a hang-up of a nohup'd run must not stop the writer)
-    signal.signal(signal.SIGUSR1, _on_orphaned)
-    die_with_parent(spec.parent_pid, signal.SIGUSR1)  # the moment the control process dies, wherever we block
-    if spec.options.writer_nice:
-        with contextlib.suppress(OSError):
-            os.nice(spec.options.writer_nice)
+        signal.signal(signal.SIGTERM, _on_term)
+        # SIGUSR1, which nothing else sends (a hang-up of a nohup'd run must not stop the writer)
+        signal.signal(signal.SIGUSR1, _on_orphaned)
+        die_with_parent(spec.parent_pid, signal.SIGUSR1)  # the moment the control process dies, wherever we block
+        if spec.options.writer_nice:
+            with contextlib.suppress(OSError):
+                os.nice(spec.options.writer_nice)
     cycles = ShmRing.attach(spec.cycle_ring, cycle_layout(spec.n_joints).dtype)
     events = ShmRing.attach(spec.event_ring, event_dtype(spec.event_json_max))
     frames = ShmRing.attach(spec.can_ring, can_dtype()) if spec.can_ring else None
@@ -372,7 +374,7 @@ def writer_main(spec: WriterSpec) -> None:
         dirty = False
         while True:
             stopping = cycles.stop_requested or state_box["sigterm"]
-            parent_died = state_box["orphaned"] or os.getppid() != spec.parent_pid
+            parent_died = not in_process and (state_box["orphaned"] or os.getppid() != spec.parent_pid)
             busy = False
             batch = cycles.pop_many(_BATCH)
             if len(batch):
