@@ -196,9 +196,9 @@ def sync_to_feedback(cycles: int, bus: str) -> dict[str, float]:
     host running as the daemon's loop does (its realtime settings, its timer)."""
     from hilctl.config.loader import load_profile
     from hilctl.daemon.deployment import joints_of
-    from hilctl.daemon.realtime import realtime_section
     from hilctl_drivers.can_driver import CanArmDriver
     from hilctl_drivers.link import LinkContext
+    from hilctl_drivers.realtime import realtime_section
     from hilctl_sim.link import OwnProcessSimLink
 
     profile = load_profile("sim-nominal", overrides(bus)).profile

@@ -127,8 +127,10 @@ class MissingExtra(Exception):
 
 def needs_sim_extra(loaded: Any) -> bool:
     """True (hint printed) when the profile runs the virtual arm and MuJoCo is not installed."""
+    from hilctl_drivers.link import link_kind
+
     kind = str(loaded.profile.link.kind)
-    return kind.startswith("sim-") and missing_extra("mujoco", f"profile {loaded.name!r} (link {kind})")
+    return link_kind(kind).plant and missing_extra("mujoco", f"profile {loaded.name!r} (link {kind})")
 
 
 def by_design(loaded: Any) -> set[tuple[str, str]]:

@@ -1,18 +1,18 @@
 """The profile tree: one frozen pydantic model per section, unknown keys rejected everywhere.
 
 A profile says everything a deployment needs: the loop (``deployment``), the arm and its nominal
-model, the desired trajectory, the CAN driver and bus, the controller and Kalman filter (models
-owned by ``hilctl.control.params``), the host watchdogs, the recorder (``hilctl.recorder.options``),
+model, the desired trajectory, the link behind the wire (each kind owns its options model:
+``hilctl_drivers.link``), the driver's supervision, the controller and Kalman filter (each kind
+owns its model: ``hilctl.control.registry``), the host watchdogs, the recorder (``hilctl.recorder.options``),
 realtime settings and, for simulations, the virtual arm (``sim``). Schema rules live here; the
 paper's conditions, feasibility and bus load are checked by ``hilctl.config.validate``.
 """
 
 from __future__ import annotations
 
-import re
-from typing import Annotated, Any, Literal
+from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from hilctl.bounds import FiniteFloat, NonNegativeFinite
 from hilctl.config.plant import SimConfig, TwoLinkModelConfig, steps_per_period
@@ -23,8 +23,7 @@ from hilctl.control.registry import ControllerParams
 from hilctl.control.trajectory import Sinusoid
 from hilctl.recorder.options import RecorderOptions
 from hilctl_drivers.echo import MAX_ECHO_AGE
-from hilctl_drivers.endpoints import check_endpoint
-from hilctl_drivers.link import BUILTIN_LINKS
+from hilctl_drivers.link import LinkConfig, link_kind
 
 Policy = Literal["off", "warn", "clamp", "trip"]
 """off: not checked; warn: flag only; clamp: flag and limit the torque; trip: flag, latch, safe state."""
@@ -146,83 +145,17 @@ class TrajectoryConfig(_Section):
         return Sinusoid(self.amplitude_rad, self.omega_rad_s, self.phase_rad, self.offset_rad)
 
 
-Endpoint = Annotated[str, Field(min_length=1)]
-
-
-class ZenohTlsConfig(_Section):
-    """The daemon's own mutual-TLS credentials for a gateway's bus (docs/safety.md: the bus and who drives the arm)."""
-
-    # CA certificate (PEM) the gateway's certificate must chain to
-    root_ca_certificate: str = Field(min_length=1)
-    # the daemon's certificate (PEM), signed by that CA
-    certificate: str = Field(min_length=1)
-    # the daemon's private key (PEM); must not be readable by group or others
-    private_key: str = Field(min_length=1)
-    # common name of the gateway's certificate: the only identity whose feedback is accepted
-    peer_common_name: str = Field("hilctl-drives", min_length=1, max_length=256)
-
-
-def _check_tls_scheme(endpoints: tuple[str, ...], tls: bool) -> None:
-    """A mutual-TLS bus uses only ``tls/`` endpoints, an unauthenticated one none."""
-    for e in endpoints:
-        if e.startswith("tls/") != tls:
-            raise ValueError(f"{e!r}: " + ("give a tls/ endpoint" if tls else "tls/ endpoints need the tls section"))
-
-
-class ZenohConfig(_Section):
-    """Where the Zenoh CAN bus session listens and connects (multicast scouting is always off)."""
-
-    # endpoints this side listens on (the virtual arm usually listens, the daemon connects)
-    listen: tuple[Endpoint, ...] = ()
-    # endpoints this side connects to; loopback by default
-    connect: tuple[Endpoint, ...] = ("tcp/127.0.0.1:7447",)
-    # mutual TLS + access control with these credentials; null: unauthenticated (anyone who
-    # reaches the endpoints drives the arm)
-    tls: ZenohTlsConfig | None = None
-
-    @field_validator("listen", "connect")
-    @classmethod
-    def _endpoints(cls, v: tuple[str, ...]) -> tuple[str, ...]:
-        return tuple(check_endpoint(e) for e in v)
-
-    @model_validator(mode="after")
-    def _tls_endpoints(self) -> ZenohConfig:
-        _check_tls_scheme(self.listen + self.connect, self.tls is not None)
-        return self
-
-
-class BusConfig(_Section):
-    """The python-can bus the driver opens."""
-
-    # python-can interface: virtual (in-process), zenoh (across processes), socketcan (a real arm)
-    interface: Literal["virtual", "zenoh", "socketcan", "socketcand"]
-    # bus/channel name: "can0" for socketcan, any shared name for virtual and zenoh
-    channel: str = Field("hil0", min_length=1, max_length=64)
-    # nominal (arbitration) bit rate; classic CAN tops out at 1 Mbit/s
-    bitrate: int = Field(1_000_000, ge=10_000, le=1_000_000)
-    # CAN FD frames: refused until the broadcast COMMAND frame exists (docs/protocol.md)
-    fd: bool = False
-    # Zenoh session endpoints (interface zenoh only)
-    zenoh: ZenohConfig = ZenohConfig()
-    # socketcand daemon address (interface socketcand only)
-    host: str = "127.0.0.1"
-    # socketcand daemon port
-    port: int = Field(29536, ge=1, le=65535)
-
-
 #: heartbeat silence is judged only over listening time: its timeout must span several cycles
 HEARTBEAT_TIMEOUT_PERIODS = 3
 
 
 class DriverConfig(_Section):
-    """The CAN arm driver and its link supervision (whatever the link)."""
+    """The driver's link supervision, whatever the link (the link kind picks the driver)."""
 
-    # driver kind; only the joint protocol over CAN exists
-    kind: Literal["can"] = "can"
     # comm loss after this many SYNCs in a row that a joint did not answer at all
     feedback_timeout_cycles: int = Field(3, ge=1, le=100)
     # comm loss once a joint's newest data is this many commands (cycles) old; at most 31, the
-    # oldest the 5-bit seq echo (protocol 2) can tell
+    # oldest the 5-bit seq echo (protocol 2 on) can tell
     stale_feedback_cycles: int = Field(10, ge=1, le=MAX_ECHO_AGE)
     # a seq echo lagging the last command by more than this is a sequence gap
     max_seq_lag: int = Field(2, ge=0, le=7)
@@ -237,86 +170,6 @@ class DriverConfig(_Section):
                 f"feedback_timeout_cycles ({self.feedback_timeout_cycles})"
             )
         return self
-
-
-class CanLinkConfig(_Section):
-    """A real arm (or a gateway to one) on a python-can bus."""
-
-    kind: Literal["can"]
-    # the bus under the driver
-    bus: BusConfig
-
-
-class SimInProcessLinkConfig(_Section):
-    """The virtual arm in the daemon's process on a copy-free bus, stepped in lock-step (simulated time)."""
-
-    kind: Literal["sim-in-process"]
-
-
-_DIR_NAME = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9_.-]*")
-
-
-class SimOwnProcessLinkConfig(_Section):
-    """The virtual arm in its own process on its own clock, reached over a cross-process CAN bus."""
-
-    kind: Literal["sim-own-process"]
-    # unix: the kernel-socket virtual CAN bus (datagram sockets in a 0700 directory of the
-    # deployment, sender credentials checked; tens of us a round trip). zenoh: the Zenoh CAN bus
-    # with mutual TLS + ACL, the transport of a remote arm behind `hilctl gateway` (hundreds of us)
-    bus: Literal["unix", "zenoh"] = "unix"
-    # the bus's channel: the Zenoh key prefix, or the name of the unix bus's directory
-    channel: str = Field("hil0", min_length=1, max_length=64)
-    # zenoh only: tls/ endpoints the arm listens on (the daemon connects to the first); None: a
-    # free loopback port chosen per deployment, so parallel deployments never meet. The bus is
-    # always mutual TLS with a CA made for the deployment (hilctl_drivers.tls)
-    listen: tuple[Endpoint, ...] | None = None
-
-    @model_validator(mode="after")
-    def _listen_is_zenoh(self) -> SimOwnProcessLinkConfig:
-        if self.listen is not None and self.bus != "zenoh":
-            raise ValueError(f"listen: endpoints are for bus zenoh; bus {self.bus} takes none (null)")
-        if self.bus == "unix" and not _DIR_NAME.fullmatch(self.channel):
-            raise ValueError(f"channel: {self.channel!r} must be a plain directory name for bus unix ([A-Za-z0-9_.-])")
-        return self
-
-    @field_validator("listen")
-    @classmethod
-    def _endpoints(cls, v: tuple[str, ...] | None) -> tuple[str, ...] | None:
-        if v is not None and not v:
-            raise ValueError("give at least one endpoint, or null for a free loopback port")
-        if v is None:
-            return None
-        checked = tuple(check_endpoint(e) for e in v)
-        _check_tls_scheme(checked, tls=True)
-        return checked
-
-
-class PluginLinkConfig(_Section):
-    """A link backend registered by another package (entry-point group ``hilctl.link``)."""
-
-    # the backend's name in the entry-point group
-    kind: str = Field(pattern=r"^[a-z0-9][a-z0-9_.-]*$", max_length=64)
-    # the backend's own settings, passed through as they are
-    options: dict[str, Any] = {}
-
-
-BUILTIN_LINK_KINDS = tuple(BUILTIN_LINKS)  # the backends' table names them; each has its section above
-SIM_LINK_KINDS = ("sim-in-process", "sim-own-process")
-
-
-def _link_tag(value: Any) -> str:
-    kind = value.get("kind") if isinstance(value, dict) else getattr(value, "kind", None)
-    return kind if kind in BUILTIN_LINK_KINDS else "plugin"
-
-
-LinkConfig = Annotated[
-    Annotated[CanLinkConfig, Tag("can")]
-    | Annotated[SimInProcessLinkConfig, Tag("sim-in-process")]
-    | Annotated[SimOwnProcessLinkConfig, Tag("sim-own-process")]
-    | Annotated[PluginLinkConfig, Tag("plugin")],
-    Discriminator(_link_tag),
-]
-"""What sits behind the bus, picked by ``link.kind`` (``hilctl_drivers.link``)."""
 
 
 class TorqueBoundCheck(_Section):
@@ -470,15 +323,10 @@ class Profile(_Section):
         if self.sim is not None and self.sim.q0_rad is not None and len(self.sim.q0_rad) != n:
             problems.append(f"sim.q0_rad: has {len(self.sim.q0_rad)} entries, arm.joints lists {n}")
         kind = self.link.kind
-        if kind in SIM_LINK_KINDS and self.sim is None:
+        if link_kind(kind).plant and self.sim is None:
             problems.append(f"sim: link.kind {kind} needs a sim section (the plant behind the bus)")
-        if kind not in SIM_LINK_KINDS and self.sim is not None:
+        if not link_kind(kind).plant and self.sim is not None:
             problems.append(f"sim: link.kind {kind} is a real arm; remove the sim section")
-        if isinstance(self.link, CanLinkConfig) and self.link.bus.fd:
-            problems.append(
-                "link.bus.fd: the broadcast CAN FD COMMAND frame is not implemented; "
-                "use classic CAN (fd: false) at a rate the bus carries"
-            )
         if self.sim is not None and steps_per_period(self.deployment.period_s, self.sim.timestep_s) is None:
             problems.append(
                 f"deployment.rate_hz: {self.deployment.rate_hz:g} Hz gives a period of "
@@ -519,7 +367,7 @@ class Profile(_Section):
     @property
     def lockstep(self) -> bool:
         """Simulated time: the in-process virtual arm is stepped by the loop's timer."""
-        return self.link.kind == "sim-in-process"
+        return link_kind(self.link.kind).simulated_time
 
     def nominal_params(self) -> TwoLinkParams:
         """The controller's model."""

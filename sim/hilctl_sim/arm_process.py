@@ -18,7 +18,7 @@ address of every interface is always refused.
 
 The arm stands for drive firmware: with ``--sched-fifo`` its physics and receive threads run
 SCHED_FIFO at that priority (the daemon asks for one above its loop's; its other threads get
-``hilctl.daemon.realtime.SIDE_PRIORITY``, as they share the GIL), memory is locked and the timer
+``hilctl_drivers.realtime.SIDE_PRIORITY``, as they share the GIL), memory is locked and the timer
 slack is 1 ns; refused settings are said once on stderr and the arm runs on.
 """
 
@@ -35,11 +35,11 @@ import can
 import yaml
 from pydantic import ValidationError
 
-from hilctl.daemon.realtime import LOOP_SWITCH_INTERVAL_S, fifo_threads, lock_memory, set_timer_slack
 from hilctl.exceptions import CredentialsError
 from hilctl.lifetime import raise_open_file_limit, remove_private_dir, watch_process
 from hilctl.stop_signals import stop_on_signals
 from hilctl_drivers.endpoints import add_exposure_arguments, exposure_error
+from hilctl_drivers.realtime import LOOP_SWITCH_INTERVAL_S, fifo_threads, lock_memory, set_timer_slack
 from hilctl_drivers.tls import HOST_CN, add_tls_arguments, tls_from_args
 from hilctl_drivers.unix_bus import UnixCanBus
 from hilctl_drivers.zenoh_bus import ZenohBus
@@ -187,6 +187,9 @@ def _serve(args: argparse.Namespace, config: VirtualArmConfig, stop: threading.E
         f"{refused} datagrams refused for their sender",
         file=sys.stderr,
     )
+    states = ",".join(d.state.name.lower() for d in arm.drives)
+    refused = ",".join(str(d.refused_resets) for d in arm.drives)  # resets and claims without the session
+    print(f"arm_process: drives {states}, refused resets {refused}", file=sys.stderr)
     return 0
 
 

@@ -18,9 +18,9 @@ from scipy.spatial import cKDTree
 
 from hilctl.config.profile import RealtimeConfig
 from hilctl.control.model import TwoLinkModel
-from hilctl.daemon.realtime import realtime_section
 from hilctl_drivers.base import DriveState
 from hilctl_drivers.can_driver import CanArmDriver
+from hilctl_drivers.realtime import realtime_section
 from hilctl_drivers.supervision import CommLoss, SeqGap
 from hilctl_drivers.unix_bus import UnixCanBus
 from hilctl_drivers.zenoh_bus import ZenohBus, free_loopback_endpoint
