@@ -17,6 +17,9 @@ Prints, measured in this run:
   late feedback, dropped records, the natural cycle (every section's p50 summed, and the p50 of
   their sum), per-section p50/p99, the loop's wall time for its duration, how it ended.
 
+``--probe S`` only watches S seconds for freezes of the whole machine (a FIFO and a normal thread
+sleeping 1 ms at a time, gaps over 20 ms printed with when they happened).
+
 ``--series N`` runs only N consecutive realtime runs of the default profile and prints each one's
 figures, the load average beside it, and how many completed without a trip; ``--load K`` keeps K
 CPU-bound processes (busy Python loops) running beside them and kills them after.
@@ -225,6 +228,43 @@ def sync_to_feedback(cycles: int, bus: str) -> dict[str, float]:
     return {"p50_us": _us(np.median(rtt)), "p99_us": _us(np.percentile(rtt, 99)), "fresh": fresh / cycles}
 
 
+def probe(seconds: float) -> None:
+    """How often this machine stops everything: a thread at SCHED_FIFO 90 (when allowed) and one at
+    normal priority each sleep 1 ms at a time; every wake-up more than 20 ms after the last is a
+    freeze that no priority inside the machine could have prevented if both see it at once."""
+    import threading
+
+    from hilctl_drivers.realtime import set_sched_fifo, set_timer_slack
+
+    gaps: dict[str, list[tuple[float, float]]] = {"fifo": [], "normal": []}
+    t0 = time.monotonic()
+
+    def watch(name: str) -> None:
+        if name == "fifo" and (refused := set_sched_fifo(90)) is not None:
+            print(f"probe: {refused}")
+        set_timer_slack(1)
+        last = time.monotonic()
+        while last < t0 + seconds:
+            time.sleep(0.001)  # blocks once a millisecond: a FIFO thread that spins could freeze the host
+            now = time.monotonic()
+            if now - last > 0.02:
+                gaps[name].append((round(now - t0, 3), round((now - last) * 1e3, 1)))
+            last = now
+
+    threads = [threading.Thread(target=watch, args=(n,)) for n in gaps]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    for name, found in gaps.items():
+        sizes = [g for _, g in found]
+        print(
+            f"probe {name}: {len(found)} gaps over 20 ms in {seconds:g} s (median "
+            f"{np.median(sizes) if sizes else 0:.0f} ms, max {max(sizes, default=0):.0f} ms) "
+            f"at {[t for t, _ in found[:12]]} s; {_load_avg()}"
+        )
+
+
 def bus_part(python: str, cycles: int, bus: str) -> dict[str, Any]:
     _, out = timed([python, str(HERE), "--bus-part", str(cycles), "--buses", bus])
     result: dict[str, Any] = json.loads(out)
@@ -246,9 +286,13 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=1)
     ap.add_argument("--series", type=int, default=0, help="only N consecutive realtime runs")
     ap.add_argument("--load", type=int, default=0, help="with --series: K CPU-bound processes beside the runs")
+    ap.add_argument("--probe", type=float, default=0, help="only watch for machine-wide freezes for S seconds")
     ap.add_argument("--bus-part", type=int, help=argparse.SUPPRESS)
     a = ap.parse_args()
     buses = a.buses.split(",")
+    if a.probe:
+        probe(a.probe)
+        return
     if a.bus_part:
         print(json.dumps(sync_to_feedback(a.bus_part, buses[0])))
         return
