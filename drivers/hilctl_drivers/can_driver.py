@@ -419,12 +419,16 @@ class CanArmDriver(ArmDriver):
 
     def _enable(self) -> None:
         """Reset latched drives with the session that claimed them, claim every drive not enabled
-        with this call's new session, then enable, until every drive reports ENABLED."""
+        with this call's new session, then enable, until every drive reports ENABLED.
+
+        ``_claimed`` holds the value each drive holds: a claim sent to a DISABLED drive is taken
+        (a latched drive is never DISABLED), one sent behind a reset is taken once the drive is
+        seen out of its latch, so no reset ever names a value the drive does not hold."""
         deadline = time.monotonic() + self._enable_timeout_s
         n = len(self._nodes)
         zero = np.zeros(n)
         session = secrets.randbits(32)  # per enable(): a stranger cannot guess it, a second host not count to it
-        previous = list(self._claimed)  # what the latched drives were claimed with
+        behind_reset: list[int | None] = [None] * n  # a claim sent behind a reset, not seen taken yet
         self._enable_heard = [False] * n
         self._want_enabled = [True] * n
         sample = self._internal_cycle()
@@ -441,12 +445,17 @@ class CanArmDriver(ArmDriver):
                 )
             frames: list[can.Message] = []
             for i, (node, state) in enumerate(zip(self._nodes, sample.states)):
-                claimed = previous[i]
-                if state in _NOT_ENABLED_RECOVERABLE and claimed is not None:
-                    frames.append(message(Session(node, claimed, SessionAction.RESET)))
-                if state is not DriveState.ENABLED:
+                taken = behind_reset[i]
+                if taken is not None and state not in _NOT_ENABLED_RECOVERABLE:
+                    self._claimed[i], behind_reset[i] = taken, None  # the reset took, so did the claim
+                claimed = self._claimed[i]
+                if state is DriveState.DISABLED:
                     frames.append(message(Session(node, session, SessionAction.CLAIM)))
                     self._claimed[i] = session
+                elif state in _NOT_ENABLED_RECOVERABLE and claimed is not None:
+                    frames.append(message(Session(node, claimed, SessionAction.RESET)))
+                    frames.append(message(Session(node, session, SessionAction.CLAIM)))
+                    behind_reset[i] = session
             send_all(self._bus, frames)  # ahead of the enable commands
             self._send_commands(zero, enable=[True] * n)
             sample = self._internal_cycle()
