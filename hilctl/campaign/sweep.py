@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +21,7 @@ import pyarrow.csv as pa_csv
 import pyarrow.parquet as pq
 
 from hilctl.campaign.executor import execute
-from hilctl.campaign.figures import heatmap
+from hilctl.campaign.figures import heatmap, interval_plot
 from hilctl.campaign.points import SIM_TIME_METRICS, Point, PointResult, content_hash, load_point
 from hilctl.campaign.sweep_spec import SweepSpec, cell
 from hilctl.config.loader import LoadedProfile
@@ -98,6 +98,7 @@ def run_sweep(
     cluster: str | None = None,
     on_result: Callable[[PointResult], None] | None = None,
     on_plan: Callable[[int], None] | None = None,
+    log: str = "full",
 ) -> SweepResult:
     """Run the points not done yet, then write the table, maps and search results of all of them."""
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -120,7 +121,8 @@ def run_sweep(
         if on_result is not None:
             on_result(result)
 
-    execute([pp.point for pp in todo], str(out_dir), jobs, cluster, save)
+    points = [replace(pp.point, log="none" if log == "none" else "full") for pp in todo]
+    execute(points, str(out_dir), jobs, cluster, save)
     ran_keys = {pp.point.key for pp in runnable}
     rows = [
         json.loads((done_dir / f"{pp.point.key}.json").read_text(encoding="utf-8"))
@@ -133,6 +135,9 @@ def run_sweep(
     for m in spec.maps:
         path = out_dir / f"map_{_stem(m.metric)}_{_stem(m.x)}_{_stem(m.y)}.png"
         result.files[f"map:{m.metric}:{m.x}:{m.y}"] = heatmap(path, rows, m.x, m.y, f"{m.metric}.max", spec.name)
+    for b in spec.bands:
+        path = out_dir / f"band_{_stem(b.metric)}_{_stem(b.x)}.png"
+        result.files[f"band:{b.metric}:{b.x}"] = interval_plot(path, rows, b, f"{b.metric}.max", spec.name)
     if spec.search is not None:
         kept = _search(rows, spec)
         result.files.update(_write_table(kept, out_dir, "search"))
