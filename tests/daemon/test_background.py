@@ -1,6 +1,7 @@
 """Realtime deployments in the background: start / status / stop, and a daemon killed with -9.
 
-The virtual arm runs in its own process on the Zenoh bus (loopback, a fresh port per deployment).
+The virtual arm runs in its own process on the kernel-socket bus (SCHED_FIFO above the loop, as
+the shipped profiles ask).
 Link-loss trips are turned into warnings here: these tests check the lifecycle and the safety net,
 and a loaded 2-core CI machine may delay a frame by more than three periods. A machine loaded enough
 to stall the daemon past the drives' 20 ms watchdog ends the run in a fault: the test then checks

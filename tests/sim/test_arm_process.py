@@ -16,9 +16,11 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
+from hilctl.config.profile import RealtimeConfig
 from hilctl.control.model import TwoLinkModel
 from hilctl_drivers.base import DriveState
 from hilctl_drivers.can_driver import CanArmDriver
+from hilctl_drivers.realtime import realtime_section
 from hilctl_drivers.supervision import CommLoss, SeqGap
 from hilctl_drivers.unix_bus import UnixCanBus
 from hilctl_drivers.zenoh_bus import ZenohBus, free_loopback_endpoint
@@ -38,8 +40,9 @@ class ArmProcess:
     open_bus: Callable[[], can.BusABC]
 
 
-def _start_arm(tmp_path: Path, cfg: VirtualArmConfig, bus: str, *extra: str) -> ArmProcess:
-    """The arm process on ``bus`` (``unix``: its directory under ``tmp_path``; ``zenoh``: a fresh port)."""
+def _start_arm(tmp_path: Path, cfg: VirtualArmConfig, bus: str) -> ArmProcess:
+    """The arm process on ``bus`` (``unix``: its directory under ``tmp_path``, FIFO as a deployment runs
+    it; ``zenoh``: a fresh port)."""
     cfg_file = tmp_path / "arm.json"
     cfg_file.write_text(cfg.model_dump_json())
     truth = tmp_path / "truth.npz"
@@ -57,7 +60,7 @@ def _start_arm(tmp_path: Path, cfg: VirtualArmConfig, bus: str, *extra: str) -> 
         def open_bus() -> can.BusABC:
             return ZenohBus("hil0", connect=[endpoint])
 
-    proc = subprocess.Popen([*argv, *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"
     return ArmProcess(proc, cfg, truth, open_bus)
 
@@ -140,6 +143,8 @@ def test_a_stalled_arm_process_pauses_its_simulation_instead_of_tripping_its_dri
     # the simulating process is stopped for 45 ms with the host commanding all along: bursting
     # through the stall would show the drives 45 ms of simulated silence (watchdog 30 ms)
     cfg = VirtualArmConfig(q0_rad=tuple(Q_HOLD), drive={"watchdog_timeout_s": 0.03})
+    # the arm FIFO above this test's host loop, itself FIFO (as a deployment runs them): the SIGSTOP
+    # is then the stall, not the machine's other work
     arm = _start_arm(tmp_path, cfg, "unix")
     proc = arm.proc
     try:
@@ -150,7 +155,9 @@ def test_a_stalled_arm_process_pauses_its_simulation_instead_of_tripping_its_dri
         )  # link events are not this test
         model = TwoLinkModel()
         states = []
-        with drv:
+        with drv, realtime_section(RealtimeConfig(sched_fifo=True, priority=80, mlockall=False)) as refused:
+            if refused:
+                pytest.skip(f"the host loop cannot run FIFO here: {refused}")
             drv.enable()
             deadline = time.monotonic()
             for k in range(1000):
