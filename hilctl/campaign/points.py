@@ -108,7 +108,11 @@ def content_hash(loaded: LoadedProfile, reading: Reading) -> str:
 
 
 def run_point(point: Point, out_dir: str) -> PointResult:
-    """Run one point to its end and summarise it (an error propagates to the caller as is)."""
+    """Run one point to its end and summarise it (an error propagates to the caller as is).
+
+    A point only runs when it has no result yet: whatever an interrupted run of it left goes first.
+    """
+    clear_unfinished(point, Path(out_dir))
     loaded = load_point(point, Path(out_dir))
     t0 = time.perf_counter()
     if point.reading != "sampled":
@@ -138,6 +142,14 @@ def _sampled(loaded: LoadedProfile, point: Point) -> tuple[dict[str, Any], Serie
             path.unlink(missing_ok=True)
         summary["log"] = None
     return summary, series
+
+
+def clear_unfinished(point: Point, out_dir: Path) -> None:
+    """Remove what an interrupted run of ``point`` left (its MCAP, segments, truth file): a rerun
+    writes them afresh, and a deployment refuses to overwrite a log of the same id."""
+    for pattern in (f"{point.key}.mcap", f"{point.key}-[0-9][0-9][0-9].mcap", f"{point.key}.truth.npz"):
+        for path in out_dir.glob(pattern):
+            path.unlink(missing_ok=True)
 
 
 def measurement_invalid(log: RunLog, noise_std_rad: float) -> str | None:
