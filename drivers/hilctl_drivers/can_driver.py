@@ -445,6 +445,8 @@ class CanArmDriver(ArmDriver):
                 )
             frames: list[can.Message] = []
             for i, (node, state) in enumerate(zip(self._nodes, sample.states)):
+                if not sample.fresh[i]:
+                    continue  # a late answer predates the frames sent since: acting on it would repeat them
                 taken = behind_reset[i]
                 if taken is not None and state not in _NOT_ENABLED_RECOVERABLE:
                     self._claimed[i], behind_reset[i] = taken, None  # the reset took, so did the claim
