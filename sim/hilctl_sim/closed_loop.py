@@ -102,6 +102,37 @@ class ClosedLoopResult:
     # the auxiliary signal chi (eq. 21; zeros for a controller without it)
     chi: Arr = field(default_factory=lambda: np.zeros((0, 0)))
 
+    @classmethod
+    def from_samples(
+        cls,
+        label: str,
+        scenario: Scenario,
+        t: Arr,
+        out: dict[str, Arr],
+        nn: Arr,
+        done: int,
+        diverged_at_s: float | None,
+        wall_s: float,
+    ) -> ClosedLoopResult:
+        """The first ``done`` samples of a harness's buffers (``out`` keyed as both harnesses fill them)."""
+        s = slice(0, done)
+        return cls(
+            label=label,
+            scenario=scenario,
+            t=t[s],
+            q=out["q"][s],
+            q_d=out["q_d"][s],
+            e=out["e"][s],
+            vel_est_error=out["v"][s],
+            tau_cmd=out["tc"][s],
+            tau_applied=out["ta"][s],
+            nn_norm=nn[s],
+            diverged=diverged_at_s is not None,
+            diverged_at_s=diverged_at_s,
+            wall_s=wall_s,
+            chi=out["chi"][s],
+        )
+
     def metrics(self, settle_s: float = 2.0) -> Metrics:
         """RMS error after ``settle_s``, peaks, share of samples with |tau_cmd| at or over the limit."""
         sel = self.t >= settle_s
@@ -192,20 +223,4 @@ def run_closed_loop(
                 diverged_at = t + period
                 break
     wall = time.perf_counter() - wall0
-    s = slice(0, done)
-    return ClosedLoopResult(
-        label=controller.label,
-        scenario=scenario,
-        t=t_arr[s],
-        q=out["q"][s],
-        q_d=out["q_d"][s],
-        e=out["e"][s],
-        vel_est_error=out["v"][s],
-        tau_cmd=out["tc"][s],
-        tau_applied=out["ta"][s],
-        nn_norm=nn[s],
-        diverged=diverged_at is not None,
-        diverged_at_s=diverged_at,
-        wall_s=wall,
-        chi=out["chi"][s],
-    )
+    return ClosedLoopResult.from_samples(controller.label, scenario, t_arr, out, nn, done, diverged_at, wall)

@@ -178,20 +178,5 @@ def run_continuous(
             if not np.all(np.abs(x[: 2 * n]) < scenario.diverge_rad) or not np.isfinite(x).all():
                 diverged_at = t + period
                 break
-    s_ = slice(0, done)
-    return ClosedLoopResult(
-        label=ctrl.label,
-        scenario=scenario,
-        t=t_arr[s_],
-        q=out["q"][s_],
-        q_d=out["q_d"][s_],
-        e=out["e"][s_],
-        vel_est_error=out["v"][s_],
-        tau_cmd=out["tc"][s_],
-        tau_applied=out["ta"][s_],
-        nn_norm=nn[s_],
-        diverged=diverged_at is not None,
-        diverged_at_s=diverged_at,
-        wall_s=time.perf_counter() - wall0,
-        chi=out["chi"][s_],
-    )
+    wall = time.perf_counter() - wall0
+    return ClosedLoopResult.from_samples(ctrl.label, scenario, t_arr, out, nn, done, diverged_at, wall)
