@@ -101,35 +101,14 @@ def bench_lockstep(cycles: int) -> None:
 
 def bench_zenoh(cycles: int) -> None:
     endpoint = free_loopback_endpoint()
-    with tempfile.TemporaryDirectory() as tmp:
-        cfg = VirtualArmConfig(drive={"watchdog_timeout_s": 0.2})
-        cfg_file = Path(tmp) / "arm.json"
-        cfg_file.write_text(cfg.model_dump_json())
-        proc = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "hilctl_sim.arm_process",
-                "--config",
-                str(cfg_file),
-                "--zenoh-listen",
-                endpoint,
-                "--no-auth",
-            ],
-            stdout=subprocess.PIPE,
-            text=True,
-        )
-        try:
-            assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"
-            bus = ZenohBus("hil0", connect=[endpoint])
-            deadline = time.monotonic() + 20
-            while bus.recv(0.1) is None and time.monotonic() < deadline:
-                pass
-            drv = CanArmDriver(bus, cfg.joint_infos(), feedback_timeout_s=0.1, own_bus=True)
-            us = _cycle_times(drv, cycles, 1e-3)
-        finally:
-            proc.send_signal(signal.SIGTERM)
-            proc.wait(20)
+    cfg = VirtualArmConfig(drive={"watchdog_timeout_s": 0.2})
+    with tempfile.TemporaryDirectory() as tmp, _arm(Path(tmp), cfg, endpoint, None):
+        bus = ZenohBus("hil0", connect=[endpoint])
+        deadline = time.monotonic() + 20
+        while bus.recv(0.1) is None and time.monotonic() < deadline:
+            pass
+        drv = CanArmDriver(bus, cfg.joint_infos(), feedback_timeout_s=0.1, own_bus=True)
+        us = _cycle_times(drv, cycles, 1e-3)
     print(f"\n2-joint cycle over Zenoh loopback to the arm process (1 kHz paced), {cycles} cycles:")
     print(f"  {_stats(us)}")
 
@@ -171,9 +150,9 @@ def _arm(tmp: Path, cfg: VirtualArmConfig, endpoint: str, tls: TlsFiles | None) 
         str(cfg_file),
         "--zenoh-listen",
         endpoint,
-        "--no-auth",
+        *(tls_arguments(tls) if tls else ["--no-auth"]),
     ]
-    proc = subprocess.Popen(argv + (tls_arguments(tls) if tls else []), stdout=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, text=True)
     try:
         assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"
         yield
