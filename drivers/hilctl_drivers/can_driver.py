@@ -445,8 +445,6 @@ class CanArmDriver(ArmDriver):
                 )
             frames: list[can.Message] = []
             for i, (node, state) in enumerate(zip(self._nodes, sample.states)):
-                if not sample.fresh[i]:
-                    continue  # a late answer predates the frames sent since: acting on it would repeat them
                 taken = behind_reset[i]
                 if taken is not None and state not in _NOT_ENABLED_RECOVERABLE:
                     self._claimed[i], behind_reset[i] = taken, None  # the reset took, so did the claim
@@ -454,7 +452,8 @@ class CanArmDriver(ArmDriver):
                 if state is DriveState.DISABLED:
                     frames.append(message(Session(node, session, SessionAction.CLAIM)))
                     self._claimed[i] = session
-                elif state in _NOT_ENABLED_RECOVERABLE and claimed is not None:
+                elif state in _NOT_ENABLED_RECOVERABLE and claimed is not None and sample.fresh[i]:
+                    # only on a fresh answer: a late one predates the reset already sent
                     frames.append(message(Session(node, claimed, SessionAction.RESET)))
                     frames.append(message(Session(node, session, SessionAction.CLAIM)))
                     behind_reset[i] = session

@@ -132,6 +132,8 @@ class JointDrive:
     def on_session(self, frame: Session, t_s: float) -> None:
         """A SESSION frame: a claim of a free drive, or a reset of the latch by its owner."""
         if frame.action is SessionAction.CLAIM:
+            if frame.session == self.session and not self.estop_latched:
+                return  # its owner's claim again (sent on a late answer): nothing changes hands
             if self.estop_latched or self.state is not DriveState.DISABLED:
                 self._refuse(t_s)  # in use or latched: a claim never takes a drive from its owner
             else:
