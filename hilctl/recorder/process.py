@@ -55,6 +55,10 @@ RESERVED_METADATA = (
 )
 
 
+#: how long a lock-step producer sleeps while a writer thread drains a full ring (it holds the GIL otherwise)
+_WRITER_THREAD_YIELD_S = 0.0005
+
+
 class _WriterThread(threading.Thread):
     """The writer in a thread of this process, with the part of a Process the recorder uses."""
 
@@ -336,6 +340,9 @@ class Recorder:
         ring = self._cycles
         if ring is None:
             raise RecorderError("Recorder.record() before start()")
+        if isinstance(self._proc, _WriterThread):  # simulated time: wait for the writer, lose nothing
+            while ring.full and self._proc.is_alive():
+                time.sleep(_WRITER_THREAD_YIELD_S)
         return ring.push(rec)
 
     def event(self, kind: str, *, t_ns: int | None = None, cycle: int | None = None, **fields: Any) -> bool:

@@ -100,6 +100,12 @@ class ShmRing:
         return True
 
     @property
+    def full(self) -> bool:
+        """No slot free for the producer now (the consumer's tail re-read)."""
+        self._tail_seen = self._tail_word.value
+        return self._head - self._tail_seen >= self.capacity
+
+    @property
     def last(self) -> np.void | None:
         """The most recently pushed record (producer side), or None before the first push."""
         return None if self._head == 0 else self._slots[(self._head - 1) % self.capacity]
