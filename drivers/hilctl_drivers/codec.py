@@ -393,7 +393,7 @@ class DataFrame(can.Message):
 
     __slots__ = ()
 
-    def __init__(self, arbitration_id: int, data: bytes) -> None:  # the base's checks never apply here
+    def __init__(self, arbitration_id: int, data: bytes | bytearray) -> None:  # the base's checks never apply here
         self.timestamp = 0.0
         self.arbitration_id = arbitration_id
         self.is_extended_id = False

@@ -16,10 +16,13 @@ credentials are checked on every datagram). On the Zenoh bus the arm is the ``dr
 and benchmarks on loopback). It listens on loopback only unless told ``--allow-remote``; an
 address of every interface is always refused.
 
-The arm stands for drive firmware: with ``--sched-fifo`` its physics and receive threads run
-SCHED_FIFO at that priority (the daemon asks for one above its loop's; its other threads get
-``hilctl_drivers.realtime.SIDE_PRIORITY``, as they share the GIL), memory is locked and the timer
-slack is 1 ns; refused settings are said once on stderr and the arm runs on.
+The arm stands for drive firmware: one thread steps the physics and answers every frame (a SYNC
+with its COMMANDs is one compiled call, ``hilctl_sim.firmware``; no hand-off between threads on
+the feedback path). With ``--sched-fifo`` that thread runs SCHED_FIFO at that priority (the daemon
+asks for one above its loop's; the process's other threads, which only wait, get
+``hilctl_drivers.realtime.SIDE_PRIORITY``), memory is locked and the timer slack is 1 ns; refused
+settings are said once on stderr and the arm runs on. The firmware kernels are compiled (or loaded
+from numba's cache) before ``ready``.
 """
 
 from __future__ import annotations
@@ -39,7 +42,7 @@ from hilctl.exceptions import CredentialsError
 from hilctl.lifetime import raise_open_file_limit, remove_private_dir, watch_process
 from hilctl.stop_signals import stop_on_signals
 from hilctl_drivers.endpoints import add_exposure_arguments, exposure_error
-from hilctl_drivers.realtime import LOOP_SWITCH_INTERVAL_S, fifo_threads, lock_memory, set_timer_slack
+from hilctl_drivers.realtime import fifo_threads, lock_memory, set_timer_slack
 from hilctl_drivers.tls import HOST_CN, add_tls_arguments, tls_from_args
 from hilctl_drivers.unix_bus import UnixCanBus
 from hilctl_drivers.zenoh_bus import ZenohBus
@@ -81,7 +84,7 @@ def _parser() -> argparse.ArgumentParser:
         type=int,
         default=None,
         metavar="PRIORITY",
-        help="SCHED_FIFO priority of the physics and receive threads (1..99)",
+        help="SCHED_FIFO priority of the firmware thread (physics and every frame; 1..99)",
     )
     add_tls_arguments(p, peer_cn=HOST_CN)
     add_exposure_arguments(p)
@@ -134,9 +137,9 @@ def _open_bus(args: argparse.Namespace) -> can.BusABC:
 
 
 def _firmware_priority(fifo_priority: int | None) -> list[str]:
-    """Drive firmware answers at once: FIFO for this thread (inherited by the receive thread it
-    starts; the host watch gets ``SIDE_PRIORITY``, as it shares the GIL), locked memory and 1 ns
-    timer slack (sleeps and receive waits wake on time, not Linux's default 50 us late)."""
+    """Drive firmware answers at once: FIFO for this thread, the one that steps and answers (the host
+    watch and the duration timer get ``SIDE_PRIORITY``), locked memory and 1 ns timer slack
+    (receive waits wake on time, not Linux's default 50 us late)."""
     warnings: list[str | None] = []
 
     def report(warning: str | None) -> bool:
@@ -168,7 +171,6 @@ def _serve(args: argparse.Namespace, config: VirtualArmConfig, stop: threading.E
     arm = VirtualArm(config, bus)
     try:
         gc.freeze()  # the loop allocates little; keep collections of setup garbage out of it
-        sys.setswitchinterval(LOOP_SWITCH_INTERVAL_S)  # the receive thread gets the GIL quickly
         if timer is not None:
             timer.start()
         # after the host watch and the duration timer started (they get the side priority)

@@ -22,38 +22,36 @@ drive applies what it sent. Only a valid command (the decoder checked CRC and a 
 watchdog, and only an ENABLED drive checks it, once per physics step. The drive never applies
 more than its torque limit. A position or velocity its frames cannot carry (or not a number) is
 a sensor fault: EMCY 0x7300, fault bit ``SENSOR_FAULT_BIT``, FAULT.
+
+The firmware runs as compiled kernels over every drive of an arm at once (``hilctl_sim.firmware``,
+whose functions carry each transition above); ``DriveBank`` owns their arrays and ``JointDrive``
+is one drive's view of them, what tests and reports read.
 """
 
 from __future__ import annotations
 
 import math
+import struct
+from collections.abc import Sequence
 
+import can
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from hilctl_drivers.base import DriveState
-from hilctl_drivers.codec import (
-    POSITION_LIMIT_RAD,
-    SEQ_ECHO_MASK,
-    VELOCITY_LIMIT_RAD_S,
-    CommandValues,
-    Emcy,
-    EmcyCode,
-    FeedbackValues,
-    Heartbeat,
-    Position,
-    Session,
-    SessionAction,
-    Status,
-)
+from hilctl_drivers.codec import POSITION_LIMIT_RAD, DataFrame, EmcyCode
+from hilctl_sim import firmware as fw
 
 FAULT_BIT = {
-    EmcyCode.WATCHDOG: 1 << 0,
-    EmcyCode.OVERCURRENT: 1 << 1,
-    EmcyCode.OVERTEMP: 1 << 2,
-    EmcyCode.SENSOR: 1 << 3,
+    EmcyCode.WATCHDOG: fw.WATCHDOG_BIT,
+    EmcyCode.OVERCURRENT: fw.OVERCURRENT_BIT,
+    EmcyCode.OVERTEMP: fw.OVERTEMP_BIT,
+    EmcyCode.SENSOR: fw.SENSOR_BIT,
 }
 SENSOR_FAULT_BIT = FAULT_BIT[EmcyCode.SENSOR]
+#: encoder noise is drawn this many SYNCs at a time (the same values as one draw per SYNC)
+NOISE_BLOCK = 1024
+_HEAD = struct.Struct("<HB?")  # a frame row's head: id (11 bits; an extended id is left to Python), length, extended
 
 
 class DriveConfig(BaseModel):
@@ -86,169 +84,127 @@ class DriveConfig(BaseModel):
     heartbeat_period_s: float = Field(0.1, gt=0)
 
 
+class DriveBank:
+    """Every drive of one arm: the firmware kernels' arrays, a ``JointDrive`` view per drive, and
+    frames converted to and from the kernels' rows.
+
+    ``I`` holds each drive's integer slots and, as its last row, the arm's counters (``cnt``);
+    ``F`` each drive's float slots, parameters and encoder noise draws; ``rows`` the frames in,
+    the frames out and the drives' outboxes (``hilctl_sim.firmware`` names the slots)."""
+
+    def __init__(
+        self, nodes: Sequence[int], configs: Sequence[DriveConfig], rngs: Sequence[np.random.Generator]
+    ) -> None:
+        n = len(nodes)
+        self.I = np.zeros((n + 1, fw.I_WIDTH), dtype=np.int64)
+        self.cnt = self.I[n]
+        self.F = np.zeros((n, fw.F_WIDTH + NOISE_BLOCK))
+        self._raw = bytearray((fw.BOX0 + n * fw.BOX_ROWS) * fw.ROW)
+        self.rows = np.frombuffer(self._raw, dtype=np.uint8).reshape(-1, fw.ROW)
+        self._rngs = tuple(rngs)
+        self.configs = tuple(configs)
+        for k, (node, c) in enumerate(zip(nodes, configs)):
+            self.I[k, fw.I_NODE] = node
+            self.I[k, fw.I_NOISE_AT] = NOISE_BLOCK  # drawn at the first SYNC
+            self.F[k, fw.F_LOCKOUT_UNTIL] = -math.inf
+            self.F[k, fw.C_TORQUE_LIMIT : fw.C_NOISE + 1] = (
+                c.torque_limit_nm,
+                c.watchdog_timeout_s,
+                c.safe_hold_time_s,
+                c.safe_hold_damping_nms,
+                c.safe_hold_torque_cap_nm,
+                c.encoder_range_rad,
+                c.reset_lockout_s,
+                c.position_anchor_period_s,
+                c.status_period_s,
+                c.heartbeat_period_s,
+                c.encoder_noise_rad,
+            )
+        self.drives = [JointDrive(self, k) for k in range(n)]
+
+    def rows_in(self, msgs: Sequence[can.Message]) -> int:
+        """Up to ``IN_ROWS`` messages into the kernel's input rows; how many."""
+        buf, pack, o = self._raw, _HEAD.pack_into, 0
+        for m in msgs:
+            data = m.data
+            n = len(data)
+            pack(buf, o, m.arbitration_id & 0xFFFF, n, m.is_extended_id)
+            if n > 8:  # only its length is judged (a drive takes classic frames)
+                data, n = data[:8], 8
+            buf[o + 4 : o + 4 + n] = data
+            o += fw.ROW
+        return len(msgs)
+
+    def take_out(self) -> list[can.Message]:
+        """The frames the kernels queued to send, as messages, in order (the out rows are emptied)."""
+        n = int(self.cnt[fw.CNT_OUT])
+        if not n:
+            return []
+        self.cnt[fw.CNT_OUT] = 0
+        o0 = fw.OUT0 * fw.ROW
+        raw = self._raw[o0 : o0 + n * fw.ROW]
+        return [
+            DataFrame(raw[o] | (raw[o + 1] << 8), raw[o + 4 : o + 4 + raw[o + 2]]) for o in range(0, n * fw.ROW, fw.ROW)
+        ]
+
+    def refill_noise(self) -> None:
+        """Fresh encoder noise for every noisy drive whose draws are used up (each drive its own stream)."""
+        for k, c in enumerate(self.configs):
+            if c.encoder_noise_rad > 0 and self.I[k, fw.I_NOISE_AT] >= NOISE_BLOCK:
+                self.F[k, fw.F_WIDTH :] = self._rngs[k].normal(0.0, c.encoder_noise_rad, NOISE_BLOCK)
+                self.I[k, fw.I_NOISE_AT] = 0
+
+
 class JointDrive:
-    """One node's firmware; the virtual arm gives it frames, time and the joint's true state."""
+    """One node's firmware, as a view of its ``DriveBank`` rows: its state, counters and fault injection."""
 
-    def __init__(self, node: int, config: DriveConfig, rng: np.random.Generator) -> None:
-        self.node = node
-        self.config = config
-        self._rng = rng
-        self.state = DriveState.DISABLED
-        self.fault_bits = 0
-        self.tau_applied_nm = 0.0
-        self._pending: CommandValues | None = None
-        self.estop_latched = False  # latched by an ESTOP, a watchdog trip or a fault
-        self.session: int | None = None  # the owner's session value (None: no host claimed the drive)
-        self.refused_commands = 0  # enable commands while latched
-        self.refused_resets = 0  # resets and claims refused (wrong session, lockout, drive in use)
-        self._lockout_until_s = -math.inf
-        self._sensor_bad = False  # the last sample was out of what the frames carry
-        self._tau_cmd = 0.0
-        self._damping = 0.0
-        self._echo = 0
-        self._last_valid_s = 0.0
-        self._hold_start_s = 0.0
-        self._next_status_s = 0.0
-        self._next_heartbeat_s = 0.0
-        self._next_anchor_s = 0.0
-        self.outbox: list[Emcy | Status | Heartbeat] = []
-        #: the POSITION frame to send ahead of this SYNC's FEEDBACK (set by ``on_sync``), or None
-        self.anchor: Position | None = None
+    def __init__(self, bank: DriveBank, k: int) -> None:
+        self._bank = bank
+        self._k = k
+        self.node = int(bank.I[k, fw.I_NODE])
+        self.config = bank.configs[k]
 
-    def _emcy(self, code: EmcyCode, t_s: float) -> None:
-        self.outbox.append(Emcy(self.node, int(code), 1 if code else 0, self.state, self.fault_bits, int(t_s * 1000)))
+    def _int(self, slot: int) -> int:
+        return int(self._bank.I[self._k, slot])
 
-    def on_command(self, cmd: CommandValues, t_s: float) -> None:
-        """A valid command arrived (``Decoder.command``'s fields): stored for the next SYNC, and it
-        feeds the watchdog. A fault reset by COMMAND while latched is a refused reset."""
-        if self.estop_latched:
-            if cmd[2]:
-                self._refuse(t_s)
-            elif cmd[1]:
-                self.refused_commands += 1
-        self._pending = cmd
-        self._last_valid_s = t_s
+    @property
+    def state(self) -> DriveState:
+        return DriveState(self._int(fw.I_STATE))
 
-    def on_session(self, frame: Session, t_s: float) -> None:
-        """A SESSION frame: a claim of a free drive, or a reset of the latch by its owner."""
-        if frame.action is SessionAction.CLAIM:
-            if frame.session == self.session and not self.estop_latched:
-                return  # its owner's claim again (sent on a late answer): nothing changes hands
-            if self.estop_latched or self.state is not DriveState.DISABLED:
-                self._refuse(t_s)  # in use or latched: a claim never takes a drive from its owner
-            else:
-                self.session = frame.session
-            return
-        if not self.estop_latched:
-            if frame.session != self.session:
-                self._refuse(t_s)
-            return
-        if t_s < self._lockout_until_s or frame.session != self.session or self.session is None:
-            self._refuse(t_s)
-        elif not self._sensor_bad:  # a sensor still out of range keeps the fault
-            self.state = DriveState.DISABLED
-            self.fault_bits = 0
-            self.estop_latched = False
-            self._emcy(EmcyCode.CLEARED, t_s)
+    @property
+    def fault_bits(self) -> int:
+        return self._int(fw.I_FAULT)
 
-    def _refuse(self, t_s: float) -> None:
-        """Count a refused reset or claim. Outside a lockout it is reported (EMCY) and starts one;
-        inside, it is only counted (so a retrying owner gets through once the lockout ends)."""
-        self.refused_resets += 1
-        if t_s >= self._lockout_until_s:
-            self._emcy(EmcyCode.RESET_REFUSED, t_s)
-            self._lockout_until_s = t_s + self.config.reset_lockout_s
+    @property
+    def estop_latched(self) -> bool:
+        """Latched by an ESTOP, a watchdog trip or a fault; only the owner's SESSION RESET clears it."""
+        return bool(self._int(fw.I_LATCHED))
 
-    def on_sync(self, t_s: float, q_rad: float, qdot_rad_s: float) -> FeedbackValues:
-        """Latch the pending command, run its state transitions, sample feedback (its fields); the
-        whole position goes in ``anchor`` when it is due."""
-        cmd, self._pending = self._pending, None
-        if cmd is not None:
-            torque_nm, enable, _fault_reset, seq, damping_nms, _mode = cmd
-            self._echo = seq & SEQ_ECHO_MASK
-            if enable and self.state is DriveState.DISABLED and not self.estop_latched and self.session is not None:
-                self.state = DriveState.ENABLED
-                self._last_valid_s = t_s
-            elif not enable and self.state is DriveState.ENABLED:
-                self.state = DriveState.DISABLED
-            self._tau_cmd = torque_nm if self.state is DriveState.ENABLED else 0.0
-            self._damping = damping_nms
-        noise = self.config.encoder_noise_rad
-        q = q_rad + (self._rng.normal(0.0, noise) if noise > 0 else 0.0)
-        limit = self.config.encoder_range_rad
-        self._sensor_bad = not (-limit <= q <= limit and -VELOCITY_LIMIT_RAD_S <= qdot_rad_s <= VELOCITY_LIMIT_RAD_S)
-        if self._sensor_bad:
-            if not self.fault_bits & SENSOR_FAULT_BIT:
-                self.inject_fault(EmcyCode.SENSOR, t_s)
-            q = _clamp(q, limit)
-            qdot_rad_s = _clamp(qdot_rad_s, VELOCITY_LIMIT_RAD_S)
-        self.anchor = None
-        if self.state is not DriveState.ENABLED or t_s >= self._next_anchor_s:
-            self._next_anchor_s = _next_tick(self._next_anchor_s, self.config.position_anchor_period_s, t_s)
-            self.anchor = Position(self.node, q)
-        return (self.state, self._echo, q, qdot_rad_s, self._output(qdot_rad_s))
+    @property
+    def session(self) -> int | None:
+        """The owner's session value (None: no host claimed the drive)."""
+        return self._int(fw.I_SESSION) if self._int(fw.I_HAS_SESSION) else None
 
-    def on_estop(self, t_s: float) -> None:
-        """Host ESTOP: latched; an active drive ramps to the safe state like a watchdog trip (no EMCY)."""
-        self.estop_latched = True
-        if self.state in (DriveState.ENABLED, DriveState.DISABLED):
-            self._enter_safe_hold(t_s)
+    @property
+    def refused_commands(self) -> int:
+        """Enable commands while latched."""
+        return self._int(fw.I_REFUSED_COMMANDS)
+
+    @property
+    def refused_resets(self) -> int:
+        """Resets and claims refused (wrong session, lockout, drive in use)."""
+        return self._int(fw.I_REFUSED_RESETS)
+
+    @property
+    def tau_applied_nm(self) -> float:
+        """The torque of the last physics step."""
+        return float(self._bank.F[self._k, fw.F_TAU_APPLIED])
+
+    @property
+    def _echo(self) -> int:
+        """The seq echo of the last latched command."""
+        return self._int(fw.I_ECHO)
 
     def inject_fault(self, code: EmcyCode, t_s: float) -> None:
         """A drive-internal fault (overcurrent, overtemp): torque off at once, EMCY."""
-        self.state = DriveState.FAULT
-        self.estop_latched = True
-        self.fault_bits |= FAULT_BIT.get(code, 0)
-        self._emcy(code, t_s)
-
-    def _enter_safe_hold(self, t_s: float) -> None:
-        self.estop_latched = True
-        self.state = DriveState.SAFE_HOLD
-        self._hold_start_s = t_s
-        self._tau_cmd = 0.0
-
-    def torque(self, t_s: float, qdot_rad_s: float) -> float:
-        """Torque for the physics step starting at ``t_s``; runs the watchdog and the hold timer."""
-        c = self.config
-        if self.state is DriveState.ENABLED and t_s - self._last_valid_s > c.watchdog_timeout_s:
-            self.fault_bits |= FAULT_BIT[EmcyCode.WATCHDOG]
-            self._enter_safe_hold(t_s)
-            self._emcy(EmcyCode.WATCHDOG, t_s)
-        if self.state is DriveState.SAFE_HOLD and t_s - self._hold_start_s >= c.safe_hold_time_s:
-            self.state = DriveState.TORQUE_OFF
-        self.tau_applied_nm = self._output(qdot_rad_s)
-        self._periodic(t_s)
-        return self.tau_applied_nm
-
-    def _output(self, qdot_rad_s: float) -> float:
-        """The torque the drive applies in its present state, saturated at its limit."""
-        c = self.config
-        if self.state is DriveState.ENABLED:
-            tau = self._tau_cmd - self._damping * qdot_rad_s
-            lim = c.torque_limit_nm
-        elif self.state is DriveState.SAFE_HOLD:
-            tau = -c.safe_hold_damping_nms * qdot_rad_s
-            lim = min(c.safe_hold_torque_cap_nm, c.torque_limit_nm)
-        else:
-            return 0.0
-        return lim if tau > lim else (-lim if tau < -lim else tau)  # comparisons: no builtin calls
-
-    def _periodic(self, t_s: float) -> None:
-        c = self.config
-        if t_s >= self._next_status_s:
-            self._next_status_s = _next_tick(self._next_status_s, c.status_period_s, t_s)
-            self.outbox.append(Status(self.node, self.fault_bits, 0, 35, 30, 48.0))
-        if t_s >= self._next_heartbeat_s:
-            self._next_heartbeat_s = _next_tick(self._next_heartbeat_s, c.heartbeat_period_s, t_s)
-            self.outbox.append(Heartbeat(self.node, self.state))
-
-
-def _clamp(x: float, limit: float) -> float:
-    """``x`` within +-``limit``; 0 for NaN (what a drive reports of a sensor it cannot read)."""
-    return min(max(x, -limit), limit) if x == x else 0.0
-
-
-def _next_tick(due_s: float, period_s: float, t_s: float) -> float:
-    """Next due time on the fixed grid; after a long gap restart from now instead of bursting."""
-    due_s += period_s
-    return due_s if due_s > t_s else t_s + period_s
+        fw.inject_fault(self._bank.I, self._bank.rows, self._k, int(code), t_s)

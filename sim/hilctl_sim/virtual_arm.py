@@ -7,9 +7,13 @@ It is a drive emulator, not a driver shortcut: the host reaches it only through 
   FEEDBACK of the current state at once); ``advance()`` steps physics by one host period, called by
   the loop's lock-step timer. Nothing moves simulated time but ``advance()``, so the enable
   handshake leaves the arm at its q0, at rest, at t = 0.
-- Realtime (``run_realtime(stop)``, e.g. its own process on the Zenoh bus): physics at its
-  timestep paced by absolute deadlines on the monotonic clock; a receive thread handles each
-  frame as it arrives (a SYNC is answered at once, not after the physics' next step).
+- Realtime (``run_realtime(stop)``, its own process on the kernel-socket or Zenoh bus): physics
+  at its timestep paced by absolute deadlines on the monotonic clock, and between them every
+  frame handled as it arrives (a SYNC is answered at once, not after the physics' next step), in
+  one thread.
+
+Both run the same firmware kernels (``hilctl_sim.firmware``): one compiled call per received batch
+(COMMANDs and SYNC: decoded, latched, sampled, FEEDBACK encoded) and one per physics step.
 
 The paper's torque disturbance (Gaussian, from a start time) is added after the drives'
 saturation: tau_plant = sat(tau) + w.
@@ -31,30 +35,16 @@ from hilctl.config.plant import DEFAULT_TIMESTEP_S, GaussianTorqueNoise, TwoLink
 from hilctl.control.model import TwoLinkParams
 from hilctl_drivers.base import DriveState, JointInfo
 from hilctl_drivers.bus import send_all
-from hilctl_drivers.codec import (
-    COMMAND_BASE,
-    SYNC_ID,
-    Decoder,
-    Estop,
-    Feedback,
-    FeedbackEncoder,
-    Frame,
-    Session,
-    message,
-    messages,
-)
-from hilctl_sim.drive import DriveConfig, JointDrive
-from hilctl_sim.faults import FaultConfig, FaultInjector
+from hilctl_drivers.codec import Decoder, RejectReason
+from hilctl_sim import firmware as fw
+from hilctl_sim.drive import DriveBank, DriveConfig
+from hilctl_sim.faults import FaultConfig, FaultInjector, frame_kind
 from hilctl_sim.plant import MujocoArm
 from hilctl_sim.truth import ArmTruth, TruthRecorder
 
 
 class _Model(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
-
-
-#: how often the receive thread of ``run_realtime`` looks at its stop flags while the bus is quiet
-RECEIVE_POLL_S = 0.05
 
 
 class VirtualArmConfig(_Model):
@@ -140,6 +130,15 @@ class VirtualArmConfig(_Model):
         )
 
 
+#: the kernel's reject counters, as the codec's ``Decoder`` names them
+_REJECT_SLOTS = (
+    (fw.CNT_BAD_CRC, RejectReason.BAD_CRC),
+    (fw.CNT_STALE_SEQ, RejectReason.STALE_SEQ),
+    (fw.CNT_WRONG_LENGTH, RejectReason.WRONG_LENGTH),
+    (fw.CNT_BAD_VALUE, RejectReason.BAD_VALUE),
+)
+
+
 class VirtualArm:
     """MuJoCo arm + drives on ``bus``. The caller owns the bus."""
 
@@ -149,14 +148,15 @@ class VirtualArm:
         self.arm = MujocoArm(config.plant_params(), config.timestep_s)
         self.arm.reset(np.array(config.q0_rad, dtype=np.float64))
         seeds = np.random.SeedSequence(config.seed).spawn(len(config.node_ids) + 2)
-        firmware = config.drive_configs()
-        self.drives = [JointDrive(n, d, np.random.default_rng(s)) for n, d, s in zip(config.node_ids, firmware, seeds)]
+        rngs = [np.random.default_rng(s) for s in seeds[: len(config.node_ids)]]
+        #: seconds spent compiling or loading the firmware kernels in this process (once per process)
+        self.firmware_warm_up_s = fw.warm_up()
+        self._bank = DriveBank(config.node_ids, config.drive_configs(), rngs)
+        self.drives = self._bank.drives
         self._by_node = {d.node: d for d in self.drives}
         self._dist_rng = np.random.default_rng(seeds[-2])
         self.faults = FaultInjector(config.faults, int(seeds[-1].generate_state(1)[0]))
-        self.decoder = Decoder(config.node_ids)
-        self._by_command_id = {COMMAND_BASE + d.node: d for d in self.drives}
-        self._feedback = FeedbackEncoder(config.node_ids)
+        self._decoder = Decoder(config.node_ids)  # frames the kernel leaves to Python
         self._tau_drive = np.zeros(len(self.drives))
         self._tau_dist = np.zeros(len(self.drives))
         self._tau_plant = np.zeros(len(self.drives))
@@ -164,11 +164,12 @@ class VirtualArm:
         self._qvel = self.arm.data.qvel  # views of MjData's buffers, bound once
         self._qpos = self.arm.data.qpos
         self._recorder = TruthRecorder(len(self.drives)) if config.record_path else None
-        self.syncs = 0
         self.overruns = 0
         # the plant's state at the last SYNC: what that SYNC's feedback reports (ground truth)
-        self.sampled_q_rad = np.array(config.q0_rad, dtype=np.float64)
-        self.sampled_qdot_rad_s = np.zeros(len(self.drives))
+        self.sampled_q_rad = self._bank.F[:, fw.F_TRUE_Q]  # views: the kernel writes them
+        self.sampled_qdot_rad_s = self._bank.F[:, fw.F_TRUE_QD]
+        self.sampled_q_rad[:] = config.q0_rad
+        self._qs = np.zeros(len(self.drives))  # the positions the encoders report under position faults
 
     # ------------------------------------------------------------------ time and truth
 
@@ -190,102 +191,96 @@ class VirtualArm:
     def states(self) -> tuple[DriveState, ...]:
         return tuple(d.state for d in self.drives)
 
+    @property
+    def syncs(self) -> int:
+        """SYNC frames answered."""
+        return int(self._bank.cnt[fw.CNT_SYNCS])
+
+    @property
+    def decoder(self) -> Decoder:
+        """The arm's frame counters: the codec's ``Decoder`` (frames the kernel leaves to Python) with
+        the kernel's counts folded in."""
+        cnt, dec = self._bank.cnt, self._decoder
+        for slot, reason in _REJECT_SLOTS:
+            if cnt[slot]:
+                dec.rejected[reason] += int(cnt[slot])
+                cnt[slot] = 0
+        dec.accepted += int(cnt[fw.CNT_ACCEPTED])
+        cnt[fw.CNT_ACCEPTED] = 0
+        return dec
+
     # ------------------------------------------------------------------ frames
 
-    def _send(self, frames: list[Frame], t_s: float) -> None:
+    def _send(self, msgs: list[can.Message], t_s: float) -> None:
         """Frames of this instant through the silent-drive and frame faults, as one batch."""
         faults = self.faults
         if not faults.touches_tx:
-            if frames:
-                send_all(self._bus, messages(frames))
+            if msgs:
+                send_all(self._bus, msgs)
             return
         out = []
-        for frame in frames:
-            node = getattr(frame, "node", None)
+        for msg in msgs:
+            node = frame_kind(msg.arbitration_id)[1]
             if node is not None and faults.silent(node, t_s):
                 continue
-            msg = faults.filter(message(frame), "tx", t_s)
-            if msg is not None:
-                out.append(msg)
+            passed = faults.filter(msg, "tx", t_s)
+            if passed is not None:
+                out.append(passed)
         out += faults.due("tx", t_s)
         if out:
             send_all(self._bus, out)
 
-    def _on_message(self, msg: can.Message, t_s: float) -> None:
-        passed = self.faults.filter(msg, "rx", t_s)
-        if passed is not None:
-            self._on_frame(passed, t_s)
+    def _handle(self, msgs: list[can.Message], t_s: float) -> None:
+        """Handle ``msgs`` in order at ``t_s`` in the firmware kernel (Python decodes and counts what it
+        leaves: other ids and kinds), then send the answers (FEEDBACK and what the drives queued)."""
+        bank, q, qd = self._bank, self._qpos, self._qvel
+        handle, cnt, rows, I, F = fw.handle_frames, bank.cnt, bank.rows, bank.I, bank.F
+        defer = self.faults.touches_position
+        for lo in range(0, len(msgs), fw.IN_ROWS):
+            chunk = msgs[lo : lo + fw.IN_ROWS]
+            n, i = bank.rows_in(chunk), 0
+            while i < n:
+                i = handle(rows, n, i, t_s, q, qd, q, I, F, defer)
+                stop = cnt[fw.CNT_STOP]
+                if stop == fw.STOP_DONE:
+                    break
+                if stop == fw.STOP_PYTHON:
+                    m = chunk[i]
+                    self._decoder.decode(m.arbitration_id, m.data, extended=m.is_extended_id)
+                    i += 1
+                elif stop == fw.STOP_FLUSH:
+                    self._send(bank.take_out(), t_s)
+                elif stop == fw.STOP_NOISE:
+                    bank.refill_noise()
+                else:  # STOP_POSITION: the encoders' reports through the position faults, then this SYNC
+                    position = self.faults.position
+                    self._qs[:] = [position(d.node, t_s, x) for d, x in zip(self.drives, q.tolist())]
+                    i = handle(rows, i + 1, i, t_s, q, qd, self._qs, I, F, False)
+        if cnt[fw.CNT_OUT]:
+            self._send(bank.take_out(), t_s)
 
-    def _on_frame(self, msg: can.Message, t_s: float) -> None:
-        drive = self._by_command_id.get(msg.arbitration_id)
-        if drive is not None and not msg.is_extended_id:  # the hot path: no frame object
-            if drive.state is not DriveState.ENABLED:
-                self.decoder.reset_seq(drive.node)  # a re-arming drive accepts a restarted host's seq
-            values = self.decoder.command(drive.node, msg.data)
-            if values is not None:
-                drive.on_command(values, t_s)
-            return
-        if msg.arbitration_id == SYNC_ID and not msg.is_extended_id:
-            if self.decoder.sync(msg.data) is not None:
-                self._on_sync(t_s)
-            return
-        frame = self.decoder.decode(msg.arbitration_id, msg.data, extended=msg.is_extended_id)
-        if isinstance(frame, Estop):
-            for d in self.drives:
-                d.on_estop(t_s)
-        elif isinstance(frame, Session):
-            self._by_node[frame.node].on_session(frame, t_s)
-
-    def _on_sync(self, t_s: float) -> None:
-        self.syncs += 1
-        q, qd = self._qpos, self._qvel
-        self.sampled_q_rad[:] = q
-        self.sampled_qdot_rad_s[:] = qd
-        qs, qds = q.tolist(), qd.tolist()
+    def _receive(self, msgs: list[can.Message], t_s: float) -> None:
+        """Frames that arrived, through the frame faults when there are any (each frame then on its
+        own, answered before the next passes: the faults draw from one stream in arrival order)."""
         faults = self.faults
-        if faults.touches_position:
-            position = faults.position
-            qs = [position(d.node, t_s, qs[i]) for i, d in enumerate(self.drives)]
-        rows = [d.on_sync(t_s, qs[i], qds[i]) for i, d in enumerate(self.drives)]
-        anchors = [d.anchor for d in self.drives if d.anchor is not None]  # each ahead of its FEEDBACK
-        if faults.touches_tx:  # frame faults act on frames
-            self._flush(t_s, [*anchors, *(Feedback(d.node, *row) for d, row in zip(self.drives, rows))])
+        if not (faults.touches_rx or faults.touches_tx or faults.touches_position):
+            if msgs:
+                self._handle(msgs, t_s)
             return
-        out = self._feedback.encode(rows)
-        if anchors:
-            out = messages(anchors) + out
-        queued = self._queued()
-        if queued:
-            out += messages(queued)
-        send_all(self._bus, out)
-
-    def _queued(self) -> list[Frame]:
-        """What the drives queued (EMCY, STATUS, HEARTBEAT), taken out of their outboxes."""
-        out: list[Frame] = []
-        for d in self.drives:
-            if d.outbox:
-                out += d.outbox
-                d.outbox.clear()
-        return out
-
-    def _flush(self, t_s: float, frames: list[Frame] | None = None) -> None:
-        """Send ``frames`` and whatever the drives queued, if anything."""
-        out = self._queued()
-        if frames:
-            out = frames + out
-        if out or self.faults.touches_tx:  # delayed frames may fall due
-            self._send(out, t_s)
-
-    def _drain(self, t_s: float) -> None:
-        faults = self.faults
-        handle = self._on_frame
         if faults.touches_rx:
             for delayed in faults.due("rx", t_s):
-                self._on_frame(delayed, t_s)
-            handle = self._on_message
+                self._handle([delayed], t_s)
+        for msg in msgs:
+            passed = faults.filter(msg, "rx", t_s) if faults.touches_rx else msg
+            if passed is not None:
+                self._handle([passed], t_s)
+
+    def _drain(self, t_s: float) -> None:
         recv = self._bus.recv
+        msgs = []
         while (msg := recv(0.0)) is not None:
-            handle(msg, t_s)
+            msgs.append(msg)
+        self._receive(msgs, t_s)
 
     # ------------------------------------------------------------------ physics
 
@@ -295,8 +290,8 @@ class VirtualArm:
         if t >= faults.next_drive_fault_s:
             for node, code in faults.drive_faults_due(t):
                 self._by_node[node].inject_fault(code, t)
-        qd = self._qvel.tolist()
-        self._tau_drive[:] = [d.torque(t, qd[i]) for i, d in enumerate(self.drives)]
+        bank = self._bank
+        queued = fw.step_torques(t, self._qvel, bank.I, bank.F, bank.rows, self._tau_drive)
         dist = self.config.disturbance
         if dist is not None and dist.active and t >= dist.start_s:
             w = self._dist_rng.normal(dist.mean_nm, math.sqrt(dist.variance_nm2), len(self.drives))
@@ -307,7 +302,8 @@ class VirtualArm:
             self.arm.step(self._tau_drive)
         if self._recorder is not None:
             self._recorder.append(self.truth(), time.monotonic_ns())
-        self._flush(t)
+        if queued or faults.touches_tx:  # delayed frames may fall due
+            self._send(bank.take_out(), t)
 
     # ------------------------------------------------------------------ clocks
 
@@ -323,10 +319,10 @@ class VirtualArm:
     def run_realtime(self, stop: threading.Event) -> None:
         """Own clock: physics one timestep per absolute deadline; every frame answered on arrival.
 
-        A receive thread blocks on the bus and handles each frame as it lands (a SYNC latches,
-        samples and replies at once), so an answer never waits for the physics loop's next turn;
-        the physics thread sleeps to its deadline and steps. One lock keeps a frame and a step
-        apart: a SYNC waits at most for one step in progress (tens of microseconds).
+        One thread does both, as drive firmware does: until the next step's deadline it blocks on
+        the bus and handles each batch of frames as it lands (a SYNC latches, samples and replies at
+        once, with no hand-off to another thread), then steps physics at the deadline. A SYNC waits
+        at most for one step in progress (a few microseconds).
 
         The joints are held at ``q0_rad`` until the first SYNC, so the arm does not fall under
         gravity while the host is still connecting (a real arm sits on its brakes); the drives'
@@ -341,40 +337,28 @@ class VirtualArm:
         dt, max_lag = self.config.timestep_s, self.config.lag_limit_s
         q0 = np.array(self.config.q0_rad, dtype=np.float64)
         zero = np.zeros_like(q0)
-        lock = threading.Lock()
-        done = threading.Event()
-        rx = threading.Thread(target=self._receive, args=(stop, done, lock), name="arm-rx", daemon=True)
-        rx.start()
-        try:
-            deadline = time.monotonic()
-            while not stop.is_set() and rx.is_alive():
-                deadline += dt
-                delay = deadline - time.monotonic()
-                if delay > 0:
-                    time.sleep(delay)
-                with lock:
-                    t = self.arm.time_s
-                    if self.faults.touches_rx:
-                        for msg in self.faults.due("rx", t):
-                            self._on_frame(msg, t)
-                    self._step()
-                    if not self.syncs:  # brakes on until the host's first SYNC: no fall while it connects
-                        self.arm.set_state(q0, zero)
-                if time.monotonic() - deadline > max_lag:
-                    self.overruns += 1
-                    deadline = time.monotonic()
-        finally:
-            done.set()
-            rx.join()
-
-    def _receive(self, stop: threading.Event, done: threading.Event, lock: threading.Lock) -> None:
-        """The receive thread of ``run_realtime``: each frame handled the moment it arrives."""
-        recv = self._bus.recv
-        while not (stop.is_set() or done.is_set()):
-            msg = recv(RECEIVE_POLL_S)
-            if msg is not None:
-                with lock:
-                    self._on_message(msg, self.arm.time_s)
+        recv, now, cnt = self._bus.recv, time.monotonic, self._bank.cnt
+        deadline = now()
+        while not stop.is_set():
+            deadline += dt
+            while (delay := deadline - now()) > 0:
+                msg = recv(delay)
+                if msg is None:
+                    continue  # the deadline came (or an early wake-up: look again)
+                msgs = [msg]
+                while (more := recv(0.0)) is not None:  # the rest of its datagram
+                    msgs.append(more)
+                self._receive(msgs, self.arm.time_s)
+            t = self.arm.time_s
+            if self.faults.touches_rx:
+                for delayed in self.faults.due("rx", t):
+                    self._handle([delayed], t)
+            self._step()
+            if not cnt[fw.CNT_SYNCS]:  # brakes on until the host's first SYNC: no fall while it connects
+                self.arm.set_state(q0, zero)
+            if now() - deadline > max_lag:
+                self.overruns += 1
+                deadline = now()
 
     def close(self) -> None:
         """Save the ground truth if asked (idempotent); the bus stays the caller's."""

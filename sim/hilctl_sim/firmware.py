@@ -1,0 +1,544 @@
+"""The emulated drives' firmware as numba kernels: one compiled call per received batch, one per physics step.
+
+Every drive of a virtual arm lives in two rows of preallocated arrays (the ``I_*`` integer and
+``F_*`` float slots below; ``hilctl_sim.drive.JointDrive`` is the readable view of one drive), so a
+SYNC with its COMMANDs is handled, the drives sampled and the FEEDBACK frames encoded in one call
+(``handle_frames``), and a physics step's firmware (watchdog, hold timer, torque, STATUS and
+HEARTBEAT) in another (``step_torques``). The lock-step link and the arm process run these same
+kernels.
+
+Frames cross the boundary as rows of one ``uint8`` array (``ROW`` bytes: id low, id high,
+length, extended flag, 8 data bytes); the arm's counters ride as the last row of the integer
+array: few arguments, as each costs the dispatcher about 0.1 us a call. ``handle_frames``
+handles COMMAND, SYNC, SESSION and ESTOP of its nodes and stops at anything else, or when it
+needs Python (a noise draw, a position fault, room in the out rows), saying why in
+``cnt[CNT_STOP]``.
+
+The protocol itself is documented by ``hilctl_drivers.codec`` (the frames, in Python, the host's
+codec) and ``hilctl_sim.drive`` (the state machine). The byte layouts here repeat the codec's:
+``tests/sim/test_firmware.py`` holds them equal frame by frame, and runs a lock-step deployment
+with these kernels interpreted (``NUMBA_DISABLE_JIT=1``) against the compiled ones, record by record.
+Each kernel and its helpers sit in this one file (numba's cache of a kernel is invalidated by its own
+file's timestamp only). The protocol constants are read from the codec when a kernel compiles: a
+change of them in ``codec.py`` alone needs the cache cleared (the equality tests catch a stale one).
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from collections.abc import Callable
+from typing import Any, TypeVar, cast
+
+import numpy as np
+from numpy.typing import NDArray
+
+from hilctl.control.compiled.lean_numba import import_numba
+from hilctl_drivers import codec
+from hilctl_drivers.base import DriveState
+
+F = TypeVar("F", bound=Callable[..., Any])
+_njit = import_numba().njit
+
+
+def _jit(fn: F) -> F:
+    """``njit(cache=True)``, or compiled per process where no cache location is writable."""
+    try:
+        return cast(F, _njit(cache=True)(fn))
+    except RuntimeError as exc:
+        warnings.warn(f"numba cache unavailable ({exc}); firmware kernels compile in every process", stacklevel=2)
+        return cast(F, _njit(fn))
+
+
+# I: integer slots of a drive (int64)
+I_NODE, I_STATE, I_FAULT, I_LATCHED, I_SESSION, I_HAS_SESSION = 0, 1, 2, 3, 4, 5
+I_REFUSED_COMMANDS, I_REFUSED_RESETS, I_SENSOR_BAD, I_ECHO = 6, 7, 8, 9
+I_PENDING, I_P_ENABLE, I_P_RESET, I_P_SEQ = 10, 11, 12, 13  # the stored command (latched on SYNC)
+I_LAST_SEQ, I_HAS_LAST_SEQ = 14, 15  # the decoder's window of this node's COMMAND seq
+I_NOISE_AT, I_BOX = 16, 17  # next unused noise draw; frames queued in the drive's outbox
+I_WIDTH = 18
+# F: float slots of a drive (float64): state, then its firmware parameters (DriveConfig)
+F_TAU_APPLIED, F_LOCKOUT_UNTIL, F_TAU_CMD, F_DAMPING, F_LAST_VALID = 0, 1, 2, 3, 4
+F_HOLD_START, F_NEXT_STATUS, F_NEXT_HEARTBEAT, F_NEXT_ANCHOR, F_P_TORQUE, F_P_DAMPING = 5, 6, 7, 8, 9, 10
+C_TORQUE_LIMIT, C_WATCHDOG, C_HOLD_TIME, C_HOLD_DAMPING, C_HOLD_CAP = 11, 12, 13, 14, 15
+C_RANGE, C_LOCKOUT, C_ANCHOR_PERIOD, C_STATUS_PERIOD, C_HEARTBEAT_PERIOD, C_NOISE = 16, 17, 18, 19, 20, 21
+F_SAMPLE_Q, F_SAMPLE_QD = 22, 23  # what this SYNC's FEEDBACK reports
+F_TRUE_Q, F_TRUE_QD = 24, 25  # the plant's state at the last SYNC (ground truth)
+F_WIDTH = 26  # then the drive's encoder noise draws, F[k, F_WIDTH + j]
+# cnt: the arm's counters and the kernels' replies, the last row of I (cnt = I[-1])
+CNT_ACCEPTED, CNT_BAD_CRC, CNT_STALE_SEQ, CNT_WRONG_LENGTH, CNT_BAD_VALUE = 0, 1, 2, 3, 4
+CNT_OUT, CNT_STOP, CNT_SYNCS = 5, 6, 7
+CNT_WIDTH = 8
+#: cnt[CNT_STOP]: why ``handle_frames`` returned before the end of its batch
+STOP_DONE, STOP_PYTHON, STOP_FLUSH, STOP_NOISE, STOP_POSITION = 0, 1, 2, 3, 4
+#: bytes of a frame row: id low, id high, length, extended flag, data[8]
+ROW = 12
+#: the rows array: IN_ROWS frames handed to ``handle_frames``, then OUT_ROWS to send, then each
+#: drive's outbox of BOX_ROWS (EMCY, STATUS, HEARTBEAT between flushes: a few a step)
+IN_ROWS, OUT_ROWS, BOX_ROWS = 64, 128, 16
+OUT0 = IN_ROWS
+BOX0 = IN_ROWS + OUT_ROWS
+#: out rows a SYNC can add: every drive's POSITION and FEEDBACK and its outbox
+SYNC_ROWS_PER_DRIVE = 2 + BOX_ROWS
+
+_DISABLED, _ENABLED, _SAFE_HOLD, _FAULT, _TORQUE_OFF = (int(s) for s in DriveState)
+_CLEARED, _SENSOR, _WATCHDOG, _REFUSED = (
+    int(c)
+    for c in (codec.EmcyCode.CLEARED, codec.EmcyCode.SENSOR, codec.EmcyCode.WATCHDOG, codec.EmcyCode.RESET_REFUSED)
+)
+_OVERCURRENT, _OVERTEMP = int(codec.EmcyCode.OVERCURRENT), int(codec.EmcyCode.OVERTEMP)
+WATCHDOG_BIT, OVERCURRENT_BIT, OVERTEMP_BIT, SENSOR_BIT = 1, 2, 4, 8
+_CRC = np.array(codec._CRC_TABLE, dtype=np.int64)
+_SYNC_ID, _ESTOP_ID, _ESTOP_MAGIC = codec.SYNC_ID, codec.ESTOP_ID, codec.ESTOP_MAGIC
+_COMMAND, _SESSION, _FEEDBACK, _POSITION = (
+    codec.COMMAND_BASE,
+    codec.SESSION_BASE,
+    codec.FEEDBACK_BASE,
+    codec.POSITION_BASE,
+)
+_EMCY, _STATUS, _HEARTBEAT = codec.EMCY_BASE, codec.STATUS_BASE, codec.HEARTBEAT_BASE
+_CLAIM, _RESET = int(codec.SessionAction.CLAIM), int(codec.SessionAction.RESET)
+_FLAG_ENABLE, _FLAG_RESET = codec.FLAG_ENABLE, codec.FLAG_FAULT_RESET
+_STATE_MASK, _ECHO_MASK, _ECHO_SHIFT = codec.STATE_MASK, codec.SEQ_ECHO_MASK, 8 - codec.SEQ_ECHO_BITS
+_POS_LSB, _VEL_LSB, _FB_TAU_LSB = (
+    codec.POSITION_RAD_PER_LSB,
+    codec.VELOCITY_RAD_S_PER_LSB,
+    codec.FEEDBACK_TORQUE_NM_PER_LSB,
+)
+_TAU_LSB, _DAMPING_LSB = codec.TORQUE_NM_PER_LSB, codec.DAMPING_NMS_PER_LSB
+_VEL_LIMIT = codec.VELOCITY_LIMIT_RAD_S
+_I12_MAX, _I48_MAX = codec._I12_MAX, codec._I48_MAX
+# STATUS as the drives send it: fault bits, no warnings, motor 35 C, drive 30 C, 48 V
+_STATUS_MOTOR = 35 - codec.TEMP_OFFSET_C
+_STATUS_DRIVE = 30 - codec.TEMP_OFFSET_C
+_STATUS_VOLTS = round(48.0 / codec.VOLTAGE_V_PER_LSB)
+
+U8 = NDArray[np.uint8]
+I64 = NDArray[np.int64]
+F64 = NDArray[np.float64]
+
+
+# ---------------------------------------------------------------- frames
+
+
+@_jit
+def _crc(row: U8) -> int:
+    """CRC-8 SAE J1850 over the row's 11-bit id (2 bytes, little endian) and data bytes 0-6."""
+    crc = _CRC[0xFF ^ row[0]]
+    crc = _CRC[crc ^ row[1]]
+    for j in range(4, 11):
+        crc = _CRC[crc ^ row[j]]
+    return int(crc ^ 0xFF)
+
+
+@_jit
+def _row(rows: U8, at: int, fid: int, n: int) -> U8:
+    """Row ``at`` of ``rows`` set up for a standard frame of id ``fid`` and ``n`` bytes (zeroed)."""
+    r: U8 = rows[at]
+    r[0] = fid & 0xFF
+    r[1] = fid >> 8
+    r[2] = n
+    r[3] = 0
+    for j in range(4, ROW):
+        r[j] = 0
+    return r
+
+
+@_jit
+def _put16(r: U8, at: int, v: int) -> None:
+    r[4 + at] = v & 0xFF
+    r[5 + at] = (v >> 8) & 0xFF
+
+
+@_jit
+def _sat(n: int, limit: int) -> int:
+    return limit if n > limit else (-limit - 1 if n < -limit - 1 else n)
+
+
+@_jit
+def _box(I: I64, rows: U8, k: int, fid: int, n: int) -> U8:
+    """A row in drive ``k``'s outbox; a full outbox keeps its last row."""
+    at = I[k, I_BOX]
+    if at < BOX_ROWS:
+        I[k, I_BOX] = at + 1
+    else:
+        at = BOX_ROWS - 1
+    return _row(rows, BOX0 + k * BOX_ROWS + at, fid, n)
+
+
+@_jit
+def _emcy(I: I64, rows: U8, k: int, code: int, t_s: float) -> None:
+    """EMCY: code, error register (1 unless cleared), state, fault bits, ms stamp."""
+    r = _box(I, rows, k, _EMCY + I[k, I_NODE], 8)
+    _put16(r, 0, code)
+    r[6] = 1 if code else 0
+    r[7] = I[k, I_STATE]
+    _put16(r, 4, I[k, I_FAULT])
+    _put16(r, 6, int(t_s * 1000) & 0xFFFF)
+
+
+@_jit
+def _feedback(rows: U8, at: int, node: int, state: int, echo: int, q: float, qd: float, tau: float) -> None:
+    """FEEDBACK: state | seq echo, the low 24 bits of the position count, velocity | torque (12 bits each), CRC."""
+    r = _row(rows, at, _FEEDBACK + node, 8)
+    pos = round(q / _POS_LSB) & 0xFFFFFF
+    w = (_sat(round(qd / _VEL_LSB), _I12_MAX) & 0xFFF) | ((_sat(round(tau / _FB_TAU_LSB), _I12_MAX) & 0xFFF) << 12)
+    r[4] = ((echo & _ECHO_MASK) << _ECHO_SHIFT) | (state & _STATE_MASK)
+    r[5] = pos & 0xFF
+    r[6] = (pos >> 8) & 0xFF
+    r[7] = pos >> 16
+    r[8] = w & 0xFF
+    r[9] = (w >> 8) & 0xFF
+    r[10] = w >> 16
+    r[11] = _crc(r)
+
+
+@_jit
+def _position(rows: U8, at: int, node: int, q: float) -> None:
+    """POSITION: the whole 48-bit position count, a reserved byte, CRC."""
+    r = _row(rows, at, _POSITION + node, 8)
+    c = _sat(round(q / _POS_LSB), _I48_MAX) & 0xFFFFFFFFFFFF
+    for j in range(6):
+        r[4 + j] = (c >> (8 * j)) & 0xFF
+    r[11] = _crc(r)
+
+
+# ---------------------------------------------------------------- the state machine (drive.py's)
+
+
+@_jit
+def _refuse(I: I64, Fl: F64, rows: U8, k: int, t_s: float) -> None:
+    """A refused reset or claim: counted; outside a lockout reported (EMCY 0xFF01) and starts one."""
+    I[k, I_REFUSED_RESETS] += 1
+    if t_s >= Fl[k, F_LOCKOUT_UNTIL]:
+        _emcy(I, rows, k, _REFUSED, t_s)
+        Fl[k, F_LOCKOUT_UNTIL] = t_s + Fl[k, C_LOCKOUT]
+
+
+@_jit
+def inject_fault(I: I64, rows: U8, k: int, code: int, t_s: float) -> None:
+    """A drive-internal fault: FAULT at once, latched, its fault bit, EMCY."""
+    I[k, I_STATE] = _FAULT
+    I[k, I_LATCHED] = 1
+    if code == _WATCHDOG:
+        I[k, I_FAULT] |= WATCHDOG_BIT
+    elif code == _OVERCURRENT:
+        I[k, I_FAULT] |= OVERCURRENT_BIT
+    elif code == _OVERTEMP:
+        I[k, I_FAULT] |= OVERTEMP_BIT
+    elif code == _SENSOR:
+        I[k, I_FAULT] |= SENSOR_BIT
+    _emcy(I, rows, k, code, t_s)
+
+
+@_jit
+def _safe_hold(I: I64, Fl: F64, k: int, t_s: float) -> None:
+    I[k, I_LATCHED] = 1
+    I[k, I_STATE] = _SAFE_HOLD
+    Fl[k, F_HOLD_START] = t_s
+    Fl[k, F_TAU_CMD] = 0.0
+
+
+@_jit
+def estop(I: I64, Fl: F64, t_s: float) -> None:
+    """Host ESTOP: every drive latched; an active one ramps to the safe state like a watchdog trip (no EMCY)."""
+    for k in range(I.shape[0] - 1):
+        I[k, I_LATCHED] = 1
+        if I[k, I_STATE] == _ENABLED or I[k, I_STATE] == _DISABLED:
+            _safe_hold(I, Fl, k, t_s)
+
+
+@_jit
+def _output(I: I64, Fl: F64, k: int, qd: float) -> float:
+    """The torque the drive applies in its present state, saturated at its limit."""
+    state = I[k, I_STATE]
+    if state == _ENABLED:
+        tau = Fl[k, F_TAU_CMD] - Fl[k, F_DAMPING] * qd
+        lim = Fl[k, C_TORQUE_LIMIT]
+    elif state == _SAFE_HOLD:
+        tau = -Fl[k, C_HOLD_DAMPING] * qd
+        lim = min(Fl[k, C_HOLD_CAP], Fl[k, C_TORQUE_LIMIT])
+    else:
+        return 0.0
+    return float(lim if tau > lim else (-lim if tau < -lim else tau))
+
+
+@_jit
+def _next_tick(due_s: float, period_s: float, t_s: float) -> float:
+    """Next due time on the fixed grid; after a long gap restart from now instead of bursting."""
+    due_s += period_s
+    return due_s if due_s > t_s else t_s + period_s
+
+
+@_jit
+def _clamp(x: float, limit: float) -> float:
+    """``x`` within +-``limit``; 0 for NaN (what a drive reports of a sensor it cannot read)."""
+    return min(max(x, -limit), limit) if x == x else 0.0
+
+
+@_jit
+def _on_command(I: I64, Fl: F64, rows: U8, k: int, r: U8, t_s: float) -> None:
+    """A valid COMMAND (CRC good, new seq): stored for the next SYNC, and it feeds the watchdog. A
+    fault reset by COMMAND while latched is a refused reset; an enable, a refused command."""
+    flags = int(r[6])
+    enable, fault_reset = (flags & _FLAG_ENABLE) != 0, (flags & _FLAG_RESET) != 0
+    if I[k, I_LATCHED]:
+        if fault_reset:
+            _refuse(I, Fl, rows, k, t_s)
+        elif enable:
+            I[k, I_REFUSED_COMMANDS] += 1
+    tau = int(r[4]) | (int(r[5]) << 8)
+    I[k, I_PENDING] = 1
+    I[k, I_P_ENABLE] = 1 if enable else 0
+    I[k, I_P_RESET] = 1 if fault_reset else 0
+    I[k, I_P_SEQ] = int(r[9])
+    Fl[k, F_P_TORQUE] = (tau - ((tau & 0x8000) << 1)) * _TAU_LSB
+    Fl[k, F_P_DAMPING] = (int(r[7]) | (int(r[8]) << 8)) * _DAMPING_LSB
+    Fl[k, F_LAST_VALID] = t_s
+
+
+@_jit
+def on_session(I: I64, Fl: F64, rows: U8, k: int, session: int, action: int, t_s: float) -> None:
+    """A SESSION frame: a claim of a free drive, or a reset of the latch by its owner."""
+    own = I[k, I_HAS_SESSION] != 0 and session == I[k, I_SESSION]
+    latched = I[k, I_LATCHED] != 0
+    if action == _CLAIM:
+        if own and not latched:
+            return  # its owner's claim again (sent on a late answer): nothing changes hands
+        if latched or I[k, I_STATE] != _DISABLED:
+            _refuse(I, Fl, rows, k, t_s)  # in use or latched: a claim never takes a drive from its owner
+        else:
+            I[k, I_SESSION] = session
+            I[k, I_HAS_SESSION] = 1
+        return
+    if not latched:
+        if not own:
+            _refuse(I, Fl, rows, k, t_s)
+        return
+    if t_s < Fl[k, F_LOCKOUT_UNTIL] or not own:
+        _refuse(I, Fl, rows, k, t_s)
+    elif not I[k, I_SENSOR_BAD]:  # a sensor still out of range keeps the fault
+        I[k, I_STATE] = _DISABLED
+        I[k, I_FAULT] = 0
+        I[k, I_LATCHED] = 0
+        _emcy(I, rows, k, _CLEARED, t_s)
+
+
+@_jit
+def _latch(I: I64, Fl: F64, k: int, t_s: float) -> None:
+    """SYNC: the stored command takes effect (enable/disable, torque, damping) until the next one."""
+    if not I[k, I_PENDING]:
+        return
+    I[k, I_PENDING] = 0
+    I[k, I_ECHO] = I[k, I_P_SEQ] & _ECHO_MASK
+    enable, state = I[k, I_P_ENABLE] != 0, I[k, I_STATE]
+    if enable and state == _DISABLED and not I[k, I_LATCHED] and I[k, I_HAS_SESSION]:
+        I[k, I_STATE] = _ENABLED
+        Fl[k, F_LAST_VALID] = t_s
+    elif not enable and state == _ENABLED:
+        I[k, I_STATE] = _DISABLED
+    Fl[k, F_TAU_CMD] = Fl[k, F_P_TORQUE] if I[k, I_STATE] == _ENABLED else 0.0
+    Fl[k, F_DAMPING] = Fl[k, F_P_DAMPING]
+
+
+@_jit
+def _flush_box(I: I64, rows: U8) -> None:
+    """Every drive's outbox into the out rows, drive by drive."""
+    cnt = I[I.shape[0] - 1]
+    at = OUT0 + cnt[CNT_OUT]
+    for k in range(I.shape[0] - 1):
+        for j in range(I[k, I_BOX]):
+            rows[at] = rows[BOX0 + k * BOX_ROWS + j]
+            at += 1
+        I[k, I_BOX] = 0
+    cnt[CNT_OUT] = at - OUT0
+
+
+@_jit
+def _sync(t_s: float, qpos: F64, qvel: F64, qs: F64, I: I64, Fl: F64, rows: U8) -> None:
+    """SYNC: the plant sampled (ground truth), each drive latches its command and samples its sensor
+    (``qs``, plus encoder noise); out go the POSITION frames that are due, every FEEDBACK, then what
+    the drives queued. A reading the frames cannot carry (or NaN) is a sensor fault."""
+    nd = I.shape[0] - 1
+    cnt = I[nd]
+    cnt[CNT_SYNCS] += 1
+    at = OUT0 + cnt[CNT_OUT]
+    for k in range(nd):
+        Fl[k, F_TRUE_Q] = qpos[k]
+        Fl[k, F_TRUE_QD] = qvel[k]
+    for k in range(nd):  # POSITION rows first (each ahead of the FEEDBACKs)
+        _latch(I, Fl, k, t_s)
+        draw = 0.0
+        if Fl[k, C_NOISE] > 0:
+            draw = Fl[k, F_WIDTH + I[k, I_NOISE_AT]]
+            I[k, I_NOISE_AT] += 1
+        q, qd, limit = qs[k] + draw, qvel[k], Fl[k, C_RANGE]
+        bad = not (-limit <= q <= limit and -_VEL_LIMIT <= qd <= _VEL_LIMIT)
+        I[k, I_SENSOR_BAD] = 1 if bad else 0
+        if bad:
+            if not I[k, I_FAULT] & SENSOR_BIT:
+                inject_fault(I, rows, k, _SENSOR, t_s)
+            q = _clamp(q, limit)
+            qd = _clamp(qd, _VEL_LIMIT)
+        Fl[k, F_SAMPLE_Q] = q
+        Fl[k, F_SAMPLE_QD] = qd
+        if I[k, I_STATE] != _ENABLED or t_s >= Fl[k, F_NEXT_ANCHOR]:
+            Fl[k, F_NEXT_ANCHOR] = _next_tick(Fl[k, F_NEXT_ANCHOR], Fl[k, C_ANCHOR_PERIOD], t_s)
+            _position(rows, at, I[k, I_NODE], q)
+            at += 1
+    for k in range(nd):
+        qd = Fl[k, F_SAMPLE_QD]
+        _feedback(rows, at, I[k, I_NODE], I[k, I_STATE], I[k, I_ECHO], Fl[k, F_SAMPLE_Q], qd, _output(I, Fl, k, qd))
+        at += 1
+    cnt[CNT_OUT] = at - OUT0
+    _flush_box(I, rows)
+
+
+@_jit
+def _drive_of(I: I64, base: int, fid: int) -> int:
+    """The index of the drive whose frame of kind ``base`` has id ``fid``, or -1."""
+    node = fid - base
+    if 1 <= node <= 7:
+        for k in range(I.shape[0] - 1):
+            if I[k, I_NODE] == node:
+                return k
+    return -1
+
+
+@_jit
+def handle_frames(
+    rows: U8, n: int, start: int, t_s: float, qpos: F64, qvel: F64, qs: F64, I: I64, Fl: F64, defer_sync: bool
+) -> int:
+    """Handle input rows ``start..n-1`` in order at time ``t_s``; return the index of the first
+    row not handled (``n`` when all were), with the reason in ``cnt[CNT_STOP]``.
+
+    COMMAND (CRC, then the seq window: new when 1..127 ahead of the last accepted one), SYNC,
+    SESSION and ESTOP of these drives are handled here, and every rejection is counted as the
+    codec's ``Decoder`` counts it. Anything else (an extended id, another kind, another node) is
+    left to Python (``STOP_PYTHON``), as is a SYNC while ``defer_sync`` (position faults:
+    ``STOP_POSITION``), one that needs fresh noise draws (``STOP_NOISE``) or more room in the out
+    rows (``STOP_FLUSH``).
+    """
+    nd = I.shape[0] - 1
+    cnt = I[nd]
+    cnt[CNT_STOP] = STOP_DONE
+    i = start
+    while i < n:
+        r = rows[i]
+        fid, ln = int(r[0]) | (int(r[1]) << 8), int(r[2])
+        if r[3]:
+            cnt[CNT_STOP] = STOP_PYTHON
+            return i
+        if fid == _SYNC_ID:
+            if ln != 1:
+                cnt[CNT_WRONG_LENGTH] += 1
+                i += 1
+                continue
+            if cnt[CNT_OUT] + nd * SYNC_ROWS_PER_DRIVE > OUT_ROWS:
+                cnt[CNT_STOP] = STOP_FLUSH
+                return i
+            for k in range(nd):
+                if Fl[k, C_NOISE] > 0 and I[k, I_NOISE_AT] >= Fl.shape[1] - F_WIDTH:
+                    cnt[CNT_STOP] = STOP_NOISE
+                    return i
+            if defer_sync:  # checked last: a SYNC deferred for its positions is handled by the next call
+                cnt[CNT_STOP] = STOP_POSITION
+                return i
+            cnt[CNT_ACCEPTED] += 1
+            _sync(t_s, qpos, qvel, qs, I, Fl, rows)
+            i += 1
+            continue
+        if fid == _ESTOP_ID:
+            if ln != 2:
+                cnt[CNT_WRONG_LENGTH] += 1
+            elif r[4] != _ESTOP_MAGIC:
+                cnt[CNT_BAD_VALUE] += 1
+            else:
+                cnt[CNT_ACCEPTED] += 1
+                estop(I, Fl, t_s)
+            i += 1
+            continue
+        k = _drive_of(I, _COMMAND, fid)
+        if k >= 0:
+            if I[k, I_STATE] != _ENABLED:
+                I[k, I_HAS_LAST_SEQ] = 0  # a re-arming drive accepts a restarted host's seq
+            if ln != 8:
+                cnt[CNT_WRONG_LENGTH] += 1
+            elif _crc(r) != r[11]:
+                cnt[CNT_BAD_CRC] += 1
+            elif I[k, I_HAS_LAST_SEQ] and not 0 < ((int(r[9]) - I[k, I_LAST_SEQ]) & 0xFF) < 128:
+                cnt[CNT_STALE_SEQ] += 1
+            else:
+                I[k, I_LAST_SEQ] = int(r[9])
+                I[k, I_HAS_LAST_SEQ] = 1
+                cnt[CNT_ACCEPTED] += 1
+                _on_command(I, Fl, rows, k, r, t_s)
+            i += 1
+            continue
+        k = _drive_of(I, _SESSION, fid)
+        if k < 0:
+            cnt[CNT_STOP] = STOP_PYTHON
+            return i
+        if ln != 8:
+            cnt[CNT_WRONG_LENGTH] += 1
+        elif _crc(r) != r[11]:
+            cnt[CNT_BAD_CRC] += 1
+        elif r[8] != _CLAIM and r[8] != _RESET:
+            cnt[CNT_BAD_VALUE] += 1
+        else:
+            cnt[CNT_ACCEPTED] += 1
+            session = int(r[4]) | (int(r[5]) << 8) | (int(r[6]) << 16) | (int(r[7]) << 24)
+            on_session(I, Fl, rows, k, session, int(r[8]), t_s)
+        i += 1
+    return n
+
+
+@_jit
+def step_torques(t_s: float, qvel: F64, I: I64, Fl: F64, rows: U8, tau: F64) -> int:
+    """One physics step's firmware at ``t_s``: the watchdog (only an ENABLED drive checks it: host
+    silence beyond its timeout is SAFE_HOLD and EMCY 0x8130), the hold timer (SAFE_HOLD then
+    TORQUE_OFF), each drive's torque into ``tau``, STATUS and HEARTBEAT when due; every queued frame
+    goes to the out rows. Returns how many rows they hold."""
+    for k in range(I.shape[0] - 1):
+        if I[k, I_STATE] == _ENABLED and t_s - Fl[k, F_LAST_VALID] > Fl[k, C_WATCHDOG]:
+            I[k, I_FAULT] |= WATCHDOG_BIT
+            _safe_hold(I, Fl, k, t_s)
+            _emcy(I, rows, k, _WATCHDOG, t_s)
+        if I[k, I_STATE] == _SAFE_HOLD and t_s - Fl[k, F_HOLD_START] >= Fl[k, C_HOLD_TIME]:
+            I[k, I_STATE] = _TORQUE_OFF
+        applied = _output(I, Fl, k, qvel[k])
+        Fl[k, F_TAU_APPLIED] = applied
+        tau[k] = applied
+        if t_s >= Fl[k, F_NEXT_STATUS]:
+            Fl[k, F_NEXT_STATUS] = _next_tick(Fl[k, F_NEXT_STATUS], Fl[k, C_STATUS_PERIOD], t_s)
+            r = _box(I, rows, k, _STATUS + I[k, I_NODE], 8)
+            _put16(r, 0, I[k, I_FAULT])
+            r[8] = _STATUS_MOTOR
+            r[9] = _STATUS_DRIVE
+            _put16(r, 6, _STATUS_VOLTS)
+        if t_s >= Fl[k, F_NEXT_HEARTBEAT]:
+            Fl[k, F_NEXT_HEARTBEAT] = _next_tick(Fl[k, F_NEXT_HEARTBEAT], Fl[k, C_HEARTBEAT_PERIOD], t_s)
+            _box(I, rows, k, _HEARTBEAT + I[k, I_NODE], 1)[4] = I[k, I_STATE]
+    _flush_box(I, rows)
+    return int(I[I.shape[0] - 1, CNT_OUT])
+
+
+_warm_s: list[float] = []
+
+
+def warm_up() -> float:
+    """Compile (or load from numba's cache) every kernel with the argument types the arm passes,
+    before any frame is timed: the seconds this process spent on it (the first call; later ones
+    return the same). A cold cache costs seconds, which a drive's enable handshake or a host's
+    start timeout must never wait for."""
+    if not _warm_s:
+        t0 = time.perf_counter()
+        I = np.zeros((2, I_WIDTH), dtype=np.int64)
+        Fl = np.zeros((1, F_WIDTH + 1))
+        rows = np.zeros((BOX0 + BOX_ROWS, ROW), dtype=np.uint8)
+        q = np.zeros(1)
+        handle_frames(rows, 0, 0, 0.0, q, q, q, I, Fl, False)
+        step_torques(0.0, q, I, Fl, rows, q)
+        inject_fault(I, rows, 0, _OVERCURRENT, 0.0)
+        _warm_s.append(time.perf_counter() - t0)
+    return _warm_s[0]
