@@ -30,15 +30,17 @@ from bench_daemon import _load_avg, bare_mujoco_step_s, bus_part, lockstep  # a 
 
 
 def _round(python: str, out: Path, duration_s: float, rtt_cycles: int) -> dict[str, Any]:
-    step_s = bare_mujoco_step_s()
-    ls = lockstep(python, duration_s, out)
-    row: dict[str, Any] = {
-        "mj_step_us": step_s * 1e6,
-        "cycle_p50_us": ls["cycle_p50_us"],
-        "mj_steps": ls["cycle_p50_us"] * 1e-6 / step_s,
-        "sections_p50_us": ls["sections_p50_us"],
-        "load": _load_avg(),
-    }
+    row: dict[str, Any] = {}
+    if duration_s > 0:
+        step_s = bare_mujoco_step_s()
+        ls = lockstep(python, duration_s, out)
+        row.update(
+            mj_step_us=step_s * 1e6,
+            cycle_p50_us=ls["cycle_p50_us"],
+            mj_steps=ls["cycle_p50_us"] * 1e-6 / step_s,
+            sections_p50_us=ls["sections_p50_us"],
+        )
+    row["load"] = _load_avg()
     if rtt_cycles > 0:
         rtt = bus_part(python, rtt_cycles, "unix")
         row.update(rtt_p50_us=rtt["p50_us"], rtt_p99_us=rtt["p99_us"], fresh=rtt["fresh"])
@@ -46,18 +48,22 @@ def _round(python: str, out: Path, duration_s: float, rtt_cycles: int) -> dict[s
 
 
 def _line(name: str, r: dict[str, Any]) -> str:
-    rtt = f"; SYNC-to-feedback p50 {r['rtt_p50_us']:.0f} us p99 {r['rtt_p99_us']:.0f} us" if "rtt_p50_us" in r else ""
-    return (
-        f"{name}: lock-step cycle p50 {r['cycle_p50_us']:.1f} us = {r['mj_steps']:.1f} bare mj_steps "
-        f"({r['mj_step_us']:.1f} us){rtt}; {r['load']}\n      sections p50 us {r['sections_p50_us']}"
-    )
+    parts = []
+    if "cycle_p50_us" in r:
+        parts.append(
+            f"lock-step cycle p50 {r['cycle_p50_us']:.1f} us = {r['mj_steps']:.1f} bare mj_steps "
+            f"({r['mj_step_us']:.1f} us), sections p50 us {r['sections_p50_us']}"
+        )
+    if "rtt_p50_us" in r:
+        parts.append(f"SYNC-to-feedback p50 {r['rtt_p50_us']:.0f} us p99 {r['rtt_p99_us']:.0f} us")
+    return f"{name}: {'; '.join(parts)}; {r['load']}"
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--compare", type=Path, help="another tree with its own .venv, run interleaved with this one")
     ap.add_argument("--rounds", type=int, default=3)
-    ap.add_argument("--duration", type=float, default=10.0, help="simulated seconds of each lock-step run")
+    ap.add_argument("--duration", type=float, default=10.0, help="simulated s of each lock-step run (0: none)")
     ap.add_argument("--rtt-cycles", type=int, default=1500, help="SYNCs per bus part (0: no bus part)")
     a = ap.parse_args()
     trees = {"this": sys.executable}
@@ -69,7 +75,8 @@ def main() -> None:
             for name, python in trees.items():
                 got[name].append(_round(python, Path(tmp), a.duration, a.rtt_cycles))
                 print(f"[{i}] {_line(name, got[name][-1])}", flush=True)
-    keys = ["cycle_p50_us", "mj_steps"] + (["rtt_p50_us", "rtt_p99_us"] if a.rtt_cycles > 0 else [])
+    keys = ["cycle_p50_us", "mj_steps"] if a.duration > 0 else []
+    keys += ["rtt_p50_us", "rtt_p99_us"] if a.rtt_cycles > 0 else []
     for name, rows in got.items():
         medians = {k: round(float(np.median([r[k] for r in rows])), 1) for k in keys}
         print(f"{name} medians of {a.rounds} rounds: {medians}")

@@ -169,6 +169,8 @@ def _serve(args: argparse.Namespace, config: VirtualArmConfig, stop: threading.E
     if args.host_pid is not None:
         _watch_host(args.host_pid, args.orphan_linger_s, stop)
     arm = VirtualArm(config, bus)
+    if arm.firmware_warm_up_s > 1.0:  # a cold numba cache: compiled once, loaded in 0.03-0.5 s after
+        print(f"arm_process: firmware kernels compiled in {arm.firmware_warm_up_s:.1f} s", file=sys.stderr)
     try:
         gc.freeze()  # the loop allocates little; keep collections of setup garbage out of it
         if timer is not None:

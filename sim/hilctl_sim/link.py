@@ -33,6 +33,7 @@ from hilctl_drivers.inproc_bus import InProcessBus
 from hilctl_drivers.link import BusLink, LinkContext, Truth
 from hilctl_drivers.timer import CycleTimer, LockstepTimer
 from hilctl_drivers.tls import LOOPBACK_NAMES, TlsFiles, create_deployment_credentials, tls_arguments
+from hilctl_sim import firmware
 from hilctl_sim.drive import DriveConfig
 from hilctl_sim.links import SimOwnProcessLinkConfig
 from hilctl_sim.virtual_arm import VirtualArm, VirtualArmConfig
@@ -127,6 +128,7 @@ class OwnProcessSimLink(BusLink):
     def open(cls, profile: Profile, context: LinkContext) -> OwnProcessSimLink:
         link = profile.link
         assert isinstance(link, SimOwnProcessLinkConfig)
+        firmware.warm_up()  # a cold numba cache compiles here, not inside the arm's start timeout
         private_dir = private_dir_for()  # 0700, swept by the next run if left
         try:
             cfg_file = private_dir / "arm.json"
