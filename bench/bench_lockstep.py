@@ -4,9 +4,10 @@
 
 Each round, for each tree (its own ``TREE/.venv/bin/python``), one after the other:
 
-- a bare ``mj_step`` loop in this process, the yardstick (the host's speed swings 2-3x within an hour);
 - ``hilctl run sim-nominal --lockstep --duration S`` with the full log: the cycle's p50 (the records'
-  wall-clock steps, ``bench_daemon.sections``) in us and in bare ``mj_step``s;
+  wall-clock steps, ``bench_daemon.sections``) in us and in bare ``mj_step``s, the yardstick (the host's
+  speed swings 2-3x within an hour): the fastest of five bare ``mj_step`` loops in this process right
+  after the run (a load spike in one loop would flatter the ratio);
 - SYNC-to-feedback p50/p99 against the arm process on the unix bus (``bench_daemon.py``'s bus part:
   the host as the daemon's loop runs it).
 
@@ -32,8 +33,8 @@ from bench_daemon import _load_avg, bare_mujoco_step_s, bus_part, lockstep  # a 
 def _round(python: str, out: Path, duration_s: float, rtt_cycles: int) -> dict[str, Any]:
     row: dict[str, Any] = {}
     if duration_s > 0:
-        step_s = bare_mujoco_step_s()
         ls = lockstep(python, duration_s, out)
+        step_s = min(bare_mujoco_step_s(4000) for _ in range(5))  # right after: the least loaded of 5
         row.update(
             mj_step_us=step_s * 1e6,
             cycle_p50_us=ls["cycle_p50_us"],

@@ -237,13 +237,13 @@ class VirtualArm:
         handle, cnt, rows, I, F = fw.handle_frames, bank.cnt, bank.rows, bank.I, bank.F
         defer = self.faults.touches_position
         for lo in range(0, len(msgs), fw.IN_ROWS):
-            chunk = msgs[lo : lo + fw.IN_ROWS]
+            chunk = msgs if len(msgs) <= fw.IN_ROWS else msgs[lo : lo + fw.IN_ROWS]
             n, i = bank.rows_in(chunk), 0
             while i < n:
                 i = handle(rows, n, i, t_s, q, qd, q, I, F, defer)
-                stop = cnt[fw.CNT_STOP]
-                if stop == fw.STOP_DONE:
+                if i == n:  # all handled
                     break
+                stop = cnt[fw.CNT_STOP]
                 if stop == fw.STOP_PYTHON:
                     m = chunk[i]
                     self._decoder.decode(m.arbitration_id, m.data, extended=m.is_extended_id)
@@ -256,8 +256,9 @@ class VirtualArm:
                     position = self.faults.position
                     self._qs[:] = [position(d.node, t_s, x) for d, x in zip(self.drives, q.tolist())]
                     i = handle(rows, i + 1, i, t_s, q, qd, self._qs, I, F, False)
-        if cnt[fw.CNT_OUT]:
-            self._send(bank.take_out(), t_s)
+        out = bank.take_out()
+        if out:
+            self._send(out, t_s)
 
     def _receive(self, msgs: list[can.Message], t_s: float) -> None:
         """Frames that arrived, through the frame faults when there are any (each frame then on its
