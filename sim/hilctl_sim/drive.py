@@ -51,6 +51,8 @@ FAULT_BIT = {
 SENSOR_FAULT_BIT = FAULT_BIT[EmcyCode.SENSOR]
 #: encoder noise is drawn this many SYNCs at a time (the same values as one draw per SYNC)
 NOISE_BLOCK = 1024
+#: DriveState by value (an enum call costs a microsecond: states are read every step)
+STATE_OF = tuple(sorted(DriveState, key=int))
 _HEAD = struct.Struct("<HB?")  # a frame row's head: id (11 bits; an extended id is left to Python), length, extended
 
 
@@ -147,6 +149,10 @@ class DriveBank:
             DataFrame(raw[o] | (raw[o + 1] << 8), raw[o + 4 : o + 4 + raw[o + 2]]) for o in range(0, n * fw.ROW, fw.ROW)
         ]
 
+    def states(self) -> tuple[DriveState, ...]:
+        """Every drive's state, in node order."""
+        return tuple([STATE_OF[v] for v in self.I[: len(self.drives), fw.I_STATE].tolist()])
+
     def refill_noise(self) -> None:
         """Fresh encoder noise for every noisy drive whose draws are used up (each drive its own stream)."""
         for k, c in enumerate(self.configs):
@@ -169,7 +175,7 @@ class JointDrive:
 
     @property
     def state(self) -> DriveState:
-        return DriveState(self._int(fw.I_STATE))
+        return STATE_OF[self._int(fw.I_STATE)]
 
     @property
     def fault_bits(self) -> int:

@@ -184,12 +184,12 @@ class VirtualArm:
             self.arm.qdot,
             self._tau_drive.copy(),
             self._tau_dist.copy(),
-            tuple(d.state for d in self.drives),
+            self.states,
         )
 
     @property
     def states(self) -> tuple[DriveState, ...]:
-        return tuple(d.state for d in self.drives)
+        return self._bank.states()
 
     @property
     def syncs(self) -> int:
