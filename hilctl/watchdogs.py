@@ -1,5 +1,11 @@
 """Host watchdogs: one call per control cycle between the controller and ``ArmDriver.write``.
 
+The checks are the registered ones (``hilctl.checks``): at construction every check whose policy
+is not ``off`` builds its evaluator, and ``check`` runs them in one pass. On a cycle in which no
+check fires (each answers ``quiet`` for all joints at once) the torque goes out as computed; only
+otherwise do the joint checks run joint by joint, in order, each seeing the torque the one before
+left.
+
 Each check has a policy: ``off`` (not evaluated), ``warn`` (its ``Check`` bit is set), ``clamp``
 (bit set and the torque limited: slew-rate limit, no torque pushing further past a position limit
 or along an over-speed motion) or ``trip`` (bit set, the watchdog latches, every later torque is
@@ -13,42 +19,30 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from operator import le, sub
 from types import MappingProxyType
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
-from hilctl.checks import Check
+from hilctl import checks
+from hilctl.checks import ArmCheck, ArmFacts, CheckKind, Fire, GuardCheck, JointCheck
+from hilctl.checks.base import Input
 from hilctl_drivers.base import DriveState, JointSample
-from hilctl_drivers.supervision import (
-    CommandMismatch,
-    CommLoss,
-    CommRestored,
-    DriveFault,
-    FaultCleared,
-    Foreign,
-    ForeignCommand,
-    ForeignFrame,
-    HeartbeatLost,
-    ResetRefused,
-    SeqGap,
-)
 
 if TYPE_CHECKING:
-    from hilctl.config.profile import JointConfig, Profile, WatchdogsConfig
+    from hilctl.checks.base import WatchdogsFields
+    from hilctl.config.profile import JointConfig, Profile
 
 Vec = NDArray[np.float64]
-# inside the loop every drive must be ENABLED: a drive that dropped to DISABLED (reboot, local stop)
-# is a fault too, or the next command's enable flag would re-arm it (the protocol forbids auto-resume)
-_BAD_STATES = frozenset({DriveState.DISABLED, DriveState.FAULT, DriveState.SAFE_HOLD, DriveState.TORQUE_OFF})
 
 
 @dataclass(frozen=True)
 class TripInfo:
     """Why the watchdog tripped: the first check with policy ``trip`` that fired."""
 
-    check: Check
+    check: str  # the check's key
     cycle: int
     joint: int | None  # index into the arm's joints, None for whole-arm causes
     value: float
@@ -58,12 +52,12 @@ class TripInfo:
     @property
     def message(self) -> str:
         where = f" joint {self.joint}" if self.joint is not None else ""
-        return f"{self.check.key}{where}: {self.detail} (value {self.value:.6g}, bound {self.bound:.6g})"
+        return f"{self.check}{where}: {self.detail} (value {self.value:.6g}, bound {self.bound:.6g})"
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form for ``/hil/events`` and the run summary's ``faults``."""
         return {
-            "check": self.check.key,
+            "check": self.check,
             "cycle": self.cycle,
             "joint": self.joint,
             "value": self.value,
@@ -72,18 +66,17 @@ class TripInfo:
         }
 
 
-_NO_MESSAGES: Mapping[Check, str] = MappingProxyType({})
-_QUIET = Check(0)  # built once: an enum call per cycle is not free
+_NO_MESSAGES: Mapping[str, str] = MappingProxyType({})
 
 
 class Verdict(NamedTuple):
     """One cycle's outcome: the torque to send, the checks that fired, the latched trip if any."""
 
     tau_nm: Vec
-    flags: Check
+    flags: int  # the fired checks' bits (``CheckKind.bit``)
     trip: TripInfo | None
-    # what each fired check saw this cycle (empty, and not allocated, on a quiet cycle)
-    messages: Mapping[Check, str] = _NO_MESSAGES
+    # what each fired check (by key) saw this cycle (empty, and not allocated, on a quiet cycle)
+    messages: Mapping[str, str] = _NO_MESSAGES
 
     @property
     def tripped(self) -> bool:
@@ -98,7 +91,7 @@ class Verdict(NamedTuple):
 class Watchdogs:
     """The host-side checks of one arm, configured by the profile's ``watchdogs`` section."""
 
-    def __init__(self, cfg: WatchdogsConfig, joints: Sequence[JointConfig], period_s: float) -> None:
+    def __init__(self, cfg: WatchdogsFields, joints: Sequence[JointConfig], period_s: float) -> None:
         if not joints:
             raise ValueError("watchdogs need at least one joint")
         if not period_s > 0:
@@ -106,13 +99,35 @@ class Watchdogs:
         self.cfg = cfg
         self.n = len(joints)
         self._limit = [float(j.torque_limit_nm) for j in joints]
-        margin = cfg.joint_limit.margin_rad
-        self._qmin = [j.position_min_rad - margin for j in joints]
-        self._qmax = [j.position_max_rad + margin for j in joints]
-        self._vmax = [float(j.velocity_limit_rad_s) for j in joints]
-        self._period_s = period_s
-        self._slew_step = cfg.torque_slew.torque_slew_nm_per_s * period_s
-        self._nodes = {j.node_id: i for i, j in enumerate(joints)}
+        arm = ArmFacts(
+            torque_limit_nm=tuple(self._limit),
+            position_min_rad=tuple(float(j.position_min_rad) for j in joints),
+            position_max_rad=tuple(float(j.position_max_rad) for j in joints),
+            velocity_limit_rad_s=tuple(float(j.velocity_limit_rad_s) for j in joints),
+            node_ids=tuple(j.node_id for j in joints),
+            period_s=period_s,
+        )
+        self.kinds = checks.kinds()
+        #: (key, bit) of every check, bits as plain ints (IntFlag's & is slow)
+        self.bits = tuple((key, int(kind.bit)) for key, kind in self.kinds.items())
+        guards: list[GuardCheck] = []
+        whole: list[ArmCheck] = []
+        chain: list[JointCheck] = []
+        for kind in sorted(self.kinds.values(), key=lambda k: k.order):
+            options = cfg.of(kind)
+            if options.policy == "off":
+                continue
+            evaluator = kind.build(options, arm, self._firer(kind, options.policy))
+            if isinstance(evaluator, GuardCheck):
+                guards.append(evaluator)
+            elif isinstance(evaluator, ArmCheck):
+                whole.append(evaluator)
+            else:
+                chain.append(evaluator)
+        self._guards, self._whole, self._chain = tuple(guards), tuple(whole), tuple(chain)
+        self._chain_calls = tuple(c.joint for c in chain)
+        self._lower, self._upper, self._slew = _quiet_region(chain, self._limit)
+        self._enabled = (DriveState.ENABLED,) * self.n
         self.reset()
 
     @classmethod
@@ -128,37 +143,44 @@ class Watchdogs:
         """The first trip since the last reset (latched)."""
         return self._trip
 
-    def policy(self, check: Check) -> str:
-        """The configured policy of ``check``."""
-        policy: str = getattr(self.cfg, check.key).policy
-        return policy
+    def policy(self, check: str) -> str:
+        """The configured policy of the check with key ``check``."""
+        return str(self.cfg.of(self.kinds[check]).policy)
 
-    def first_time(self, check: Check) -> bool:
-        """True in the first cycle (since reset) in which ``check`` fired: log it once."""
+    def first_time(self, check: str) -> bool:
+        """True in the first cycle (since reset) in which ``check`` (a key) fired: log it once."""
         return self.counts[check] == 1
 
     def reset(self, tau_nm: Vec | None = None) -> None:
         """Clear the latch and counters; ``tau_nm`` is the torque the drives hold now (default 0)."""
         self._trip: TripInfo | None = None
         self._cycle = 0
-        self._messages: dict[Check, str] | None = None
-        self.counts: dict[Check, int] = dict.fromkeys(Check, 0)  # cycles in which each check fired
-        self._lost_nodes: set[int] = set()
-        self._faulted_nodes: set[int] = set()
+        self._flags = 0
+        self._sticky = False
+        self._messages: dict[str, str] | None = None
+        self.counts: dict[str, int] = dict.fromkeys(self.kinds, 0)  # cycles in which each check fired
+        for c in (*self._guards, *self._whole, *self._chain):
+            c.reset()
         prev = [0.0] * self.n if tau_nm is None else _floats(tau_nm)
         if len(prev) != self.n or not all(math.isfinite(v) for v in prev):
             raise ValueError(f"reset torque needs {self.n} finite values")
         self._prev: list[float] = prev
 
-    def _fired(self, check: Check, policy: str, joint: int | None, value: float, bound: float, detail: str) -> Check:
-        if policy == "trip" and self._trip is None:
-            self._trip = TripInfo(check, self._cycle, joint, float(value), float(bound), detail)
-        if self._messages is None:
-            self._messages = {}
-        if check not in self._messages:
-            where = f"joint {joint}: " if joint is not None else ""
-            self._messages[check] = f"{where}{detail} (value {value:.6g}, bound {bound:.6g})"
-        return check
+    def _firer(self, kind: CheckKind[Any], policy: str) -> Fire:
+        """The ``fire`` callback of one check: its bit, its first message this cycle, a latched trip."""
+        key, bit, trips = kind.key, int(kind.bit), policy == "trip"
+
+        def fire(joint: int | None, value: float, bound: float, detail: str) -> None:
+            self._flags |= bit
+            if trips and self._trip is None:
+                self._trip = TripInfo(key, self._cycle, joint, float(value), float(bound), detail)
+            if self._messages is None:
+                self._messages = {}
+            if key not in self._messages:
+                where = f"joint {joint}: " if joint is not None else ""
+                self._messages[key] = f"{where}{detail} (value {value:.6g}, bound {bound:.6g})"
+
+        return fire
 
     def check(
         self,
@@ -175,184 +197,81 @@ class Watchdogs:
         ``q``: measured positions; ``tau_cmd``: the controller's torque; ``qdot_est``: the velocity
         estimate; ``error``: q - q_d; ``sample``: the driver's sample of this cycle (its link
         ``events`` and drive ``states``); ``overruns_in_a_row``: the loop timer's count.
-        Works on Python floats: for 2..7 joints that is several times faster than numpy calls.
         """
-        cfg = self.cfg
         n = self.n
         self._messages = None
+        self._flags = 0
         qs, vs, es, out = _floats(q), _floats(qdot_est), _floats(error), _floats(tau_cmd)
         if not len(qs) == len(vs) == len(es) == len(out) == n or not math.isfinite(
             sum(qs) + sum(vs) + sum(es) + sum(out)
         ):
-            return self._finish([0.0] * n, self._non_finite(q, qdot_est, error, tau_cmd))
+            for guard in self._guards:
+                guard.explain(q, qdot_est, error, tau_cmd)
+            return self._finish([0.0] * n)
 
-        flags = _QUIET
-        if sample is not None and (
-            sample.events or self._lost_nodes or self._faulted_nodes or not _BAD_STATES.isdisjoint(sample.states)
+        if (
+            overruns_in_a_row
+            or self._sticky
+            or (sample is not None and (sample.events or sample.states != self._enabled))
         ):
-            flags |= self._link_and_drive(sample.events, sample.states)
+            sticky = False
+            for whole in self._whole:
+                sticky |= whole(sample, overruns_in_a_row)
+            self._sticky = sticky
 
-        k = cfg.overrun.overrun_k_in_a_row
-        if overruns_in_a_row >= k and cfg.overrun.policy != "off":
-            flags |= self._fired(
-                Check.OVERRUN, cfg.overrun.policy, None, overruns_in_a_row, k, "loop overruns in a row"
-            )
-
-        p_track, bound_e = cfg.tracking_error.policy, cfg.tracking_error.tracking_error_rad
-        p_slew, p_joint = cfg.torque_slew.policy, cfg.joint_limit.policy
-        p_vel, p_bound = cfg.velocity_limit.policy, cfg.torque_bound.policy
-        step, prev = self._slew_step, self._prev
-        for i in range(n):
-            if p_track != "off" and abs(es[i]) > bound_e:
-                flags |= self._fired(Check.TRACKING_ERROR, p_track, i, es[i], bound_e, "tracking error beyond bound")
+        prev = self._prev
+        x = qs + vs + es + out
+        if self._slew:
+            x += map(sub, out, prev)
+        if all(map(le, self._lower, x)) and all(map(le, x, self._upper)):
+            return self._finish(out)  # within every bound (the final saturation's too): nothing fires
+        limit, chain = self._limit, self._chain_calls
+        for i in sorted({k % n for k, (lo, v, hi) in enumerate(zip(self._lower, x, self._upper)) if not lo <= v <= hi}):
             t = out[i]
-            if p_slew != "off" and abs(t - prev[i]) > step:
-                flags |= self._fired(
-                    Check.TORQUE_SLEW,
-                    p_slew,
-                    i,
-                    (t - prev[i]) / self._period_s,
-                    cfg.torque_slew.torque_slew_nm_per_s,
-                    "torque slew beyond rate",
-                )
-                if p_slew == "clamp":
-                    t = min(max(t, prev[i] - step), prev[i] + step)
-            if p_joint != "off":
-                qi = qs[i]
-                if qi > self._qmax[i] or qi < self._qmin[i]:
-                    high = qi > self._qmax[i]
-                    flags |= self._fired(
-                        Check.JOINT_LIMIT,
-                        p_joint,
-                        i,
-                        qi,
-                        self._qmax[i] if high else self._qmin[i],
-                        "joint beyond position limit",
-                    )
-                    if p_joint == "clamp" and (t > 0 if high else t < 0):
-                        t = 0.0
-            if p_vel != "off" and abs(vs[i]) > self._vmax[i]:
-                flags |= self._fired(
-                    Check.VELOCITY_LIMIT, p_vel, i, vs[i], self._vmax[i], "velocity estimate beyond limit"
-                )
-                if p_vel == "clamp" and t * vs[i] > 0:
-                    t = 0.0
-            lim = self._limit[i]
+            for joint in chain:
+                t = joint(i, t, qs, vs, es, prev)
+            lim = limit[i]
             if abs(t) > lim:
-                if p_bound != "off":
-                    flags |= self._fired(Check.TORQUE_BOUND, p_bound, i, t, lim, "commanded torque beyond tau_N")
                 t = lim if t > 0 else -lim  # unconditional
             out[i] = t
-        return self._finish(out, flags)
+        return self._finish(out)
 
-    def _non_finite(self, q: Vec, qdot: Vec, e: Vec, tau: Vec) -> Check:
-        for name, arr in (("q", q), ("velocity estimate", qdot), ("tracking error", e), ("torque", tau)):
-            a = np.asarray(arr, dtype=float)
-            if a.shape != (self.n,):
-                return self._fired(
-                    Check.NON_FINITE,
-                    "trip",
-                    None,
-                    float(a.size),
-                    self.n,
-                    f"{name} has {a.size} values for {self.n} joints",
-                )
-            bad = ~np.isfinite(a)
-            if bad.any():
-                i = int(np.argmax(bad))
-                return self._fired(Check.NON_FINITE, "trip", i, a[i], math.inf, f"{name} is not finite")
-        # every value finite but their sum overflowed: values near the float range are not sane
-        return self._fired(Check.NON_FINITE, "trip", None, math.inf, math.inf, "values overflow")
-
-    def _link_and_drive(self, events: Sequence[object], states: Sequence[DriveState]) -> Check:
-        cfg = self.cfg
-        flags = Check(0)
-        link_now: str | None = None
-        fault_now: str | None = None
-        link_node = fault_node = 0  # the node each message names, so the joint reported is that one
-        foreign: tuple[int | None, str] | None = None
-        for ev in events:
-            if isinstance(ev, CommLoss | SeqGap | HeartbeatLost):
-                link_node = ev.node
-            elif isinstance(ev, DriveFault):
-                fault_node = ev.node
-            if isinstance(ev, CommLoss):
-                self._lost_nodes.add(ev.node)
-                link_now = (
-                    f"node {ev.node} data {ev.missed_cycles} commands old"
-                    if ev.late
-                    else f"node {ev.node} silent for {ev.missed_cycles} SYNCs"
-                )
-            elif isinstance(ev, CommRestored):
-                self._lost_nodes.discard(ev.node)
-            elif isinstance(ev, SeqGap):
-                link_now = f"node {ev.node} seq echo lags by {ev.lag}"
-            elif isinstance(ev, HeartbeatLost):
-                link_now = f"node {ev.node} heartbeat silent for {ev.silent_s:.3g} s"
-            elif isinstance(ev, DriveFault):
-                self._faulted_nodes.add(ev.node)
-                fault_now = f"node {ev.node} reported {ev.name}"
-            elif isinstance(ev, FaultCleared):
-                self._faulted_nodes.discard(ev.node)
-            elif foreign is None and isinstance(ev, Foreign):
-                foreign = _foreign(ev)
-        if foreign is not None and cfg.foreign_commander.policy != "off":
-            node, detail = foreign
-            flags |= self._fired(
-                Check.FOREIGN_COMMANDER,
-                cfg.foreign_commander.policy,
-                self._nodes.get(node) if node is not None else None,
-                0 if node is None else node,
-                0,
-                detail,
-            )
-        if cfg.link_loss.policy != "off" and (self._lost_nodes or link_now):
-            node = link_node if link_now else min(self._lost_nodes)
-            detail = link_now or f"node {node} feedback lost"
-            flags |= self._fired(
-                Check.LINK_LOSS,
-                cfg.link_loss.policy,
-                self._nodes.get(node) if node is not None else None,
-                len(self._lost_nodes),
-                0,
-                detail,
-            )
-        bad_state = not _BAD_STATES.isdisjoint(states)
-        if cfg.drive_fault.policy != "off" and (self._faulted_nodes or fault_now or bad_state):
-            joint = self._nodes.get(fault_node) if fault_now else None
-            if bad_state and joint is None:
-                joint = next(i for i, s in enumerate(states) if s in _BAD_STATES)
-                fault_now = fault_now or f"drive left the enabled state ({DriveState(states[joint]).name.lower()})"
-            detail = fault_now or f"nodes {sorted(self._faulted_nodes)} in fault"
-            flags |= self._fired(Check.DRIVE_FAULT, cfg.drive_fault.policy, joint, len(self._faulted_nodes), 0, detail)
-        return flags
-
-    def _finish(self, out: list[float], flags: Check) -> Verdict:
+    def _finish(self, out: list[float]) -> Verdict:
         if self._trip is not None:
             out = [0.0] * self.n
         self._prev = out
         self._cycle += 1
+        flags = self._flags
         if not flags:
             return Verdict(np.array(out), flags, self._trip)
-        for check in flags:
-            self.counts[check] += 1
+        counts = self.counts
+        for key, bit in self.bits:
+            if flags & bit:
+                counts[key] += 1
         return Verdict(np.array(out), flags, self._trip, self._messages or _NO_MESSAGES)
 
 
-def _foreign(ev: Foreign) -> tuple[int | None, str]:
-    """The node (None for a broadcast) and what a foreign-commander event proves."""
-    if isinstance(ev, ForeignFrame):
-        return (ev.node or None), f"frame 0x{ev.arbitration_id:03x} [{ev.data_hex}] sent by another commander"
-    if isinstance(ev, ForeignCommand):
-        return ev.node, f"node {ev.node} echoes seq bits {ev.seq_echo} the host never sent (newest {ev.last_seq})"
-    if isinstance(ev, CommandMismatch):
-        return ev.node, (
-            f"node {ev.node} applies {ev.applied_nm:.2f} Nm for seq bits {ev.seq_echo}, "
-            f"the host sent {ev.sent_nm:.2f} Nm"
-        )
-    if isinstance(ev, ResetRefused):
-        return ev.node, f"node {ev.node} refused a reset or claim without its session"
-    return ev.node, f"node {ev.node} enabled without the host asking"
+_INPUTS: tuple[Input, ...] = ("q", "qdot", "e", "tau", "slew")
+
+
+def _quiet_region(chain: Sequence[JointCheck], limit: list[float]) -> tuple[list[float], list[float], bool]:
+    """Every joint check's bounds, and the final saturation's, as flat lower and upper lists over
+    the cycle's inputs laid end to end (q, qdot, e, tau, then slew if a check bounds it)."""
+    n = len(limit)
+    lower = [-math.inf] * (len(_INPUTS) * n)
+    upper = [math.inf] * (len(_INPUTS) * n)
+    tau = _INPUTS.index("tau") * n
+    lower[tau : tau + n] = [-lim for lim in limit]
+    upper[tau : tau + n] = limit
+    for check in chain:
+        for bound in check.bounds():
+            at = _INPUTS.index(bound.input) * n
+            for i in range(n):
+                lower[at + i] = max(lower[at + i], bound.lower[i])
+                upper[at + i] = min(upper[at + i], bound.upper[i])
+    slew = any(b.input == "slew" for c in chain for b in c.bounds())
+    size = len(_INPUTS) * n if slew else (len(_INPUTS) - 1) * n
+    return lower[:size], upper[:size], slew
 
 
 def _floats(x: Vec | Sequence[float]) -> list[float]:

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from hilctl.checks import ALL_CHECKS
+from hilctl import checks
 from hilctl.recorder.reader import RunLog
 
 
@@ -92,7 +92,7 @@ def summarize(log: RunLog, settle_s: float = 2.0) -> dict[str, Any]:
         "max_abs_error_rad": _per_joint(c["e"], "max"),
         "max_abs_torque_nm": _per_joint(c["tau_cmd"], "max"),
         "torque_limit_nm": limit,
-        "watchdog": {chk.key: int(np.count_nonzero(flags & int(chk))) for chk in ALL_CHECKS},
+        "watchdog": {key: int(np.count_nonzero(flags & kind.bit)) for key, kind in checks.kinds().items()},
         "faults": [e for e in log.events if e.get("kind") == "fault"],
         "loop": {
             "lateness_p50_s": float(np.percentile(lateness, 50)) if len(lateness) else None,

@@ -3,18 +3,21 @@
 A profile says everything a deployment needs: the loop (``deployment``), the arm and its nominal
 model, the desired trajectory, the link behind the wire (each kind owns its options model:
 ``hilctl_drivers.link``), the driver's supervision, the controller and Kalman filter (each kind
-owns its model: ``hilctl.control.registry``), the host watchdogs, the recorder (``hilctl.recorder.options``),
+owns its model: ``hilctl.control.registry``), the host watchdogs (each check owns its options:
+``hilctl.checks``), the recorder (``hilctl.recorder.options``),
 realtime settings and, for simulations, the virtual arm (``sim``). Schema rules live here; the
 paper's conditions, feasibility and bus load are checked by ``hilctl.config.validate``.
 """
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import TYPE_CHECKING, Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from hilctl import checks
 from hilctl.bounds import FiniteFloat, NonNegativeFinite
+from hilctl.checks import WatchdogsFields
 from hilctl.config.plant import SimConfig, TwoLinkModelConfig, steps_per_period
 from hilctl.control import registry as controllers
 from hilctl.control.model import TwoLinkParams
@@ -24,11 +27,6 @@ from hilctl.control.trajectory import Sinusoid
 from hilctl.recorder.options import RecorderOptions
 from hilctl_drivers.echo import MAX_ECHO_AGE
 from hilctl_drivers.link import LinkConfig, link_kind
-
-Policy = Literal["off", "warn", "clamp", "trip"]
-"""off: not checked; warn: flag only; clamp: flag and limit the torque; trip: flag, latch, safe state."""
-FlagPolicy = Literal["off", "warn", "trip"]
-"""For checks where limiting the torque means nothing (tracking error, link, overruns, drive faults)."""
 
 
 class _Section(BaseModel):
@@ -172,97 +170,11 @@ class DriverConfig(_Section):
         return self
 
 
-class TorqueBoundCheck(_Section):
-    """|tau_i| > tau_N (the final saturation to tau_N happens whatever the policy)."""
-
-    # what a commanded torque above the joint's limit does
-    policy: Policy = "clamp"
-
-
-class TorqueSlewCheck(_Section):
-    """|tau_i(k) - tau_i(k-1)| / T above a slew rate; clamp rate-limits the command."""
-
-    # what a too-fast torque change does
-    policy: Policy = "warn"
-    # largest torque change per second
-    torque_slew_nm_per_s: FiniteFloat = Field(20_000.0, gt=0)
-
-
-class JointLimitCheck(_Section):
-    """Measured q outside [position_min_rad - margin, position_max_rad + margin]; clamp drops outward torque."""
-
-    # what a joint beyond its position limits does
-    policy: Policy = "trip"
-    # tolerance beyond the joint's limits before the check fires
-    margin_rad: FiniteFloat = Field(0.0, ge=0, le=10)
-
-
-class VelocityLimitCheck(_Section):
-    """|qdot_est_i| > the joint's velocity_limit_rad_s; clamp drops torque along the motion."""
-
-    # what an over-speed joint does
-    policy: Policy = "warn"
-
-
-class TrackingErrorCheck(_Section):
-    """|e_i| = |q_i - q_d,i| above a bound: the controller has lost the reference."""
-
-    # what a large tracking error does
-    policy: FlagPolicy = "trip"
-    # largest tolerated tracking error per joint
-    tracking_error_rad: FiniteFloat = Field(1.0, gt=0, le=100)
-
-
-class LinkLossCheck(_Section):
-    """Comm loss, sequence gap or silent heartbeat reported by the driver's link supervision."""
-
-    # what a link event does
-    policy: FlagPolicy = "trip"
-
-
-class OverrunCheck(_Section):
-    """k loop overruns (deadline already passed) in a row."""
-
-    # what k overruns in a row do
-    policy: FlagPolicy = "warn"
-    # how many consecutive overruns fire the check
-    overrun_k_in_a_row: int = Field(5, ge=1, le=100_000)
-
-
-class NonFiniteCheck(_Section):
-    """NaN or inf in the state or the torque: always zero torque and trip."""
-
-    # fixed: nothing sane can be sent after a NaN
-    policy: Literal["trip"] = "trip"
-
-
-class DriveFaultCheck(_Section):
-    """A drive reported a fault (EMCY) or left the enabled state."""
-
-    # what a drive fault does
-    policy: FlagPolicy = "trip"
-
-
-class ForeignCommanderCheck(_Section):
-    """A COMMAND, SYNC, ESTOP or enable the host did not send: a second commander on the bus."""
-
-    # what a foreign frame, a never-sent seq echo or an unasked re-enable does
-    policy: FlagPolicy = "trip"
-
-
-class WatchdogsConfig(_Section):
-    """One entry per ``hilctl.checks.Check`` (field name = ``Check.key``)."""
-
-    torque_bound: TorqueBoundCheck = TorqueBoundCheck()
-    torque_slew: TorqueSlewCheck = TorqueSlewCheck()
-    joint_limit: JointLimitCheck = JointLimitCheck()
-    velocity_limit: VelocityLimitCheck = VelocityLimitCheck()
-    tracking_error: TrackingErrorCheck = TrackingErrorCheck()
-    link_loss: LinkLossCheck = LinkLossCheck()
-    overrun: OverrunCheck = OverrunCheck()
-    non_finite: NonFiniteCheck = NonFiniteCheck()
-    drive_fault: DriveFaultCheck = DriveFaultCheck()
-    foreign_commander: ForeignCommanderCheck = ForeignCommanderCheck()
+if TYPE_CHECKING:
+    WatchdogsConfig = WatchdogsFields
+else:
+    # one entry per registered check (``hilctl.checks``), field name = the check's key
+    WatchdogsConfig = checks.section_model()
 
 
 class RealtimeConfig(_Section):

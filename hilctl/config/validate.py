@@ -28,6 +28,7 @@ from typing import Literal
 
 import numpy as np
 
+from hilctl import checks
 from hilctl.config.loader import LoadedProfile, load_profile
 from hilctl.config.profile import Profile
 from hilctl.control.conditions import gain_conditions, model_bounds, torque_budget, trajectory_torque
@@ -331,21 +332,12 @@ def _sim(p: Profile, report: ValidationReport) -> None:
         return
     traj = p.trajectory.sinusoid()
     q0 = p.sim.q0_rad if p.sim.q0_rad is not None else tuple(traj(0.0)[0])
-    e0 = np.asarray(q0) - traj(0.0)[0]
-    wd = p.watchdogs.tracking_error
     for i, j in enumerate(p.arm.joints):
         if not j.position_min_rad <= q0[i] <= j.position_max_rad:
             report.add(
                 "error",
                 f"sim.q0_rad.{i}",
                 f"{q0[i]:g} rad is outside {j.name}'s position limits [{j.position_min_rad:g}, {j.position_max_rad:g}]",
-            )
-        if wd.policy == "trip" and abs(e0[i]) > wd.tracking_error_rad:
-            report.add(
-                "error",
-                f"sim.q0_rad.{i}",
-                f"the initial tracking error {e0[i]:g} rad exceeds "
-                f"watchdogs.tracking_error.tracking_error_rad ({wd.tracking_error_rad:g}): trips in cycle 0",
             )
     if p.true_params() != p.nominal_params():
         horizon = _horizon_s(p)
@@ -365,10 +357,9 @@ def _sim(p: Profile, report: ValidationReport) -> None:
 
 
 def _watchdogs_and_network(p: Profile, report: ValidationReport) -> None:
-    if p.watchdogs.torque_bound.policy == "off":
-        report.add(
-            "warning", "watchdogs.torque_bound.policy", "off only hides the flag: torque is still saturated to tau_N"
-        )
+    for check in checks.kinds().values():
+        for severity, path, message in check.findings(p.watchdogs.of(check), p):
+            report.add(severity, path, message)
     wire = link_kind(p.link.kind).wire(p.link)
     if wire is None:
         return

@@ -14,7 +14,6 @@ import re
 from collections.abc import Sequence
 from typing import Any
 
-from hilctl.checks import Check
 from hilctl.recorder.process import Recorder
 from hilctl.watchdogs import Verdict, Watchdogs
 
@@ -32,7 +31,7 @@ class LoopEvents:
     def __init__(self, recorder: Recorder, watchdogs: Watchdogs) -> None:
         self._recorder = recorder
         self._watchdogs = watchdogs
-        self._active: dict[Check, tuple[int, float, float]] = {}  # check -> (cycles, start t, last summary t)
+        self._active: dict[str, tuple[int, float, float]] = {}  # check key -> (cycles, start t, last summary t)
         self.link_events = 0
 
     def link(self, events: Sequence[object], cycle: int, t_s: float) -> None:
@@ -56,8 +55,8 @@ class LoopEvents:
         flags = verdict.flags
         if not flags and not self._active:
             return
-        for check in Check:
-            fired = check in flags
+        for check, bit in self._watchdogs.bits:
+            fired = bool(flags & bit)
             episode = self._active.get(check)
             if fired and episode is None:
                 self._active[check] = (1, t_s, t_s)
@@ -82,10 +81,10 @@ class LoopEvents:
             )
 
     def _emit(
-        self, check: Check, state: str, cycle: int, t_s: float, cycles: int, message: str, since_s: float | None = None
+        self, check: str, state: str, cycle: int, t_s: float, cycles: int, message: str, since_s: float | None = None
     ) -> None:
         fields: dict[str, Any] = {
-            "check": check.key,
+            "check": check,
             "state": state,
             "cycles": cycles,
             "policy": self._watchdogs.policy(check),

@@ -76,10 +76,10 @@ def _watchdogs() -> Watchdogs:
     return Watchdogs(WatchdogsConfig(), joints, 1e-3)
 
 
-def _verdict(wd: Watchdogs, sample: JointSample) -> Check:
+def _verdict(wd: Watchdogs, sample: JointSample) -> int:
     z = np.zeros(2)
     v = wd.check(z, z, z, z, sample=sample)
-    assert v.trip is not None and v.trip.check is Check.FOREIGN_COMMANDER, v.trip
+    assert v.trip is not None and v.trip.check == "foreign_commander", v.trip
     return v.flags
 
 
@@ -95,7 +95,7 @@ def test_a_frame_on_the_wire_the_host_did_not_send(lockstep: Callable[..., Rig],
     assert k <= BOUND_CYCLES
     ev = next(e for e in sample.events if isinstance(e, ForeignFrame))
     assert ev.arbitration_id == frame.arbitration_id and ev.data_hex == frame.encode().hex()
-    assert Check.FOREIGN_COMMANDER in _verdict(_watchdogs(), sample)
+    assert _verdict(_watchdogs(), sample) & Check.FOREIGN_COMMANDER
 
 
 def test_a_latched_command_the_host_never_sent(lockstep: Callable[..., Rig]) -> None:  # noqa: F811
@@ -104,7 +104,7 @@ def test_a_latched_command_the_host_never_sent(lockstep: Callable[..., Rig]) -> 
     rig.host_bus.send(_msg(Command(1, 40.0, True, False, seq & 0xFF)))
     k, sample = _cycles_until(rig, ForeignCommand)
     assert k <= BOUND_CYCLES
-    assert Check.FOREIGN_COMMANDER in _verdict(_watchdogs(), sample)
+    assert _verdict(_watchdogs(), sample) & Check.FOREIGN_COMMANDER
 
 
 def _reenable(rig: Rig, node: int, session: int) -> None:
@@ -132,7 +132,7 @@ def test_an_echo_following_commander_is_detected_within_2_cycles(lockstep: Calla
     assert cycles <= BOUND_CYCLES  # latched at this SYNC, reported by its FEEDBACK
     ev = next(e for e in sample.events if isinstance(e, CommandMismatch))
     assert (ev.node, ev.sent_nm) == (1, 0.0) and ev.applied_nm == pytest.approx(-40.0, abs=0.1)
-    assert Check.FOREIGN_COMMANDER in _verdict(_watchdogs(), sample)
+    assert _verdict(_watchdogs(), sample) & Check.FOREIGN_COMMANDER
 
 
 def test_the_owner_clears_the_latch_by_its_reset_handshake(lockstep: Callable[..., Rig]) -> None:  # noqa: F811

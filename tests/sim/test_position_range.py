@@ -12,7 +12,6 @@ from typing import Any
 
 import numpy as np
 
-from hilctl.checks import Check
 from hilctl.config.profile import JointConfig, WatchdogsConfig
 from hilctl.watchdogs import Watchdogs
 from hilctl_drivers.base import DriveState
@@ -81,4 +80,4 @@ def test_a_position_beyond_the_encoder_range_is_a_drive_fault_0x7300(lockstep: R
     wd = Watchdogs(WatchdogsConfig(), joints, 1e-3)
     z = np.zeros(2)
     verdict = wd.check(z, z, z, z, sample=samples[k])
-    assert verdict.trip is not None and verdict.trip.check is Check.DRIVE_FAULT
+    assert verdict.trip is not None and verdict.trip.check == "drive_fault"

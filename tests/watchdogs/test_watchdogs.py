@@ -84,7 +84,7 @@ def test_torque_bound_saturates_whatever_the_policy(policy: str) -> None:
     assert bool(v.flags & Check.TORQUE_BOUND) == (policy != "off")
     assert (v.trip is not None) == (policy == "trip")
     if v.trip is not None:
-        assert v.trip.check is Check.TORQUE_BOUND and v.trip.joint == 0 and v.trip.bound == 40
+        assert v.trip.check == "torque_bound" and v.trip.joint == 0 and v.trip.bound == 40
 
 
 @pytest.mark.parametrize("policy", ["off", "warn", "clamp", "trip"])
@@ -152,7 +152,7 @@ def test_link_loss_from_driver_events(policy: str) -> None:
 def test_sequence_gap_fires_link_loss() -> None:
     w = dogs(link_loss={"policy": "trip"})
     v = run(w, events=(SeqGap(node=1, lag=3, t_ns=0),))
-    assert v.trip is not None and v.trip.check is Check.LINK_LOSS and "lags by 3" in v.trip.detail
+    assert v.trip is not None and v.trip.check == "link_loss" and "lags by 3" in v.trip.detail
 
 
 @pytest.mark.parametrize("policy", ["off", "warn", "trip"])
@@ -195,12 +195,12 @@ def test_non_finite_policy_cannot_be_relaxed() -> None:
 def test_trip_latches_first_cause_until_reset() -> None:
     w = dogs(torque_bound={"policy": "trip"}, tracking_error={"policy": "trip", "tracking_error_rad": 0.5})
     first = run(w, tau=[50.0, 0.0]).trip
-    assert first is not None and first.check is Check.TORQUE_BOUND and first.cycle == 0
+    assert first is not None and first.check == "torque_bound" and first.cycle == 0
     later = run(w, e=[1.0, 0.0], tau=[1.0, 1.0])
     assert later.trip == first and later.tau_nm.tolist() == [0.0, 0.0]
     assert later.flags & Check.TRACKING_ERROR  # later causes are still flagged
-    assert w.first_time(Check.TORQUE_BOUND) and w.counts[Check.TRACKING_ERROR] == 1
-    assert later.messages[Check.TRACKING_ERROR].startswith("joint 0: tracking error")
+    assert w.first_time("torque_bound") and w.counts["tracking_error"] == 1
+    assert later.messages["tracking_error"].startswith("joint 0: tracking error")
     assert later.tripped and later.cause == first.message
     w.reset()
     assert not w.tripped and run(w, tau=[1.0, 1.0]).tau_nm.tolist() == [1.0, 1.0]
@@ -211,7 +211,7 @@ def test_wrong_length_input_trips() -> None:
     w = dogs()
     v = w.check(np.zeros(3), Z, Z, Z)
     assert v.cause.startswith("non_finite")
-    assert v.trip is not None and v.trip.check is Check.NON_FINITE and "3 values" in v.trip.detail
+    assert v.trip is not None and v.trip.check == "non_finite" and "3 values" in v.trip.detail
 
 
 finite_or_not = st.one_of(
@@ -268,7 +268,7 @@ def test_quiet_cycles_report_no_messages_and_policy_is_readable() -> None:
     w = Watchdogs(WatchdogsConfig(), JOINTS, PERIOD)
     v = run(w, tau=[1.0, 1.0])
     assert not v.messages and not v.tripped and v.cause == ""
-    assert w.policy(Check.TORQUE_BOUND) == "clamp" and w.policy(Check.NON_FINITE) == "trip"
+    assert w.policy("torque_bound") == "clamp" and w.policy("non_finite") == "trip"
 
 
 def test_a_trip_names_the_joint_of_the_node_its_message_names() -> None:
