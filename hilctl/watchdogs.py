@@ -107,7 +107,8 @@ class Watchdogs:
             node_ids=tuple(j.node_id for j in joints),
             period_s=period_s,
         )
-        self.kinds = checks.kinds()
+        # the checks the section has (a check registered after the profile model was built is not)
+        self.kinds = {key: checks.get(key) for key in type(cfg).model_fields}
         #: (key, bit) of every check, bits as plain ints (IntFlag's & is slow)
         self.bits = tuple((key, int(kind.bit)) for key, kind in self.kinds.items())
         guards: list[GuardCheck] = []
