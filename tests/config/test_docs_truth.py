@@ -16,6 +16,8 @@ from pathlib import Path
 import pytest
 from pydantic import BaseModel
 
+from hilctl.checks import kinds as check_kinds
+from hilctl.checks import section_model
 from hilctl.cli import _parser
 from hilctl.cli_support import subparsers
 from hilctl.config.profile import Profile
@@ -91,10 +93,11 @@ def _models(annotation: object) -> Iterator[type[BaseModel]]:
 
 
 def _section_models() -> dict[str, list[type[BaseModel]]]:
-    """Each profile section's models; the registries' kinds for ``controller`` and ``link``."""
+    """Each profile section's models; the registries' kinds for ``controller``, ``link`` and ``watchdogs``."""
     out = {name: list(_models(f.annotation)) for name, f in Profile.model_fields.items()}
     out["controller"] = [k.params for k in kinds().values()]
     out["link"] = [k.options for k in link_kinds().values()]
+    out["watchdogs"] = [section_model()]
     return out
 
 
@@ -151,6 +154,8 @@ def test_the_model_walk_sees_the_registered_kinds() -> None:
     sections = _section_models()
     assert _resolves(sections["controller"], ["K1"]) and _resolves(sections["controller"], ["kp"])
     assert _resolves(sections["link"], ["bus", "zenoh", "tls", "peer_common_name"])
+    assert set(section_model().model_fields) == set(check_kinds()) and len(check_kinds()) >= 10
+    assert _resolves(sections["watchdogs"], ["overrun", "overrun_k_in_a_row"])
     assert not _resolves(sections["deployment"], ["rate"])
     assert isinstance(typing.get_args(Profile.model_fields["sim"].annotation), tuple)
     assert types.NoneType in typing.get_args(Profile.model_fields["sim"].annotation)
