@@ -7,6 +7,8 @@ deployment:
   rate_hz: 1000
   duration_s: 20
 
+# the arm and (in sim) the plant of the nominal case, described here once: the other sim profiles
+# extend this one and say only what they change (docs/profiles.md, "extends")
 arm:
   joints:
     - {name: shoulder, node_id: 1, torque_limit_nm: 40, position_min_rad: -3.14159, position_max_rad: 3.14159, velocity_limit_rad_s: 10}

@@ -2,40 +2,10 @@ description: >-
   Baseline on the nominal case: the robust adaptive stand-in for the paper's reference 38
   (Slotine-Li adaptive + PD + tanh robust term, SPEC 4) fed by the same ESO, 1 kHz realtime, 20 s.
 
-deployment:
-  name: sim-robust
-  rate_hz: 1000
-  duration_s: 20
+# sim-nominal (its arm, plant and link) under the robust adaptive baseline
+extends: sim-nominal
 
-arm:
-  joints:
-    - {name: shoulder, node_id: 1, torque_limit_nm: 40, position_min_rad: -3.14159, position_max_rad: 3.14159, velocity_limit_rad_s: 10}
-    - {name: elbow, node_id: 2, torque_limit_nm: 40, position_min_rad: -3.14159, position_max_rad: 3.14159, velocity_limit_rad_s: 10}
-  # the datasheet values the paper calls Kinova Gen2's (section 6)
-  model: {kind: two-link, m1_kg: 1.7, m2_kg: 2.0, l1_m: 0.41, l2_m: 0.41, viscous_nms: 0.5, g_m_s2: 9.8}
-
-# q_d = [sin 0.5t, cos 0.5t]
-trajectory:
-  amplitude_rad: [1.0, 1.0]
-  omega_rad_s: [0.5, 0.5]
-  phase_rad: [0.0, 1.5707963267948966]
-  offset_rad: [0.0, 0.0]
-
-# the virtual arm in its own process, on the kernel-socket virtual CAN bus in a 0700 directory of
-# the deployment (bus: zenoh for the Zenoh bus with mutual TLS; --lockstep switches to the
-# in-process arm on simulated time)
-link:
-  kind: sim-own-process
-  bus: unix
-  channel: hil0
-
-driver:
-  # two Python processes on a shared 2-core machine: a process may stall several ms now and then
-  # (docs/profiles.md, "Link thresholds"); 15 silent SYNCs still end inside the drive watchdog's
-  # 20 ms. A real arm keeps 3 and 10 (kinova-gen2).
-  feedback_timeout_cycles: 15
-  stale_feedback_cycles: 15
-  max_seq_lag: 2
+deployment: {name: sim-robust}
 
 # SPEC 4 gains; velocity from the same ESO as the proposed controller (fair comparison)
 controller:
@@ -53,35 +23,3 @@ controller:
   theta: 0.7
   beta: 1.5
   observer_init: first-measurement
-
-# the simulation's sensor is ideal: the controller sees the measured q
-filter: {enabled: false}
-
-watchdogs:
-  torque_bound: {policy: clamp}
-  torque_slew: {policy: warn, torque_slew_nm_per_s: 20000}
-  joint_limit: {policy: trip, margin_rad: 0.0}
-  velocity_limit: {policy: warn}
-  tracking_error: {policy: trip, tracking_error_rad: 1.0}
-  link_loss: {policy: trip}
-  overrun: {policy: warn, overrun_k_in_a_row: 5}
-  non_finite: {policy: trip}
-  drive_fault: {policy: trip}
-
-recorder:
-  out_dir: logs
-  can: false
-
-# best effort: refused settings are reported as warnings, the run goes on. The loop thread runs
-# SCHED_FIFO 80 and the arm process (the drives' firmware) 81, both blocking once a cycle; the
-# recorder and every other thread stay at normal priority (docs/profiles.md, "realtime")
-realtime: {sched_fifo: true, priority: 80, mlockall: true, cpu_affinity: null}
-
-sim:
-  mass_scale: 1.0
-  length_scale: 1.0
-  # the paper's q(0); q_d(0) = [0, 1]
-  q0_rad: [0.5, 0.5]
-  disturbance: null
-  sensor_noise: {position_std_rad: 0.0}
-  seed: 0

@@ -3,91 +3,10 @@ description: >-
   15 s, saturation at 40 Nm. Relaxes: the joint-limit check (warns; the infeasible case leaves the
   workspace, sim-uncertain trips at about 1 s) and the tracking-error check (warns).
 
-deployment:
-  name: sim-uncertain-paper
-  rate_hz: 1000
-  duration_s: 20
+# sim-uncertain (its plant, noise and gains), run to its end
+extends: sim-uncertain
 
-arm:
-  joints:
-    - {name: shoulder, node_id: 1, torque_limit_nm: 40, position_min_rad: -3.14159, position_max_rad: 3.14159, velocity_limit_rad_s: 10}
-    - {name: elbow, node_id: 2, torque_limit_nm: 40, position_min_rad: -3.14159, position_max_rad: 3.14159, velocity_limit_rad_s: 10}
-  # the datasheet values the paper calls Kinova Gen2's (section 6)
-  model: {kind: two-link, m1_kg: 1.7, m2_kg: 2.0, l1_m: 0.41, l2_m: 0.41, viscous_nms: 0.5, g_m_s2: 9.8}
-
-# q_d = [sin 0.5t, cos 0.5t]
-trajectory:
-  amplitude_rad: [1.0, 1.0]
-  omega_rad_s: [0.5, 0.5]
-  phase_rad: [0.0, 1.5707963267948966]
-  offset_rad: [0.0, 0.0]
-
-# the virtual arm in its own process, on the kernel-socket virtual CAN bus in a 0700 directory of
-# the deployment (bus: zenoh for the Zenoh bus with mutual TLS; --lockstep switches to the
-# in-process arm on simulated time)
-link:
-  kind: sim-own-process
-  bus: unix
-  channel: hil0
-
-driver:
-  # two Python processes on a shared 2-core machine: a process may stall several ms now and then
-  # (docs/profiles.md, "Link thresholds"); 15 silent SYNCs still end inside the drive watchdog's
-  # 20 ms. A real arm keeps 3 and 10 (kinova-gen2).
-  feedback_timeout_cycles: 15
-  stale_feedback_cycles: 15
-  max_seq_lag: 2
-
-# section 6 gains; k = (3, 3, 1) and B_f = 50 per SPEC 3 items 1 and 3
-controller:
-  kind: eso-rbf
-  K1: [1.8, 1.8]
-  K2: [49.8, 49.8]
-  alpha: 11
-  beta: 1.5
-  iota: [0.5, 0.5]
-  tau_n_nm: 40
-  gamma: 30
-  rho: 0.001
-  p: 1.5
-  n_neurons: 30
-  theta: 0.7
-  l: 130
-  eso_gains: [3, 3, 1]
-  # B_f = 200 for the non-ideal case (SPEC 3 item 3)
-  b_f: 200
-  # X1-hat(0) = q(0): the paper's X1-hat(0) = 0 gives a 80-106 Nm transient (SPEC 3 item 14)
-  observer_init: first-measurement
-
-# the simulation's sensor is ideal: the controller sees the measured q
-filter: {enabled: false}
+deployment: {name: sim-uncertain-paper}
 
 watchdogs:
-  torque_bound: {policy: clamp}
-  torque_slew: {policy: warn, torque_slew_nm_per_s: 20000}
-  joint_limit: {policy: warn, margin_rad: 0.0}
-  velocity_limit: {policy: warn}
-  tracking_error: {policy: warn, tracking_error_rad: 1.0}
-  link_loss: {policy: trip}
-  overrun: {policy: warn, overrun_k_in_a_row: 5}
-  non_finite: {policy: trip}
-  drive_fault: {policy: trip}
-
-recorder:
-  out_dir: logs
-  can: false
-
-# best effort: refused settings are reported as warnings, the run goes on. The loop thread runs
-# SCHED_FIFO 80 and the arm process (the drives' firmware) 81, both blocking once a cycle; the
-# recorder and every other thread stay at normal priority (docs/profiles.md, "realtime")
-realtime: {sched_fifo: true, priority: 80, mlockall: true, cpu_affinity: null}
-
-sim:
-  mass_scale: 1.5
-  length_scale: 1.5
-  # the paper's q(0); q_d(0) = [0, 1]
-  q0_rad: [0.5, 0.5]
-  # tau_plant = sat(tau) + w, w ~ N(5, 5) per 1 ms step and joint (SPEC 3 item 16)
-  disturbance: {kind: gaussian, mean_nm: 5.0, variance_nm2: 5.0, start_s: 15.0}
-  sensor_noise: {position_std_rad: 0.0}
-  seed: 0
+  joint_limit: {policy: warn}

@@ -1,5 +1,11 @@
 """Load a profile by shipped name or path, apply ``--set key.path=value`` overrides, report errors.
 
+A profile may say ``extends: BASE`` (a shipped profile's name, or a path relative to the file) and
+then holds only what differs: its sections are merged over the base's, mapping by mapping (a
+mapping whose ``kind`` differs from the base's replaces it whole, as do lists and values, ``null``
+included). So the shipped sim profiles describe the arm and the plant once (``sim-nominal``,
+``sim-uncertain``) and each says what it changes.
+
 Every problem becomes one line ``FILE: field.path: reason`` in a ``ProfileError`` (no traceback
 text), so ``hilctl validate`` and ``hilctl run`` can print it as is and exit 1.
 """
@@ -25,6 +31,10 @@ from hilctl.config.profile import Profile
 from hilctl.exceptions import ProfileError
 
 _SHIPPED_PACKAGE = "hilctl.configs"
+#: the key that names a profile's base; read by the loader, never part of the model
+EXTENDS = "extends"
+#: how many bases a chain may have (a profile extending itself through others is refused anyway)
+MAX_EXTENDS = 8
 
 
 @dataclass(frozen=True)
@@ -100,6 +110,55 @@ def _read_yaml(path: Path) -> dict[str, Any]:
     if not isinstance(data, dict):
         raise ProfileError(f"{path}: a profile is a mapping of sections, got {type(data).__name__}")
     return data
+
+
+def merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    """``over`` laid on ``base``: mappings merge key by key, unless their ``kind`` differs (then, like
+    lists and values, ``over``'s replaces ``base``'s)."""
+    out = dict(base)
+    for key, value in over.items():
+        below = out.get(key)
+        if (
+            isinstance(value, dict)
+            and isinstance(below, dict)
+            and value.get("kind", below.get("kind")) == below.get("kind")
+        ):
+            out[key] = merge(below, value)
+        else:
+            out[key] = value
+    return out
+
+
+def _base_path(name: str, child: Path) -> Path:
+    """The file ``extends: name`` means in ``child``: a shipped profile, else a path beside the child."""
+    shipped = _shipped_dir() / f"{name}.yaml"
+    if "/" not in name and not name.endswith((".yaml", ".yml")) and shipped.is_file():
+        return shipped
+    path = child.parent / name
+    if path.is_file():
+        return path
+    raise ProfileError(
+        f"{child}: {EXTENDS}: {name!r} is neither a shipped profile ({', '.join(shipped_names())}) "
+        f"nor a file beside {child.name}"
+    )
+
+
+def read_resolved(path: Path, chain: tuple[Path, ...] = ()) -> dict[str, Any]:
+    """The profile file as data, its ``extends`` chain merged in (base first)."""
+    data = _read_yaml(path)
+    if EXTENDS not in data:
+        return data
+    name = data.pop(EXTENDS)
+    if not isinstance(name, str) or not name.strip():
+        raise ProfileError(f"{path}: {EXTENDS}: a profile name or a file path, got {name!r}")
+    base = _base_path(name, path)
+    here = (*chain, path.resolve())
+    if base.resolve() in here:
+        cycle = " -> ".join(p.name for p in (*here, base))
+        raise ProfileError(f"{path}: {EXTENDS}: {name!r} closes a cycle ({cycle})")
+    if len(here) > MAX_EXTENDS:
+        raise ProfileError(f"{path}: {EXTENDS}: more than {MAX_EXTENDS} bases in a chain")
+    return merge(read_resolved(base, here), data)
 
 
 def apply_override(data: dict[str, Any], override: str) -> None:
@@ -178,8 +237,7 @@ def error_lines(exc: ValidationError, data: dict[str, Any], source: str) -> list
 def load_profile(name_or_path: str, overrides: Sequence[str] = ()) -> LoadedProfile:
     """Read, override and validate a profile; any problem raises ``ProfileError`` listing all of them."""
     path, name = resolve(name_or_path)
-    raw = _read_yaml(path)
-    data = copy.deepcopy(raw)
+    data = copy.deepcopy(read_resolved(path))
     problems = []
     for o in overrides:
         try:
@@ -203,7 +261,7 @@ def list_profiles() -> list[tuple[str, str]]:
     """(name, description) of every shipped profile."""
     out = []
     for name in shipped_names():
-        data = _read_yaml(_shipped_dir() / f"{name}.yaml")
+        data = read_resolved(_shipped_dir() / f"{name}.yaml")
         out.append((name, str(data.get("description", "")).strip()))
     return out
 

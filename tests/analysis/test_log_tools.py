@@ -150,7 +150,7 @@ def test_identify_out_is_an_arm_model_the_loader_accepts(
     report = _json(capsys, ["identify", str(fits["sim-uncertain-mass"]), "--out", str(out), "--json"])
     section = yaml.safe_load(out.read_text())["arm"]["model"]
     profile = yaml.safe_load((Path(load_profile("sim-uncertain-mass").source_path)).read_text())
-    profile["arm"]["model"] = section
+    profile.setdefault("arm", {})["model"] = section  # a profile that extends another holds only what differs
     path = tmp_path / "identified.yaml"
     path.write_text(yaml.safe_dump(profile))
     model = load_profile(str(path)).profile.arm.model
