@@ -6,7 +6,7 @@ Two input sets: a quiet cycle (nothing fires: the common case) and the scripted 
 ``hilctl/watchdogs.py`` is read with ``git show`` and run against this tree's profile models.
 Prints figures; asserts nothing.
 
-Run: PYTHONPATH=. python bench/bench_watchdogs.py [--against REV] [--rounds N]
+Run: PYTHONPATH=. python bench/bench_watchdogs.py [--against REV] [--rounds N] [--joints 1..7]
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from hilctl.config.profile import WatchdogsConfig
+from hilctl.config.profile import JointConfig, WatchdogsConfig
 from hilctl.watchdogs import Watchdogs
 from hilctl_drivers.base import DriveState
 from tests.watchdogs import scenario
@@ -41,17 +41,23 @@ def _revision(rev: str) -> Any:
     return module.Watchdogs
 
 
-def _inputs(quiet: bool, n: int) -> list[scenario.Inputs]:
+def _joints(n: int) -> tuple[JointConfig, ...]:
+    """``n`` joints with the scenario's unequal limits, repeated."""
+    base = scenario.JOINTS
+    return tuple(base[i % len(base)].model_copy(update={"name": f"j{i}", "node_id": i + 1}) for i in range(n))
+
+
+def _inputs(quiet: bool, n: int, joints: int) -> list[scenario.Inputs]:
     rng = np.random.default_rng(3)
     out = []
-    tau = [0.0] * len(scenario.JOINTS)
+    tau = [0.0] * joints
     while len(out) < n:
-        x = scenario.Inputs(rng, len(scenario.JOINTS), tau)
+        x = scenario.Inputs(rng, joints, tau)
         tau = [min(max(t, -30.0), 30.0) if np.isfinite(t) else 0.0 for t in x.tau.tolist()]
         if quiet:
             x.q, x.qdot, x.error, x.tau = x.q * 0.1, x.qdot * 0.1, x.error * 0.1, x.tau * 0.1
             x.sample.events.clear()
-            x.sample.states = (DriveState.ENABLED,) * len(scenario.JOINTS)
+            x.sample.states = (DriveState.ENABLED,) * joints
             x.overruns = 0
         out.append(x)
     return out
@@ -76,16 +82,18 @@ def main() -> None:
     ap.add_argument("--against", default="main", help="git revision to compare with (default main)")
     ap.add_argument("--rounds", type=int, default=6, help="interleaved rounds per input set")
     ap.add_argument("--cycles", type=int, default=5000, help="cycles per round")
+    ap.add_argument("--joints", type=int, default=3, choices=range(1, 8), help="joints of the arm (1..7)")
     args = ap.parse_args()
     impls = {"tree": Watchdogs, args.against: _revision(args.against)}
     cfg = WatchdogsConfig.model_validate(scenario.POLICIES["warn"])
-    print(f"load average {os.getloadavg()[0]:.1f}; {len(scenario.JOINTS)} joints; {args.cycles} cycles a round")
+    joints = _joints(args.joints)
+    print(f"load average {os.getloadavg()[0]:.1f}; {args.joints} joints; {args.cycles} cycles a round")
     for label, quiet in (("quiet cycle", True), ("fault scenario (warn)", False)):
-        xs = _inputs(quiet, args.cycles)
+        xs = _inputs(quiet, args.cycles, args.joints)
         ns: dict[str, list[int]] = {k: [] for k in impls}
         for _ in range(args.rounds):
             for name, cls in impls.items():
-                ns[name].extend(_time(cls(cfg, scenario.JOINTS, scenario.PERIOD_S), xs))
+                ns[name].extend(_time(cls(cfg, joints, scenario.PERIOD_S), xs))
         med = {k: float(np.median(v)) / 1e3 for k, v in ns.items()}
         p99 = {k: float(np.percentile(v, 99)) / 1e3 for k, v in ns.items()}
         cells = "  ".join(f"{k}: median {med[k]:.2f} us p99 {p99[k]:.2f} us" for k in impls)
