@@ -221,9 +221,7 @@ class Watchdogs:
             self._sticky = sticky
 
         prev = self._prev
-        x = qs + vs + es + out
-        if self._slew:
-            x += map(sub, out, prev)
+        x = [*qs, *vs, *es, *out, *map(sub, out, prev)] if self._slew else [*qs, *vs, *es, *out]
         if all(map(le, self._lower, x)) and all(map(le, x, self._upper)):
             return self._finish(out)  # within every bound (the final saturation's too): nothing fires
         limit, chain = self._limit, self._chain_calls
