@@ -9,6 +9,10 @@ and the controller's own right-hand side (``FalEso.deriv``, eq. 21, eq. 31 with 
 projection; the stand-in's ``_deriv``) the states' rates. The torque noise w is held over each
 physics step of the profile (1 ms), as in the other readings.
 
+That pure-Python path (``compiled=False``) is the definition; by default the same loop runs as
+one numba kernel (``hilctl_sim.continuous_kernel``: ~8 s of a 30 s run become ~0.2 s), held equal
+to it by the tests.
+
 Sampled filters (the Kalman front end, PID at 100 Hz) have no continuous form: ``NotContinuous``.
 """
 
@@ -24,7 +28,7 @@ import numpy as np
 from hilctl.control.base import Controller
 from hilctl.control.eso import observer_input
 from hilctl.control.eso_rbf import EsoRbfController
-from hilctl.control.model import TwoLinkParams
+from hilctl.control.model import TwoLinkModel, TwoLinkParams
 from hilctl.control.robust_adaptive import RobustAdaptiveController
 from hilctl_sim.closed_loop import Arr, ClosedLoopResult, Scenario
 from hilctl_sim.plant import MujocoArm
@@ -107,9 +111,19 @@ def continuous_form(ctrl: Controller) -> tuple[Arr, Torque, Rates]:
 
 
 def run_continuous(
-    ctrl: Controller, scenario: Scenario, nominal: TwoLinkParams | None = None, step_s: float = DEFAULT_STEP_S
+    ctrl: Controller,
+    scenario: Scenario,
+    nominal: TwoLinkParams | None = None,
+    step_s: float = DEFAULT_STEP_S,
+    compiled: bool = True,
 ) -> ClosedLoopResult:
-    """Integrate plant and controller as one ODE; rows at the scenario's sample instants."""
+    """Integrate plant and controller as one ODE; rows at the scenario's sample instants.
+
+    ``compiled``: the numba kernel for the 2-link controllers it knows (else, or when False, the
+    pure-Python path through ``compute`` and MuJoCo).
+    """
+    if compiled and isinstance(getattr(ctrl, "model", None), TwoLinkModel):
+        return _run_kernel(ctrl, scenario, nominal, step_s)
     plant = MujocoArm(scenario.plant_params(nominal), scenario.physics_dt_s)
     m, d = plant.model, plant.data
     n = plant.n
@@ -180,3 +194,79 @@ def run_continuous(
                 break
     wall = time.perf_counter() - wall0
     return ClosedLoopResult.from_samples(ctrl.label, scenario, t_arr, out, nn, done, diverged_at, wall)
+
+
+def _constants(ctrl: Controller, plant: TwoLinkParams, lim: Arr) -> tuple[int, Arr, Arr, Arr]:
+    """(kind, P, V, zmat) of the kernel for ``ctrl`` (its continuous form checked first)."""
+    from hilctl_sim import continuous_kernel as ck
+
+    continuous_form(ctrl)  # NotContinuous for what has none
+    assert isinstance(ctrl, (EsoRbfController, RobustAdaptiveController))
+    P, V = np.zeros(ck.P_LEN), np.zeros((ck.V_LEN, 2))
+    model = ctrl.model
+    assert isinstance(model, TwoLinkModel)
+    P[ck.P_NA : ck.P_NVISC + 1] = model.coefficients
+    P[ck.P_TA : ck.P_TVISC + 1] = TwoLinkModel(plant).coefficients
+    eso = ctrl.eso
+    P[ck.P_L2 : ck.P_TH3 + 1] = (eso.l2, eso.c1, eso.c2, eso.c3, eso.b_f, *eso.th)
+    P[ck.P_A00 : ck.P_PROJECT + 1] = (*eso._a, eso.S2, eso.r2_inside, float(eso.project))
+    traj = ctrl.trajectory
+    V[ck.V_AMP], V[ck.V_OMEGA] = traj.amplitude_rad, traj.omega_rad_s
+    V[ck.V_PHASE], V[ck.V_OFFSET], V[ck.V_LIM] = traj.phase_rad, traj.offset_rad, lim
+    if isinstance(ctrl, EsoRbfController):
+        p = ctrl.params
+        P[ck.P_A : ck.P_CLIP + 1] = (ctrl.a, p.alpha, p.rho, p.gamma, float(p.nn_clip))
+        V[ck.V_K1], V[ck.V_K2], V[ck.V_BOUND] = ctrl.K1, ctrl.K2, ctrl.nn_bound
+        return ck.ESO_RBF, P, V, np.ascontiguousarray(ctrl._zmat)
+    r = ctrl.params
+    P[ck.P_LAM : ck.P_GZ + 1] = (ctrl.lam, r.kp, r.kd, r.kr, r.k_beta, r.gamma_q, r.gamma_z)
+    return ck.ROBUST, P, V, np.zeros((3, 0))
+
+
+def _run_kernel(ctrl: Controller, scenario: Scenario, nominal: TwoLinkParams | None, step_s: float) -> ClosedLoopResult:
+    """``run_continuous`` through the numba kernel: the same rows, draws and divergence rule."""
+    from hilctl_sim import continuous_kernel as ck
+
+    n = 2
+    q0 = np.array(scenario.q0, dtype=float)
+    if ctrl.n != n or len(q0) != n:
+        raise ValueError(f"controller has {ctrl.n} joints, the continuous kernel's plant {n}, q0 {len(q0)}")
+    ctrl.reset(0.0, q0)
+    x_ctrl, _, _ = continuous_form(ctrl)
+    lim = np.full(n, np.inf)
+    if scenario.saturation_nm is not None:
+        lim = np.broadcast_to(np.asarray(scenario.saturation_nm, float), n).copy()
+    kind, P, V, zmat = _constants(ctrl, scenario.plant_params(nominal), lim)
+    physics = scenario.physics_dt_s
+    sub = max(1, round(physics / step_s))
+    period = 1.0 / scenario.rate_hz
+    steps = round(period / physics)
+    n_samples = round(scenario.duration_s * scenario.rate_hz)
+    t_arr: Arr = np.arange(n_samples, dtype=np.float64) * period
+    wdist = np.zeros((n_samples * steps, n))
+    dist = scenario.disturbance
+    if dist is not None:
+        tj = (t_arr[:, None] + np.arange(steps) * physics).ravel()
+        on = tj >= dist.start_s
+        draws = np.random.default_rng(scenario.seed).normal(dist.mean_nm, math.sqrt(dist.variance_nm2), (on.sum(), n))
+        wdist[on] = dist.factor * draws
+    x = np.concatenate([q0, np.zeros(n), x_ctrl])
+    rec = np.full((n_samples, ck.O_LEN), np.nan)
+    wall0 = time.perf_counter()
+    with np.errstate(all="ignore"):
+        done, at = ck.integrate(
+            kind, x, P, V, zmat, wdist, t_arr, steps, sub, physics, period, scenario.diverge_rad, rec
+        )
+    wall = time.perf_counter() - wall0
+    q, q_d = rec[:, ck.O_Q : ck.O_Q + n], rec[:, ck.O_QD : ck.O_QD + n]
+    out = {
+        "q": q,
+        "q_d": q_d,
+        "e": q - q_d,
+        "v": rec[:, ck.O_X2 : ck.O_X2 + n],
+        "tc": rec[:, ck.O_TC : ck.O_TC + n],
+        "ta": rec[:, ck.O_TA : ck.O_TA + n],
+        "chi": rec[:, ck.O_CHI : ck.O_CHI + n],
+    }
+    diverged_at = None if at < 0 else float(at)
+    return ClosedLoopResult.from_samples(ctrl.label, scenario, t_arr, out, rec[:, ck.O_NN], done, diverged_at, wall)

@@ -9,10 +9,12 @@ from typing import Any
 import numpy as np
 import pytest
 
+from hilctl.config.plant import GaussianTorqueNoise
 from hilctl.control.eso_rbf import EsoRbfController
 from hilctl.control.model import TwoLinkModel
-from hilctl.control.params import EsoRbfParams, KalmanParams, PidParams
+from hilctl.control.params import EsoRbfParams, KalmanParams, PidParams, RobustAdaptiveParams
 from hilctl.control.pid import PidController
+from hilctl.control.robust_adaptive import RobustAdaptiveController
 from hilctl.control.trajectory import Sinusoid
 from hilctl_sim.closed_loop import ClosedLoopResult, Scenario
 from hilctl_sim.continuous import NotContinuous, run_continuous
@@ -66,6 +68,44 @@ def test_halving_the_step_moves_no_window_metric_by_one_percent() -> None:
         _window_metrics(fine.t, fine.e, fine.tau_cmd, fine.vel_est_error),
     ):
         np.testing.assert_allclose(a, b, rtol=0.01)
+
+
+NON_IDEAL = Scenario(
+    duration_s=0.6,
+    mass_scale=1.5,
+    length_scale=1.5,
+    saturation_nm=40.0,
+    disturbance=GaussianTorqueNoise(mean_nm=5.0, variance_nm2=5.0, start_s=0.2, sign="subtract"),
+)
+
+
+@pytest.mark.parametrize("scenario", [Scenario(duration_s=0.6), NON_IDEAL], ids=["nominal", "non-ideal"])
+@pytest.mark.parametrize(
+    ("kind", "init"), [("eso-rbf", "zero"), ("eso-rbf", "first-measurement"), ("robust", "first-measurement")]
+)
+def test_the_compiled_kernel_equals_the_pure_python_loop(scenario: Scenario, kind: str, init: str) -> None:
+    """The numba kernel against compute() + MuJoCo at every stage: the same rows to round-off.
+
+    Saturation, the disturbance's draws and sign, the ESO projection and the NN projection (the
+    paper-literal start drives both) are all on the path. The robust stand-in's tanh(s / 0.002)
+    amplifies a 1e-15 change of its start to 1e-6 after its zero-start transient (the pure-Python
+    loop does that to itself), so it is held from the first measurement.
+    """
+
+    def ctrl() -> EsoRbfController | RobustAdaptiveController:
+        if kind == "eso-rbf":
+            eso = EsoRbfParams(observer_init=init, core="reference")
+            return EsoRbfController(eso, TwoLinkModel(), Sinusoid(), 1e-3, OFF)
+        params = RobustAdaptiveParams(observer_init=init, core="reference")
+        return RobustAdaptiveController(params, TwoLinkModel(), Sinusoid(), 1e-3, OFF)
+
+    python, kernel = run_continuous(ctrl(), scenario, compiled=False), run_continuous(ctrl(), scenario)
+    assert len(kernel.t) == len(python.t) == 600 and not kernel.diverged
+    for name in ("q", "q_d", "e", "vel_est_error", "tau_cmd", "tau_applied", "nn_norm", "chi"):
+        a, b = getattr(python, name), getattr(kernel, name)
+        np.testing.assert_allclose(b, a, rtol=1e-11, atol=1e-11 * max(1.0, float(np.abs(a).max())), err_msg=name)
+    if scenario.saturation_nm is not None:
+        assert np.abs(kernel.tau_applied).max() <= 40.0 < np.abs(kernel.tau_cmd).max()
 
 
 def test_sampled_controllers_have_no_continuous_reading() -> None:
