@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 from hilctl.analysis import commands as log_tools
+from hilctl.campaign.log_modes import LOG_HELP, LOG_MODES
 from hilctl.cli_support import (
     MissingExtra,
     SuggestingParser,
@@ -140,7 +141,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=int, metavar="N", help="worker processes (default: the CPUs available)")
     p.add_argument("--set", action="append", default=[], metavar="PATH=VALUE", help="override every run (repeatable)")
     p.add_argument("--seeds", type=int, default=1, metavar="N", help="seeds of noisy runs: mean and 95 %% interval")
-    p.add_argument("--log", choices=["full", "none"], default="full", help="none: keep no MCAP, metrics only")
+    p.add_argument("--log", choices=LOG_MODES, default="full", help=LOG_HELP)
     p.add_argument("--json", action="store_true", help="print the claims and file paths as one JSON object")
 
     p = sub.add_parser("sweep", help="run a campaign over profile fields and seeds: results table, maps, gain search")
@@ -152,7 +153,7 @@ def _parser() -> argparse.ArgumentParser:
         "--cluster", metavar="ADDRESS|local", help="a Dask scheduler address, or 'local' for a loopback cluster"
     )
     p.add_argument("--out", type=Path, metavar="DIR", help="output folder (default: logs/sweeps/NAME)")
-    p.add_argument("--log", choices=["full", "none"], default="full", help="none: keep no MCAP, metrics only")
+    p.add_argument("--log", choices=LOG_MODES, default="full", help=LOG_HELP)
     p.add_argument("--json", action="store_true", help="print the outcome and file paths as one JSON object")
 
     # these two parse their own options (``hilctl sim-arm --help``): see ``main``

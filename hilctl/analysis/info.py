@@ -25,6 +25,7 @@ from hilctl.analysis.profiles import profile_hash, stored_text
 from hilctl.analysis.summary import link_event_counts
 from hilctl.exceptions import RecorderError
 from hilctl.recorder import ros2
+from hilctl.recorder.decimate import decimation_of
 from hilctl.recorder.reader import read_log, resolve_segments
 from hilctl.recorder.writer import CYCLE_TOPIC, EVENTS_TOPIC, LEGACY_EVENTS_TOPIC, META_RESULT, META_RUN
 
@@ -142,7 +143,8 @@ def log_info(path: Path) -> dict[str, Any]:
     rate = float(run["rate_hz"]) if "rate_hz" in run else None
     text = stored_text(acc["attachment_data"])
     states = [e["state"] for e in acc["events"] if e.get("kind") == "state" and "state" in e]
-    duration = cycles / rate if rate else span_s
+    every = decimation_of(acc["metadata"])  # a decimated log's cycle stands for N
+    duration = cycles * every / rate if rate else span_s
     for row in acc["channels"].values():
         row["rate_hz"] = row["messages"] / duration if duration > 0 else None
     if not result:
@@ -162,6 +164,7 @@ def log_info(path: Path) -> dict[str, Any]:
         "duration_s": duration,
         "cycles": cycles,
         "rate_hz": rate,
+        "decimation": every,
         "chunks": acc["chunks"],
         "channels": dict(sorted(acc["channels"].items())),
         "attachments": acc["attachments"],
@@ -203,6 +206,7 @@ def format_info(info: dict[str, Any]) -> list[str]:
         f"End:          {info['end']}",
         f"Duration:     {info['duration_s']:.3f} s",
         f"Cycles:       {info['cycles']}{rate}"
+        + (f" (decimated: 1 cycle in {info['decimation']} kept)" if info.get("decimation", 1) > 1 else "")
         + (f", {dropped} dropped" if dropped is not None else ", dropped: unknown"),
         f"Exit:         {ex['reason'] or 'no final record'}"
         + (f", final state {ex['final_state']}" if ex["final_state"] else ""),

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from hilctl.checks import ALL_CHECKS
+from hilctl.recorder.decimate import decimation_of
 from hilctl.recorder.reader import RunLog
 
 
@@ -56,13 +57,18 @@ def records_dropped(log: RunLog) -> int:
     also covers drops after the last recorded cycle. A recovered log has no final count.
     """
     cyc = log.cycles["cycle"].astype(np.int64)
-    gaps = int(cyc[-1] - cyc[0] + 1 - len(np.unique(cyc))) if len(cyc) else 0
+    every = decimation_of(log.metadata)  # a decimated log keeps cycles every N apart
+    gaps = int((cyc[-1] - cyc[0]) // every + 1 - len(np.unique(cyc))) if len(cyc) else 0
     reported = log.metadata.get("hilctl.result", {}).get("records_dropped")
     return max(gaps, int(reported)) if reported is not None else gaps
 
 
 def summarize(log: RunLog, settle_s: float = 2.0) -> dict[str, Any]:
-    """Summary of one run; ``settle_s`` seconds from the first cycle are left out of ``steady_*``."""
+    """Summary of one run; ``settle_s`` seconds from the first cycle are left out of ``steady_*``.
+
+    Of a decimated log (``hilctl.recorder.decimate``) each kept cycle stands for ``decimation``
+    cycles in the time counts; its peaks and RMS are those of the kept cycles.
+    """
     c = log.cycles
     run = log.metadata.get("hilctl", {})
     result = log.metadata.get("hilctl.result", {})
@@ -74,7 +80,9 @@ def summarize(log: RunLog, settle_s: float = 2.0) -> dict[str, Any]:
         rate = 1.0 / float(np.median(np.diff(t)))
     if period is None and rate:
         period = 1.0 / rate
-    duration = float(t[-1] - t[0] + (period or 0.0)) if len(t) else 0.0
+    every = decimation_of(log.metadata)
+    held = period * every if period else None  # the time one recorded cycle stands for
+    duration = float(t[-1] - t[0] + (held or 0.0)) if len(t) else 0.0
     joints = _meta_number(run, "joints")
     limit = _meta_number(run, "torque_limit_nm")
     steady = c[t - t[0] >= settle_s] if len(t) else c
@@ -105,7 +113,8 @@ def summarize(log: RunLog, settle_s: float = 2.0) -> dict[str, Any]:
         # extras
         "settle_s": settle_s,
         "max_abs_applied_torque_nm": _per_joint(c["tau_applied"], "max"),
-        "time_at_limit_s": _time_at_limit(c["tau_applied"], limit, period),
+        "time_at_limit_s": _time_at_limit(c["tau_applied"], limit, held),
+        "decimation": every,
         "nn_norm_final": float(c["nn_norm"][-1]) if len(c) else None,
         "velocity_error_rmse_rad_s": _velocity_error_rmse(c),
         "compute_p99_s": float(np.nanpercentile(c["compute_s"], 99))

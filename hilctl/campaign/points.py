@@ -32,6 +32,7 @@ import numpy as np
 
 from hilctl.analysis.summary import summarize
 from hilctl.analysis.truth import with_truth
+from hilctl.campaign.log_modes import DECIMATED_RATE_HZ, LogMode
 from hilctl.campaign.series import Series, from_closed_loop, from_log
 from hilctl.config.loader import LoadedProfile
 from hilctl.config.profile import LOCKSTEP_OVERRIDES
@@ -39,6 +40,7 @@ from hilctl.config.validate import check_profile
 from hilctl.control.factory import build_controller
 from hilctl.control.model import TwoLinkModel
 from hilctl.daemon.deployment import RunOptions, run_deployment
+from hilctl.recorder.decimate import decimate_log
 from hilctl.recorder.reader import RunLog, read_log
 from hilctl_sim.closed_loop import Scenario, run_closed_loop
 from hilctl_sim.continuous import NotContinuous, run_continuous
@@ -77,8 +79,9 @@ class Point:
     settle_s: float = 2.0
     # return the time series too (reproduce's figures); a sweep keeps only the numbers
     keep_series: bool = False
-    # "none": the sampled point's MCAP is deleted once its metrics are taken (--log none)
-    log: Literal["full", "none"] = "full"
+    # what the sampled point's MCAP keeps once its metrics (always from every cycle) are taken:
+    # "decimated" rewrites it at DECIMATED_RATE_HZ, "none" deletes it (--log)
+    log: LogMode = "full"
 
 
 @dataclass
@@ -141,6 +144,10 @@ def _sampled(loaded: LoadedProfile, point: Point) -> tuple[dict[str, Any], Serie
         for path in log.paths:
             path.unlink(missing_ok=True)
         summary["log"] = None
+    elif point.log == "decimated":
+        every = max(1, round(loaded.profile.deployment.rate_hz / DECIMATED_RATE_HZ))
+        summary["log"] = str(decimate_log(log.paths, every))
+        summary["log_decimation"] = every
     return summary, series
 
 

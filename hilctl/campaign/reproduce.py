@@ -24,6 +24,7 @@ from hilctl.campaign.cases import Cases, load_cases, load_claims
 from hilctl.campaign.claims import ClaimResult, evaluate
 from hilctl.campaign.executor import OnResult, execute
 from hilctl.campaign.figures import figure_name, overlay, readings_figure
+from hilctl.campaign.log_modes import log_mode
 from hilctl.campaign.metrics import windowed
 from hilctl.campaign.points import SIM_TIME_METRICS, Point, PointResult, Reading, content_hash, load_point
 from hilctl.campaign.report import write_report
@@ -117,11 +118,7 @@ def reproduce(
     done_dir = out_dir / "points"
     done_dir.mkdir(exist_ok=True)
     planned = plan(cases, out_dir, duration_s, tuple(overrides), seeds)
-    todo = [
-        replace(pp.point, log="none" if log == "none" else "full")
-        for pp in planned
-        if not (done_dir / f"{pp.point.key}.json").is_file()
-    ]
+    todo = [replace(pp.point, log=log_mode(log)) for pp in planned if not (done_dir / f"{pp.point.key}.json").is_file()]
 
     def save(result: PointResult) -> None:
         summary = {k: result.summary.get(k) for k in SUMMARY_KEYS if k in result.summary}

@@ -22,6 +22,7 @@ import pyarrow.parquet as pq
 
 from hilctl.campaign.executor import execute
 from hilctl.campaign.figures import heatmap, interval_plot
+from hilctl.campaign.log_modes import log_mode
 from hilctl.campaign.points import SIM_TIME_METRICS, Point, PointResult, content_hash, load_point
 from hilctl.campaign.sweep_spec import SweepSpec, cell
 from hilctl.config.loader import LoadedProfile
@@ -121,7 +122,7 @@ def run_sweep(
         if on_result is not None:
             on_result(result)
 
-    points = [replace(pp.point, log="none" if log == "none" else "full") for pp in todo]
+    points = [replace(pp.point, log=log_mode(log)) for pp in todo]
     execute(points, str(out_dir), jobs, cluster, save)
     ran_keys = {pp.point.key for pp in runnable}
     rows = [
