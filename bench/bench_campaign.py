@@ -9,7 +9,9 @@ Run: python bench/bench_campaign.py [--points N] [--duration S] [--reference-s S
 2. Readings against the independent reference (tests/sim/paper_reference.py) on the paper-literal
    nominal case, per window: continuous (target 5 %) and sampled (10 % where the delay is not what
    the window measures) ratios of max|e|, max|tau|, RMS velocity-estimate error and mean J.
-3. ``--reproduce``: the wall time of ``hilctl reproduce --duration 30`` (fresh folder).
+3. The continuous reading's numba kernel against its pure-Python loop (the definition), run
+   interleaved on the paper-literal nominal case: wall time of each and their ratio.
+4. ``--reproduce``: the wall time of ``hilctl reproduce --duration 30`` (fresh folder).
 Every section prints the load average beside its figures.
 """
 
@@ -112,6 +114,30 @@ def readings(duration_s: float) -> None:
             print(f"{reading}: worst |ratio - 1| {worst:.3%} over {names}; {wall:.1f} s wall; {load()}", flush=True)
 
 
+def kernel(duration_s: float, rounds: int = 3) -> None:
+    from hilctl.control.eso_rbf import EsoRbfController
+    from hilctl.control.model import TwoLinkModel
+    from hilctl.control.params import EsoRbfParams, KalmanParams
+    from hilctl.control.trajectory import Sinusoid
+    from hilctl_sim.closed_loop import Scenario
+    from hilctl_sim.continuous import run_continuous
+
+    params, off = EsoRbfParams(observer_init="zero", core="reference"), KalmanParams(enabled=False)
+    scenario = Scenario(duration_s=duration_s)
+    run_continuous(EsoRbfController(params, TwoLinkModel(), Sinusoid(), 1e-3, off), Scenario(duration_s=0.01))
+    walls: dict[bool, list[float]] = {True: [], False: []}
+    for _ in range(rounds):
+        for compiled in (False, True):
+            ctrl = EsoRbfController(params, TwoLinkModel(), Sinusoid(), 1e-3, off)
+            walls[compiled].append(run_continuous(ctrl, scenario, compiled=compiled).wall_s)
+    py, nb = float(np.median(walls[False])), float(np.median(walls[True]))
+    print(
+        f"continuous {duration_s:g} s, interleaved x{rounds}: pure Python {py:.2f} s, kernel {nb:.3f} s "
+        f"(medians; {py / nb:.0f}x); {load()}",
+        flush=True,
+    )
+
+
 def reproduce_time() -> None:
     with tempfile.TemporaryDirectory(prefix="bench-reproduce-") as tmp:
         before = load()
@@ -133,6 +159,7 @@ def main() -> None:
     args = ap.parse_args()
     overhead(args.points, args.duration)
     readings(args.reference_s)
+    kernel(args.duration * 5)
     if args.reproduce:
         reproduce_time()
 

@@ -34,7 +34,7 @@ from hilctl.analysis.summary import summarize
 from hilctl.analysis.truth import with_truth
 from hilctl.campaign.log_modes import DECIMATED_RATE_HZ, LogMode
 from hilctl.campaign.series import Series, from_closed_loop, from_log
-from hilctl.config.loader import LoadedProfile
+from hilctl.config.loader import LoadedProfile, load_profile
 from hilctl.config.profile import LOCKSTEP_OVERRIDES
 from hilctl.config.validate import check_profile
 from hilctl.control.factory import build_controller
@@ -93,13 +93,13 @@ class PointResult:
     wall_s: float = 0.0
 
 
-def load_point(point: Point, out_dir: Path) -> LoadedProfile:
+def load_point(point: Point, out_dir: Path, check: bool = True) -> LoadedProfile:
     """The point's resolved profile: lock-step, logging into ``out_dir`` from a writer thread;
-    refused as ``validate`` would."""
+    refused as ``validate`` would (``check=False``: schema errors only, for a plan's hashing of
+    shipped cases; the point validates again where it runs)."""
     # the writer as a thread of the worker: a point starts no process of its own
     overrides = (*point.overrides, *LOCKSTEP_OVERRIDES, f"recorder.out_dir={out_dir}", "recorder.writer=thread")
-    loaded, _ = check_profile(point.profile, overrides)
-    return loaded
+    return check_profile(point.profile, overrides)[0] if check else load_profile(point.profile, overrides)
 
 
 def content_hash(loaded: LoadedProfile, reading: Reading) -> str:

@@ -79,7 +79,7 @@ class _Planned:
 
 def _noisy(point: Point, out_dir: Path) -> tuple[bool, str]:
     """(whether a seed changes the point, the content hash naming it)."""
-    loaded = load_point(point, out_dir)
+    loaded = load_point(point, out_dir, check=False)
     sim = loaded.profile.sim
     noisy = sim is not None and (
         (sim.disturbance is not None and sim.disturbance.active) or sim.sensor_noise.position_std_rad > 0
@@ -184,7 +184,7 @@ def _conditions(
 ) -> dict[str, float]:
     """Conditions (33)-(37) of a run's gains as 1/0 (the Theorem 3 and Lemma 1 rows); {} for others."""
     case, run = key.split("/")
-    loaded = load_point(Point("probe", cases.run(key).profile, (*cases.overrides(case, run), *extra)), out_dir)
+    loaded = load_point(Point("probe", cases.run(key).profile, (*cases.overrides(case, run), *extra)), out_dir, False)
     p = loaded.profile
     if not isinstance(p.controller, EsoRbfParams):
         return {}
