@@ -141,7 +141,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=int, metavar="N", help="worker processes (default: the CPUs available)")
     p.add_argument("--set", action="append", default=[], metavar="PATH=VALUE", help="override every run (repeatable)")
     p.add_argument("--seeds", type=int, default=1, metavar="N", help="seeds of noisy runs: mean and 95 %% interval")
-    p.add_argument("--log", choices=LOG_MODES, default="full", help=LOG_HELP)
+    p.add_argument("--log", choices=LOG_MODES, default="none", help=LOG_HELP + " (default: none)")
     p.add_argument("--json", action="store_true", help="print the claims and file paths as one JSON object")
 
     p = sub.add_parser("sweep", help="run a campaign over profile fields and seeds: results table, maps, gain search")

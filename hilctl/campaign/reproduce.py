@@ -1,12 +1,13 @@
 """``hilctl reproduce``: every case of the paper in three readings, metrics, figures and claim verdicts.
 
-Writes into the output folder: each sampled run's MCAP , ``metrics.json`` (per run and
-reading: the summary, the windowed metrics and, over seeds, their 95 % intervals; the claims'
-verdicts), the paper's figures, and ``report.md``. Every finished point is kept in ``points/``
-(its summary and series, named by the content hash of what it computes), so a rerun of the same
-settings resumes: only points not done yet run. ``log="none"`` keeps no MCAP (the figures and
-metrics read the kept series). ``--seeds N`` runs every point the noise touches
-(torque disturbance, sensor noise) with ``sim.seed`` 0..N-1; its numbers are the mean over seeds.
+Writes into the output folder: ``metrics.json`` (per run and reading: the summary, the windowed
+metrics and, over seeds, their 95 % intervals; the claims' verdicts), the paper's figures,
+``report.md``, and with ``log="full"`` or ``"decimated"`` each sampled run's MCAP (the default
+``"none"`` keeps none: the figures and metrics read the kept series, taken from every cycle).
+Every finished point is kept in ``points/`` (its summary and series, named by the content hash of
+what it computes), so a rerun of the same settings resumes: only points not done yet run.
+``--seeds N`` runs every point the noise touches (torque disturbance, sensor noise) with
+``sim.seed`` 0..N-1; its numbers are the mean over seeds.
 """
 
 from __future__ import annotations
@@ -107,7 +108,7 @@ def reproduce(
     on_result: OnResult | None = None,
     overrides: Sequence[str] = (),
     seeds: int = 1,
-    log: str = "full",
+    log: str = "none",
 ) -> Reproduction:
     """Run (or resume) every point, then judge the claims and draw the figures."""
     if seeds < 1:

@@ -54,7 +54,7 @@ def test_reproduce_writes_metrics_figures_and_a_verdict_per_claim(tmp_path: Path
     )
     for name in figures:
         assert (out / f"{name}.png").stat().st_size > 10_000
-    assert list(out.glob("nominal.proposed-x0.sampled-*.mcap"))
+    assert not list(out.glob("*.mcap"))  # the default --log none: the figures read the kept series
     report = (out / "report.md").read_text()
     assert "**refuted**" in report and "**ill-posed**" in report
     assert "w subtracted (eq. 4)" in report and "X-hat1(0) = q(0)" in report
