@@ -1,12 +1,12 @@
 """Host watchdogs: one call per control cycle between the controller and ``ArmDriver.write``.
 
 The checks are the registered ones (``hilctl.checks``): at construction every check whose policy
-is not ``off`` builds its evaluator, and ``check`` runs them in one pass. On a cycle in which no
-check fires (each answers ``quiet`` for all joints at once) the torque goes out as computed; only
-otherwise do the joint checks run joint by joint, in order, each seeing the torque the one before
-left.
+is not ``off`` builds its evaluator, and ``check`` runs them in one pass. On a cycle within every
+joint check's bounds and the final saturation's (one test over all inputs laid end to end) the
+torque goes out as computed; only a joint outside some bound walks the joint checks, in order, each
+seeing the torque the one before left.
 
-Each check has a policy: ``off`` (not evaluated), ``warn`` (its ``Check`` bit is set), ``clamp``
+Each check has a policy: ``off`` (not evaluated), ``warn`` (its bit is set), ``clamp``
 (bit set and the torque limited: slew-rate limit, no torque pushing further past a position limit
 or along an over-speed motion) or ``trip`` (bit set, the watchdog latches, every later torque is
 zero until ``reset()``; the first cause is kept). Whatever the policies, the torque returned is

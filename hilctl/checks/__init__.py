@@ -11,8 +11,8 @@ into one lean per-cycle pass; the profile's ``watchdogs`` section (``section_mod
 Evaluators come in three shapes (``hilctl.checks.base``): a ``GuardCheck`` explains a cycle whose
 inputs are not finite (that cycle always sends zero), an ``ArmCheck`` judges the whole arm once a
 cycle (link events, drive states, overruns) and a ``JointCheck`` judges one joint's torque in a
-chain, where a clamp hands the next check the limited torque; each also answers ``quiet`` for all
-joints at once, so a cycle in which nothing fires costs one test per check.
+chain, where a clamp hands the next check the limited torque. A joint check declares the bounds it
+is quiet within, so a cycle in which nothing fires costs one test for all the checks together.
 
 The built-in modules are in ``BUILTIN``; another package adds a check through the
 ``hilctl.check`` entry-point group (``name = "package.module"``), with a bit from ``FREE_BITS``.

@@ -115,8 +115,9 @@ class JointCheck(Stateful, ABC):
     """Judges each joint's torque, in a chain: ``joint`` returns the torque the next check sees.
 
     ``bounds`` says when the check is quiet; ``joint`` must fire exactly when the torque or input it
-    sees is outside them. The core tests every check's bounds on all joints at once (a cycle within
-    them costs no call), and calls ``joint`` only on a joint outside some bound.
+    sees is outside them, and change the torque only when it fires. The core tests every check's
+    bounds on all joints at once (a cycle within them costs no call), and calls ``joint`` only on a
+    joint outside some bound.
     """
 
     @abstractmethod
