@@ -196,3 +196,12 @@ def digest(cycles: list[Any]) -> dict[str, Any]:
         if c["trip"] is not None and (i == 0 or cycles[i - 1]["trip"] != c["trip"])
     ]
     return {"sha256": hashlib.sha256(text.encode()).hexdigest(), "fired": dict(sorted(fired.items())), "trips": trips}
+
+
+if __name__ == "__main__":  # re-record after a deliberate change of a verdict
+    from hilctl.watchdogs import Watchdogs
+
+    def _make(cfg: WatchdogsConfig) -> Watchdogs:
+        return Watchdogs(cfg, JOINTS, PERIOD_S)
+
+    print(json.dumps({name: digest(trace(_make, name)) for name in POLICIES}, indent=1, sort_keys=True))

@@ -1,5 +1,9 @@
 """The registered checks give, bit for bit, the verdicts the hand-written ``Watchdogs.check`` gave
-before them: torque, flags, trip and messages of every cycle of the scripted fault scenario."""
+before them: torque, flags, trip and messages of every cycle of the scripted fault scenario.
+
+A deliberate change of a verdict is re-recorded with
+``python -m tests.watchdogs.scenario > tests/watchdogs/golden_verdicts.json``.
+"""
 
 from __future__ import annotations
 
