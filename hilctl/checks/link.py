@@ -9,8 +9,6 @@ would re-arm it (the protocol forbids auto-resume).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-
 from hilctl.checks import ArmCheck, ArmFacts, Check, CheckKind, CheckOptions, Fire, FlagPolicy, register
 from hilctl_drivers.base import DriveState, JointSample
 from hilctl_drivers.supervision import (
@@ -51,16 +49,14 @@ class DriveFaultCheck(CheckOptions):
     policy: FlagPolicy = "trip"
 
 
-def _events(sample: JointSample | None) -> Sequence[object]:
-    return sample.events if sample is not None else ()
-
-
 class _ForeignCommander(ArmCheck):
     def __init__(self, arm: ArmFacts, fire: Fire) -> None:
         self._arm, self._fire = arm, fire
 
     def __call__(self, sample: JointSample | None, overruns_in_a_row: int) -> bool:
-        ev = next((ev for ev in _events(sample) if isinstance(ev, Foreign)), None)
+        if sample is None:
+            return False
+        ev = next((ev for ev in sample.events if isinstance(ev, Foreign)), None)
         if ev is not None:
             node, detail = foreign_detail(ev)
             self._fire(self._arm.joint_of(node) if node is not None else None, 0 if node is None else node, 0, detail)
@@ -76,9 +72,11 @@ class _LinkLoss(ArmCheck):
         self._lost: set[int] = set()
 
     def __call__(self, sample: JointSample | None, overruns_in_a_row: int) -> bool:
+        if sample is None:  # judged on the driver's sample only
+            return bool(self._lost)
         now: str | None = None
         node = 0  # the node the message names, so the joint reported is that one
-        for ev in _events(sample):
+        for ev in sample.events:
             if isinstance(ev, CommLoss):
                 node = ev.node
                 self._lost.add(ev.node)
@@ -110,16 +108,18 @@ class _DriveFault(ArmCheck):
         self._faulted: set[int] = set()
 
     def __call__(self, sample: JointSample | None, overruns_in_a_row: int) -> bool:
+        if sample is None:
+            return bool(self._faulted)
         now: str | None = None
         node = 0
-        for ev in _events(sample):
+        for ev in sample.events:
             if isinstance(ev, DriveFault):
                 node = ev.node
                 self._faulted.add(ev.node)
                 now = f"node {ev.node} reported {ev.name}"
             elif isinstance(ev, FaultCleared):
                 self._faulted.discard(ev.node)
-        states = sample.states if sample is not None else ()
+        states = sample.states
         bad_state = not BAD_STATES.isdisjoint(states)
         if self._faulted or now or bad_state:
             joint = self._arm.joint_of(node) if now else None

@@ -142,7 +142,9 @@ def test_link_loss_from_driver_events(policy: str) -> None:
     w = dogs(link_loss={"policy": policy})
     v = run(w, tau=[1.0, 1.0], events=(CommLoss(node=2, missed_cycles=3, t_ns=0),))
     assert bool(v.flags & Check.LINK_LOSS) == (policy != "off")
-    if policy == "warn":  # stays flagged while lost, clears on CommRestored
+    if policy == "warn":  # stays flagged while lost (judged on the driver's samples), clears on CommRestored
+        assert run(w).flags & Check.LINK_LOSS
+        assert not w.check(Z, Z, Z, Z, overruns_in_a_row=1).flags & Check.LINK_LOSS  # no sample: not judged
         assert run(w).flags & Check.LINK_LOSS
         assert not run(w, events=(CommRestored(node=2, t_ns=1),)).flags & Check.LINK_LOSS
     if policy == "trip":
