@@ -1,5 +1,5 @@
 """Per-cycle cost of the host watchdogs (``Watchdogs.check``): the tree's against another
-revision's, interleaved call by call on the same inputs so machine load hits both alike.
+revision's on the same inputs, alternating in blocks of 250 cycles so machine load hits both alike.
 
 Two input sets: a quiet cycle (nothing fires: the common case) and the scripted fault scenario of
 ``tests/watchdogs/scenario.py`` (trips, clamps, warns, link events). The revision's
@@ -28,6 +28,7 @@ from hilctl_drivers.base import DriveState
 from tests.watchdogs import scenario
 
 ROOT = Path(__file__).resolve().parents[1]
+CHUNK = 250  # cycles timed on one side before the other takes its turn
 
 
 def _revision(rev: str) -> Any:
@@ -91,9 +92,12 @@ def main() -> None:
     for label, quiet in (("quiet cycle", True), ("fault scenario (warn)", False)):
         xs = _inputs(quiet, args.cycles, args.joints)
         ns: dict[str, list[int]] = {k: [] for k in impls}
-        for _ in range(args.rounds):
-            for name, cls in impls.items():
-                ns[name].extend(_time(cls(cfg, joints, scenario.PERIOD_S), xs))
+        for r in range(args.rounds):
+            dogs = {name: cls(cfg, joints, scenario.PERIOD_S) for name, cls in impls.items()}
+            order = list(dogs) if r % 2 == 0 else list(dogs)[::-1]
+            for at in range(0, len(xs), CHUNK):  # alternate in short blocks: a load burst hits both
+                for name in order:
+                    ns[name].extend(_time(dogs[name], xs[at : at + CHUNK]))
         med = {k: float(np.median(v)) / 1e3 for k, v in ns.items()}
         p99 = {k: float(np.percentile(v, 99)) / 1e3 for k, v in ns.items()}
         cells = "  ".join(f"{k}: median {med[k]:.2f} us p99 {p99[k]:.2f} us" for k in impls)
