@@ -32,13 +32,15 @@ import numpy as np
 
 from hilctl.analysis.summary import summarize
 from hilctl.analysis.truth import with_truth
+from hilctl.campaign.log_modes import DECIMATED_RATE_HZ, LogMode
 from hilctl.campaign.series import Series, from_closed_loop, from_log
-from hilctl.config.loader import LoadedProfile
+from hilctl.config.loader import LoadedProfile, load_profile
 from hilctl.config.profile import LOCKSTEP_OVERRIDES
 from hilctl.config.validate import check_profile
 from hilctl.control.factory import build_controller
 from hilctl.control.model import TwoLinkModel
 from hilctl.daemon.deployment import RunOptions, run_deployment
+from hilctl.recorder.decimate import decimate_log
 from hilctl.recorder.reader import RunLog, read_log
 from hilctl_sim.closed_loop import Scenario, run_closed_loop
 from hilctl_sim.continuous import NotContinuous, run_continuous
@@ -77,8 +79,9 @@ class Point:
     settle_s: float = 2.0
     # return the time series too (reproduce's figures); a sweep keeps only the numbers
     keep_series: bool = False
-    # "none": the sampled point's MCAP is deleted once its metrics are taken (--log none)
-    log: Literal["full", "none"] = "full"
+    # what the sampled point's MCAP keeps once its metrics (always from every cycle) are taken:
+    # "decimated" rewrites it at DECIMATED_RATE_HZ, "none" deletes it (--log)
+    log: LogMode = "full"
 
 
 @dataclass
@@ -90,13 +93,13 @@ class PointResult:
     wall_s: float = 0.0
 
 
-def load_point(point: Point, out_dir: Path) -> LoadedProfile:
+def load_point(point: Point, out_dir: Path, check: bool = True) -> LoadedProfile:
     """The point's resolved profile: lock-step, logging into ``out_dir`` from a writer thread;
-    refused as ``validate`` would."""
+    refused as ``validate`` would (``check=False``: schema errors only, for a plan's hashing of
+    shipped cases; the point validates again where it runs)."""
     # the writer as a thread of the worker: a point starts no process of its own
     overrides = (*point.overrides, *LOCKSTEP_OVERRIDES, f"recorder.out_dir={out_dir}", "recorder.writer=thread")
-    loaded, _ = check_profile(point.profile, overrides)
-    return loaded
+    return check_profile(point.profile, overrides)[0] if check else load_profile(point.profile, overrides)
 
 
 def content_hash(loaded: LoadedProfile, reading: Reading) -> str:
@@ -141,6 +144,10 @@ def _sampled(loaded: LoadedProfile, point: Point) -> tuple[dict[str, Any], Serie
         for path in log.paths:
             path.unlink(missing_ok=True)
         summary["log"] = None
+    elif point.log == "decimated":
+        every = max(1, round(loaded.profile.deployment.rate_hz / DECIMATED_RATE_HZ))
+        summary["log"] = str(decimate_log(log.paths, every))
+        summary["log_decimation"] = every
     return summary, series
 
 
