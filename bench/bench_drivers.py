@@ -18,6 +18,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import can
+import mujoco
 import numpy as np
 import zenoh
 
@@ -25,6 +26,8 @@ from hilctl_drivers.base import DriveState
 from hilctl_drivers.busload import bus_load, bus_load_breakdown
 from hilctl_drivers.can_driver import CanArmDriver
 from hilctl_drivers.codec import Command, Decoder, Feedback, Sync
+from hilctl_drivers.inproc_bus import InProcessBus
+from hilctl_drivers.timer import LockstepTimer
 from hilctl_drivers.tls import TlsFiles, create_deployment_credentials, tls_arguments
 from hilctl_drivers.zenoh_bus import ZenohBus, bus_key, free_loopback_endpoint, unpack_frames
 from hilctl_sim.link import InProcessSimLink
@@ -88,15 +91,30 @@ def _cycle_times(
 
 
 def bench_lockstep(cycles: int) -> None:
-    link = InProcessSimLink(VirtualArmConfig())
-    drv = CanArmDriver(link.bus, link.arm.config.joint_infos(), clock_ns=link.clock_ns)
-    timer = link.timer(link.arm.config.period_s)
+    """The 2-joint cycle in-process, and the arm's share of it: its answer to the SYNC (taken inside
+    the host's ``recv``: the bus's pump) and its physics step with the drives' firmware."""
+    link = InProcessSimLink(VirtualArmConfig(q0_rad=(0.0, 1.0)))
+    arm, spent = link.arm, {"answer": 0.0, "step": 0.0}
+
+    def timed(name: str, fn: Callable[[], None]) -> Callable[[], None]:
+        def run() -> None:
+            t0 = time.perf_counter()
+            fn()
+            spent[name] += time.perf_counter() - t0
+
+        return run
+
+    assert isinstance(link.bus, InProcessBus)
+    link.bus.pump = timed("answer", arm.handle_frames)
+    timer = LockstepTimer(arm.config.period_s, advance=timed("step", arm.advance))
+    drv = CanArmDriver(link.bus, arm.config.joint_infos(), clock_ns=link.clock_ns, coalesce_commands=True)
     us = _cycle_times(drv, cycles, None, after=timer.wait)
-    # the arm's physics and firmware for one period alone: the rest is the bus, codec and driver
-    t_advance = _per_call_us(link.arm.advance, cycles)
+    spent = {k: v / cycles * 1e6 for k, v in spent.items()}  # the enable handshake's few cycles included
+    step = _per_call_us(lambda: mujoco.mj_step(arm.arm.model, arm.arm.data), cycles)
     link.close()
     print(f"\n2-joint cycle in-process lock-step (SYNC + 2 FEEDBACK + 2 COMMAND + arm step), {cycles} cycles:")
-    print(f"  {_stats(us)}   (arm.advance alone: {t_advance:.1f} us)")
+    print(f"  {_stats(us)}")
+    print(f"  of it the arm: answer {spent['answer']:.1f} us, step {spent['step']:.1f} us (bare mj_step {step:.1f} us)")
 
 
 def bench_zenoh(cycles: int) -> None:
