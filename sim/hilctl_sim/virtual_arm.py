@@ -346,8 +346,8 @@ class VirtualArm:
                 msg = recv(delay)
                 if msg is None:
                     continue  # the deadline came (or an early wake-up: look again)
-                msgs = [msg]
-                while (more := recv(0.0)) is not None:  # the rest of its datagram
+                msgs = [msg]  # and the rest of its datagram; bounded, so a flood cannot stop the physics
+                while len(msgs) < fw.IN_ROWS and (more := recv(0.0)) is not None:
                     msgs.append(more)
                 self._receive(msgs, self.arm.time_s)
             t = self.arm.time_s
