@@ -27,7 +27,7 @@ import numpy as np
 
 from hilctl.control.base import Controller
 from hilctl.control.eso import observer_input
-from hilctl.control.eso_rbf import EsoRbfController
+from hilctl.control.eso_rbf import EsoRbfController, rbf_matrix
 from hilctl.control.model import TwoLinkModel, TwoLinkParams
 from hilctl.control.robust_adaptive import RobustAdaptiveController
 from hilctl_sim.closed_loop import Arr, ClosedLoopResult, Scenario
@@ -197,10 +197,10 @@ def run_continuous(
 
 
 def _constants(ctrl: Controller, plant: TwoLinkParams, lim: Arr) -> tuple[int, Arr, Arr, Arr]:
-    """(kind, P, V, zmat) of the kernel for ``ctrl`` (its continuous form checked first)."""
+    """(kind, P, V, zmat) of the kernel for ``ctrl`` (whose continuous form exists), from the
+    controller's public constants."""
     from hilctl_sim import continuous_kernel as ck
 
-    continuous_form(ctrl)  # NotContinuous for what has none
     assert isinstance(ctrl, (EsoRbfController, RobustAdaptiveController))
     P, V = np.zeros(ck.P_LEN), np.zeros((ck.V_LEN, 2))
     model = ctrl.model
@@ -209,7 +209,9 @@ def _constants(ctrl: Controller, plant: TwoLinkParams, lim: Arr) -> tuple[int, A
     P[ck.P_TA : ck.P_TVISC + 1] = TwoLinkModel(plant).coefficients
     eso = ctrl.eso
     P[ck.P_L2 : ck.P_TH3 + 1] = (eso.l2, eso.c1, eso.c2, eso.c3, eso.b_f, *eso.th)
-    P[ck.P_A00 : ck.P_PROJECT + 1] = (*eso._a, eso.S2, eso.r2_inside, float(eso.project))
+    A = eso.A
+    P[ck.P_A00 : ck.P_A22 + 1] = (A[0, 0], A[0, 1], A[0, 2], A[1, 1], A[1, 2], A[2, 2])
+    P[ck.P_S2 : ck.P_PROJECT + 1] = (eso.S2, eso.r2_inside, float(eso.project))
     traj = ctrl.trajectory
     V[ck.V_AMP], V[ck.V_OMEGA] = traj.amplitude_rad, traj.omega_rad_s
     V[ck.V_PHASE], V[ck.V_OFFSET], V[ck.V_LIM] = traj.phase_rad, traj.offset_rad, lim
@@ -217,7 +219,7 @@ def _constants(ctrl: Controller, plant: TwoLinkParams, lim: Arr) -> tuple[int, A
         p = ctrl.params
         P[ck.P_A : ck.P_CLIP + 1] = (ctrl.a, p.alpha, p.rho, p.gamma, float(p.nn_clip))
         V[ck.V_K1], V[ck.V_K2], V[ck.V_BOUND] = ctrl.K1, ctrl.K2, ctrl.nn_bound
-        return ck.ESO_RBF, P, V, np.ascontiguousarray(ctrl._zmat)
+        return ck.ESO_RBF, P, V, np.ascontiguousarray(rbf_matrix(p, ctrl.n))
     r = ctrl.params
     P[ck.P_LAM : ck.P_GZ + 1] = (ctrl.lam, r.kp, r.kd, r.kr, r.k_beta, r.gamma_q, r.gamma_z)
     return ck.ROBUST, P, V, np.zeros((3, 0))
@@ -232,7 +234,7 @@ def _run_kernel(ctrl: Controller, scenario: Scenario, nominal: TwoLinkParams | N
     if ctrl.n != n or len(q0) != n:
         raise ValueError(f"controller has {ctrl.n} joints, the continuous kernel's plant {n}, q0 {len(q0)}")
     ctrl.reset(0.0, q0)
-    x_ctrl, _, _ = continuous_form(ctrl)
+    x_ctrl, _, _ = continuous_form(ctrl)  # NotContinuous for what has none
     lim = np.full(n, np.inf)
     if scenario.saturation_nm is not None:
         lim = np.broadcast_to(np.asarray(scenario.saturation_nm, float), n).copy()

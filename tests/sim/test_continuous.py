@@ -81,7 +81,8 @@ NON_IDEAL = Scenario(
 
 @pytest.mark.parametrize("scenario", [Scenario(duration_s=0.6), NON_IDEAL], ids=["nominal", "non-ideal"])
 @pytest.mark.parametrize(
-    ("kind", "init"), [("eso-rbf", "zero"), ("eso-rbf", "first-measurement"), ("robust", "first-measurement")]
+    ("kind", "init"),
+    [("eso-rbf", "zero"), ("eso-rbf", "first-measurement"), ("eso-rbf-iota0", "zero"), ("robust", "first-measurement")],
 )
 def test_the_compiled_kernel_equals_the_pure_python_loop(scenario: Scenario, kind: str, init: str) -> None:
     """The numba kernel against compute() + MuJoCo at every stage: the same rows to round-off.
@@ -93,15 +94,22 @@ def test_the_compiled_kernel_equals_the_pure_python_loop(scenario: Scenario, kin
     """
 
     def ctrl() -> EsoRbfController | RobustAdaptiveController:
-        if kind == "eso-rbf":
-            eso = EsoRbfParams(observer_init=init, core="reference")
+        if kind.startswith("eso-rbf"):  # iota = 0: the NN bound is 0, its projection decides at every stage
+            iota = (0.0, 0.0) if kind.endswith("iota0") else (0.5, 0.5)
+            eso = EsoRbfParams(observer_init=init, core="reference", iota=iota)
             return EsoRbfController(eso, TwoLinkModel(), Sinusoid(), 1e-3, OFF)
         params = RobustAdaptiveParams(observer_init=init, core="reference")
         return RobustAdaptiveController(params, TwoLinkModel(), Sinusoid(), 1e-3, OFF)
 
     python, kernel = run_continuous(ctrl(), scenario, compiled=False), run_continuous(ctrl(), scenario)
     assert len(kernel.t) == len(python.t) == 600 and not kernel.diverged
-    for name in ("q", "q_d", "e", "vel_est_error", "tau_cmd", "tau_applied", "nn_norm", "chi"):
+    names = ["q", "q_d", "e", "vel_est_error", "tau_cmd", "tau_applied", "nn_norm", "chi"]
+    if kind.endswith("iota0"):
+        # the projection holds sigma^T W at 0 (the torques agree), but W's part across sigma is
+        # made by the sign of a ~1e-17 sigma^T W at each stage: ||W|| then differs by 1e-3 between
+        # the two, as the pure-Python loop does against itself for a 1e-15 change of q(0)
+        names.remove("nn_norm")
+    for name in names:
         a, b = getattr(python, name), getattr(kernel, name)
         np.testing.assert_allclose(b, a, rtol=1e-11, atol=1e-11 * max(1.0, float(np.abs(a).max())), err_msg=name)
     if scenario.saturation_nm is not None:
