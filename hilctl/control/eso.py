@@ -11,21 +11,49 @@ polynomial is s^3 + k1 l s^2 + k2 l^2 s + k3 l^3. The projection removes the out
 x' on the ellipsoid x^T A x = S^2 (A = L^-1 P^-1 L^-1, L = diag(l^2, l, B_f), K^T P + P K = -I),
 solved once here as a 9x9 linear system (scipy's Schur-based solver would cost the daemon's
 start-up 0.3-0.8 s of imports). Scalar arithmetic: the hot path runs it 4 times per RK4 step.
+The per-joint math (``fal``, ``eso_rates``, ``eso_rescale``, ``solve2``) is ``@jitable``: the
+compiled core runs these same functions.
 """
 
 from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from typing import NamedTuple
 
 import numpy as np
 
 from hilctl.control.base import Vec
+from hilctl.control.jitable import Floats, MutFloats, jitable
 from hilctl.control.model import ArmModel, model_terms
 from hilctl.control.params import _EsoFields
 
 
+class EsoConstants(NamedTuple):
+    """The observer's constants in the order ``eso_rates`` unpacks them (the compiled core's slots)."""
+
+    l2: float  # l^2, the scale of nu
+    c1: float  # k1 / l
+    c2: float  # k2
+    c3: float  # k3 l / B_f
+    b_f: float  # B_f
+    th1: float  # fal exponents theta_j = j theta - (j - 1)
+    th2: float
+    th3: float
+    a00: float  # the ellipsoid's A (symmetric: upper triangle)
+    a01: float
+    a02: float
+    a11: float
+    a12: float
+    a22: float
+    S: float  # its level
+    S2: float  # S^2
+    r2_inside: float  # |x|^2 below this is inside whatever the direction (x^T A x <= lam_max |x|^2)
+    project: float  # 1.0: apply eq. (16)'s projection, 0.0: not
+
+
+@jitable
 def fal(nu: float, theta: float) -> float:
     """Han's fal with a unit linear zone: nu inside |nu| <= 1, sign(nu)|nu|^theta outside."""
     if -1.0 <= nu <= 1.0:
@@ -88,20 +116,34 @@ class FalEso:
         self.n = n
         self.params = params
         k1, k2, k3 = params.eso_gains
-        self.l2 = params.l**2
-        self.c1 = k1 / params.l
-        self.c2 = k2
-        self.c3 = k3 * params.l / params.b_f
-        self.b_f = params.b_f
-        self.th = tuple(j * params.theta - (j - 1) for j in (1, 2, 3))
+        theta, l, b_f = params.theta, params.l, params.b_f
         self.A, self.S = ellipsoid(params)
-        a = self.A
-        self._a = (a[0, 0], a[0, 1], a[0, 2], a[1, 1], a[1, 2], a[2, 2])
-        self.S2 = self.S**2
-        # |x|^2 below this is inside the ellipsoid whatever the direction (x^T A x <= lam_max |x|^2)
-        self.r2_inside = self.S2 / float(np.linalg.eigvalsh(self.A).max())
-        self.project = params.eso_projection
-        self.deriv1 = self._make_deriv1()
+        a = self.A.tolist()
+        S2 = self.S**2
+        self.k = EsoConstants(
+            l2=l**2,
+            c1=k1 / l,
+            c2=k2,
+            c3=k3 * l / b_f,
+            b_f=b_f,
+            th1=theta,
+            th2=2 * theta - 1,
+            th3=3 * theta - 2,
+            a00=a[0][0],
+            a01=a[0][1],
+            a02=a[0][2],
+            a11=a[1][1],
+            a12=a[1][2],
+            a22=a[2][2],
+            S=self.S,
+            S2=S2,
+            r2_inside=S2 / float(np.linalg.eigvalsh(self.A).max()),
+            project=float(params.eso_projection),
+        )
+        #: one joint's (x1', x2', x3') given its measurement and known input: ``eso_rates`` on these constants
+        self.deriv1: Callable[[float, float, float, float, float], tuple[float, float, float]] = functools.partial(
+            eso_rates, self.k
+        )
 
     def deriv(
         self, x1: list[float], x2: list[float], x3: list[float], y: list[float], u: list[float]
@@ -109,68 +151,87 @@ class FalEso:
         """(x1', x2', x3') per joint, projected onto the ellipsoid's tangent when pushing outward."""
         d1, d2, d3 = [0.0] * self.n, [0.0] * self.n, [0.0] * self.n
         for i in range(self.n):
-            d1[i], d2[i], d3[i] = self.deriv1(x1[i], x2[i], x3[i], y[i], u[i])
+            d1[i], d2[i], d3[i] = eso_rates(self.k, x1[i], x2[i], x3[i], y[i], u[i])
         return d1, d2, d3
-
-    def _make_deriv1(self) -> Callable[[float, float, float, float, float], tuple[float, float, float]]:
-        """One joint's (x1', x2', x3') given its measurement y and known input u.
-
-        A closure over the constants (the hot path calls it 4 n times per RK4 step).
-        """
-        l2, c1, c2, c3, b_f = self.l2, self.c1, self.c2, self.c3, self.b_f
-        th1, th2, th3 = self.th
-        a00, a01, a02, a11, a12, a22 = self._a
-        S2, project, r2_inside = self.S2, self.project, self.r2_inside
-        copysign = math.copysign
-
-        def deriv1(x: float, y: float, z: float, meas: float, u: float) -> tuple[float, float, float]:
-            nu = l2 * (meas - x)
-            if -1.0 <= nu <= 1.0:
-                g1 = g2 = g3 = nu
-            else:
-                m = -nu if nu < 0.0 else nu
-                g1, g2, g3 = copysign(m**th1, nu), copysign(m**th2, nu), copysign(m**th3, nu)
-            a = y + c1 * g1
-            b = b_f * z + u + c2 * g2
-            c = c3 * g3
-            if not project or x * x + y * y + z * z < r2_inside:
-                return a, b, c
-            n0 = a00 * x + a01 * y + a02 * z
-            n1 = a01 * x + a11 * y + a12 * z
-            n2 = a02 * x + a12 * y + a22 * z
-            if x * n0 + y * n1 + z * n2 < S2:
-                return a, b, c
-            dn = a * n0 + b * n1 + c * n2
-            if dn <= 0.0:
-                return a, b, c
-            k = dn / (n0 * n0 + n1 * n1 + n2 * n2)
-            return a - k * n0, b - k * n1, c - k * n2
-
-        return deriv1
 
     def level(self, x: float, y: float, z: float) -> float:
         """sqrt(x^T A x) of one joint's observer state."""
-        a00, a01, a02, a11, a12, a22 = self._a
-        v = a00 * x * x + a11 * y * y + a22 * z * z + 2 * (a01 * x * y + a02 * x * z + a12 * y * z)
-        return math.sqrt(max(v, 0.0))
+        return eso_level(self.k, x, y, z)
 
     def rescale(self, x1: list[float], x2: list[float], x3: list[float]) -> None:
         """Pull each joint's state back onto the ellipsoid if a finite step left it (in place)."""
-        for i in range(self.n):
-            lev = self.level(x1[i], x2[i], x3[i])
-            if lev > self.S:
-                f = self.S / lev
-                x1[i] *= f
-                x2[i] *= f
-                x3[i] *= f
+        eso_rescale(self.k, x1, x2, x3)
 
 
-def solve_small(M: list[list[float]], b: list[float]) -> list[float]:
+@jitable
+def eso_injection1(k: Floats, meas: float, x: float) -> float:
+    """The output injection (k1/l) g1(nu) of x1' in eq. (13), nu = l^2 (y - x1)."""
+    l2, c1, _c2, _c3, _b_f, th1, _th2, _th3, _a00, _a01, _a02, _a11, _a12, _a22, _S, _S2, _r2, _pr = k
+    return c1 * fal(l2 * (meas - x), th1)
+
+
+@jitable
+def eso_rates(k: Floats, x: float, y: float, z: float, meas: float, u: float) -> tuple[float, float, float]:
+    """One joint's (x1', x2', x3') of eq. (13) given its measurement and known input u, with eq.
+    (16)'s projection: on or outside the ellipsoid x^T A x >= S^2 and pushing outward, the outward
+    component along n = A x is removed (SPEC 2 steps 6-7). ``k`` holds ``EsoConstants``."""
+    l2, c1, c2, c3, b_f, th1, th2, th3, a00, a01, a02, a11, a12, a22, _S, S2, r2_inside, project = k
+    nu = l2 * (meas - x)
+    if -1.0 <= nu <= 1.0:
+        g1 = g2 = g3 = nu
+    else:
+        m = -nu if nu < 0.0 else nu
+        g1, g2, g3 = math.copysign(m**th1, nu), math.copysign(m**th2, nu), math.copysign(m**th3, nu)
+    a = y + c1 * g1
+    b = b_f * z + u + c2 * g2
+    c = c3 * g3
+    if project == 0.0 or x * x + y * y + z * z < r2_inside:
+        return a, b, c
+    n0 = a00 * x + a01 * y + a02 * z
+    n1 = a01 * x + a11 * y + a12 * z
+    n2 = a02 * x + a12 * y + a22 * z
+    if x * n0 + y * n1 + z * n2 < S2:
+        return a, b, c
+    dn = a * n0 + b * n1 + c * n2
+    if dn <= 0.0:
+        return a, b, c
+    kp = dn / (n0 * n0 + n1 * n1 + n2 * n2)
+    return a - kp * n0, b - kp * n1, c - kp * n2
+
+
+@jitable
+def eso_level(k: Floats, x: float, y: float, z: float) -> float:
+    """sqrt(x^T A x) of one joint's observer state (``k`` holds ``EsoConstants``)."""
+    _l2, _c1, _c2, _c3, _b_f, _th1, _th2, _th3, a00, a01, a02, a11, a12, a22, _S, _S2, _r2, _pr = k
+    v = a00 * x * x + a11 * y * y + a22 * z * z + 2 * (a01 * x * y + a02 * x * z + a12 * y * z)
+    return math.sqrt(max(v, 0.0))
+
+
+@jitable
+def eso_rescale(k: Floats, x1: MutFloats, x2: MutFloats, x3: MutFloats) -> None:
+    """Pull each joint's state back onto the ellipsoid if a finite step left it (in place)."""
+    _l2, _c1, _c2, _c3, _b_f, _th1, _th2, _th3, _a00, _a01, _a02, _a11, _a12, _a22, S, _S2, _r2, _pr = k
+    for i in range(len(x1)):
+        lev = eso_level(k, x1[i], x2[i], x3[i])
+        if lev > S:
+            f = S / lev
+            x1[i] *= f
+            x2[i] *= f
+            x3[i] *= f
+
+
+@jitable
+def solve2(M: Sequence[Floats], b0: float, b1: float) -> tuple[float, float]:
+    """M^-1 b for a 2x2 M in closed form."""
+    (a, c), (d, e) = M
+    det = a * e - c * d
+    return (e * b0 - c * b1) / det, (a * b1 - d * b0) / det
+
+
+def solve_small(M: Sequence[Sequence[float]], b: list[float]) -> list[float]:
     """M^-1 b; closed form for 1 and 2 joints (the hot path), numpy beyond."""
     if len(b) == 2:
-        (a, c), (d, e) = M
-        det = a * e - c * d
-        return [(e * b[0] - c * b[1]) / det, (a * b[1] - d * b[0]) / det]
+        return list(solve2(M, b[0], b[1]))
     if len(b) == 1:
         return [b[0] / M[0][0]]
     return [float(x) for x in np.linalg.solve(np.asarray(M), np.asarray(b))]

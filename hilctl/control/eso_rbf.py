@@ -12,7 +12,9 @@ Per sample (inputs held over the sample, as a sampled implementation sees them):
   stage and column from the weights at the sub-step start.
 
 Scalars in Python floats; numpy only for the N-neuron vectors (with centres c_j 1 on the diagonal,
-|z - c_j 1|^2 = |z|^2 - 2 c_j sum(z) + dim(z) c_j^2, so sigma costs O(N)).
+|z - c_j 1|^2 = |z|^2 - 2 c_j sum(z) + dim(z) c_j^2, so sigma costs O(N)). The per-joint math
+(``filtered_error``, ``h_hat``, ``rk4_joint``, ``projected_forcing``) is ``@jitable``: the compiled
+core (``compiled/kernels.py``) runs these same functions on its arrays.
 """
 
 from __future__ import annotations
@@ -22,7 +24,8 @@ import math
 import numpy as np
 
 from hilctl.control.base import Controller, ControlTelemetry, Vec
-from hilctl.control.eso import FalEso, fal, observer_input, substeps_for
+from hilctl.control.eso import FalEso, eso_injection1, eso_rates, observer_input, substeps_for
+from hilctl.control.jitable import Floats, MutFloats, jitable
 from hilctl.control.kalman import KalmanFrontEnd
 from hilctl.control.model import ArmModel, model_terms
 from hilctl.control.params import EsoRbfParams, KalmanParams, RobustAdaptiveParams
@@ -32,6 +35,103 @@ from hilctl.exceptions import ControllerStateError
 
 _C = (0.0, 0.5, 0.5, 1.0)
 _B = (1 / 6, 1 / 3, 1 / 3, 1 / 6)
+
+
+@jitable
+def filtered_error(
+    k: Floats,
+    x1dot: float,
+    a: float,
+    alpha: float,
+    k2: float,
+    qf: float,
+    qd: float,
+    vd: float,
+    ad: float,
+    x1: float,
+    x2: float,
+    chi: float,
+) -> tuple[float, float, float, float, float]:
+    """One joint's (e, Tanh e, r, vm, vc) of SPEC 2 steps 1-3.
+
+    e = q - q_d (SPEC 3 item 8), edot-hat = X2 - qdot_d (or X1-hat' - qdot_d with ``x1dot``, item 7),
+    r of eq. (20), and eq. (26)'s factors of Mo (vm) and Co (vc); ``k`` the observer's constants.
+    """
+    e = qf - qd
+    th = math.tanh(e)
+    ed = (x2 + eso_injection1(k, qf, x1) if x1dot else x2) - vd
+    r = ed + a * th + alpha * chi
+    vm = a * (1.0 - th * th) * ed - alpha * k2 * chi + alpha * alpha * th - ad
+    vc = -vd + a * th + alpha * chi
+    return e, th, r, vm, vc
+
+
+@jitable
+def h_hat(Mi: Floats, Ci: Floats, vm: Floats, vc: Floats, f: float, g: float) -> float:
+    """Row i of eq. (26): (Mo vm + Co vc)_i - Fo_i - Go_i, the model terms at the desired trajectory."""
+    acc = 0.0
+    for j in range(len(vm)):
+        acc += Mi[j] * vm[j] + Ci[j] * vc[j]
+    return acc - f - g
+
+
+@jitable
+def rk4_joint(
+    k: Floats,
+    x1dot: float,
+    h: float,
+    a: float,
+    alpha: float,
+    k1: float,
+    k2: float,
+    th: float,
+    vd: float,
+    meas: float,
+    u: float,
+    state: tuple[float, float, float, float],
+    R: MutFloats,
+    i: int,
+    n: int,
+    zsum: MutFloats,
+    zsq: MutFloats,
+) -> tuple[float, float, float, float]:
+    """One RK4 step h of joint i's (x1, x2, x3, chi): eq. (13) with (16), and eq. (21).
+
+    With tau, q and the reference held, the joints' observers and chi are decoupled. Each stage's r
+    goes to ``R[stage * n + i]`` (n joints, stage-major) and its z = [x1, x2] part to ``zsum`` and
+    ``zsq`` (sum z, |z|^2 over joints).
+    """
+    x0, y0, z0, c0 = state
+    off, cti = a * th - vd, alpha * th
+    kx = ky = kz = kc = 0.0
+    ax = ay = az = ac = 0.0
+    for st in range(4):
+        hc = 0.0 if st == 0 else (h if st == 3 else 0.5 * h)
+        w = 1 / 6 if st == 0 or st == 3 else 1 / 3
+        x, y, z, c = x0 + hc * kx, y0 + hc * ky, z0 + hc * kz, c0 + hc * kc
+        zsum[st] += x + y
+        zsq[st] += x * x + y * y
+        kx, ky, kz = eso_rates(k, x, y, z, meas, u)
+        r = (y + eso_injection1(k, meas, x) if x1dot else y) + off + alpha * c
+        kc = cti - k1 * r - k2 * c
+        R[st * n + i] = r
+        ax += w * kx
+        ay += w * ky
+        az += w * kz
+        ac += w * kc
+    return x0 + h * ax, y0 + h * ay, z0 + h * az, c0 + h * ac
+
+
+@jitable
+def projected_forcing(r: float, y: float, ss: float, rho: float) -> float:
+    """A stage's forcing of column i of eq. (31) once |y_i| = |sigma^T W_i| reaches its bound.
+
+    With Gamma = gamma I and grad g_i = sign(y_i) sigma, the projection (SPEC 3 item 10) is active
+    when it pushes outward, and then replaces r_i by rho y_i / |sigma|^2 (ss) while the leakage stays.
+    """
+    if math.copysign(1.0, y) * (ss * r - rho * y) > 0.0:
+        return rho * y / ss
+    return r
 
 
 def check_dimensions(params: EsoRbfParams, model: ArmModel, trajectory: Sinusoid) -> None:
@@ -135,18 +235,12 @@ class EsoRbfController(Controller):
         qd, vd, ad = self.trajectory.sample(t)
         p, n, a, alpha = self.params, self._n, self.a, self.params.alpha
         x1, x2, chi, K2 = self.x1, self.x2, self.chi, self.K2
-        e = [qf[i] - qd[i] for i in range(n)]
-        th = [math.tanh(v) for v in e]
-        if p.velocity_error == "x2":
-            ed = [x2[i] - vd[i] for i in range(n)]
-        else:
-            l2, c1, th1 = self.eso.l2, self.eso.c1, self.eso.th[0]
-            ed = [x2[i] + c1 * fal(l2 * (qf[i] - x1[i]), th1) - vd[i] for i in range(n)]
-        r = [ed[i] + a * th[i] + alpha * chi[i] for i in range(n)]
-        vm = [
-            a * (1.0 - th[i] * th[i]) * ed[i] - alpha * K2[i] * chi[i] + alpha * alpha * th[i] - ad[i] for i in range(n)
-        ]
-        vc = [-vd[i] + a * th[i] + alpha * chi[i] for i in range(n)]
+        x1dot = p.velocity_error == "x1dot"
+        e, th, r, vm, vc = ([0.0] * n for _ in range(5))
+        for i in range(n):
+            e[i], th[i], r[i], vm[i], vc[i] = filtered_error(
+                self.eso.k, x1dot, a, alpha, K2[i], qf[i], qd[i], vd[i], ad[i], x1[i], x2[i], chi[i]
+            )
         Mo, Co, Fo, Go = model_terms(self.model, qd, vd)
         # z = [1, x1, x2, q_d, qdot_d, qddot_d]: the reference part of sum(z) and |z|^2 is held
         ref_sq = sum(v * v for v in qd) + sum(v * v for v in vd) + sum(v * v for v in ad)
@@ -157,11 +251,8 @@ class EsoRbfController(Controller):
         nn = (sig0[0] @ self.W).tolist()
         if p.nn_clip:
             nn = [max(-b, min(b, v)) for v, b in zip(nn, self.nn_bound)]
-        tau = [0.0] * n
-        for i in range(n):
-            Mi, Ci = Mo[i], Co[i]
-            h = sum(Mi[j] * vm[j] + Ci[j] * vc[j] for j in range(n)) - Fo[i] - Go[i]
-            tau[i] = self.K1[i] * chi[i] - h - nn[i]
+        # eq. (32)
+        tau = [self.K1[i] * chi[i] - h_hat(Mo[i], Co[i], vm, vc, Fo[i], Go[i]) - nn[i] for i in range(n)]
         self._last = {
             "qf": qf,
             "qd": qd,
@@ -198,47 +289,23 @@ class EsoRbfController(Controller):
     def _rk4_observer(
         self, h: float, u: list[float], qf: list[float], vd: list[float], th: list[float]
     ) -> tuple[list[list[float]], list[list[float]]]:
-        """One RK4 step of (x-hat, chi) in place; returns each stage's r and its sigma rows.
-
-        With tau, q and the reference held, the joints' observers and chi are decoupled, so each
-        joint runs its four stages in scalars; only sigma's z sums collect across joints.
-        """
+        """One RK4 step of (x-hat, chi) in place (``rk4_joint`` per joint); returns each stage's r
+        (stage, joint) and its sigma rows."""
         n, a, alpha = self._n, self.a, self.params.alpha
-        deriv1 = self.eso.deriv1
-        x1e = self.params.velocity_error == "x1dot"
-        l2, c1, th1 = self.eso.l2, self.eso.c1, self.eso.th[0]
+        x1dot = self.params.velocity_error == "x1dot"
         x1, x2, x3, chi = self.x1, self.x2, self.x3, self.chi
         ref_s, ref_z = self._ref_sum
         S1, Z2 = [ref_s] * 4, [ref_z] * 4
-        R = [[0.0] * n for _ in range(4)]
-        stages = ((0, 0.0, _B[0]), (1, 0.5 * h, _B[1]), (2, 0.5 * h, _B[2]), (3, h, _B[3]))
+        R = [0.0] * (4 * n)
         for i in range(n):
-            x0, y0, z0, c0 = x1[i], x2[i], x3[i], chi[i]
-            mi, ui, off = qf[i], u[i], a * th[i] - vd[i]
-            k1i, k2i, cti = self.K1[i], self.K2[i], alpha * th[i]
-            kx = ky = kz = kc = 0.0
-            ax = ay = az = ac = 0.0
-            for s, hc, w in stages:
-                x, y, z, c = x0 + hc * kx, y0 + hc * ky, z0 + hc * kz, c0 + hc * kc
-                S1[s] += x + y
-                Z2[s] += x * x + y * y
-                kx, ky, kz = deriv1(x, y, z, mi, ui)
-                r = (y + c1 * fal(l2 * (mi - x), th1) if x1e else y) + off + alpha * c
-                kc = cti - k1i * r - k2i * c
-                R[s][i] = r
-                ax += w * kx
-                ay += w * ky
-                az += w * kz
-                ac += w * kc
-            x1[i], x2[i], x3[i], chi[i] = x0 + h * ax, y0 + h * ay, z0 + h * az, c0 + h * ac
-        return R, [[S1[s], Z2[s], 1.0] for s in range(4)]
+            x1[i], x2[i], x3[i], chi[i] = rk4_joint(
+                self.eso.k, x1dot, h, a, alpha, self.K1[i], self.K2[i], th[i], vd[i], qf[i], u[i],
+                (x1[i], x2[i], x3[i], chi[i]), R, i, n, S1, Z2,
+            )  # fmt: skip
+        return [R[s * n : (s + 1) * n] for s in range(4)], [[S1[s], Z2[s], 1.0] for s in range(4)]
 
     def _update_weights(self, R: list[list[float]]) -> None:
-        """W <- e^{-gamma rho h} W + sum_s b_s gamma h sigma_s r_s^T, projected per stage and column.
-
-        With Gamma = gamma I and grad g_i = +-sigma, the projected eq. (31) replaces the stage's
-        forcing r_i by rho y_i / |sigma|^2 (y_i = sigma^T W_i) while the leakage stays.
-        """
+        """W <- e^{-gamma rho h} W + sum_s b_s gamma h sigma_s r_s^T, projected per stage and column."""
         sig, W, rho, bnd = self._sig, self.W, self.params.rho, self.nn_bound
         Y = (sig @ W).tolist()
         Rw = []
@@ -251,8 +318,7 @@ class EsoRbfController(Controller):
                 if abs(yi) >= bnd[i]:
                     if ss < 0.0:
                         ss = float(sig[s] @ sig[s])
-                    if math.copysign(1.0, yi) * (ss * ri - rho * yi) > 0.0:
-                        ri = rho * yi / ss
+                    ri = projected_forcing(ri, yi, ss, rho)
                 out[i] = bw * ri
             Rw.append(out)
         np.matmul(sig.T, np.array(Rw), out=self._tmp)
@@ -268,7 +334,7 @@ class EsoRbfController(Controller):
         last = self._last
         if not last:
             return ControlTelemetry.zeros(self._n)
-        n, b_f = self._n, self.eso.b_f
+        n, b_f = self._n, self.eso.k.b_f
         # one array for every field (views into it): the daemon calls this every cycle
         flat = np.array(
             last["qd"]

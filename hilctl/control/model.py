@@ -8,13 +8,30 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
+from hilctl.control.jitable import Floats, jitable
+
 Vec = NDArray[np.float64]
 Mat = NDArray[np.float64]
+
+
+class Coefficients(NamedTuple):
+    """The 2-link model's base parameters, in the order its ``@jitable`` terms unpack them."""
+
+    a: float  # M11 = a + 2b cos q2
+    b: float  # M12 = c + b cos q2; C's b sin q2
+    c: float  # M22
+    g1: float  # G1 = g1 cos q1 + g2 cos(q1 + q2)
+    g2: float  # G2 = g2 cos(q1 + q2)
+    viscous: float  # F = viscous qd
+
+
+#: M, C, F, G of one configuration as nested sequences (tuples from ``TwoLinkModel.terms``)
+Terms = tuple[Sequence[Sequence[float]], Sequence[Sequence[float]], Sequence[float], Sequence[float]]
 
 
 class ArmModel(Protocol):
@@ -84,54 +101,86 @@ class TwoLinkModel:
         # physical form so the MuJoCo plant agrees (identical numbers when l1 == l2).
         self._g1 = (p.m1_kg + p.m2_kg) * p.l1_m * p.g_m_s2
         self._g2 = p.m2_kg * p.l2_m * p.g_m_s2
+        self._coef = Coefficients(self._a, self._b, self._c, self._g1, self._g2, p.viscous_nms)
 
     @property
     def n(self) -> int:
         return 2
 
     @property
-    def coefficients(self) -> tuple[float, float, float, float, float, float]:
+    def coefficients(self) -> Coefficients:
         """(a, b, c, g1, g2, viscous): M11 = a + 2b cos q2, M12 = c + b cos q2, M22 = c,
         G = (g1 cos q1 + g2 cos(q1 + q2), g2 cos(q1 + q2)), F = viscous qd (for compiled kernels)."""
-        return self._a, self._b, self._c, self._g1, self._g2, self.params.viscous_nms
+        return self._coef
 
     def M(self, q: Vec) -> Mat:
-        c2 = math.cos(q[1])
-        m12 = self._c + self._b * c2
-        return np.array([[self._a + 2 * self._b * c2, m12], [m12, self._c]])
+        return np.array(two_link_mass(self._coef, q[1]))
 
     def C(self, q: Vec, qd: Vec) -> Mat:
-        b = self._b * math.sin(q[1])
-        return np.array([[-b * qd[1], -b * (qd[0] + qd[1])], [b * qd[0], 0.0]])
+        return np.array(two_link_coriolis(self._coef, q[1], qd[0], qd[1]))
 
     def F(self, qd: Vec) -> Vec:
         out: Vec = self.params.viscous_nms * np.asarray(qd, dtype=float)
         return out
 
     def G(self, q: Vec) -> Vec:
-        c12 = math.cos(q[0] + q[1])
-        return np.array([self._g1 * math.cos(q[0]) + self._g2 * c12, self._g2 * c12])
+        return np.array(two_link_gravity(self._coef, q[0], q[1]))
 
-    def terms(
-        self, q: Sequence[float], qd: Sequence[float]
-    ) -> tuple[list[list[float]], list[list[float]], list[float], list[float]]:
+    def terms(self, q: Sequence[float], qd: Sequence[float]) -> Terms:
         """M, C, F, G in Python floats: the same numbers, cheaper on a per-cycle hot path."""
-        c2, b = math.cos(q[1]), self._b * math.sin(q[1])
-        c12 = math.cos(q[0] + q[1])
-        m12 = self._c + self._b * c2
-        v = self.params.viscous_nms
-        return (
-            [[self._a + 2 * self._b * c2, m12], [m12, self._c]],
-            [[-b * qd[1], -b * (qd[0] + qd[1])], [b * qd[0], 0.0]],
-            [v * qd[0], v * qd[1]],
-            [self._g1 * math.cos(q[0]) + self._g2 * c12, self._g2 * c12],
-        )
+        return two_link_terms(self._coef, q[0], q[1], qd[0], qd[1])
 
 
-def model_terms(
-    model: ArmModel, q: Sequence[float], qd: Sequence[float]
-) -> tuple[list[list[float]], list[list[float]], list[float], list[float]]:
-    """(M, C, F, G) as Python lists, through the model's ``terms`` fast path when it has one."""
+Pair = tuple[float, float]
+
+
+@jitable
+def two_link_mass(coef: Floats, q1: float) -> tuple[Pair, Pair]:
+    """M(q) of SPEC 1 from ``TwoLinkModel.coefficients``: M11 = a + 2b cos q2, M12 = c + b cos q2, M22 = c."""
+    a, b, c, _g1, _g2, _visc = coef
+    c2 = math.cos(q1)
+    m12 = c + b * c2
+    return (a + 2 * b * c2, m12), (m12, c)
+
+
+@jitable
+def two_link_coriolis(coef: Floats, q1: float, v0: float, v1: float) -> tuple[Pair, Pair]:
+    """C(q, qd) of SPEC 1 with b' = b sin q2: [[-b' qd2, -b' (qd1 + qd2)], [b' qd1, 0]]."""
+    _a, b0, _c, _g1, _g2, _visc = coef
+    b = b0 * math.sin(q1)
+    return (-b * v1, -b * (v0 + v1)), (b * v0, 0.0)
+
+
+@jitable
+def two_link_gravity(coef: Floats, q0: float, q1: float) -> Pair:
+    """G(q) of SPEC 1: (g1 cos q1 + g2 cos(q1 + q2), g2 cos(q1 + q2))."""
+    _a, _b, _c, g1, g2, _visc = coef
+    c12 = math.cos(q0 + q1)
+    return g1 * math.cos(q0) + g2 * c12, g2 * c12
+
+
+@jitable
+def two_link_friction(coef: Floats, v0: float, v1: float) -> Pair:
+    """F(qd) = viscous qd."""
+    _a, _b, _c, _g1, _g2, visc = coef
+    return visc * v0, visc * v1
+
+
+@jitable
+def two_link_terms(
+    coef: Floats, q0: float, q1: float, v0: float, v1: float
+) -> tuple[tuple[Pair, Pair], tuple[Pair, Pair], Pair, Pair]:
+    """(M, C, F, G) of the 2-link model at (q, qd)."""
+    return (
+        two_link_mass(coef, q1),
+        two_link_coriolis(coef, q1, v0, v1),
+        two_link_friction(coef, v0, v1),
+        two_link_gravity(coef, q0, q1),
+    )
+
+
+def model_terms(model: ArmModel, q: Sequence[float], qd: Sequence[float]) -> Terms:
+    """(M, C, F, G) as Python sequences, through the model's ``terms`` fast path when it has one."""
     fast = getattr(model, "terms", None)
     if fast is not None:
         return fast(q, qd)  # type: ignore[no-any-return]

@@ -8,6 +8,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from hilctl.control.jitable import jitable
+
 Vec = NDArray[np.float64]
 
 
@@ -45,11 +47,10 @@ class Sinusoid:
         """Same as ``__call__`` in Python floats (cheaper on a per-cycle hot path)."""
         q, v, a = [], [], []
         for amp, w, ph, off in zip(self.amplitude_rad, self.omega_rad_s, self.phase_rad, self.offset_rad):
-            arg = w * t + ph
-            s, c = math.sin(arg), math.cos(arg)
-            q.append(off + amp * s)
-            v.append(amp * w * c)
-            a.append(-amp * w * w * s)
+            qi, vi, ai = sinusoid(amp, w, ph, off, t)
+            q.append(qi)
+            v.append(vi)
+            a.append(ai)
         return q, v, a
 
     def bounds(self) -> tuple[Vec, Vec]:
@@ -57,3 +58,11 @@ class Sinusoid:
         a = np.abs(np.asarray(self.amplitude_rad))
         w = np.abs(np.asarray(self.omega_rad_s))
         return a * w, a * w * w
+
+
+@jitable
+def sinusoid(amp: float, w: float, phase: float, offset: float, t: float) -> tuple[float, float, float]:
+    """One joint's (q_d, qdot_d, qddot_d) at time t."""
+    arg = w * t + phase
+    s, c = math.sin(arg), math.cos(arg)
+    return offset + amp * s, amp * w * c, -amp * w * w * s

@@ -36,7 +36,16 @@ from hilctl.control.params import (
     RobustAdaptiveParams,
     _EsoFields,
 )
-from hilctl.control.robust_adaptive import check_inputs, nominal_theta
+from hilctl.control.robust_adaptive import (
+    Y_BETA,
+    Y_LEN,
+    Y_TH,
+    Y_X1,
+    Y_X2,
+    check_inputs,
+    nominal_theta,
+    robust_gains,
+)
 from hilctl.control.trajectory import Sinusoid
 from hilctl.exceptions import ControllerStateError
 
@@ -73,9 +82,9 @@ class CompiledController(Controller):
         self._n, self.period_s = n, period_s
         self.p = np.zeros(p_len)
         self.p[K.P_KF_ON] = 1.0 if kalman.enabled else 0.0
-        self.p[K.P_MA : K.P_VISC + 1] = model.coefficients
+        self.p[K.P_MODEL : K.P_MODEL + K.MODEL_LEN] = model.coefficients
         self.pj = np.zeros((pj_rows, n))
-        self.pj[K.J_AMP : K.J_OFFSET + 1] = [
+        self.pj[K.J_AMP : K.J_TRAJ] = [
             trajectory.amplitude_rad,
             trajectory.omega_rad_s,
             trajectory.phase_rad,
@@ -171,12 +180,9 @@ class CompiledController(Controller):
 
 
 def _fill_eso(p: np.ndarray, params: _EsoFields, n: int) -> None:
-    """The fal-ESO block of p, from the reference observer's own constants."""
-    eso = FalEso(params, n)
-    p[K.P_L2 : K.P_TH3 + 1] = [eso.l2, eso.c1, eso.c2, eso.c3, eso.b_f, *eso.th]
-    a = eso.A
-    p[K.P_A00 : K.P_A22 + 1] = [a[0, 0], a[0, 1], a[0, 2], a[1, 1], a[1, 2], a[2, 2]]
-    p[K.P_S : K.P_RESCALE + 1] = [eso.S, eso.S2, eso.r2_inside, float(eso.project), float(params.eso_rescale)]
+    """The fal-ESO block of p: the reference observer's own constants, and the rescale flag."""
+    p[K.P_ESO : K.P_ESO + K.ESO_LEN] = FalEso(params, n).k
+    p[K.P_RESCALE] = float(params.eso_rescale)
 
 
 class CompiledEsoRbfController(CompiledController):
@@ -190,7 +196,7 @@ class CompiledEsoRbfController(CompiledController):
         self, params: EsoRbfParams, model: ArmModel, trajectory: Sinusoid, period_s: float, kalman: KalmanParams
     ) -> None:
         check_dimensions(params, model, trajectory)
-        super().__init__(_two_link(model), trajectory, period_s, kalman, K.P_ESO_RBF, K.J_NNB + 1, K.X_CHI + 1)
+        super().__init__(_two_link(model), trajectory, period_s, kalman, K.P_ESO_RBF, K.J_ESO_RBF, K.X_ESO_RBF)
         self.params = params
         p = self.p
         _fill_eso(p, params, self._n)
@@ -241,23 +247,15 @@ class CompiledRobustAdaptiveController(CompiledController):
         self, params: RobustAdaptiveParams, model: ArmModel, trajectory: Sinusoid, period_s: float, kalman: KalmanParams
     ) -> None:
         two = check_inputs(params, model, trajectory, kalman)
-        super().__init__(two, trajectory, period_s, kalman, K.P_ROBUST, K.J_OFFSET + 1, K.K_LAST + 1)
+        super().__init__(two, trajectory, period_s, kalman, K.P_ROBUST, K.J_TRAJ, K.K_ROWS)
         self.params = params
         p = self.p
         _fill_eso(p, params, 2)
-        p[K.P_LAM : K.P_GZ + 1] = [
-            params.kp / params.kd,
-            params.kp,
-            params.kd,
-            params.kr,
-            params.k_beta,
-            params.gamma_q,
-            params.gamma_z,
-        ]
+        p[K.P_GAINS : K.P_GAINS + K.GAINS_LEN] = robust_gains(params)
         p[K.P_VESO] = 1.0 if params.velocity_source == "eso" else 0.0
         self.theta0 = nominal_theta(two)
-        self.y = np.zeros(K.Y_LEN)
-        self.scratch = np.zeros((3, K.Y_LEN))
+        self.y = np.zeros(Y_LEN)
+        self.scratch = np.zeros((3, Y_LEN))
         self._set_dt(period_s)
         self._dt = period_s
         self.reset(0.0, np.zeros(2))
@@ -266,8 +264,8 @@ class CompiledRobustAdaptiveController(CompiledController):
     def _reset_states(self, q: Vec) -> None:
         self.y[:] = 0.0
         if self.params.observer_init == "first-measurement":
-            self.y[0:2] = q
-        self.y[K.Y_TH : K.Y_TH + 5] = self.theta0
+            self.y[Y_X1:Y_X2] = q
+        self.y[Y_TH:Y_BETA] = self.theta0
 
     def _set_dt(self, dt: float) -> None:
         self.p[K.P_NSUB] = cycle_substeps(self.params, dt)
@@ -290,7 +288,7 @@ class CompiledPidController(CompiledController):
     ) -> None:
         if trajectory.n != model.n:
             raise ValueError(f"trajectory has {trajectory.n} joints, model has {model.n}")
-        super().__init__(_two_link(model), trajectory, period_s, kalman, K.P_PID, K.J_OFFSET + 1, K.X_INT + 1)
+        super().__init__(_two_link(model), trajectory, period_s, kalman, K.P_PID, K.J_TRAJ, K.X_PID)
         self.params = params
         self.label = "pid+gravity" if params.gravity_compensation else "pid"
         self.p[K.P_PKP : K.P_GRAV + 1] = [params.kp, params.ki, params.kd, float(params.gravity_compensation)]
