@@ -33,8 +33,9 @@ from hilctl.control.registry import ControllerKind, register
 from hilctl.control.trajectory import Sinusoid
 from hilctl.exceptions import ControllerStateError
 
-_C = (0.0, 0.5, 0.5, 1.0)
-_B = (1 / 6, 1 / 3, 1 / 3, 1 / 6)
+#: the classic RK4 tableau: each stage's node c_s (its state at t + c_s h) and weight b_s
+RK4_C = (0.0, 0.5, 0.5, 1.0)
+RK4_B = (1 / 6, 1 / 3, 1 / 3, 1 / 6)
 
 
 @jitable
@@ -106,8 +107,7 @@ def rk4_joint(
     kx = ky = kz = kc = 0.0
     ax = ay = az = ac = 0.0
     for st in range(4):
-        hc = 0.0 if st == 0 else (h if st == 3 else 0.5 * h)
-        w = 1 / 6 if st == 0 or st == 3 else 1 / 3
+        hc, w = RK4_C[st] * h, RK4_B[st]
         x, y, z, c = x0 + hc * kx, y0 + hc * ky, z0 + hc * kz, c0 + hc * kc
         zsum[st] += x + y
         zsq[st] += x * x + y * y
@@ -160,7 +160,7 @@ def rk4_weights(params: EsoRbfParams, dt: float) -> tuple[int, float, list[float
     nsub = cycle_substeps(params, dt)
     h = dt / nsub
     lk = params.gamma * params.rho * h
-    return nsub, math.exp(-lk), [params.gamma * h * b * math.exp(-lk * (1 - c)) for b, c in zip(_B, _C)]
+    return nsub, math.exp(-lk), [params.gamma * h * b * math.exp(-lk * (1 - c)) for b, c in zip(RK4_B, RK4_C)]
 
 
 def rbf_matrix(params: EsoRbfParams, n: int) -> np.ndarray:

@@ -21,7 +21,7 @@ import numpy as np
 
 from hilctl.control.base import Controller, ControlTelemetry, Vec
 from hilctl.control.eso import FalEso, eso_rates, observer_input
-from hilctl.control.eso_rbf import cycle_substeps
+from hilctl.control.eso_rbf import RK4_B, RK4_C, cycle_substeps
 from hilctl.control.jitable import Floats, MutFloats, jitable, offsets
 from hilctl.control.kalman import KalmanFrontEnd
 from hilctl.control.model import ArmModel, TwoLinkModel
@@ -29,10 +29,6 @@ from hilctl.control.params import KalmanParams, RobustAdaptiveParams
 from hilctl.control.registry import ControllerKind, register
 from hilctl.control.trajectory import Sinusoid
 from hilctl.exceptions import ControllerStateError
-
-_C = (0.0, 0.5, 0.5, 1.0)
-_B = (1 / 6, 1 / 3, 1 / 3, 1 / 6)
-
 
 #: the RK4 state y = [x1 (2), x2 (2), x3 (2), theta-hat (5), beta-hat, z-hat (2)]: each block's first slot
 Y_X1, Y_X2, Y_X3, Y_TH, Y_BETA, Y_Z, Y_LEN = offsets(2, 2, 2, 5, 1, 2)
@@ -234,7 +230,7 @@ class RobustAdaptiveController(Controller):
         for _ in range(self._nsub):
             acc = list(y)
             k: list[float] = []
-            for c, b in zip(_C, _B):
+            for c, b in zip(RK4_C, RK4_B):
                 ys = y if c == 0.0 else [yi + c * h * ki for yi, ki in zip(y, k)]
                 k = self._deriv(ys, u)
                 acc = [a + b * h * ki for a, ki in zip(acc, k)]

@@ -1,4 +1,4 @@
-"""The compiled control core (numba): the reference controllers' per-cycle math as kernels.
+"""The compiled control core (numba): kernels that run the reference controllers' ``@jitable`` math.
 
 ``build_controller`` returns these when ``params.core == "compiled"`` (the default). ``warm_up()``
 compiles or loads every kernel before the first cycle and returns the seconds it took; importing

@@ -2,11 +2,12 @@
 
 Each class takes the same arguments as its reference (``EsoRbfController``, ``RobustAdaptiveController``,
 ``PidController``), validates them with the same functions and derives its constants from the same
-code (``FalEso``, ``rbf_matrix``, ``rk4_weights``, ``gain_schedule``, ...); only the per-cycle math moves
-into ``kernels``. Per cycle: ``compute`` copies q into its buffer and makes one kernel call (Kalman
-filter included), ``advance`` one more (every RK4 sub-step inside). Nothing is allocated per cycle:
-``compute`` returns the same torque buffer every time and ``telemetry`` views of the work rows, both
-valid until the next ``compute`` (the daemon and the harness copy them at once).
+code (``FalEso``, ``rbf_matrix``, ``rk4_weights``, ``gain_schedule``, ...); only the per-cycle loop
+moves into ``kernels``, which run the reference's own ``@jitable`` math. Per cycle: ``compute``
+copies q into its buffer and makes one kernel call (Kalman filter included), ``advance`` one more
+(every RK4 sub-step inside). Nothing is allocated per cycle: ``compute`` returns the same torque
+buffer every time and ``telemetry`` views of the work rows, both valid until the next ``compute``
+(the daemon and the harness copy them at once).
 
 The first instance of each class compiles its kernels (or loads them from numba's cache) by running
 one cycle on itself, then forbids further compilation: a call with other argument types raises
@@ -207,8 +208,8 @@ class CompiledEsoRbfController(CompiledController):
         self.pj[K.J_K1], self.pj[K.J_K2] = params.K1, params.K2
         self.pj[K.J_NNB] = [i * params.tau_n_nm for i in params.iota]
         zmat = rbf_matrix(params, self._n)
-        self.rbf = np.zeros((7, zmat.shape[1]))
-        self.rbf[:3] = zmat
+        self.rbf = np.zeros((K.B_ROWS, zmat.shape[1]))
+        self.rbf[K.B_ZSUM : K.B_SIG] = zmat
         self.W = np.zeros((zmat.shape[1], self._n))
         self._set_dt(period_s)
         self._dt = period_s

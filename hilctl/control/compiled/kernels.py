@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 
 from hilctl.control.compiled.jit import inline, kernel, to_fixed_tuple
 from hilctl.control.eso import EsoConstants, eso_rescale, solve2
-from hilctl.control.eso_rbf import filtered_error, h_hat, projected_forcing, rk4_joint
+from hilctl.control.eso_rbf import RK4_B, RK4_C, filtered_error, h_hat, projected_forcing, rk4_joint
 from hilctl.control.jitable import offsets
 from hilctl.control.model import Coefficients, two_link_friction, two_link_gravity, two_link_mass, two_link_terms
 from hilctl.control.robust_adaptive import (
@@ -73,6 +73,10 @@ W_QD, W_VD, W_E, W_QF, W_XH, W_R, W_CHI, W_TEL = offsets(1, 1, 1, 1, 3, 1, 1)
 # W_RS: eso-rbf's 4 RK4 stage r rows; W_NN: its NN term of the last compute (after the clip)
 W_AD, W_TH, W_U, W_RS, W_NN, WORK_ROWS = offsets(1, 1, 1, 4, 1, start=W_TEL)
 W_ERR = W_TH  # pid: e = q_d - q_filt (pid has no Tanh row)
+
+# rbf rows: eso_rbf.rbf_matrix's zmat ([sum z, |z|^2, 1] @ zmat), then sigma of each RK4 stage
+# (stage 0's row also holds compute's sigma)
+B_ZSUM, B_ZSQ, B_ONE, B_SIG, B_ROWS = offsets(1, 1, 1, 4)
 
 THETA_LEN = Y_BETA - Y_TH  # the stand-in's theta-hat
 
@@ -164,9 +168,9 @@ def _observer_input(p: Arr, q: Arr, tau: Arr, work: Arr) -> None:
 
 @kernel
 def _sigma(rbf: Arr, row: int, zsum: float, zsq: float) -> None:
-    """RBF activations of one z into rbf[row] (rows 0-2 hold the zmat of eso_rbf.rbf_matrix)."""
+    """RBF activations of one z (its sum and |z|^2) into rbf[row]."""
     for j in range(rbf.shape[1]):
-        rbf[row, j] = math.exp(zsum * rbf[0, j] + zsq * rbf[1, j] + rbf[2, j])
+        rbf[row, j] = math.exp(zsum * rbf[B_ZSUM, j] + zsq * rbf[B_ZSQ, j] + rbf[B_ONE, j])
 
 
 @kernel
@@ -201,14 +205,14 @@ def eso_rbf_compute(
         sq_x2 += x2 * x2
     s[S_REFS] = 1.0 + sum_q + sum_v + sum_a
     s[S_REFZ] = 1.0 + (sq_q + sq_v + sq_a)
-    _sigma(rbf, 3, s[S_REFS] + sx1 + sx2, s[S_REFZ] + (sq_x1 + sq_x2))
+    _sigma(rbf, B_SIG, s[S_REFS] + sx1 + sx2, s[S_REFZ] + (sq_x1 + sq_x2))
     Mo, Co, Fo, Go = two_link_terms(_coefficients(p), work[W_QD, 0], work[W_QD, 1], work[W_VD, 0], work[W_VD, 1])
     vm, vc = work[W_RS], work[W_RS + 1]
     nn2 = 0.0
     for i in range(n):
         y = 0.0
         for j in range(rbf.shape[1]):
-            y += rbf[3, j] * W[j, i]
+            y += rbf[B_SIG, j] * W[j, i]
             nn2 += W[j, i] * W[j, i]
         if p[P_CLIP] != 0.0:
             y = max(-pj[J_NNB, i], min(pj[J_NNB, i], y))
@@ -256,7 +260,7 @@ def eso_rbf_advance(tau_a: Arr, dt: float, p: Arr, pj: Arr, x: Arr, s: Arr, W: A
                 zsq,
             )
         for st in range(4):
-            _sigma(rbf, 3 + st, zsum[st], zsq[st])
+            _sigma(rbf, B_SIG + st, zsum[st], zsq[st])
         # _update_weights: the stage forcings b_s gamma h r_s (projected), then
         # W <- decay W + sum_s sigma_s (b_s gamma h r_s)^T
         for st in range(4):
@@ -265,13 +269,13 @@ def eso_rbf_advance(tau_a: Arr, dt: float, p: Arr, pj: Arr, x: Arr, s: Arr, W: A
             for i in range(n):
                 yi = 0.0
                 for j in range(N):
-                    yi += rbf[3 + st, j] * W[j, i]
+                    yi += rbf[B_SIG + st, j] * W[j, i]
                 ri = work[W_RS + st, i]
                 if abs(yi) >= pj[J_NNB, i]:
                     if ss < 0.0:
                         ss = 0.0
                         for j in range(N):
-                            ss += rbf[3 + st, j] * rbf[3 + st, j]
+                            ss += rbf[B_SIG + st, j] * rbf[B_SIG + st, j]
                     ri = projected_forcing(ri, yi, ss, rho)
                 work[W_RS + st, i] = bw * ri
         decay = p[P_DECAY]
@@ -279,7 +283,7 @@ def eso_rbf_advance(tau_a: Arr, dt: float, p: Arr, pj: Arr, x: Arr, s: Arr, W: A
             for i in range(n):
                 acc = 0.0
                 for st in range(4):
-                    acc += rbf[3 + st, j] * work[W_RS + st, i]
+                    acc += rbf[B_SIG + st, j] * work[W_RS + st, i]
                 W[j, i] = W[j, i] * decay + acc
     if p[P_RESCALE] != 0.0:
         eso_rescale(ke, x[X_X1], x[X_X2], x[X_X3])
@@ -325,8 +329,7 @@ def robust_advance(tau_a: Arr, dt: float, p: Arr, x: Arr, s: Arr, y: Arr, scratc
     for _ in range(nsub):
         acc[:] = y
         for st in range(4):
-            c = 0.0 if st == 0 else (1.0 if st == 3 else 0.5)
-            b = 1 / 6 if st == 0 or st == 3 else 1 / 3
+            c, b = RK4_C[st], RK4_B[st]
             if st == 0:
                 ys[:] = y
             else:
