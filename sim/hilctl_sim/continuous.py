@@ -207,9 +207,9 @@ def _constants(ctrl: Controller, plant: TwoLinkParams, lim: Arr) -> tuple[int, A
     assert isinstance(model, TwoLinkModel)
     P[ck.P_NA : ck.P_NVISC + 1] = model.coefficients
     P[ck.P_TA : ck.P_TVISC + 1] = TwoLinkModel(plant).coefficients
-    eso = ctrl.eso
-    P[ck.P_L2 : ck.P_TH3 + 1] = (eso.l2, eso.c1, eso.c2, eso.c3, eso.b_f, *eso.th)
-    P[ck.P_A00 : ck.P_PROJECT + 1] = (*eso._a, eso.S2, eso.r2_inside, float(eso.project))
+    k = ctrl.eso.k
+    P[ck.P_L2 : ck.P_TH3 + 1] = (k.l2, k.c1, k.c2, k.c3, k.b_f, k.th1, k.th2, k.th3)
+    P[ck.P_A00 : ck.P_PROJECT + 1] = (k.a00, k.a01, k.a02, k.a11, k.a12, k.a22, k.S2, k.r2_inside, k.project)
     traj = ctrl.trajectory
     V[ck.V_AMP], V[ck.V_OMEGA] = traj.amplitude_rad, traj.omega_rad_s
     V[ck.V_PHASE], V[ck.V_OFFSET], V[ck.V_LIM] = traj.phase_rad, traj.offset_rad, lim
@@ -218,8 +218,7 @@ def _constants(ctrl: Controller, plant: TwoLinkParams, lim: Arr) -> tuple[int, A
         P[ck.P_A : ck.P_CLIP + 1] = (ctrl.a, p.alpha, p.rho, p.gamma, float(p.nn_clip))
         V[ck.V_K1], V[ck.V_K2], V[ck.V_BOUND] = ctrl.K1, ctrl.K2, ctrl.nn_bound
         return ck.ESO_RBF, P, V, np.ascontiguousarray(ctrl._zmat)
-    r = ctrl.params
-    P[ck.P_LAM : ck.P_GZ + 1] = (ctrl.lam, r.kp, r.kd, r.kr, r.k_beta, r.gamma_q, r.gamma_z)
+    P[ck.P_LAM : ck.P_GZ + 1] = ctrl.gains
     return ck.ROBUST, P, V, np.zeros((3, 0))
 
 
