@@ -205,12 +205,9 @@ def _constants(ctrl: Controller, plant: TwoLinkParams, lim: Arr) -> tuple[int, A
     P, V = np.zeros(ck.P_LEN), np.zeros((ck.V_LEN, 2))
     model = ctrl.model
     assert isinstance(model, TwoLinkModel)
-    P[ck.P_NA : ck.P_NVISC + 1] = model.coefficients
-    P[ck.P_TA : ck.P_TVISC + 1] = TwoLinkModel(plant).coefficients
-    k = ctrl.eso.k  # the observer's constants by name (EsoConstants)
-    P[ck.P_L2 : ck.P_TH3 + 1] = (k.l2, k.c1, k.c2, k.c3, k.b_f, k.th1, k.th2, k.th3)
-    P[ck.P_A00 : ck.P_A22 + 1] = (k.a00, k.a01, k.a02, k.a11, k.a12, k.a22)
-    P[ck.P_S2 : ck.P_PROJECT + 1] = (k.S2, k.r2_inside, k.project)
+    P[ck.P_NOM : ck.P_TRUE] = model.coefficients
+    P[ck.P_TRUE : ck.P_ESO] = TwoLinkModel(plant).coefficients
+    P[ck.P_ESO : ck.P_CTRL] = ctrl.eso.k  # the observer's constants (EsoConstants)
     traj = ctrl.trajectory
     V[ck.V_AMP], V[ck.V_OMEGA] = traj.amplitude_rad, traj.omega_rad_s
     V[ck.V_PHASE], V[ck.V_OFFSET], V[ck.V_LIM] = traj.phase_rad, traj.offset_rad, lim
@@ -219,7 +216,7 @@ def _constants(ctrl: Controller, plant: TwoLinkParams, lim: Arr) -> tuple[int, A
         P[ck.P_A : ck.P_CLIP + 1] = (ctrl.a, p.alpha, p.rho, p.gamma, float(p.nn_clip))
         V[ck.V_K1], V[ck.V_K2], V[ck.V_BOUND] = ctrl.K1, ctrl.K2, ctrl.nn_bound
         return ck.ESO_RBF, P, V, np.ascontiguousarray(rbf_matrix(p, ctrl.n))
-    P[ck.P_LAM : ck.P_GZ + 1] = ctrl.gains  # (Lambda, Kp, Kd, Kr, K_beta, Gamma_q, Gamma_z): RobustGains
+    P[ck.P_CTRL : ck.P_CTRL + ck.GAINS_LEN] = ctrl.gains  # RobustGains
     return ck.ROBUST, P, V, np.zeros((3, 0))
 
 
