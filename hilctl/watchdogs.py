@@ -11,7 +11,8 @@ Each check has a policy: ``off`` (not evaluated), ``warn`` (its bit is set), ``c
 or along an over-speed motion) or ``trip`` (bit set, the watchdog latches, every later torque is
 zero until ``reset()``; the first cause is kept). Whatever the policies, the torque returned is
 finite and within each joint's ``torque_limit_nm``: the final saturation is unconditional. Non-finite
-state or torque always trips and sends zero. The hot path allocates only a few small arrays.
+state or torque, or a torque a joint check left non-finite, always trips ``non_finite`` and sends
+zero. The hot path allocates only a few small arrays.
 """
 
 from __future__ import annotations
@@ -123,10 +124,14 @@ class Watchdogs:
                 guards.append(evaluator)
             elif isinstance(evaluator, ArmCheck):
                 whole.append(evaluator)
-            else:
+            elif evaluator.bounds():
                 chain.append(evaluator)
+            else:  # the core calls a joint check only outside its bounds: this one would never run
+                raise ValueError(f"watchdog check {kind.key!r}: its JointCheck.bounds() is empty")
         self._guards, self._whole, self._chain = tuple(guards), tuple(whole), tuple(chain)
         self._chain_calls = tuple(c.joint for c in chain)
+        # a torque the joint checks left non-finite (a plugin's NaN) trips as non_finite's own cause
+        self._fire_non_finite = self._firer(checks.get("non_finite"), "trip")
         self._lower, self._upper, self._slew = _quiet_region(chain, self._limit)
         self._enabled = (DriveState.ENABLED,) * self.n
         self.reset()
@@ -230,8 +235,12 @@ class Watchdogs:
             for joint in chain:
                 t = joint(i, t, qs, vs, es, prev)
             lim = limit[i]
-            if abs(t) > lim:
-                t = lim if t > 0 else -lim  # unconditional
+            if not abs(t) <= lim:  # unconditional; NaN fails this test too
+                if math.isfinite(t):
+                    t = lim if t > 0 else -lim
+                else:
+                    self._fire_non_finite(i, t, math.inf, "torque is not finite after the joint checks")
+                    t = 0.0
             out[i] = t
         return self._finish(out)
 

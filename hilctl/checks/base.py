@@ -89,8 +89,10 @@ class GuardCheck(Stateful, ABC):
 
 
 class ArmCheck(Stateful, ABC):
-    """Judges the whole arm once a cycle in which something happened (an event, an overrun, a drive
-    not enabled) or after it asked to be called again."""
+    """Judges the whole arm, but only on a cycle in which something happened (a link event in the
+    sample, an overrun, a drive not enabled) or the cycle after any arm check returned True. A quiet
+    cycle calls no arm check: one that must see every cycle returns True each time it is called,
+    which keeps every arm check called every cycle (each such cycle pays for their calls)."""
 
     @abstractmethod
     def __call__(self, sample: JointSample | None, overruns_in_a_row: int) -> bool:
