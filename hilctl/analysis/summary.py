@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from hilctl import checks
-from hilctl.recorder.decimate import decimation_of
+from hilctl.recorder.decimate import META_DECIMATION, decimation_of
 from hilctl.recorder.reader import RunLog
 
 
@@ -67,7 +67,9 @@ def summarize(log: RunLog, settle_s: float = 2.0) -> dict[str, Any]:
     """Summary of one run; ``settle_s`` seconds from the first cycle are left out of ``steady_*``.
 
     Of a decimated log (``hilctl.recorder.decimate``) each kept cycle stands for ``decimation``
-    cycles in the time counts; its peaks and RMS are those of the kept cycles.
+    cycles in the time counts; ``cycles``, ``watchdog`` and ``loop.overruns`` are the full run's,
+    from the decimation record (``cycles_kept``: the cycles in the log); its peaks and RMS are
+    those of the kept cycles.
     """
     c = log.cycles
     run = log.metadata.get("hilctl", {})
@@ -88,10 +90,12 @@ def summarize(log: RunLog, settle_s: float = 2.0) -> dict[str, Any]:
     steady = c[t - t[0] >= settle_s] if len(t) else c
     lateness = c["lateness_s"][np.isfinite(c["lateness_s"])]
     flags = c["watchdog_flags"]
+    full = log.metadata.get(META_DECIMATION, {})  # counts over every cycle, kept or not
+    fired = json.loads(full["watchdog_bits"]) if "watchdog_bits" in full else None
 
     out: dict[str, Any] = {
         "log": str(log.path),
-        "cycles": len(c),
+        "cycles": int(full.get("cycles_recorded", len(c))),
         "duration_s": duration,
         "rate_hz": rate,
         "joints": joints if joints is not None else [f"joint{i + 1}" for i in range(n)],
@@ -100,13 +104,16 @@ def summarize(log: RunLog, settle_s: float = 2.0) -> dict[str, Any]:
         "max_abs_error_rad": _per_joint(c["e"], "max"),
         "max_abs_torque_nm": _per_joint(c["tau_cmd"], "max"),
         "torque_limit_nm": limit,
-        "watchdog": {key: int(np.count_nonzero(flags & kind.bit)) for key, kind in checks.kinds().items()},
+        "watchdog": {
+            key: int(np.count_nonzero(flags & kind.bit)) if fired is None else int(fired.get(str(kind.bit), 0))
+            for key, kind in checks.kinds().items()
+        },
         "faults": [e for e in log.events if e.get("kind") == "fault"],
         "loop": {
             "lateness_p50_s": float(np.percentile(lateness, 50)) if len(lateness) else None,
             "lateness_p99_s": float(np.percentile(lateness, 99)) if len(lateness) else None,
             "lateness_max_s": float(lateness.max()) if len(lateness) else None,
-            "overruns": int(np.count_nonzero(c["overrun"])),
+            "overruns": int(full.get("overruns", np.count_nonzero(c["overrun"]))),
         },
         "records_dropped": records_dropped(log),
         "recovered": bool(log.recovered),
@@ -115,6 +122,7 @@ def summarize(log: RunLog, settle_s: float = 2.0) -> dict[str, Any]:
         "max_abs_applied_torque_nm": _per_joint(c["tau_applied"], "max"),
         "time_at_limit_s": _time_at_limit(c["tau_applied"], limit, held),
         "decimation": every,
+        "cycles_kept": len(c),
         "nn_norm_final": float(c["nn_norm"][-1]) if len(c) else None,
         "velocity_error_rmse_rad_s": _velocity_error_rmse(c),
         "compute_p99_s": float(np.nanpercentile(c["compute_s"], 99))

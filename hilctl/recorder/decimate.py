@@ -3,14 +3,17 @@
 Every ``every``-th cycle (cycle number % every == 0) of the per-cycle topics (``/hil/cycle``,
 ``/hil/joints``, the JointState topics) is kept; events, ``/tf`` (already 50 Hz), the robot
 description, CAN frames, the attachments and the metadata records are copied whole, and a
-``hilctl.decimation`` record says what was left out. The result is one ordinary hilctl MCAP, so
-``hilctl info``/``analyze`` read it as they read any log (``summarize`` scales its counts by
-``every``). The file replaces the run's first segment (the others are removed): written beside it,
-then renamed over it, so a crash leaves the full log or the decimated one, never half of one.
+``hilctl.decimation`` record says what was left out and holds the full run's cycle, overrun and
+watchdog counts. The result is one ordinary hilctl MCAP, so ``hilctl info``/``analyze`` read it
+as they read any log (``summarize`` scales its time counts by ``every`` and takes those counts
+from the record). The file replaces the run's first segment (the others are removed): written
+beside it, then renamed over it, so a crash leaves the full log or the decimated one, never half
+of one.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import struct
 from pathlib import Path
@@ -22,7 +25,7 @@ from mcap.writer import CompressionType, Writer
 import hilctl
 from hilctl.exceptions import RecorderError
 from hilctl.recorder import native, ros2
-from hilctl.recorder.reader import _read_file
+from hilctl.recorder.reader import _cycles, _read_file
 from hilctl.recorder.writer import CYCLE_TOPIC, LOG_FILE_MODE
 
 #: the metadata record a decimated log carries
@@ -49,7 +52,8 @@ def decimate_log(paths: list[Path], every: int) -> Path:
     target = paths[0]
     tmp = target.with_name(target.name + ".decimating")
     fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_NOFOLLOW | os.O_CLOEXEC, LOG_FILE_MODE)
-    kept = total = 0
+    kept = total = overruns = 0
+    fired = np.zeros(32, np.int64)  # cycles in which each bit of watchdog_flags was set
     header = struct.Struct("<IQQ")  # a message record's sequence, log time, publish time
     with os.fdopen(fd, "wb") as out:
         w = Writer(out, chunk_size=_CHUNK_BYTES, compression=CompressionType.ZSTD)
@@ -57,6 +61,11 @@ def decimate_log(paths: list[Path], every: int) -> Path:
         metadata: dict[str, dict[str, str]] = {}
         for index, path in enumerate(paths):
             content = _read_file(path)
+            cycles = _cycles(content, path)
+            if cycles is not None:  # the full run's counts, which the kept cycles cannot give
+                bits = (cycles["watchdog_flags"][:, None] >> np.arange(32, dtype=np.uint32)) & 1
+                fired += bits.sum(axis=0, dtype=np.int64)
+                overruns += int(np.count_nonzero(cycles["overrun"]))
             schemas = {sid: w.register_schema(sc.name, sc.encoding, sc.data) for sid, sc in content.schemas.items()}
             channels = {
                 cid: w.register_channel(ch.topic, ch.message_encoding, schemas.get(ch.schema_id, 0), dict(ch.metadata))
@@ -91,6 +100,10 @@ def decimate_log(paths: list[Path], every: int) -> Path:
             "every": str(every),
             "cycles_kept": str(kept),
             "cycles_recorded": str(total),
+            # counts over every recorded cycle (summarize prefers them): overruns and, per set
+            # bit of watchdog_flags (its value, as text), the cycles in which it was set
+            "overruns": str(overruns),
+            "watchdog_bits": json.dumps({str(1 << b): int(fired[b]) for b in np.flatnonzero(fired)}),
             "rule": f"per-cycle topics keep cycle % {every} == 0; events, /tf, CAN frames and attachments whole",
         }
         for name, record in metadata.items():
