@@ -151,6 +151,18 @@ def _sampled(loaded: LoadedProfile, point: Point) -> tuple[dict[str, Any], Serie
     return summary, series
 
 
+def is_done(point: Point, out_dir: Path, record: Path) -> bool:
+    """Whether ``point`` needs no run: its result ``record`` is saved and, where its ``log`` mode
+    asks for an MCAP, the log the record names is there (a point finished with ``--log none`` is
+    run again when a later resume asks for a log)."""
+    if not record.is_file():
+        return False
+    if point.reading != "sampled" or point.log == "none":
+        return True
+    log = json.loads(record.read_text(encoding="utf-8")).get("log")
+    return bool(log) and (out_dir / Path(log).name).is_file()
+
+
 def clear_unfinished(point: Point, out_dir: Path) -> None:
     """Remove what an interrupted run of ``point`` left (its MCAP, segments, truth file): a rerun
     writes them afresh, and a deployment refuses to overwrite a log of the same id."""

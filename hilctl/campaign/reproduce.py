@@ -27,7 +27,15 @@ from hilctl.campaign.executor import OnResult, execute
 from hilctl.campaign.figures import figure_name, overlay, readings_figure
 from hilctl.campaign.log_modes import log_mode
 from hilctl.campaign.metrics import windowed
-from hilctl.campaign.points import SIM_TIME_METRICS, Point, PointResult, Reading, content_hash, load_point
+from hilctl.campaign.points import (
+    SIM_TIME_METRICS,
+    Point,
+    PointResult,
+    Reading,
+    content_hash,
+    is_done,
+    load_point,
+)
 from hilctl.campaign.report import write_report
 from hilctl.campaign.series import Series, load_series, save_series
 from hilctl.control.conditions import gain_conditions, model_bounds, torque_budget
@@ -119,7 +127,8 @@ def reproduce(
     done_dir = out_dir / "points"
     done_dir.mkdir(exist_ok=True)
     planned = plan(cases, out_dir, duration_s, tuple(overrides), seeds)
-    todo = [replace(pp.point, log=log_mode(log)) for pp in planned if not (done_dir / f"{pp.point.key}.json").is_file()]
+    points = [replace(pp.point, log=log_mode(log)) for pp in planned]
+    todo = [p for p in points if not is_done(p, out_dir, done_dir / f"{p.key}.json")]
 
     def save(result: PointResult) -> None:
         summary = {k: result.summary.get(k) for k in SUMMARY_KEYS if k in result.summary}

@@ -23,7 +23,7 @@ import pyarrow.parquet as pq
 from hilctl.campaign.executor import execute
 from hilctl.campaign.figures import heatmap, interval_plot
 from hilctl.campaign.log_modes import log_mode
-from hilctl.campaign.points import SIM_TIME_METRICS, Point, PointResult, content_hash, load_point
+from hilctl.campaign.points import SIM_TIME_METRICS, Point, PointResult, content_hash, is_done, load_point
 from hilctl.campaign.sweep_spec import SweepSpec, cell
 from hilctl.config.loader import LoadedProfile
 from hilctl.control.conditions import gain_conditions, model_bounds, torque_budget
@@ -111,7 +111,10 @@ def run_sweep(
         for pp in planned
         if not (spec.search and spec.search.skip_failing and pp.conditions.get("conditions_ok") is False)
     ]
-    todo = [pp for pp in runnable if not (done_dir / f"{pp.point.key}.json").is_file()]
+    mode = log_mode(log)
+    todo = [
+        pp for pp in runnable if not is_done(replace(pp.point, log=mode), out_dir, done_dir / f"{pp.point.key}.json")
+    ]
     by_key = {pp.point.key: pp for pp in planned}
     if on_plan is not None:
         on_plan(len(todo))
@@ -122,7 +125,7 @@ def run_sweep(
         if on_result is not None:
             on_result(result)
 
-    points = [replace(pp.point, log=log_mode(log)) for pp in todo]
+    points = [replace(pp.point, log=mode) for pp in todo]
     execute(points, str(out_dir), jobs, cluster, save)
     ran_keys = {pp.point.key for pp in runnable}
     rows = [
