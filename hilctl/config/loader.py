@@ -37,6 +37,10 @@ EXTENDS = "extends"
 MAX_EXTENDS = 8
 
 
+#: which file set each key path of a merged profile (a path's deepest listed prefix is its file)
+Origins = dict[tuple[str, ...], Path]
+
+
 @dataclass(frozen=True)
 class LoadedProfile:
     """A validated profile and where it came from (for messages and the log's metadata)."""
@@ -112,21 +116,38 @@ def _read_yaml(path: Path) -> dict[str, Any]:
     return data
 
 
-def merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+def merge(
+    base: dict[str, Any],
+    over: dict[str, Any],
+    origins: Origins | None = None,
+    source: Path | None = None,
+    prefix: tuple[str, ...] = (),
+) -> dict[str, Any]:
     """``over`` laid on ``base``: mappings merge key by key, unless their ``kind`` differs (then, like
-    lists and values, ``over``'s replaces ``base``'s)."""
+    lists and values, ``over``'s replaces ``base``'s). Each key ``over`` sets is recorded in
+    ``origins`` as ``source``'s (what it replaced, the base's record of it goes)."""
     out = dict(base)
     for key, value in over.items():
         below = out.get(key)
+        here = (*prefix, str(key))
         if (
             isinstance(value, dict)
             and isinstance(below, dict)
             and value.get("kind", below.get("kind")) == below.get("kind")
         ):
-            out[key] = merge(below, value)
+            out[key] = merge(below, value, origins, source, here)
         else:
             out[key] = value
+            if origins is not None and source is not None:
+                _set_origin(origins, here, source)
     return out
+
+
+def _set_origin(origins: Origins, keys: tuple[str, ...], source: Path) -> None:
+    """``keys`` (and all below it) now come from ``source``."""
+    for below in [k for k in origins if k[: len(keys)] == keys]:
+        del origins[below]
+    origins[keys] = source
 
 
 def _base_path(name: str, child: Path) -> Path:
@@ -143,10 +164,13 @@ def _base_path(name: str, child: Path) -> Path:
     )
 
 
-def read_resolved(path: Path, chain: tuple[Path, ...] = ()) -> dict[str, Any]:
-    """The profile file as data, its ``extends`` chain merged in (base first)."""
+def read_resolved(path: Path, chain: tuple[Path, ...] = (), origins: Origins | None = None) -> dict[str, Any]:
+    """The profile file as data, its ``extends`` chain merged in (base first); ``origins``, when
+    given, is filled with the file each key path came from."""
     data = _read_yaml(path)
     if EXTENDS not in data:
+        if origins is not None:
+            origins.update({(str(k),): path for k in data})
         return data
     name = data.pop(EXTENDS)
     if not isinstance(name, str) or not name.strip():
@@ -158,7 +182,7 @@ def read_resolved(path: Path, chain: tuple[Path, ...] = ()) -> dict[str, Any]:
         raise ProfileError(f"{path}: {EXTENDS}: {name!r} closes a cycle ({cycle})")
     if len(here) > MAX_EXTENDS:
         raise ProfileError(f"{path}: {EXTENDS}: more than {MAX_EXTENDS} bases in a chain")
-    return merge(read_resolved(base, here), data)
+    return merge(read_resolved(base, here, origins), data, origins, path)
 
 
 def apply_override(data: dict[str, Any], override: str) -> None:
@@ -199,8 +223,8 @@ def apply_override(data: dict[str, Any], override: str) -> None:
             raise ValueError(f"{where} is a value ({node!r}), it has no field {key!r}")
 
 
-def _user_path(loc: tuple[int | str, ...], data: Any) -> str:
-    """pydantic's loc as the user's dotted path, without the union tags it inserts (e.g. 'eso-rbf')."""
+def _user_path(loc: tuple[int | str, ...], data: Any) -> list[str]:
+    """pydantic's loc as the user's key path, without the union tags it inserts (e.g. 'eso-rbf')."""
     parts: list[str] = []
     node = data
     for item in loc:
@@ -213,14 +237,26 @@ def _user_path(loc: tuple[int | str, ...], data: Any) -> str:
             node = node[item]
         else:
             node = None
-    return ".".join(parts)
+    return parts
 
 
-def error_lines(exc: ValidationError, data: dict[str, Any], source: str) -> list[str]:
-    """One ``FILE: field.path: reason`` line per pydantic error."""
+def _origin_note(keys: list[str], origins: Origins, source: Path) -> str:
+    """`` (from BASE)`` when the key path's value came from an ``extends`` base, else ""."""
+    for depth in range(len(keys), 0, -1):
+        origin = origins.get(tuple(keys[:depth]))
+        if origin is not None:
+            return f" (from {origin.name})" if origin.resolve() != source.resolve() else ""
+    return ""
+
+
+def error_lines(exc: ValidationError, data: dict[str, Any], source: str, origins: Origins | None = None) -> list[str]:
+    """One ``FILE: field.path: reason`` line per pydantic error, naming the ``extends`` base a
+    field's value came from (``origins``, from ``read_resolved``)."""
     lines: list[str] = []
     for err in exc.errors(include_url=False):
-        path = _user_path(tuple(err["loc"]), data)
+        keys = _user_path(tuple(err["loc"]), data)
+        path = ".".join(keys)
+        note = _origin_note(keys, origins, Path(source)) if origins else ""
         msg = err["msg"].removeprefix("Value error, ")
         if err["type"] == "extra_forbidden":
             msg = "unknown field"
@@ -228,7 +264,7 @@ def error_lines(exc: ValidationError, data: dict[str, Any], source: str) -> list
             shown = repr(err["input"])
             msg = f"{msg} (got {shown if len(shown) <= 60 else shown[:57] + '...'})"
         if path:
-            lines.extend(f"{source}: {path}: {m}" for m in msg.split("\n"))
+            lines.extend(f"{source}: {path}: {m}{note}" for m in msg.split("\n"))
         else:  # a whole-profile check: its message lines start with the field path
             lines.extend(f"{source}: {m}" for m in msg.split("\n"))
     return lines
@@ -237,19 +273,22 @@ def error_lines(exc: ValidationError, data: dict[str, Any], source: str) -> list
 def load_profile(name_or_path: str, overrides: Sequence[str] = ()) -> LoadedProfile:
     """Read, override and validate a profile; any problem raises ``ProfileError`` listing all of them."""
     path, name = resolve(name_or_path)
-    data = copy.deepcopy(read_resolved(path))
+    origins: Origins = {}
+    data = copy.deepcopy(read_resolved(path, origins=origins))
     problems = []
     for o in overrides:
         try:
             apply_override(data, o)
         except ValueError as e:
             problems.append(f"{path}: --set {o}: {e}")
+        else:
+            _set_origin(origins, tuple(o.partition("=")[0].strip().split(".")), path)
     if problems:
         raise ProfileError("\n".join(problems))
     try:
         profile = Profile.model_validate(data)
     except ValidationError as e:
-        raise ProfileError("\n".join(error_lines(e, data, str(path)))) from None
+        raise ProfileError("\n".join(error_lines(e, data, str(path), origins))) from None
     except RecursionError:
         raise ProfileError(f"{path}: nested too deeply") from None
     if problems := out_of_bounds(profile):  # numbers of models outside this package (controller, faults)

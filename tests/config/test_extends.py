@@ -95,3 +95,18 @@ def test_an_error_in_the_merged_profile_names_the_field(tmp_path: Path) -> None:
     f = _write(tmp_path / "p.yaml", {"extends": "sim-nominal", "sim": {"mass_scal": 2}})
     with pytest.raises(ProfileError, match="p.yaml: sim.mass_scal: unknown field"):
         load_profile(f)
+
+
+def test_an_error_from_a_base_names_the_base(tmp_path: Path) -> None:
+    base = yaml.safe_load(load_profile("sim-nominal").source_path.read_text())
+    base["sim"]["mass_scal"] = 2  # the base's mistake
+    _write(tmp_path / "base.yaml", base)
+    f = _write(tmp_path / "p.yaml", {"extends": "base.yaml", "deployment": {"rate_hx": 500}})
+    with pytest.raises(ProfileError) as caught:
+        load_profile(f)
+    lines = str(caught.value).splitlines()
+    assert f"{f}: sim.mass_scal: unknown field (from base.yaml)" in lines, lines
+    assert f"{f}: deployment.rate_hx: unknown field" in lines, lines  # the child's own: no note
+    with pytest.raises(ProfileError) as caught:  # a --set replaces the base's value: the note goes
+        load_profile(f, ["sim={mass_scal: 3}", "deployment.rate_hx=1"])
+    assert "(from base.yaml)" not in str(caught.value) and "sim.mass_scal: unknown field" in str(caught.value)
