@@ -15,6 +15,12 @@ LOG_HELP = (
 )
 
 
+def decimation_factor(rate_hz: float) -> int:
+    """The kept-one-in-N of a ``--log decimated`` point: the most cycles dropped that still keep
+    ``DECIMATED_RATE_HZ`` or more (a 150 Hz loop keeps every cycle, not 75 Hz)."""
+    return max(1, int(rate_hz // DECIMATED_RATE_HZ))
+
+
 def log_mode(text: str) -> LogMode:
     """``--log``'s value, checked."""
     for mode in LOG_MODES:

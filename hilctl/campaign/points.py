@@ -32,7 +32,7 @@ import numpy as np
 
 from hilctl.analysis.summary import summarize
 from hilctl.analysis.truth import with_truth
-from hilctl.campaign.log_modes import DECIMATED_RATE_HZ, LogMode
+from hilctl.campaign.log_modes import LogMode, decimation_factor
 from hilctl.campaign.series import Series, from_closed_loop, from_log
 from hilctl.config.loader import LoadedProfile, load_profile
 from hilctl.config.profile import LOCKSTEP_OVERRIDES
@@ -145,7 +145,7 @@ def _sampled(loaded: LoadedProfile, point: Point) -> tuple[dict[str, Any], Serie
             path.unlink(missing_ok=True)
         summary["log"] = None
     elif point.log == "decimated":
-        every = max(1, round(loaded.profile.deployment.rate_hz / DECIMATED_RATE_HZ))
+        every = decimation_factor(loaded.profile.deployment.rate_hz)
         summary["log"] = str(decimate_log(log.paths, every))
         summary["log_decimation"] = every
     return summary, series

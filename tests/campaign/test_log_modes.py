@@ -9,7 +9,7 @@ import pytest
 
 from hilctl.analysis.info import format_info, log_info
 from hilctl.analysis.summary import summarize
-from hilctl.campaign.log_modes import log_mode
+from hilctl.campaign.log_modes import DECIMATED_RATE_HZ, decimation_factor, log_mode
 from hilctl.campaign.points import Point, run_point
 from hilctl.recorder.decimate import META_DECIMATION
 from hilctl.recorder.reader import read_log
@@ -39,3 +39,8 @@ def test_a_decimated_log_keeps_one_cycle_in_ten_and_says_so(tmp_path: Path) -> N
 def test_an_unknown_log_mode_is_refused_by_name() -> None:
     with pytest.raises(ValueError, match="--log must be one of full, decimated, none"):
         log_mode("half")
+
+
+@pytest.mark.parametrize(("rate_hz", "every"), [(1000, 10), (500, 5), (250, 2), (199, 1), (150, 1), (100, 1), (50, 1)])
+def test_decimation_never_keeps_less_than_the_decimated_rate(rate_hz: float, every: int) -> None:
+    assert decimation_factor(rate_hz) == every and rate_hz / every >= min(rate_hz, DECIMATED_RATE_HZ)
