@@ -147,6 +147,7 @@ def _sampled(loaded: LoadedProfile, point: Point) -> tuple[dict[str, Any], Serie
     elif point.log == "decimated":
         every = decimation_factor(loaded.profile.deployment.rate_hz)
         summary["log"] = str(decimate_log(log.paths, every))
+        summary["segments"] = [summary["log"]]  # the others are gone
         summary["log_decimation"] = every
     return summary, series
 

@@ -11,8 +11,9 @@ from hilctl.analysis.info import format_info, log_info
 from hilctl.analysis.summary import summarize
 from hilctl.campaign.log_modes import DECIMATED_RATE_HZ, decimation_factor, log_mode
 from hilctl.campaign.points import Point, run_point
-from hilctl.recorder.decimate import META_DECIMATION
+from hilctl.recorder.decimate import META_DECIMATION, decimate_log
 from hilctl.recorder.reader import read_log
+from tests.recorder.helpers import record_run
 
 
 def test_a_decimated_log_keeps_one_cycle_in_ten_and_says_so(tmp_path: Path) -> None:
@@ -34,6 +35,22 @@ def test_a_decimated_log_keeps_one_cycle_in_ten_and_says_so(tmp_path: Path) -> N
     assert info["cycles"] == 50 and info["duration_s"] == pytest.approx(0.5) and info["exit"]["clean"]
     assert "1 cycle in 10 kept" in "\n".join(format_info(info))
     assert not list(tmp_path.glob("*.decimating"))
+
+
+def test_a_segmented_run_decimates_to_one_listed_file(tmp_path: Path) -> None:
+    point = Point("seg", "sim-nominal", ("deployment.duration_s=0.5", "recorder.segment_max_s=0.2"), log="decimated")
+    summary = run_point(point, str(tmp_path)).summary
+    assert summary["segments"] == [summary["log"]] and Path(summary["log"]).is_file()
+    assert sorted(p.name for p in tmp_path.glob("*.mcap*")) == [Path(summary["log"]).name]
+    assert len(read_log(Path(summary["log"])).cycles) == 50
+
+
+def test_a_failed_decimation_leaves_the_log_and_no_temp_file(tmp_path: Path) -> None:
+    path, recs = record_run(tmp_path, count=300, can=False)
+    with pytest.raises(OSError):
+        decimate_log([path, tmp_path / "run-001.mcap"], 10)  # the second segment is missing
+    assert not list(tmp_path.glob("*.decimating"))
+    assert len(read_log(path).cycles) == len(recs)  # the full log, untouched
 
 
 def test_an_unknown_log_mode_is_refused_by_name() -> None:
