@@ -144,7 +144,7 @@ class CheckKind(Generic[O]):
     bit: int
     # its profile section (a ``policy`` and its fields); every field needs a default
     options: type[O]
-    # evaluation order within its shape (built-in: 10 .. 90 in steps of 10)
+    # evaluation order within its shape (built-in: 10 .. 90 in steps of 10, torque_bound last at 100)
     order: int
     # its evaluator for these options and this arm; called once at start, never for policy off
     build: Callable[[O, ArmFacts, Fire], Evaluator]

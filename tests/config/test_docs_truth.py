@@ -7,6 +7,7 @@ also run through their flags by ``tests/reliability/test_cli_tools.py``.
 
 from __future__ import annotations
 
+import itertools
 import re
 import types
 import typing
@@ -16,8 +17,8 @@ from pathlib import Path
 import pytest
 from pydantic import BaseModel
 
+from hilctl.checks import BUILTIN, Check, section_model
 from hilctl.checks import kinds as check_kinds
-from hilctl.checks import section_model
 from hilctl.cli import _parser
 from hilctl.cli_support import subparsers
 from hilctl.config.profile import Profile
@@ -159,3 +160,18 @@ def test_the_model_walk_sees_the_registered_kinds() -> None:
     assert not _resolves(sections["deployment"], ["rate"])
     assert isinstance(typing.get_args(Profile.model_fields["sim"].annotation), tuple)
     assert types.NoneType in typing.get_args(Profile.model_fields["sim"].annotation)
+
+
+def test_the_docs_count_the_built_in_checks_and_their_orders() -> None:
+    """docs/profiles.md's count of built-in checks and modules, and CheckKind's note on their
+    ``order``, say what the registry holds."""
+    builtin = [k for k in check_kinds().values() if k.bit in set(Check)]
+    modules = {k.build.__module__ for k in builtin} | set(BUILTIN)
+    assert len(modules) == len(BUILTIN)
+    said = f"`hilctl.checks`: {len(builtin)} built in, from {len(BUILTIN)} modules under"
+    assert said in " ".join(_text(ROOT / "docs" / "profiles.md").split())
+    orders = sorted(k.order for k in builtin)
+    last = max(builtin, key=lambda k: k.order)
+    note = f"built-in: {orders[0]} .. {orders[-2]} in steps of 10, {last.key} last at {last.order}"
+    assert note in (ROOT / "hilctl" / "checks" / "base.py").read_text(encoding="utf-8")
+    assert all(b - a == 10 for a, b in itertools.pairwise(orders[:-1]))
