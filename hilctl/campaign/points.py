@@ -32,7 +32,7 @@ import numpy as np
 
 from hilctl.analysis.summary import summarize
 from hilctl.analysis.truth import with_truth
-from hilctl.campaign.log_modes import DECIMATED_RATE_HZ, LogMode
+from hilctl.campaign.log_modes import LogMode, decimation_factor
 from hilctl.campaign.series import Series, from_closed_loop, from_log
 from hilctl.config.loader import LoadedProfile, load_profile
 from hilctl.config.profile import LOCKSTEP_OVERRIDES
@@ -145,10 +145,23 @@ def _sampled(loaded: LoadedProfile, point: Point) -> tuple[dict[str, Any], Serie
             path.unlink(missing_ok=True)
         summary["log"] = None
     elif point.log == "decimated":
-        every = max(1, round(loaded.profile.deployment.rate_hz / DECIMATED_RATE_HZ))
+        every = decimation_factor(loaded.profile.deployment.rate_hz)
         summary["log"] = str(decimate_log(log.paths, every))
+        summary["segments"] = [summary["log"]]  # the others are gone
         summary["log_decimation"] = every
     return summary, series
+
+
+def is_done(point: Point, out_dir: Path, record: Path) -> bool:
+    """Whether ``point`` needs no run: its result ``record`` is saved and, where its ``log`` mode
+    asks for an MCAP, the log the record names is there (a point finished with ``--log none`` is
+    run again when a later resume asks for a log)."""
+    if not record.is_file():
+        return False
+    if point.reading != "sampled" or point.log == "none":
+        return True
+    log = json.loads(record.read_text(encoding="utf-8")).get("log")
+    return bool(log) and (out_dir / Path(log).name).is_file()
 
 
 def clear_unfinished(point: Point, out_dir: Path) -> None:
