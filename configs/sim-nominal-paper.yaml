@@ -77,9 +77,10 @@ recorder:
   can: false
 
 # best effort: refused settings are reported as warnings, the run goes on. The loop thread runs
-# SCHED_FIFO 80 and the arm process (the drives' firmware) 81, both blocking once a cycle; the
-# recorder and every other thread stay at normal priority (docs/profiles.md, "realtime")
-realtime: {sched_fifo: true, priority: 80, mlockall: true, cpu_affinity: null}
+# SCHED_FIFO 80 and the arm process (the drives' firmware) 81, both blocking once a cycle, both on
+# CPU 1 (a stalled vCPU then stops both, not one: docs/profiles.md, "realtime"); the recorder and
+# every other thread stay at normal priority, unpinned
+realtime: {sched_fifo: true, priority: 80, mlockall: true, cpu_affinity: [1]}
 
 sim:
   mass_scale: 1.0

@@ -39,7 +39,14 @@ from hilctl.exceptions import CredentialsError
 from hilctl.lifetime import raise_open_file_limit, remove_private_dir, watch_process
 from hilctl.stop_signals import stop_on_signals
 from hilctl_drivers.endpoints import add_exposure_arguments, exposure_error
-from hilctl_drivers.realtime import LOOP_SWITCH_INTERVAL_S, fifo_threads, lock_memory, set_timer_slack
+from hilctl_drivers.realtime import (
+    LOOP_SWITCH_INTERVAL_S,
+    fifo_threads,
+    lock_memory,
+    set_cpu_affinity,
+    set_timer_slack,
+    threads,
+)
 from hilctl_drivers.tls import HOST_CN, add_tls_arguments, tls_from_args
 from hilctl_drivers.unix_bus import UnixCanBus
 from hilctl_drivers.zenoh_bus import ZenohBus
@@ -82,6 +89,13 @@ def _parser() -> argparse.ArgumentParser:
         default=None,
         metavar="PRIORITY",
         help="SCHED_FIFO priority of the physics and receive threads (1..99)",
+    )
+    p.add_argument(
+        "--cpu-affinity",
+        type=lambda v: [int(c) for c in v.split(",")],
+        default=None,
+        metavar="CPUS",
+        help="pin every thread to these CPUs (comma-separated): the daemon's loop's, so a stalled CPU stops both",
     )
     add_tls_arguments(p, peer_cn=HOST_CN)
     add_exposure_arguments(p)
@@ -133,11 +147,12 @@ def _open_bus(args: argparse.Namespace) -> can.BusABC:
     return bus
 
 
-def _firmware_priority(fifo_priority: int | None) -> list[str]:
+def _firmware_priority(fifo_priority: int | None, cpus: list[int] | None = None) -> list[str]:
     """Drive firmware answers at once: FIFO for this thread (inherited by the receive thread it
     starts; the host watch gets ``SIDE_PRIORITY``, as it shares the GIL), locked memory and 1 ns
-    timer slack (sleeps and receive waits wake on time, not Linux's default 50 us late)."""
-    warnings: list[str | None] = []
+    timer slack (sleeps and receive waits wake on time, not Linux's default 50 us late); every
+    thread on ``cpus`` when given (the receive thread inherits this thread's)."""
+    warnings: list[str | None] = [set_cpu_affinity(cpus, t) for t in threads()] if cpus is not None else []
 
     def report(warning: str | None) -> bool:
         warnings.append(warning)
@@ -172,7 +187,7 @@ def _serve(args: argparse.Namespace, config: VirtualArmConfig, stop: threading.E
         if timer is not None:
             timer.start()
         # after the host watch and the duration timer started (they get the side priority)
-        for warning in _firmware_priority(args.sched_fifo):
+        for warning in _firmware_priority(args.sched_fifo, args.cpu_affinity):
             print(f"arm_process: {warning}", file=sys.stderr)
         print("ready", flush=True)
         arm.run_realtime(stop)

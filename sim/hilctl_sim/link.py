@@ -183,9 +183,14 @@ class OwnProcessSimLink(BusLink):
 
 def _firmware_priority(profile: Profile) -> list[str]:
     """The arm's SCHED_FIFO priority: one above the loop's, so a SYNC is answered before the loop
-    runs on (none when the profile keeps the loop at normal priority)."""
+    runs on (none when the profile keeps the loop at normal priority); and the loop's CPUs when
+    the profile pins it, so a CPU that stalls (a VM's vCPU descheduled) stops host and arm alike
+    and the arm's simulated time pauses with the host (docs/profiles.md, "realtime")."""
     rt = profile.realtime
-    return ["--sched-fifo", str(min(rt.priority + 1, 99))] if rt.sched_fifo else []
+    argv = ["--sched-fifo", str(min(rt.priority + 1, 99))] if rt.sched_fifo else []
+    if rt.cpu_affinity is not None:
+        argv += ["--cpu-affinity", ",".join(str(c) for c in rt.cpu_affinity)]
+    return argv
 
 
 def _zenoh_side(link: SimOwnProcessLinkConfig, private_dir: Path) -> tuple[list[str], list[str], TlsFiles]:
