@@ -50,6 +50,8 @@ import can
 from can.interfaces.socketcan.constants import CAN_MAX_DLEN, CANFD_FDF, CANFD_MAX_DLEN, CANFD_MTU
 from can.util import CAN_FD_DLC
 
+from hilctl_drivers.codec import DataFrame
+
 __all__ = ["ForeignDatagram", "UnixCanBus"]
 
 #: largest datagram read at once: a batch of FD frames
@@ -62,6 +64,7 @@ FOREIGN_KEPT = 64
 _CRED = struct.Struct("=iII")  # struct ucred: pid, uid, gid
 _ANCILLARY = socket.CMSG_SPACE(_CRED.size)
 _EFF, _RTR, _ERR = 0x80000000, 0x40000000, 0x20000000
+_SFF_MASK = 0x7FF  # a can_id no greater: a standard-id data frame (no flag bits)
 _BRS, _ESI = 0x01, 0x02
 #: struct can_frame: can_id, len, __pad, __res0, len8_dlc, data[8]; struct canfd_frame: can_id,
 #: len, flags, __res0, __res1, data[64] (native byte order, as the kernel hands them out)
@@ -124,8 +127,12 @@ def _fd_len(n: int) -> int:
 
 
 def pack(msgs: Iterable[can.Message]) -> bytes:
-    """Frames to one datagram, each in SocketCAN's layout."""
-    return b"".join([_frame_bytes(m) for m in msgs])
+    """Frames to one datagram, each in SocketCAN's layout (the protocol's own frames, ``DataFrame``:
+    one ``struct`` call each, none of ``_frame_bytes``'s flag tests)."""
+    classic = _CLASSIC_FRAME.pack
+    return b"".join(
+        [classic(m.arbitration_id, m.dlc, m.data) if type(m) is DataFrame else _frame_bytes(m) for m in msgs]
+    )
 
 
 def unpack(datagram: bytes, channel: str, timestamp: float) -> list[can.Message] | None:
@@ -136,6 +143,28 @@ def unpack(datagram: bytes, channel: str, timestamp: float) -> list[can.Message]
     layout = _FD_FRAME if fd else _CLASSIC_FRAME
     if len(datagram) % layout.size:
         return None
+    if not fd:
+        return _unpack_classic(datagram, channel, timestamp)
+    return _unpack_frames(datagram, fd, channel, timestamp)
+
+
+def _unpack_classic(datagram: bytes, channel: str, timestamp: float) -> list[can.Message]:
+    """Classic frames: a standard-id data frame (every frame of the protocol) as a ``DataFrame``,
+    at a third of ``can.Message``'s keyword construction; any other kind through the full path."""
+    out: list[can.Message] = []
+    for can_id, length, data in _CLASSIC_FRAME.iter_unpack(datagram):
+        if can_id > _SFF_MASK or length > CAN_MAX_DLEN:  # an extended, remote or error frame, or garbage
+            out += _unpack_frames(_CLASSIC_FRAME.pack(can_id, length, data), False, channel, timestamp)
+            continue
+        m = DataFrame(can_id, data[:length])
+        m.timestamp, m.channel = timestamp, channel
+        out.append(m)
+    return out
+
+
+def _unpack_frames(datagram: bytes, fd: bool, channel: str, timestamp: float) -> list[can.Message]:
+    """Frames of any kind (extended, remote, error, FD) as python-can builds them."""
+    layout = _FD_FRAME if fd else _CLASSIC_FRAME
     out = []
     for can_id, length, *rest in layout.iter_unpack(datagram):
         flags, data = (rest[0], rest[1]) if fd else (0, rest[0])
@@ -145,7 +174,7 @@ def unpack(datagram: bytes, channel: str, timestamp: float) -> list[can.Message]
         out.append(
             can.Message(
                 timestamp=timestamp,
-                arbitration_id=can_id & (0x1FFFFFFF if extended else 0x7FF),
+                arbitration_id=can_id & (0x1FFFFFFF if extended else _SFF_MASK),
                 is_extended_id=extended,
                 is_remote_frame=remote,
                 is_error_frame=bool(can_id & _ERR),
@@ -320,25 +349,28 @@ class UnixCanBus(can.BusABC):
 
     def send_batch(self, msgs: Sequence[can.Message]) -> None:
         """A cycle's frames as one datagram per peer (frames of both kinds: one datagram per frame)."""
-        if len({m.is_fd for m in msgs}) > 1:
+        if not msgs:
+            return
+        fd = msgs[0].is_fd
+        if any(m.is_fd is not fd for m in msgs):
             for m in msgs:
                 self.send(m)
-        elif msgs:
+        else:
             self._send_datagram(pack(msgs), len(msgs))
 
     def _send_datagram(self, datagram: bytes, frames: int) -> None:
         sock = self._sock
         if sock is None:
             raise can.CanOperationError(f"{self.channel_info} is shut down")
-        gone = []
+        send, gone = sock.sendto, None
         for peer in self._members_now():
             try:
-                sock.sendto(datagram, peer)
+                send(datagram, peer)
             except BlockingIOError:  # that peer's queue is full: its frames are lost, as on an overrun
                 self.overruns += frames
             except (ConnectionRefusedError, FileNotFoundError, PermissionError):  # a member that left
-                gone.append(peer)
-        for peer in gone:
+                gone = [*(gone or ()), peer]
+        for peer in gone or ():
             self._peers.remove(peer)
 
     def shutdown(self) -> None:
