@@ -17,8 +17,9 @@ Prints, measured in this run:
   late feedback, dropped records, the natural cycle (every section's p50 summed, and the p50 of
   their sum), per-section p50/p99, the loop's wall time for its duration, how it ended.
 
-``--probe S`` only watches S seconds for freezes of the whole machine (a FIFO and a normal thread
-sleeping 1 ms at a time, gaps over 20 ms printed with when they happened).
+``--probe S`` only watches S seconds for stalls (a FIFO thread pinned to each CPU and a normal one,
+sleeping 1 ms at a time): per CPU, the gaps over 10 ms, how many the other CPU saw at the same time,
+and each CPU's steal time (a vCPU descheduled by the VM's host).
 
 ``--series N`` runs only N consecutive realtime runs of the default profile and prints each one's
 figures, the load average beside it, and how many completed without a trip; ``--load K`` keeps K
@@ -228,41 +229,59 @@ def sync_to_feedback(cycles: int, bus: str) -> dict[str, float]:
     return {"p50_us": _us(np.median(rtt)), "p99_us": _us(np.percentile(rtt, 99)), "fresh": fresh / cycles}
 
 
+def _steal_ticks() -> dict[str, int]:
+    """Per-CPU steal time (USER_HZ ticks): time the VM's host ran something else on that vCPU."""
+    with open("/proc/stat") as f:
+        return {p[0]: int(p[8]) for p in (line.split() for line in f) if p[0][3:].isdigit()}
+
+
 def probe(seconds: float) -> None:
-    """How often this machine stops everything: a thread at SCHED_FIFO 90 (when allowed) and one at
-    normal priority each sleep 1 ms at a time; every wake-up more than 20 ms after the last is a
-    freeze that no priority inside the machine could have prevented if both see it at once."""
+    """How this machine stops: a thread at SCHED_FIFO 90 pinned to each CPU, and one at normal
+    priority, each sleeping 1 ms at a time; a wake-up more than 10 ms after the last is a stall.
+    A stall on one CPU that the other's thread does not see is that vCPU descheduled by the VM's
+    host (it shows as steal time); one both see at once stops the whole machine."""
     import threading
 
-    from hilctl_drivers.realtime import set_sched_fifo, set_timer_slack
+    from hilctl_drivers.realtime import set_cpu_affinity, set_sched_fifo, set_timer_slack
 
-    gaps: dict[str, list[tuple[float, float]]] = {"fifo": [], "normal": []}
+    cpus = sorted(os.sched_getaffinity(0))
+    gaps: dict[str, list[tuple[float, float]]] = {f"fifo cpu{c}": [] for c in cpus} | {"normal": []}
     t0 = time.monotonic()
 
     def watch(name: str) -> None:
-        if name == "fifo" and (refused := set_sched_fifo(90)) is not None:
-            print(f"probe: {refused}")
+        if name != "normal":
+            for refused in (set_cpu_affinity([int(name[8:])]), set_sched_fifo(90)):
+                if refused is not None:
+                    print(f"probe {name}: {refused}")
         set_timer_slack(1)
         last = time.monotonic()
         while last < t0 + seconds:
             time.sleep(0.001)  # blocks once a millisecond: a FIFO thread that spins could freeze the host
             now = time.monotonic()
-            if now - last > 0.02:
-                gaps[name].append((round(now - t0, 3), round((now - last) * 1e3, 1)))
+            if now - last > 0.01:
+                gaps[name].append((last - t0, now - t0))
             last = now
 
+    steal = _steal_ticks()
     threads = [threading.Thread(target=watch, args=(n,)) for n in gaps]
     for t in threads:
         t.start()
     for t in threads:
         t.join()
+    stolen = {cpu: n - steal.get(cpu, 0) for cpu, n in _steal_ticks().items()}
+    per_cpu = [g for name, g in gaps.items() if name != "normal"]
     for name, found in gaps.items():
-        sizes = [g for _, g in found]
-        print(
-            f"probe {name}: {len(found)} gaps over 20 ms in {seconds:g} s (median "
-            f"{np.median(sizes) if sizes else 0:.0f} ms, max {max(sizes, default=0):.0f} ms) "
-            f"at {[t for t, _ in found[:12]]} s; {_load_avg()}"
+        sizes = [(b - a) * 1e3 for a, b in found]
+        shared = sum(
+            any(min(b, d) > max(a, c) for c, d in other) for a, b in found for other in per_cpu if other is not found
         )
+        print(
+            f"probe {name}: {len(found)} stalls over 10 ms in {seconds:g} s "
+            f"(median {np.median(sizes) if sizes else 0:.0f} ms, max {max(sizes, default=0):.0f} ms), "
+            f"{shared} of them seen by another CPU's thread too, "
+            f"at {[round(a, 2) for a, _ in found[:12]]} s"
+        )
+    print(f"probe: steal time over the probe {', '.join(f'{c} {n * 10} ms' for c, n in stolen.items())}; {_load_avg()}")
 
 
 def bus_part(python: str, cycles: int, bus: str) -> dict[str, Any]:
@@ -286,7 +305,7 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=1)
     ap.add_argument("--series", type=int, default=0, help="only N consecutive realtime runs")
     ap.add_argument("--load", type=int, default=0, help="with --series: K CPU-bound processes beside the runs")
-    ap.add_argument("--probe", type=float, default=0, help="only watch for machine-wide freezes for S seconds")
+    ap.add_argument("--probe", type=float, default=0, help="only watch for stalls of each CPU for S seconds")
     ap.add_argument("--bus-part", type=int, help=argparse.SUPPRESS)
     a = ap.parse_args()
     buses = a.buses.split(",")
