@@ -23,7 +23,8 @@ and each CPU's steal time (a vCPU descheduled by the VM's host).
 
 ``--series N`` runs only N consecutive realtime runs of the default profile and prints each one's
 figures, the load average beside it, and how many completed without a trip; ``--load K`` keeps K
-CPU-bound processes (busy Python loops) running beside them and kills them after.
+CPU-bound processes (busy Python loops) running beside them and kills them after; a run that
+faulted prints its first fault and its log (kept with ``--keep DIR``).
 
 ``--compare TREE`` runs the subprocess parts with ``TREE/.venv/bin/python`` too, interleaved with
 this tree's (the host's speed swings 2-3x within an hour: only ratios of neighbours mean much).
@@ -142,6 +143,8 @@ def realtime(python: str, duration_s: float, out: Path, bus: str = "unix") -> di
         "late_feedback": late,
         "late_pct": 100 * late / cycles,
         "dropped": summary["records_dropped"],
+        "log": summary["log"],
+        "first_fault": (summary.get("faults") or [None])[0],
     }
 
 
@@ -178,6 +181,8 @@ def series(python: str, runs: int, duration_s: float, out: Path, load: int, bus:
             rt = realtime(python, duration_s, out, bus)
             done.append(rt)
             print(f"run {i + 1}/{runs} ({bus}, {_load_avg()}): {_rt_line(rt, duration_s)}", flush=True)
+            if rt["first_fault"] is not None:
+                print(f"  first fault {rt['first_fault']}; log {rt['log']}", flush=True)
     finally:
         _kill(hogs)
     completed = sum(r["exit"] == "completed" for r in done)
@@ -305,6 +310,9 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=1)
     ap.add_argument("--series", type=int, default=0, help="only N consecutive realtime runs")
     ap.add_argument("--load", type=int, default=0, help="with --series: K CPU-bound processes beside the runs")
+    ap.add_argument(
+        "--keep", type=Path, help="with --series: write the runs' logs here (kept) instead of a temp folder"
+    )
     ap.add_argument("--probe", type=float, default=0, help="only watch for stalls of each CPU for S seconds")
     ap.add_argument("--bus-part", type=int, help=argparse.SUPPRESS)
     a = ap.parse_args()
@@ -317,7 +325,7 @@ def main() -> None:
         return
     if a.series:
         with tempfile.TemporaryDirectory() as tmp:
-            series(sys.executable, a.series, a.realtime_s, Path(tmp), a.load, buses[0])
+            series(sys.executable, a.series, a.realtime_s, a.keep or Path(tmp), a.load, buses[0])
         return
     trees = {"this": sys.executable}
     if a.compare is not None:

@@ -13,9 +13,8 @@ by the machine's other work while it holds the GIL stalls the loop for as long a
 (priority inversion: measured, a drive watchdog tripped in one of two 20 s runs at load 8). So
 they run SCHED_FIFO at ``SIDE_PRIORITY`` (1, below every loop and arm thread, above the rest of
 the machine); each blocks at once after its short work. The recorder's writer is its own
-process and stays at normal priority. CPU affinity, when asked, pins the loop's thread only: the
-side threads (a Zenoh bus's runtime among them) stay free to run on another CPU, where their FIFO 1
-still outranks the machine's normal work.
+process and stays at normal priority. CPU affinity, when asked, pins every thread of the process
+(``/proc/self/task``): one holding the GIL on another CPU would stall the loop when that CPU stalls.
 
 A FIFO thread that never blocks can freeze a 2-core machine, so two guards hold: the loop blocks
 once a cycle (``LoopTimer`` sleeps even after an overrun), and FIFO is refused while the kernel's
@@ -218,12 +217,11 @@ def fifo_threads(priority: int, report: Callable[[str | None], bool]) -> list[in
 
 @contextmanager
 def realtime_section(cfg: RealtimeSettings, enabled: bool = True) -> Iterator[list[str]]:
-    """Apply ``cfg`` when ``enabled`` (FIFO and affinity to the calling thread, the side priority to
-    the process's other threads) and always freeze the GC; yield the warnings; restore everything
-    on exit."""
+    """Apply ``cfg`` when ``enabled`` (FIFO to the calling thread, affinity to every thread) and always
+    freeze the GC; yield the warnings; restore everything on exit."""
     warnings: list[str] = []
     me = threading.get_native_id()
-    tids = threads() if enabled and cfg.sched_fifo else []
+    tids = threads() if enabled and (cfg.sched_fifo or cfg.cpu_affinity is not None) else []
     saved = {tid: _scheduling(tid) for tid in {*tids, me}}
 
     def applied(warning: str | None) -> bool:
@@ -237,8 +235,7 @@ def realtime_section(cfg: RealtimeSettings, enabled: bool = True) -> Iterator[li
     if enabled and cfg.timer_slack_ns is not None:  # the loop thread's: it sleeps in the timer and the bus polls
         slack_before, warning = set_timer_slack(cfg.timer_slack_ns)
         applied(warning)
-    cpus = cfg.cpu_affinity if enabled else None
-    pinned = [me] if cpus is not None and applied(set_cpu_affinity(cpus, me)) else []
+    pinned = [t for t in tids if cfg.cpu_affinity is not None and applied(set_cpu_affinity(cfg.cpu_affinity, t))]
     latency_fd: int | None = None
     if enabled and cfg.cpu_latency_us is not None:
         latency_fd, warning = request_cpu_latency(cfg.cpu_latency_us)

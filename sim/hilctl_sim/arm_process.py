@@ -45,6 +45,7 @@ from hilctl_drivers.realtime import (
     lock_memory,
     set_cpu_affinity,
     set_timer_slack,
+    threads,
 )
 from hilctl_drivers.tls import HOST_CN, add_tls_arguments, tls_from_args
 from hilctl_drivers.unix_bus import UnixCanBus
@@ -94,7 +95,7 @@ def _parser() -> argparse.ArgumentParser:
         type=lambda v: [int(c) for c in v.split(",")],
         default=None,
         metavar="CPUS",
-        help="pin the physics and receive threads to these CPUs (comma-separated): the daemon's loop's",
+        help="pin every thread to these CPUs (comma-separated): the daemon's loop's, so a stalled CPU stops both",
     )
     add_tls_arguments(p, peer_cn=HOST_CN)
     add_exposure_arguments(p)
@@ -149,10 +150,9 @@ def _open_bus(args: argparse.Namespace) -> can.BusABC:
 def _firmware_priority(fifo_priority: int | None, cpus: list[int] | None = None) -> list[str]:
     """Drive firmware answers at once: FIFO for this thread (inherited by the receive thread it
     starts; the host watch gets ``SIDE_PRIORITY``, as it shares the GIL), locked memory and 1 ns
-    timer slack (sleeps and receive waits wake on time, not Linux's default 50 us late); this
-    thread on ``cpus`` when given (the receive thread inherits it; a Zenoh bus's runtime threads,
-    started before, stay free to run on another CPU)."""
-    warnings: list[str | None] = [set_cpu_affinity(cpus)] if cpus is not None else []
+    timer slack (sleeps and receive waits wake on time, not Linux's default 50 us late); every
+    thread on ``cpus`` when given (the receive thread inherits this thread's)."""
+    warnings: list[str | None] = [set_cpu_affinity(cpus, t) for t in threads()] if cpus is not None else []
 
     def report(warning: str | None) -> bool:
         warnings.append(warning)
