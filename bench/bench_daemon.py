@@ -304,7 +304,9 @@ def main() -> None:
     ap.add_argument("--realtime-s", type=float, default=20.0)
     ap.add_argument("--rtt-cycles", type=int, default=3000)
     ap.add_argument(
-        "--buses", default="unix,zenoh", help="link.bus values to compare, interleaved (BUS[:key=value...])"
+        "--buses",
+        default="unix,zenoh:realtime.cpu_affinity=null",  # Zenoh's runtime threads want the other CPU
+        help="link.bus values to compare, interleaved (BUS[:key=value...])",
     )
     ap.add_argument("--compare", type=Path, help="another tree with its own .venv, run interleaved")
     ap.add_argument("--repeat", type=int, default=1)
