@@ -7,6 +7,8 @@ deployment:
   rate_hz: 1000
   duration_s: 20
 
+# the arm and (in sim) the plant of the nominal case, described here once: the other sim profiles
+# extend this one and say only what they change (docs/profiles.md, "extends")
 arm:
   joints:
     - {name: shoulder, node_id: 1, torque_limit_nm: 40, position_min_rad: -3.14159, position_max_rad: 3.14159, velocity_limit_rad_s: 10}
@@ -77,8 +79,8 @@ recorder:
 
 # best effort: refused settings are reported as warnings, the run goes on. The loop thread runs
 # SCHED_FIFO 80 and the arm process (the drives' firmware) 81, both blocking once a cycle, both on
-# CPU 1 (a stalled vCPU then stops both, not one: docs/profiles.md, "realtime"); the recorder and
-# every other thread stay at normal priority, unpinned
+# CPU 1 with their other threads (a stalled vCPU then stops both, not one: docs/profiles.md,
+# "realtime"); the recorder stays at normal priority, unpinned
 realtime: {sched_fifo: true, priority: 80, mlockall: true, cpu_affinity: [1]}
 
 sim:

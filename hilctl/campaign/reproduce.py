@@ -1,12 +1,13 @@
 """``hilctl reproduce``: every case of the paper in three readings, metrics, figures and claim verdicts.
 
-Writes into the output folder: each sampled run's MCAP , ``metrics.json`` (per run and
-reading: the summary, the windowed metrics and, over seeds, their 95 % intervals; the claims'
-verdicts), the paper's figures, and ``report.md``. Every finished point is kept in ``points/``
-(its summary and series, named by the content hash of what it computes), so a rerun of the same
-settings resumes: only points not done yet run. ``log="none"`` keeps no MCAP (the figures and
-metrics read the kept series). ``--seeds N`` runs every point the noise touches
-(torque disturbance, sensor noise) with ``sim.seed`` 0..N-1; its numbers are the mean over seeds.
+Writes into the output folder: ``metrics.json`` (per run and reading: the summary, the windowed
+metrics and, over seeds, their 95 % intervals; the claims' verdicts), the paper's figures,
+``report.md``, and with ``log="full"`` or ``"decimated"`` each sampled run's MCAP (the default
+``"none"`` keeps none: the figures and metrics read the kept series, taken from every cycle).
+Every finished point is kept in ``points/`` (its summary and series, named by the content hash of
+what it computes), so a rerun of the same settings resumes: only points not done yet run.
+``--seeds N`` runs every point the noise touches (torque disturbance, sensor noise) with
+``sim.seed`` 0..N-1; its numbers are the mean over seeds.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from hilctl.campaign.cases import Cases, load_cases, load_claims
 from hilctl.campaign.claims import ClaimResult, evaluate
 from hilctl.campaign.executor import OnResult, execute
 from hilctl.campaign.figures import figure_name, overlay, readings_figure
+from hilctl.campaign.log_modes import log_mode
 from hilctl.campaign.metrics import windowed
 from hilctl.campaign.points import SIM_TIME_METRICS, Point, PointResult, Reading, content_hash, load_point
 from hilctl.campaign.report import write_report
@@ -78,7 +80,7 @@ class _Planned:
 
 def _noisy(point: Point, out_dir: Path) -> tuple[bool, str]:
     """(whether a seed changes the point, the content hash naming it)."""
-    loaded = load_point(point, out_dir)
+    loaded = load_point(point, out_dir, check=False)
     sim = loaded.profile.sim
     noisy = sim is not None and (
         (sim.disturbance is not None and sim.disturbance.active) or sim.sensor_noise.position_std_rad > 0
@@ -106,7 +108,7 @@ def reproduce(
     on_result: OnResult | None = None,
     overrides: Sequence[str] = (),
     seeds: int = 1,
-    log: str = "full",
+    log: str = "none",
 ) -> Reproduction:
     """Run (or resume) every point, then judge the claims and draw the figures."""
     if seeds < 1:
@@ -117,11 +119,7 @@ def reproduce(
     done_dir = out_dir / "points"
     done_dir.mkdir(exist_ok=True)
     planned = plan(cases, out_dir, duration_s, tuple(overrides), seeds)
-    todo = [
-        replace(pp.point, log="none" if log == "none" else "full")
-        for pp in planned
-        if not (done_dir / f"{pp.point.key}.json").is_file()
-    ]
+    todo = [replace(pp.point, log=log_mode(log)) for pp in planned if not (done_dir / f"{pp.point.key}.json").is_file()]
 
     def save(result: PointResult) -> None:
         summary = {k: result.summary.get(k) for k in SUMMARY_KEYS if k in result.summary}
@@ -187,7 +185,7 @@ def _conditions(
 ) -> dict[str, float]:
     """Conditions (33)-(37) of a run's gains as 1/0 (the Theorem 3 and Lemma 1 rows); {} for others."""
     case, run = key.split("/")
-    loaded = load_point(Point("probe", cases.run(key).profile, (*cases.overrides(case, run), *extra)), out_dir)
+    loaded = load_point(Point("probe", cases.run(key).profile, (*cases.overrides(case, run), *extra)), out_dir, False)
     p = loaded.profile
     if not isinstance(p.controller, EsoRbfParams):
         return {}
