@@ -247,6 +247,7 @@ def test_the_default_realtime_deployment_runs_over_mtls(tmp_path: Path) -> None:
     env = {**os.environ, "HILCTL_STATE_DIR": str(tmp_path / "state"), "TMPDIR": str(private_tmp)}
     argv = [sys.executable, "-m", "hilctl", "run", "sim-nominal", "--duration", "2", "--json", "--out", str(tmp_path)]
     argv += ["--set", "link.bus=zenoh"]  # the default bus is the kernel-socket one
+    argv += ["--set", "realtime.cpu_affinity=null"]  # Zenoh's runtime threads want the other CPU (docs/profiles.md)
     for _ in range(3):
         proc = subprocess.run(argv, capture_output=True, text=True, env=env, timeout=180, stdin=subprocess.DEVNULL)
         summary = json.loads(proc.stdout)
