@@ -14,7 +14,7 @@ by the machine's other work while it holds the GIL stalls the loop for as long a
 they run SCHED_FIFO at ``SIDE_PRIORITY`` (1, below every loop and arm thread, above the rest of
 the machine); each blocks at once after its short work. The recorder's writer is its own
 process and stays at normal priority. CPU affinity, when asked, pins every thread of the process
-(``/proc/self/task``).
+(``/proc/self/task``): one holding the GIL on another CPU would stall the loop when that CPU stalls.
 
 A FIFO thread that never blocks can freeze a 2-core machine, so two guards hold: the loop blocks
 once a cycle (``LoopTimer`` sleeps even after an overrun), and FIFO is refused while the kernel's
