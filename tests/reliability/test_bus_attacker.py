@@ -259,7 +259,9 @@ def test_the_default_realtime_deployment_runs_over_mtls(tmp_path: Path) -> None:
         pytest.skip(f"the machine stalled the 1 kHz Zenoh run in 3 of 3 tries: {summary.get('exit_reason')}")
     assert proc.returncode == 0, summary.get("exit_reason")
     # a run ends at its duration by deadlines: how many it met is the machine's luck, the ending is not
-    assert summary["duration_s"] == 2.0 and summary["faults"] == [] and summary["exit_reason"] == "completed"
+    # (the summary's duration is the last recorded cycle's end: a final deadline slept through is an overrun)
+    assert summary["duration_s"] == pytest.approx(2.0, abs=0.01), summary["duration_s"]
+    assert summary["faults"] == [] and summary["exit_reason"] == "completed"
     assert summary["cycles"] + summary["loop"]["overruns"] >= 1000, "every deadline was met or counted"
     assert not list(private_tmp.iterdir()), "the private credentials directory is removed at close"
 

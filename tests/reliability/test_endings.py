@@ -53,7 +53,11 @@ def _writer_of(proc: subprocess.Popen[str]) -> psutil.Process:
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline:
         for child in psutil.Process(proc.pid).children():
-            if "spawn_main" in " ".join(child.cmdline()):  # not the resource tracker
+            try:
+                cmdline = child.cmdline()
+            except psutil.Error:  # a child that exited (or is a zombie) between the listing and the read
+                continue
+            if "spawn_main" in " ".join(cmdline):  # not the resource tracker
                 return child
         time.sleep(0.05)
     raise AssertionError("no recorder process appeared")
