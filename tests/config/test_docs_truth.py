@@ -53,6 +53,16 @@ def _paths(doc: Path) -> Iterator[tuple[str, Path]]:
             yield token, ROOT / token
 
 
+CONFLICT_MARKER = re.compile(r"^(<{7} |={7}$|>{7} )", re.MULTILINE)
+
+
+@pytest.mark.parametrize("doc", DOCS, ids=lambda d: d.name)
+def test_no_merge_conflict_is_left_in_the_text(doc: Path) -> None:
+    """A merge that kept both sides' rows leaves markers a reader (and a Markdown table) trips on."""
+    found = [m.group(0) for m in CONFLICT_MARKER.finditer(_text(doc))]
+    assert not found, f"{doc.name}: conflict markers {found}"
+
+
 @pytest.mark.parametrize("doc", DOCS, ids=lambda d: d.name)
 def test_every_named_path_exists(doc: Path) -> None:
     missing = sorted({written for written, path in _paths(doc) if not path.exists()})
