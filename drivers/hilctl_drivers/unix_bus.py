@@ -28,6 +28,11 @@ microseconds; the Zenoh bus takes hundreds, through its runtime's threads).
   dropped for that peer and counted in ``overruns``, as a CAN controller overruns. Members are
   looked up every ``RESCAN_S`` (a member that joins is heard within it); a peer whose socket is
   gone is forgotten until the directory changes.
+- **A raw path for a peer that works on frame rows** (the virtual arm's firmware kernels take
+  ``struct can_frame`` rows): ``recv_rows`` receives one datagram of classic frames straight into
+  the caller's buffer (``recvmsg_into``, no message objects) and ``send_rows`` sends a block of
+  rows as one datagram, under the same credential checks, counters and non-blocking sends. A
+  datagram of CAN FD frames is left for ``recv()``, as messages.
 """
 
 from __future__ import annotations
@@ -52,7 +57,7 @@ from can.util import CAN_FD_DLC
 
 from hilctl_drivers.codec import DataFrame
 
-__all__ = ["ForeignDatagram", "UnixCanBus"]
+__all__ = ["CLASSIC_FRAME", "ForeignDatagram", "UnixCanBus", "can_id", "pack", "unpack"]
 
 #: largest datagram read at once: a batch of FD frames
 MAX_DATAGRAM = 64 * CANFD_MTU
@@ -68,7 +73,7 @@ _SFF_MASK = 0x7FF  # a can_id no greater: a standard-id data frame (no flag bits
 _BRS, _ESI = 0x01, 0x02
 #: struct can_frame: can_id, len, __pad, __res0, len8_dlc, data[8]; struct canfd_frame: can_id,
 #: len, flags, __res0, __res1, data[64] (native byte order, as the kernel hands them out)
-_CLASSIC_FRAME = struct.Struct(f"=IB3x{CAN_MAX_DLEN}s")
+CLASSIC_FRAME = struct.Struct(f"=IB3x{CAN_MAX_DLEN}s")
 _FD_FRAME = struct.Struct(f"=IBB2x{CANFD_MAX_DLEN}s")
 _FD_LENGTHS = tuple(CAN_FD_DLC)
 _FD_FLAG_OFFSET = 5  # the flags byte of canfd_frame (can_frame's __pad, always 0)
@@ -107,18 +112,25 @@ def check_channel_dir(path: Path) -> None:
         )
 
 
+def can_id(m: can.Message) -> int:
+    """``struct can_frame``'s ``can_id`` of a message: its id and the EFF, RTR and ERR flag bits."""
+    out = m.arbitration_id & 0x1FFFFFFF
+    if m.is_extended_id:
+        out |= _EFF
+    if m.is_remote_frame:
+        out |= _RTR
+    if m.is_error_frame:
+        out |= _ERR
+    return out
+
+
 def _frame_bytes(m: can.Message) -> bytes:
     """One frame in SocketCAN's layout (``len8_dlc`` stays 0: payloads here are real lengths)."""
-    can_id = m.arbitration_id | (_EFF if m.is_extended_id else 0)
-    if m.is_remote_frame:
-        can_id |= _RTR
-    if m.is_error_frame:
-        can_id |= _ERR
     if m.is_fd:
         flags = CANFD_FDF | (_BRS if m.bitrate_switch else 0) | (_ESI if m.error_state_indicator else 0)
         data = bytes(m.data)
-        return _FD_FRAME.pack(can_id, _fd_len(len(data)), flags, data)
-    return _CLASSIC_FRAME.pack(can_id, m.dlc, bytes(m.data))
+        return _FD_FRAME.pack(can_id(m), _fd_len(len(data)), flags, data)
+    return CLASSIC_FRAME.pack(can_id(m), m.dlc, bytes(m.data))
 
 
 def _fd_len(n: int) -> int:
@@ -129,18 +141,18 @@ def _fd_len(n: int) -> int:
 def pack(msgs: Iterable[can.Message]) -> bytes:
     """Frames to one datagram, each in SocketCAN's layout (the protocol's own frames, ``DataFrame``:
     one ``struct`` call each, none of ``_frame_bytes``'s flag tests)."""
-    classic = _CLASSIC_FRAME.pack
+    classic = CLASSIC_FRAME.pack
     return b"".join(
         [classic(m.arbitration_id, m.dlc, m.data) if type(m) is DataFrame else _frame_bytes(m) for m in msgs]
     )
 
 
-def unpack(datagram: bytes, channel: str, timestamp: float) -> list[can.Message] | None:
+def unpack(datagram: bytes | memoryview, channel: str, timestamp: float) -> list[can.Message] | None:
     """One datagram back to frames; None when its length is no whole number of one kind of frame."""
     if not datagram:
         return None
     fd = bool(datagram[_FD_FLAG_OFFSET] & CANFD_FDF)
-    layout = _FD_FRAME if fd else _CLASSIC_FRAME
+    layout = _FD_FRAME if fd else CLASSIC_FRAME
     if len(datagram) % layout.size:
         return None
     if not fd:
@@ -148,13 +160,13 @@ def unpack(datagram: bytes, channel: str, timestamp: float) -> list[can.Message]
     return _unpack_frames(datagram, fd, channel, timestamp)
 
 
-def _unpack_classic(datagram: bytes, channel: str, timestamp: float) -> list[can.Message]:
+def _unpack_classic(datagram: bytes | memoryview, channel: str, timestamp: float) -> list[can.Message]:
     """Classic frames: a standard-id data frame (every frame of the protocol) as a ``DataFrame``,
     at a third of ``can.Message``'s keyword construction; any other kind through the full path."""
     out: list[can.Message] = []
-    for can_id, length, data in _CLASSIC_FRAME.iter_unpack(datagram):
+    for can_id, length, data in CLASSIC_FRAME.iter_unpack(datagram):
         if can_id > _SFF_MASK or length > CAN_MAX_DLEN:  # an extended, remote or error frame, or garbage
-            out += _unpack_frames(_CLASSIC_FRAME.pack(can_id, length, data), False, channel, timestamp)
+            out += _unpack_frames(CLASSIC_FRAME.pack(can_id, length, data), False, channel, timestamp)
             continue
         m = DataFrame(can_id, data[:length])
         m.timestamp, m.channel = timestamp, channel
@@ -162,9 +174,9 @@ def _unpack_classic(datagram: bytes, channel: str, timestamp: float) -> list[can
     return out
 
 
-def _unpack_frames(datagram: bytes, fd: bool, channel: str, timestamp: float) -> list[can.Message]:
+def _unpack_frames(datagram: bytes | memoryview, fd: bool, channel: str, timestamp: float) -> list[can.Message]:
     """Frames of any kind (extended, remote, error, FD) as python-can builds them."""
-    layout = _FD_FRAME if fd else _CLASSIC_FRAME
+    layout = _FD_FRAME if fd else CLASSIC_FRAME
     out = []
     for can_id, length, *rest in layout.iter_unpack(datagram):
         flags, data = (rest[0], rest[1]) if fd else (0, rest[0])
@@ -305,25 +317,80 @@ class UnixCanBus(can.BusABC):
                 datagram, ancillary, _, address = sock.recvmsg(MAX_DATAGRAM, _ANCILLARY)
             except BlockingIOError:
                 return None, False  # python-can's recv() waits again for the time left
+        if not self._from_member(ancillary, address, datagram):
+            return None, False
+        if not self._queue(datagram):
+            return None, False
+        return pending.pop(), False
+
+    def _queue(self, datagram: bytes | memoryview) -> bool:
+        """A datagram's frames onto ``_pending`` (popped from its end); False: it was no whole frames."""
+        frames = unpack(datagram, self.channel, time.time())
+        if frames is None:
+            self.bad_datagrams += 1
+            return False
+        frames.reverse()
+        self._pending.extend(frames)
+        return True
+
+    def _from_member(self, ancillary: list[tuple[int, int, bytes]], address: str | None, datagram: Any) -> bool:
+        """Whether the datagram's sender (the kernel's credentials) is a member; a refused one is
+        counted and kept. A sender once accepted is cached by its address and pid."""
         pid = uid = -1
         for level, kind, data in ancillary:
             if level == socket.SOL_SOCKET and kind == socket.SCM_CREDENTIALS:
                 pid, uid, _ = _CRED.unpack_from(data)
         address = address or ""
-        if self._trusted.get(address) != pid:
-            reason = self._refusal(address, pid, uid)
-            if reason is not None:
-                self._refuse(datagram, address, pid, uid, reason)
-                return None, False
-            self._trusted[address] = pid
-        frames = unpack(datagram, self.channel, time.time())
-        if frames is None:
-            self.bad_datagrams += 1
-            return None, False
-        frames.reverse()
-        msg = frames.pop()
-        pending.extend(frames)
-        return msg, False
+        if self._trusted.get(address) == pid:
+            return True
+        reason = self._refusal(address, pid, uid)
+        if reason is not None:
+            self._refuse(bytes(datagram), address, pid, uid, reason)
+            return False
+        self._trusted[address] = pid
+        return True
+
+    def recv_rows(self, buf: memoryview, timeout: float | None) -> int:
+        """One datagram of classic frames straight into ``buf`` as ``struct can_frame`` rows, within
+        ``timeout`` (None: wait for ever): how many rows it holds. 0: nothing came, the datagram was
+        refused or bad (counted as by ``recv``), or it holds frames of another kind, or frames that
+        an earlier ``recv`` left are still waiting: those are read with ``recv()``, in order.
+
+        :param buf: writable, at least ``MAX_DATAGRAM`` bytes (no datagram is cut short).
+        :raises can.CanOperationError: the bus is shut down.
+        """
+        if self._pending:
+            return 0
+        sock = self._sock
+        if sock is None:
+            raise can.CanOperationError(f"{self.channel_info} is shut down")
+        if len(buf) < MAX_DATAGRAM:
+            raise ValueError(f"recv_rows: buf holds {len(buf)} bytes, a datagram may hold {MAX_DATAGRAM}")
+        try:
+            size, ancillary, _, address = sock.recvmsg_into((buf,), _ANCILLARY)
+        except BlockingIOError:
+            if timeout == 0 or not select.select((self._fd,), (), (), timeout)[0]:
+                return 0
+            try:
+                size, ancillary, _, address = sock.recvmsg_into((buf,), _ANCILLARY)
+            except BlockingIOError:
+                return 0
+        if not self._from_member(ancillary, address, buf[:size]):
+            return 0
+        if size and not size % CLASSIC_FRAME.size and not buf[_FD_FLAG_OFFSET] & CANFD_FDF:
+            return size // CLASSIC_FRAME.size
+        self._queue(buf[:size])
+        return 0
+
+    @property
+    def pending_frames(self) -> int:
+        """Frames received but not yet read (a datagram ``recv_rows`` left for ``recv()``)."""
+        return len(self._pending)
+
+    def send_rows(self, rows: memoryview, frames: int) -> None:
+        """``frames`` classic frames, already ``struct can_frame`` rows in ``rows``, as one datagram to
+        every other member (never blocks: a full peer queue drops and counts them, as ``send``)."""
+        self._send_datagram(rows, frames)
 
     def _refuse(self, datagram: bytes, address: str, pid: int, uid: int, reason: str) -> None:
         self.foreign_dropped += 1
@@ -358,7 +425,7 @@ class UnixCanBus(can.BusABC):
         else:
             self._send_datagram(pack(msgs), len(msgs))
 
-    def _send_datagram(self, datagram: bytes, frames: int) -> None:
+    def _send_datagram(self, datagram: bytes | memoryview, frames: int) -> None:
         sock = self._sock
         if sock is None:
             raise can.CanOperationError(f"{self.channel_info} is shut down")

@@ -40,6 +40,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from hilctl_drivers.base import DriveState
 from hilctl_drivers.codec import POSITION_LIMIT_RAD, DataFrame, EmcyCode
+from hilctl_drivers.unix_bus import CLASSIC_FRAME, can_id, unpack
 from hilctl_sim import firmware as fw
 
 FAULT_BIT = {
@@ -53,7 +54,7 @@ SENSOR_FAULT_BIT = FAULT_BIT[EmcyCode.SENSOR]
 NOISE_BLOCK = 1024
 #: DriveState by value (an enum call costs a microsecond: states are read every step)
 STATE_OF = tuple(sorted(DriveState, key=int))
-_HEAD = struct.Struct("<HB?")  # a frame row's head: id (11 bits; an extended id is left to Python), length, extended
+_ROW_HEAD = struct.Struct("=IB")  # a row's can_id and len (struct can_frame)
 
 
 class DriveConfig(BaseModel):
@@ -103,6 +104,10 @@ class DriveBank:
         self.F = np.zeros((n, fw.F_WIDTH + NOISE_BLOCK))
         self._raw = bytearray((fw.BOX0 + n * fw.BOX_ROWS) * fw.ROW)
         self.rows = np.frombuffer(self._raw, dtype=np.uint8).reshape(-1, fw.ROW)
+        #: the input rows and the out rows as bytes: a datagram of the kernel-socket bus lands in
+        #: ``rows_view`` as it is, and the out rows leave as one (``out_rows``)
+        self.rows_view = memoryview(self._raw)[: fw.IN_ROWS * fw.ROW]
+        self._out_view = memoryview(self._raw)[fw.OUT0 * fw.ROW : fw.BOX0 * fw.ROW]
         self._rngs = tuple(rngs)
         self.configs = tuple(configs)
         for k, (node, c) in enumerate(zip(nodes, configs)):
@@ -125,17 +130,30 @@ class DriveBank:
         self.drives = [JointDrive(self, k) for k in range(n)]
 
     def rows_in(self, msgs: Sequence[can.Message]) -> int:
-        """Up to ``IN_ROWS`` messages into the kernel's input rows; how many."""
-        buf, pack, o = self._raw, _HEAD.pack_into, 0
+        """Up to ``IN_ROWS`` messages into the kernel's input rows (``struct can_frame``: a payload
+        longer than 8 bytes keeps its length, for the kernel to leave it to Python); how many."""
+        buf, pack, o = self._raw, CLASSIC_FRAME.pack_into, 0
         for m in msgs:
             data = m.data
-            n = len(data)
-            pack(buf, o, m.arbitration_id & 0xFFFF, n, m.is_extended_id)
-            if n > 8:  # only its length is judged (a drive takes classic frames)
-                data, n = data[:8], 8
-            buf[o + 4 : o + 4 + n] = data
+            if type(m) is DataFrame:  # the protocol's frames: a standard id, no flags
+                pack(buf, o, m.arbitration_id, len(data), data)
+            else:
+                pack(buf, o, can_id(m), len(data), data)
             o += fw.ROW
         return len(msgs)
+
+    def row_message(self, i: int, t_s: float) -> can.Message:
+        """Input row ``i`` as a message (a frame the kernel left to Python, received as a row)."""
+        can_id_, n = _ROW_HEAD.unpack_from(self._raw, i * fw.ROW)
+        if can_id_ <= 0x7FF and n <= 8:
+            return DataFrame(can_id_, self._raw[i * fw.ROW + fw.DATA : i * fw.ROW + fw.DATA + n])
+        return unpack(self.rows_view[i * fw.ROW : (i + 1) * fw.ROW], "", t_s)[0]  # type: ignore[index]
+
+    def out_rows(self) -> tuple[memoryview, int]:
+        """The out rows the kernels queued (``struct can_frame`` bytes) and how many; emptied."""
+        n = int(self.cnt[fw.CNT_OUT])
+        self.cnt[fw.CNT_OUT] = 0
+        return self._out_view[: n * fw.ROW], n
 
     def take_out(self) -> list[can.Message]:
         """The frames the kernels queued to send, as messages, in order (the out rows are emptied)."""
@@ -143,10 +161,11 @@ class DriveBank:
         if not n:
             return []
         self.cnt[fw.CNT_OUT] = 0
-        o0 = fw.OUT0 * fw.ROW
+        o0, lo, hi, d, ln = fw.OUT0 * fw.ROW, fw.ID_LO, fw.ID_HI, fw.DATA, fw.LEN
         raw = self._raw[o0 : o0 + n * fw.ROW]
         return [
-            DataFrame(raw[o] | (raw[o + 1] << 8), raw[o + 4 : o + 4 + raw[o + 2]]) for o in range(0, n * fw.ROW, fw.ROW)
+            DataFrame(raw[o + lo] | (raw[o + hi] << 8), raw[o + d : o + d + raw[o + ln]])
+            for o in range(0, n * fw.ROW, fw.ROW)
         ]
 
     def states(self) -> tuple[DriveState, ...]:

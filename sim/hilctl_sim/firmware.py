@@ -7,10 +7,14 @@ SYNC with its COMMANDs is handled, the drives sampled and the FEEDBACK frames en
 HEARTBEAT) in another (``step_torques``). The lock-step link and the arm process run these same
 kernels.
 
-Frames cross the boundary as rows of one ``uint8`` array (``ROW`` bytes: id low, id high,
-length, extended flag, 8 data bytes); the arm's counters ride as the last row of the integer
-array: few arguments, as each costs the dispatcher about 0.1 us a call. ``handle_frames``
-handles COMMAND, SYNC, SESSION and ESTOP of its nodes and stops at anything else, or when it
+Frames cross the boundary as rows of one ``uint8`` array in SocketCAN's ``struct can_frame``
+layout (``ROW`` = 16 bytes: ``can_id`` u32 in native byte order with its EFF/RTR/ERR flag bits,
+``len``, three zero bytes, then ``data[8]`` from byte ``DATA``), so a datagram of classic frames on
+the kernel-socket bus (``hilctl_drivers.unix_bus``) is a block of rows as it lands, and the out
+rows are one as they leave. The arm's counters ride as the last row of the integer array: few
+arguments, as each costs the dispatcher about 0.1 us a call. ``handle_frames`` handles COMMAND,
+SYNC, SESSION and ESTOP of its nodes (standard-id data frames of at most 8 bytes) and stops at
+anything else (an extended, remote, error or longer frame, another kind or node), or when it
 needs Python (a noise draw, a position fault, room in the out rows), saying why in
 ``cnt[CNT_STOP]``.
 
@@ -25,6 +29,7 @@ change of them in ``codec.py`` alone needs the cache cleared (the equality tests
 
 from __future__ import annotations
 
+import sys
 import time
 import warnings
 from collections.abc import Callable
@@ -71,11 +76,16 @@ CNT_OUT, CNT_STOP, CNT_SYNCS = 5, 6, 7
 CNT_WIDTH = 8
 #: cnt[CNT_STOP]: why ``handle_frames`` returned before the end of its batch
 STOP_DONE, STOP_PYTHON, STOP_FLUSH, STOP_NOISE, STOP_POSITION = 0, 1, 2, 3, 4
-#: bytes of a frame row: id low, id high, length, extended flag, data[8]
-ROW = 12
-#: the rows array: IN_ROWS frames handed to ``handle_frames``, then OUT_ROWS to send, then each
-#: drive's outbox of BOX_ROWS (EMCY, STATUS, HEARTBEAT between flushes: a few a step)
-IN_ROWS, OUT_ROWS, BOX_ROWS = 64, 128, 16
+#: bytes of a frame row, ``struct can_frame``: can_id (u32, native order), len, __pad, __res0,
+#: len8_dlc, then the data bytes from ``DATA``
+ROW, LEN, DATA = 16, 4, 8
+#: where the standard id's low and high bytes sit in ``can_id`` (native byte order)
+ID_LO, ID_HI = (0, 1) if sys.byteorder == "little" else (3, 2)
+_SFF_MAX = 0x7FF  # a larger can_id is an extended id or carries a flag (EFF, RTR, ERR)
+#: the rows array: IN_ROWS frames handed to ``handle_frames`` (a whole unix-bus datagram of classic
+#: frames: its 64 CAN FD frames' bytes), then OUT_ROWS to send, then each drive's outbox of BOX_ROWS
+#: (EMCY, STATUS, HEARTBEAT between flushes: a few a step)
+IN_ROWS, OUT_ROWS, BOX_ROWS = 288, 128, 16
 OUT0 = IN_ROWS
 BOX0 = IN_ROWS + OUT_ROWS
 #: out rows a SYNC can add: every drive's POSITION and FEEDBACK and its outbox
@@ -122,11 +132,19 @@ F64 = NDArray[np.float64]
 
 
 @_jit
+def _can_id(r: U8) -> int:
+    """The row's ``can_id`` (flag bits included), read in native byte order."""
+    if ID_LO == 0:
+        return int(r[0]) | (int(r[1]) << 8) | (int(r[2]) << 16) | (int(r[3]) << 24)
+    return int(r[3]) | (int(r[2]) << 8) | (int(r[1]) << 16) | (int(r[0]) << 24)
+
+
+@_jit
 def _crc(row: U8) -> int:
     """CRC-8 SAE J1850 over the row's 11-bit id (2 bytes, little endian) and data bytes 0-6."""
-    crc = _CRC[0xFF ^ row[0]]
-    crc = _CRC[crc ^ row[1]]
-    for j in range(4, 11):
+    crc = _CRC[0xFF ^ row[ID_LO]]
+    crc = _CRC[crc ^ row[ID_HI]]
+    for j in range(DATA, DATA + 7):
         crc = _CRC[crc ^ row[j]]
     return int(crc ^ 0xFF)
 
@@ -135,19 +153,18 @@ def _crc(row: U8) -> int:
 def _row(rows: U8, at: int, fid: int, n: int) -> U8:
     """Row ``at`` of ``rows`` set up for a standard frame of id ``fid`` and ``n`` bytes (zeroed)."""
     r: U8 = rows[at]
-    r[0] = fid & 0xFF
-    r[1] = fid >> 8
-    r[2] = n
-    r[3] = 0
-    for j in range(4, ROW):
+    for j in range(ROW):
         r[j] = 0
+    r[ID_LO] = fid & 0xFF
+    r[ID_HI] = fid >> 8
+    r[LEN] = n
     return r
 
 
 @_jit
 def _put16(r: U8, at: int, v: int) -> None:
-    r[4 + at] = v & 0xFF
-    r[5 + at] = (v >> 8) & 0xFF
+    r[DATA + at] = v & 0xFF
+    r[DATA + 1 + at] = (v >> 8) & 0xFF
 
 
 @_jit
@@ -171,8 +188,8 @@ def _emcy(I: I64, rows: U8, k: int, code: int, t_s: float) -> None:
     """EMCY: code, error register (1 unless cleared), state, fault bits, ms stamp."""
     r = _box(I, rows, k, _EMCY + I[k, I_NODE], 8)
     _put16(r, 0, code)
-    r[6] = 1 if code else 0
-    r[7] = I[k, I_STATE]
+    r[DATA + 2] = 1 if code else 0
+    r[DATA + 3] = I[k, I_STATE]
     _put16(r, 4, I[k, I_FAULT])
     _put16(r, 6, int(t_s * 1000) & 0xFFFF)
 
@@ -183,14 +200,14 @@ def _feedback(rows: U8, at: int, node: int, state: int, echo: int, q: float, qd:
     r = _row(rows, at, _FEEDBACK + node, 8)
     pos = round(q / _POS_LSB) & 0xFFFFFF
     w = (_sat(round(qd / _VEL_LSB), _I12_MAX) & 0xFFF) | ((_sat(round(tau / _FB_TAU_LSB), _I12_MAX) & 0xFFF) << 12)
-    r[4] = ((echo & _ECHO_MASK) << _ECHO_SHIFT) | (state & _STATE_MASK)
-    r[5] = pos & 0xFF
-    r[6] = (pos >> 8) & 0xFF
-    r[7] = pos >> 16
-    r[8] = w & 0xFF
-    r[9] = (w >> 8) & 0xFF
-    r[10] = w >> 16
-    r[11] = _crc(r)
+    r[DATA] = ((echo & _ECHO_MASK) << _ECHO_SHIFT) | (state & _STATE_MASK)
+    r[DATA + 1] = pos & 0xFF
+    r[DATA + 2] = (pos >> 8) & 0xFF
+    r[DATA + 3] = pos >> 16
+    r[DATA + 4] = w & 0xFF
+    r[DATA + 5] = (w >> 8) & 0xFF
+    r[DATA + 6] = w >> 16
+    r[DATA + 7] = _crc(r)
 
 
 @_jit
@@ -199,8 +216,8 @@ def _position(rows: U8, at: int, node: int, q: float) -> None:
     r = _row(rows, at, _POSITION + node, 8)
     c = _sat(round(q / _POS_LSB), _I48_MAX) & 0xFFFFFFFFFFFF
     for j in range(6):
-        r[4 + j] = (c >> (8 * j)) & 0xFF
-    r[11] = _crc(r)
+        r[DATA + j] = (c >> (8 * j)) & 0xFF
+    r[DATA + 7] = _crc(r)
 
 
 # ---------------------------------------------------------------- the state machine (drive.py's)
@@ -280,20 +297,20 @@ def _clamp(x: float, limit: float) -> float:
 def _on_command(I: I64, Fl: F64, rows: U8, k: int, r: U8, t_s: float) -> None:
     """A valid COMMAND (CRC good, new seq): stored for the next SYNC, and it feeds the watchdog. A
     fault reset by COMMAND while latched is a refused reset; an enable, a refused command."""
-    flags = int(r[6])
+    flags = int(r[DATA + 2])
     enable, fault_reset = (flags & _FLAG_ENABLE) != 0, (flags & _FLAG_RESET) != 0
     if I[k, I_LATCHED]:
         if fault_reset:
             _refuse(I, Fl, rows, k, t_s)
         elif enable:
             I[k, I_REFUSED_COMMANDS] += 1
-    tau = int(r[4]) | (int(r[5]) << 8)
+    tau = int(r[DATA]) | (int(r[DATA + 1]) << 8)
     I[k, I_PENDING] = 1
     I[k, I_P_ENABLE] = 1 if enable else 0
     I[k, I_P_RESET] = 1 if fault_reset else 0
-    I[k, I_P_SEQ] = int(r[9])
+    I[k, I_P_SEQ] = int(r[DATA + 5])
     Fl[k, F_P_TORQUE] = (tau - ((tau & 0x8000) << 1)) * _TAU_LSB
-    Fl[k, F_P_DAMPING] = (int(r[7]) | (int(r[8]) << 8)) * _DAMPING_LSB
+    Fl[k, F_P_DAMPING] = (int(r[DATA + 3]) | (int(r[DATA + 4]) << 8)) * _DAMPING_LSB
     Fl[k, F_LAST_VALID] = t_s
 
 
@@ -414,10 +431,10 @@ def handle_frames(
 
     COMMAND (CRC, then the seq window: new when 1..127 ahead of the last accepted one), SYNC,
     SESSION and ESTOP of these drives are handled here, and every rejection is counted as the
-    codec's ``Decoder`` counts it. Anything else (an extended id, another kind, another node) is
-    left to Python (``STOP_PYTHON``), as is a SYNC while ``defer_sync`` (position faults:
-    ``STOP_POSITION``), one that needs fresh noise draws (``STOP_NOISE``) or more room in the out
-    rows (``STOP_FLUSH``).
+    codec's ``Decoder`` counts it. Anything else (an extended id, a remote or error frame, a
+    ``len`` above 8, another kind, another node) is left to Python (``STOP_PYTHON``), as is a
+    SYNC while ``defer_sync`` (position faults: ``STOP_POSITION``), one that needs fresh noise
+    draws (``STOP_NOISE``) or more room in the out rows (``STOP_FLUSH``).
     """
     nd = I.shape[0] - 1
     cnt = I[nd]
@@ -425,8 +442,8 @@ def handle_frames(
     i = start
     while i < n:
         r = rows[i]
-        fid, ln = int(r[0]) | (int(r[1]) << 8), int(r[2])
-        if r[3]:
+        fid, ln = _can_id(r), int(r[LEN])
+        if fid > _SFF_MAX or ln > 8:
             cnt[CNT_STOP] = STOP_PYTHON
             return i
         if fid == _SYNC_ID:
@@ -451,7 +468,7 @@ def handle_frames(
         if fid == _ESTOP_ID:
             if ln != 2:
                 cnt[CNT_WRONG_LENGTH] += 1
-            elif r[4] != _ESTOP_MAGIC:
+            elif r[DATA] != _ESTOP_MAGIC:
                 cnt[CNT_BAD_VALUE] += 1
             else:
                 cnt[CNT_ACCEPTED] += 1
@@ -464,12 +481,12 @@ def handle_frames(
                 I[k, I_HAS_LAST_SEQ] = 0  # a re-arming drive accepts a restarted host's seq
             if ln != 8:
                 cnt[CNT_WRONG_LENGTH] += 1
-            elif _crc(r) != r[11]:
+            elif _crc(r) != r[DATA + 7]:
                 cnt[CNT_BAD_CRC] += 1
-            elif I[k, I_HAS_LAST_SEQ] and not 0 < ((int(r[9]) - I[k, I_LAST_SEQ]) & 0xFF) < 128:
+            elif I[k, I_HAS_LAST_SEQ] and not 0 < ((int(r[DATA + 5]) - I[k, I_LAST_SEQ]) & 0xFF) < 128:
                 cnt[CNT_STALE_SEQ] += 1
             else:
-                I[k, I_LAST_SEQ] = int(r[9])
+                I[k, I_LAST_SEQ] = int(r[DATA + 5])
                 I[k, I_HAS_LAST_SEQ] = 1
                 cnt[CNT_ACCEPTED] += 1
                 _on_command(I, Fl, rows, k, r, t_s)
@@ -481,14 +498,14 @@ def handle_frames(
             return i
         if ln != 8:
             cnt[CNT_WRONG_LENGTH] += 1
-        elif _crc(r) != r[11]:
+        elif _crc(r) != r[DATA + 7]:
             cnt[CNT_BAD_CRC] += 1
-        elif r[8] != _CLAIM and r[8] != _RESET:
+        elif r[DATA + 4] != _CLAIM and r[DATA + 4] != _RESET:
             cnt[CNT_BAD_VALUE] += 1
         else:
             cnt[CNT_ACCEPTED] += 1
-            session = int(r[4]) | (int(r[5]) << 8) | (int(r[6]) << 16) | (int(r[7]) << 24)
-            on_session(I, Fl, rows, k, session, int(r[8]), t_s)
+            session = int(r[DATA]) | (int(r[DATA + 1]) << 8) | (int(r[DATA + 2]) << 16) | (int(r[DATA + 3]) << 24)
+            on_session(I, Fl, rows, k, session, int(r[DATA + 4]), t_s)
         i += 1
     return n
 
@@ -513,12 +530,12 @@ def step_torques(t_s: float, qvel: F64, I: I64, Fl: F64, rows: U8, tau: F64) -> 
             Fl[k, F_NEXT_STATUS] = _next_tick(Fl[k, F_NEXT_STATUS], Fl[k, C_STATUS_PERIOD], t_s)
             r = _box(I, rows, k, _STATUS + I[k, I_NODE], 8)
             _put16(r, 0, I[k, I_FAULT])
-            r[8] = _STATUS_MOTOR
-            r[9] = _STATUS_DRIVE
+            r[DATA + 4] = _STATUS_MOTOR
+            r[DATA + 5] = _STATUS_DRIVE
             _put16(r, 6, _STATUS_VOLTS)
         if t_s >= Fl[k, F_NEXT_HEARTBEAT]:
             Fl[k, F_NEXT_HEARTBEAT] = _next_tick(Fl[k, F_NEXT_HEARTBEAT], Fl[k, C_HEARTBEAT_PERIOD], t_s)
-            _box(I, rows, k, _HEARTBEAT + I[k, I_NODE], 1)[4] = I[k, I_STATE]
+            _box(I, rows, k, _HEARTBEAT + I[k, I_NODE], 1)[DATA] = I[k, I_STATE]
     _flush_box(I, rows)
     return int(I[I.shape[0] - 1, CNT_OUT])
 

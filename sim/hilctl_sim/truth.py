@@ -39,8 +39,11 @@ class ArmTruth:
 
 
 class TruthRecorder:
-    """Appends one ``ArmTruth`` per physics step into preallocated chunks (about 80 bytes a row
-    for 2 joints, so an hour at 1 kHz stays under 300 MB); ``save()`` writes them as arrays."""
+    """Appends one row per physics step into preallocated chunks (about 80 bytes a row for 2
+    joints, so an hour at 1 kHz stays under 300 MB); ``save()`` writes them as arrays.
+
+    ``record`` takes the arm's own arrays (no ``ArmTruth`` built, no copies but the chunk's: a
+    realtime arm records 1000 rows a second on the CPU it shares with the host's loop)."""
 
     CHUNK_ROWS = 10_000
 
@@ -48,6 +51,7 @@ class TruthRecorder:
         self._n = n_joints
         self._chunks: list[dict[str, NDArray[np.generic]]] = []
         self._rows = 0
+        self._columns: tuple[NDArray[np.generic], ...] = ()  # the last chunk's, in ``TRUTH_FIELDS`` order
 
     def __len__(self) -> int:
         return self._rows
@@ -62,19 +66,43 @@ class TruthRecorder:
         for name in _PER_JOINT:
             chunk[name] = np.empty((rows, n))
         self._chunks.append(chunk)
+        self._columns = tuple(chunk[k] for k in TRUTH_FIELDS)
         return chunk
 
     def append(self, truth: ArmTruth, mono_ns: int) -> None:
         """One row: ``truth`` taken when the monotonic clock read ``mono_ns``."""
+        self.record(
+            truth.t_s,
+            truth.q_rad,
+            truth.qdot_rad_s,
+            truth.tau_applied_nm,
+            truth.tau_disturbance_nm,
+            truth.states,
+            mono_ns,
+        )
+
+    def record(
+        self,
+        t_s: float,
+        q_rad: NDArray[np.float64],
+        qdot_rad_s: NDArray[np.float64],
+        tau_applied_nm: NDArray[np.float64],
+        tau_disturbance_nm: NDArray[np.float64],
+        states: NDArray[np.int64] | tuple[DriveState, ...],
+        mono_ns: int,
+    ) -> None:
+        """One row from the arm's arrays (copied into the chunk), taken when the monotonic clock read ``mono_ns``."""
         i = self._rows % self.CHUNK_ROWS
-        chunk = self._new_chunk() if i == 0 else self._chunks[-1]
-        chunk["t_s"][i] = truth.t_s
-        chunk["q_rad"][i] = truth.q_rad
-        chunk["qdot_rad_s"][i] = truth.qdot_rad_s
-        chunk["tau_applied_nm"][i] = truth.tau_applied_nm
-        chunk["tau_disturbance_nm"][i] = truth.tau_disturbance_nm
-        chunk["states"][i] = truth.states
-        chunk["mono_ns"][i] = mono_ns
+        if i == 0:
+            self._new_chunk()
+        t, q, qd, tau, dist, st, mono = self._columns
+        t[i] = t_s
+        q[i] = q_rad
+        qd[i] = qdot_rad_s
+        tau[i] = tau_applied_nm
+        dist[i] = tau_disturbance_nm
+        st[i] = states
+        mono[i] = mono_ns
         self._rows += 1
 
     def arrays(self) -> dict[str, NDArray[np.generic]]:

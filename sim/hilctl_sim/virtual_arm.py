@@ -25,6 +25,7 @@ import math
 import sys
 import threading
 import time
+from collections.abc import Sequence
 from typing import Annotated
 
 import can
@@ -164,6 +165,12 @@ class VirtualArm:
         self._qvel = self.arm.data.qvel  # views of MjData's buffers, bound once
         self._qpos = self.arm.data.qpos
         self._recorder = TruthRecorder(len(self.drives)) if config.record_path else None
+        self._states = self._bank.I[: len(self.drives), fw.I_STATE]  # a view: what the truth records
+        dist = config.disturbance
+        #: the disturbance's start (inf: none) and its normal draw's parameters, read once
+        self._dist_start_s = dist.start_s if dist is not None and dist.active else math.inf
+        self._dist_draw = (0.0, 0.0, 0.0) if dist is None else (dist.mean_nm, math.sqrt(dist.variance_nm2), dist.factor)
+        self._raw_out = False  # the realtime arm's frames leave as rows (``_send_rows``)
         self.overruns = 0
         # the plant's state at the last SYNC: what that SYNC's feedback reports (ground truth)
         self.sampled_q_rad = self._bank.F[:, fw.F_TRUE_Q]  # views: the kernel writes them
@@ -230,35 +237,56 @@ class VirtualArm:
         if out:
             send_all(self._bus, out)
 
-    def _handle(self, msgs: list[can.Message], t_s: float) -> None:
-        """Handle ``msgs`` in order at ``t_s`` in the firmware kernel (Python decodes and counts what it
-        leaves: other ids and kinds), then send the answers (FEEDBACK and what the drives queued)."""
+    def _send_rows(self, t_s: float) -> None:
+        """The out rows as they are, one datagram (the raw path: no frame faults, a bus with ``send_rows``)."""
+        rows, n = self._bank.out_rows()
+        if n:
+            self._bus.send_rows(rows, n)  # type: ignore[attr-defined]
+
+    def _flush(self, t_s: float) -> None:
+        """The out rows as messages, through the frame faults."""
+        out = self._bank.take_out()
+        if out:
+            self._send(out, t_s)
+
+    def _kernel(self, n: int, t_s: float, chunk: Sequence[can.Message] | None) -> None:
+        """Input rows ``0..n-1`` through the firmware kernel at ``t_s`` (Python decodes and counts what
+        it leaves: other ids and kinds; ``chunk`` holds their messages, None: the rows came raw and
+        answers leave raw), then the answers (FEEDBACK and what the drives queued) go out."""
         bank, q, qd = self._bank, self._qpos, self._qvel
         handle, cnt, rows, I, F = fw.handle_frames, bank.cnt, bank.rows, bank.I, bank.F
         defer = self.faults.touches_position
-        for lo in range(0, len(msgs), fw.IN_ROWS):
-            chunk = msgs if len(msgs) <= fw.IN_ROWS else msgs[lo : lo + fw.IN_ROWS]
-            n, i = bank.rows_in(chunk), 0
-            while i < n:
-                i = handle(rows, n, i, t_s, q, qd, q, I, F, defer)
-                if i == n:  # all handled
-                    break
-                stop = cnt[fw.CNT_STOP]
-                if stop == fw.STOP_PYTHON:
-                    m = chunk[i]
-                    self._decoder.decode(m.arbitration_id, m.data, extended=m.is_extended_id)
-                    i += 1
-                elif stop == fw.STOP_FLUSH:
-                    self._send(bank.take_out(), t_s)
-                elif stop == fw.STOP_NOISE:
-                    bank.refill_noise()
-                else:  # STOP_POSITION: the encoders' reports through the position faults, then this SYNC
-                    position = self.faults.position
-                    self._qs[:] = [position(d.node, t_s, x) for d, x in zip(self.drives, q.tolist())]
-                    i = handle(rows, i + 1, i, t_s, q, qd, self._qs, I, F, False)
-        out = bank.take_out()
-        if out:
-            self._send(out, t_s)
+        flush = self._flush if chunk is not None else self._send_rows
+        i = 0
+        while i < n:
+            i = handle(rows, n, i, t_s, q, qd, q, I, F, defer)
+            if i == n:  # all handled
+                break
+            stop = cnt[fw.CNT_STOP]
+            if stop == fw.STOP_PYTHON:
+                m = chunk[i] if chunk is not None else bank.row_message(i, t_s)
+                self._decoder.decode(m.arbitration_id, m.data, extended=m.is_extended_id)
+                i += 1
+            elif stop == fw.STOP_FLUSH:
+                flush(t_s)
+            elif stop == fw.STOP_NOISE:
+                bank.refill_noise()
+            else:  # STOP_POSITION: the encoders' reports through the position faults, then this SYNC
+                position = self.faults.position
+                self._qs[:] = [position(d.node, t_s, x) for d, x in zip(self.drives, q.tolist())]
+                i = handle(rows, i + 1, i, t_s, q, qd, self._qs, I, F, False)
+        if cnt[fw.CNT_OUT]:
+            flush(t_s)
+
+    def _handle(self, msgs: Sequence[can.Message], t_s: float) -> None:
+        """Handle ``msgs`` in order at ``t_s`` (``IN_ROWS`` at a time) and send the answers."""
+        rows_in, size = self._bank.rows_in, fw.IN_ROWS
+        if len(msgs) <= size:
+            self._kernel(rows_in(msgs), t_s, msgs)
+            return
+        for lo in range(0, len(msgs), size):
+            chunk = msgs[lo : lo + size]
+            self._kernel(rows_in(chunk), t_s, chunk)
 
     def _receive(self, msgs: list[can.Message], t_s: float) -> None:
         """Frames that arrived, through the frame faults when there are any (each frame then on its
@@ -286,24 +314,28 @@ class VirtualArm:
     # ------------------------------------------------------------------ physics
 
     def _step(self) -> None:
-        t = self.arm.time_s
-        faults = self.faults
+        """One physics step: drive faults due, the drives' firmware, the disturbance, ``mj_step``, the
+        truth row, and the frames the drives queued (only what can apply is looked at)."""
+        arm, faults, bank = self.arm, self.faults, self._bank
+        t = arm.time_s
         if t >= faults.next_drive_fault_s:
             for node, code in faults.drive_faults_due(t):
                 self._by_node[node].inject_fault(code, t)
-        bank = self._bank
-        queued = fw.step_torques(t, self._qvel, bank.I, bank.F, bank.rows, self._tau_drive)
-        dist = self.config.disturbance
-        if dist is not None and dist.active and t >= dist.start_s:
-            w = self._dist_rng.normal(dist.mean_nm, math.sqrt(dist.variance_nm2), len(self.drives))
-            self._tau_dist[:] = dist.factor * w
-            np.add(self._tau_drive, self._tau_dist, out=self._tau_plant)
-            self.arm.step(self._tau_plant)
-        else:  # no disturbance (yet): the drives' torque is the plant's
-            self.arm.step(self._tau_drive)
+        tau = self._tau_drive
+        queued = fw.step_torques(t, self._qvel, bank.I, bank.F, bank.rows, tau)
+        if t >= self._dist_start_s:
+            mean, sigma, factor = self._dist_draw
+            self._tau_dist[:] = factor * self._dist_rng.normal(mean, sigma, len(tau))
+            tau = np.add(tau, self._tau_dist, out=self._tau_plant)
+        arm.step(tau)  # before the disturbance starts the drives' torque is the plant's
         if self._recorder is not None:
-            self._recorder.append(self.truth(), time.monotonic_ns())
-        if queued or faults.touches_tx:  # delayed frames may fall due
+            self._recorder.record(
+                arm.time_s, self._qpos, self._qvel, self._tau_drive, self._tau_dist, self._states, time.monotonic_ns()
+            )
+        if self._raw_out:
+            if queued:
+                self._send_rows(t)
+        elif queued or faults.touches_tx:  # delayed frames may fall due
             self._send(bank.take_out(), t)
 
     # ------------------------------------------------------------------ clocks
@@ -334,16 +366,35 @@ class VirtualArm:
         time pauses with the process. Bursting would step the drives through the stall in a blink
         with the host's commands of that time all handled before it, so a drive watchdog would see
         the host silent for the whole stall and trip on the simulator's hiccup.
+
+        On a bus with the raw row path (``recv_rows``/``send_rows``: the kernel-socket bus) and no
+        frame or position fault, a datagram lands in the kernel's input rows and its answers leave
+        as the out rows, with no message objects; frames of another kind still come as messages.
         """
         dt, max_lag = self.config.timestep_s, self.config.lag_limit_s
         q0 = np.array(self.config.q0_rad, dtype=np.float64)
         zero = np.zeros_like(q0)
         recv, now, cnt = self._bus.recv, time.monotonic, self._bank.cnt
+        faults = self.faults
+        recv_rows = getattr(self._bus, "recv_rows", None)
+        if faults.touches_rx or faults.touches_tx or faults.touches_position:
+            recv_rows = None  # the faults see every frame, one by one
+        self._raw_out = recv_rows is not None
+        rows_view, kernel, bus = self._bank.rows_view, self._kernel, self._bus
         deadline = now()
         while not stop.is_set():
             deadline += dt
             while (delay := deadline - now()) > 0:
-                msg = recv(delay)
+                if recv_rows is not None:
+                    n = recv_rows(rows_view, delay)
+                    if n:
+                        kernel(n, self.arm.time_s, None)
+                        continue
+                    if not bus.pending_frames:  # type: ignore[attr-defined]
+                        continue  # nothing, or a datagram refused: look again
+                    msg = recv(0.0)  # frames of another kind, left as messages
+                else:
+                    msg = recv(delay)
                 if msg is None:
                     continue  # the deadline came (or an early wake-up: look again)
                 msgs = [msg]  # and the rest of its datagram; bounded, so a flood cannot stop the physics

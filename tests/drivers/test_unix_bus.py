@@ -22,7 +22,7 @@ import pytest
 from hilctl_drivers.base import JointInfo
 from hilctl_drivers.can_driver import CanArmDriver
 from hilctl_drivers.supervision import ForeignFrame
-from hilctl_drivers.unix_bus import UnixCanBus
+from hilctl_drivers.unix_bus import MAX_DATAGRAM, UnixCanBus, pack
 
 SYNC = can.Message(arbitration_id=0x080, data=b"\x07", is_extended_id=False)
 NOBODY = 65534
@@ -267,3 +267,69 @@ def test_a_directory_deeper_than_a_socket_path_works(tmp_path: Path) -> None:
         a.shutdown()
         b.shutdown()
     assert list(deep.iterdir()) == []
+
+
+def _rows_buffer() -> memoryview:
+    return memoryview(bytearray(MAX_DATAGRAM))
+
+
+def test_the_raw_row_path_carries_classic_frames_as_struct_can_frame_rows(
+    pair: tuple[can.BusABC, can.BusABC],
+) -> None:
+    """``send_batch`` of messages lands in ``recv_rows`` as the very bytes; ``send_rows`` of rows
+    reaches ``recv()`` as messages; frames of another kind (FD) wait for ``recv()``, in order."""
+    a, b = pair
+    assert isinstance(a, UnixCanBus) and isinstance(b, UnixCanBus)
+    buf = _rows_buffer()
+    frames = [SYNC, can.Message(arbitration_id=0x201, data=bytes(range(8)), is_extended_id=False)]
+    a.send_batch(frames)
+    assert b.recv_rows(buf, 1.0) == 2
+    assert bytes(buf[:32]) == pack(frames) == _raw_frame(0x080, b"\x07") + _raw_frame(0x201, bytes(range(8)))
+    rows = memoryview(bytearray(_raw_frame(0x181, bytes(8)) + _raw_frame(0x1ABCDEF | 0x80000000, b"\x01")))
+    b.send_rows(rows, 2)
+    got = [a.recv(1.0), a.recv(1.0)]
+    assert [(m.arbitration_id, m.is_extended_id, bytes(m.data)) for m in got if m is not None] == [
+        (0x181, False, bytes(8)),
+        (0x1ABCDEF, True, b"\x01"),
+    ]
+    a.send(can.Message(arbitration_id=0x201, data=bytes(12), is_fd=True, is_extended_id=False))
+    a.send(SYNC)
+    assert b.recv_rows(buf, 1.0) == 0 and b.pending_frames == 1  # the FD frame is left as a message
+    assert b.recv_rows(buf, 0.0) == 0  # ... and nothing is read past it
+    fd = b.recv(0.0)
+    assert fd is not None and fd.is_fd and len(fd.data) == 12
+    assert b.recv_rows(buf, 1.0) == 1 and bytes(buf[:16]) == _raw_frame(0x080, b"\x07")
+    assert b.recv_rows(buf, 0.0) == 0 and b.recv(0.0) is None
+
+
+def test_the_raw_row_path_checks_senders_and_lengths_as_recv_does(channel: Path) -> None:
+    bus = UnixCanBus(str(channel))
+    peer = UnixCanBus(str(channel))
+    buf = _rows_buffer()
+    try:
+        _stranger(bus.socket_path, bind=str(channel / "PID-0.sock"), uid=NOBODY, payload=_raw_frame(0x080, b"\x01"))
+        assert bus.recv_rows(buf, 0.5) == 0 and bus.foreign_dropped == 1
+        (refused,) = bus.take_foreign()
+        assert f"uid {NOBODY}" in refused.reason and refused.arbitration_id == 0x080
+        peer._sock.sendto(b"\x00" * 10, bus.socket_path)  # type: ignore[union-attr]
+        assert bus.recv_rows(buf, 0.5) == 0 and bus.bad_datagrams == 1 and bus.pending_frames == 0
+        cpu, wall = time.thread_time(), time.monotonic()
+        assert bus.recv_rows(buf, 0.2) == 0  # a quiet bus: blocks in the kernel for the timeout
+        assert time.monotonic() - wall >= 0.2 and time.thread_time() - cpu < 0.02
+        with pytest.raises(ValueError, match="buf holds 16 bytes"):
+            bus.recv_rows(memoryview(bytearray(16)), 0.0)
+    finally:
+        bus.shutdown()
+        peer.shutdown()
+
+
+def test_send_rows_never_blocks_a_full_peer_queue_drops_and_counts(pair: tuple[can.BusABC, can.BusABC]) -> None:
+    a, b = pair
+    assert isinstance(a, UnixCanBus)
+    rows = memoryview(bytearray(_raw_frame(0x080, b"\x07") * 3))
+    for _ in range(100):
+        a.send_rows(rows, 3)
+    received = 0
+    while b.recv(0.0) is not None:
+        received += 1
+    assert a.overruns > 0 and received + a.overruns == 300

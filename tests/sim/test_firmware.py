@@ -20,6 +20,7 @@ import numpy as np
 from hilctl.recorder.reader import read_log
 from hilctl_drivers import codec
 from hilctl_drivers.base import DriveState
+from hilctl_drivers.unix_bus import pack
 from hilctl_sim import firmware as fw
 from hilctl_sim.drive import DriveBank, DriveConfig
 
@@ -53,10 +54,10 @@ def test_feedback_and_position_bytes_are_the_codecs() -> None:
         tau = float(rng.uniform(-327.0, 327.0))
         fw._feedback(rows, 0, node, int(state), echo, q, qd, tau)
         fw._position(rows, 1, node, q)
-        assert rows[0, 4:].tobytes() == codec.Feedback(node, state, echo, q, qd, tau).encode()
-        assert rows[1, 4:].tobytes() == codec.Position(node, q).encode()
-        ids = [int.from_bytes(rows[j, :2].tobytes(), "little") for j in range(2)]
-        assert ids == [0x180 + node, 0x380 + node]
+        assert rows[0, fw.DATA :].tobytes() == codec.Feedback(node, state, echo, q, qd, tau).encode()
+        assert rows[1, fw.DATA :].tobytes() == codec.Position(node, q).encode()
+        msgs = [codec.message(codec.Feedback(node, state, echo, q, qd, tau)), codec.message(codec.Position(node, q))]
+        assert rows.tobytes() == pack(msgs)  # struct can_frame, as the kernel-socket bus sends them
 
 
 def test_status_heartbeat_and_emcy_bytes_are_the_codecs() -> None:
