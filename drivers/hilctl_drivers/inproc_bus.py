@@ -5,7 +5,8 @@ frame (a third of a lock-step cycle). Here a frame is handed to the one peer by 
 sender built it for this send only, and receivers never mutate frames. The host side has a
 ``pump``: when its inbox is empty, ``recv`` lets the peer handle what it was sent (a SYNC is
 answered with FEEDBACK at once), so a lock-step exchange needs no thread and no wait, and the
-host's driver, codec and supervision run exactly as over any other bus.
+host's driver, codec and supervision run exactly as over any other bus. The answering side
+takes what it was sent in one call (``recv_all``).
 
 Receive filters are not supported (the joint protocol's drivers take every frame).
 """
@@ -58,6 +59,16 @@ class InProcessBus(can.BusABC):
         if not inbox and self.pump is not None:
             self.pump()
         return inbox.popleft() if inbox else None
+
+    def recv_all(self) -> list[can.Message]:
+        """Every frame that has arrived, in order, in one call (the inbox is emptied; the pump is
+        not run): what a peer answering in the caller's thread takes at once."""
+        inbox = self._inbox
+        if not inbox:
+            return []
+        out = list(inbox)
+        inbox.clear()
+        return out
 
     def shutdown(self) -> None:
         peer, self._peer = self._peer, None

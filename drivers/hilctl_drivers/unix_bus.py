@@ -9,7 +9,9 @@ microseconds; the Zenoh bus takes hundreds, through its runtime's threads).
   missing; an existing one must be a real directory of this uid that no one else can read or
   enter. Each member binds its own datagram socket there (``<pid>-<n>.sock``, named through the
   directory's descriptor, so a deep directory is no problem) and a send reaches every other
-  member, as a frame on a CAN bus reaches every node. Own frames are never heard.
+  member, as a frame on a CAN bus reaches every node (addressed by the directory's path where it
+  fits a socket address: a lookup through ``/proc/self/fd`` costs a send 3 us here). Own frames
+  are never heard.
 - **Frames travel in SocketCAN's layout**: ``struct can_frame`` (16 bytes) or ``canfd_frame``
   (72 bytes), native byte order, so the bytes are what a kernel ``vcan`` would carry (packed
   with ``struct``: python-can's socketcan helpers cost 4 us a frame here, a third of a round
@@ -67,6 +69,9 @@ RESCAN_S = 0.02
 FOREIGN_KEPT = 64
 
 _CRED = struct.Struct("=iII")  # struct ucred: pid, uid, gid
+_SCM_CRED = (socket.SOL_SOCKET, socket.SCM_CREDENTIALS)
+_NO_CRED = (-1, -1, b"")
+_SUN_PATH = 108  # bytes of sockaddr_un.sun_path, its terminating NUL included
 _ANCILLARY = socket.CMSG_SPACE(_CRED.size)
 _EFF, _RTR, _ERR = 0x80000000, 0x40000000, 0x20000000
 _SFF_MASK = 0x7FF  # a can_id no greater: a standard-id data frame (no flag bits)
@@ -259,8 +264,13 @@ class UnixCanBus(can.BusABC):
                 self._dir_mtime_ns = mtime
                 with os.scandir(self._dir) as entries:
                     names = [e.name for e in entries if e.name.endswith(".sock") and e.name != self._name]
-                self._peers = [self._via + n for n in names]
+                self._peers = [self._peer_path(n) for n in names]
         return self._peers
+
+    def _peer_path(self, name: str) -> str:
+        """A member's socket by the directory's path when it fits ``sun_path``, else by its descriptor."""
+        direct = f"{self._dir}/{name}"
+        return direct if len(os.fsencode(direct)) < _SUN_PATH else self._via + name
 
     def _refusal(self, address: str, pid: int, uid: int) -> str | None:
         """Why a sender is not a member (None: it is)."""
@@ -336,6 +346,9 @@ class UnixCanBus(can.BusABC):
     def _from_member(self, ancillary: list[tuple[int, int, bytes]], address: str | None, datagram: Any) -> bool:
         """Whether the datagram's sender (the kernel's credentials) is a member; a refused one is
         counted and kept. A sender once accepted is cached by its address and pid."""
+        cred = ancillary[0] if ancillary else _NO_CRED  # a sender accepted before: one lookup
+        if (cred[0], cred[1]) == _SCM_CRED and self._trusted.get(address) == _CRED.unpack_from(cred[2])[0]:  # type: ignore[arg-type]
+            return True
         pid = uid = -1
         for level, kind, data in ancillary:
             if level == socket.SOL_SOCKET and kind == socket.SCM_CREDENTIALS:
@@ -366,15 +379,14 @@ class UnixCanBus(can.BusABC):
             raise can.CanOperationError(f"{self.channel_info} is shut down")
         if len(buf) < MAX_DATAGRAM:
             raise ValueError(f"recv_rows: buf holds {len(buf)} bytes, a datagram may hold {MAX_DATAGRAM}")
+        # wait first: the arm calls this right after each answer, when nothing is there yet (a
+        # failed read would raise, which costs more than this select when something is)
+        if timeout != 0 and not select.select((self._fd,), (), (), timeout)[0]:
+            return 0
         try:
             size, ancillary, _, address = sock.recvmsg_into((buf,), _ANCILLARY)
         except BlockingIOError:
-            if timeout == 0 or not select.select((self._fd,), (), (), timeout)[0]:
-                return 0
-            try:
-                size, ancillary, _, address = sock.recvmsg_into((buf,), _ANCILLARY)
-            except BlockingIOError:
-                return 0
+            return 0
         if not self._from_member(ancillary, address, buf[:size]):
             return 0
         if size and not size % CLASSIC_FRAME.size and not buf[_FD_FLAG_OFFSET] & CANFD_FDF:

@@ -25,7 +25,7 @@ import math
 import sys
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Annotated
 
 import can
@@ -171,6 +171,10 @@ class VirtualArm:
         self._dist_start_s = dist.start_s if dist is not None and dist.active else math.inf
         self._dist_draw = (0.0, 0.0, 0.0) if dist is None else (dist.mean_nm, math.sqrt(dist.variance_nm2), dist.factor)
         self._raw_out = False  # the realtime arm's frames leave as rows (``_send_rows``)
+        self._recv_all: Callable[[], list[can.Message]] | None = getattr(bus, "recv_all", None)
+        faults = self.faults
+        #: no fault sees frames or positions: frames go to the kernel in batches (rows, when raw)
+        self._no_frame_faults = not (faults.touches_rx or faults.touches_tx or faults.touches_position)
         self.overruns = 0
         # the plant's state at the last SYNC: what that SYNC's feedback reports (ground truth)
         self.sampled_q_rad = self._bank.F[:, fw.F_TRUE_Q]  # views: the kernel writes them
@@ -249,19 +253,19 @@ class VirtualArm:
         if out:
             self._send(out, t_s)
 
-    def _kernel(self, n: int, t_s: float, chunk: Sequence[can.Message] | None) -> None:
+    def _kernel(self, n: int, t_s: float, chunk: Sequence[can.Message] | None, i: int | None = None) -> None:
         """Input rows ``0..n-1`` through the firmware kernel at ``t_s`` (Python decodes and counts what
         it leaves: other ids and kinds; ``chunk`` holds their messages, None: the rows came raw and
-        answers leave raw), then the answers (FEEDBACK and what the drives queued) go out."""
+        answers leave raw), then the answers (FEEDBACK and what the drives queued) go out.
+
+        :param i: the row where a call of the kernel on these rows stopped (None: none was made)."""
         bank, q, qd = self._bank, self._qpos, self._qvel
         handle, cnt, rows, I, F = fw.handle_frames, bank.cnt, bank.rows, bank.I, bank.F
         defer = self.faults.touches_position
         flush = self._flush if chunk is not None else self._send_rows
-        i = 0
+        if i is None:
+            i = handle(rows, n, 0, t_s, q, qd, q, I, F, defer)
         while i < n:
-            i = handle(rows, n, i, t_s, q, qd, q, I, F, defer)
-            if i == n:  # all handled
-                break
             stop = cnt[fw.CNT_STOP]
             if stop == fw.STOP_PYTHON:
                 m = chunk[i] if chunk is not None else bank.row_message(i, t_s)
@@ -275,6 +279,8 @@ class VirtualArm:
                 position = self.faults.position
                 self._qs[:] = [position(d.node, t_s, x) for d, x in zip(self.drives, q.tolist())]
                 i = handle(rows, i + 1, i, t_s, q, qd, self._qs, I, F, False)
+            if i < n:
+                i = handle(rows, n, i, t_s, q, qd, q, I, F, defer)
         if cnt[fw.CNT_OUT]:
             flush(t_s)
 
@@ -292,7 +298,7 @@ class VirtualArm:
         """Frames that arrived, through the frame faults when there are any (each frame then on its
         own, answered before the next passes: the faults draw from one stream in arrival order)."""
         faults = self.faults
-        if not (faults.touches_rx or faults.touches_tx or faults.touches_position):
+        if self._no_frame_faults:
             if msgs:
                 self._handle(msgs, t_s)
             return
@@ -305,10 +311,14 @@ class VirtualArm:
                 self._handle([passed], t_s)
 
     def _drain(self, t_s: float) -> None:
-        recv = self._bus.recv
-        msgs = []
-        while (msg := recv(0.0)) is not None:
-            msgs.append(msg)
+        """Every frame that has arrived, handled at ``t_s`` (a bus with ``recv_all`` hands them over at once)."""
+        recv_all = self._recv_all
+        if recv_all is not None:
+            msgs = recv_all()
+        else:
+            recv, msgs = self._bus.recv, []
+            while (msg := recv(0.0)) is not None:
+                msgs.append(msg)
         self._receive(msgs, t_s)
 
     # ------------------------------------------------------------------ physics
@@ -342,6 +352,12 @@ class VirtualArm:
 
     def handle_frames(self) -> None:
         """Lock-step: handle every frame that has arrived, at the current simulated time."""
+        recv_all = self._recv_all
+        if recv_all is not None and self._no_frame_faults:  # the common case, without the layers
+            msgs = recv_all()
+            if msgs:
+                self._handle(msgs, self.arm.time_s)
+            return
         self._drain(self.arm.time_s)
 
     def advance(self) -> None:
@@ -375,20 +391,24 @@ class VirtualArm:
         q0 = np.array(self.config.q0_rad, dtype=np.float64)
         zero = np.zeros_like(q0)
         recv, now, cnt = self._bus.recv, time.monotonic, self._bank.cnt
-        faults = self.faults
-        recv_rows = getattr(self._bus, "recv_rows", None)
-        if faults.touches_rx or faults.touches_tx or faults.touches_position:
-            recv_rows = None  # the faults see every frame, one by one
+        recv_rows = getattr(self._bus, "recv_rows", None) if self._no_frame_faults else None  # else: one by one
         self._raw_out = recv_rows is not None
-        rows_view, kernel, bus = self._bank.rows_view, self._kernel, self._bus
+        bank, bus, kernel = self._bank, self._bus, self._kernel
+        rows_view, rows, I, F, q, qd = bank.rows_view, bank.rows, bank.I, bank.F, self._qpos, self._qvel
+        handle, send_out = fw.handle_frames, self._send_rows
         deadline = now()
         while not stop.is_set():
             deadline += dt
             while (delay := deadline - now()) > 0:
                 if recv_rows is not None:
                     n = recv_rows(rows_view, delay)
-                    if n:
-                        kernel(n, self.arm.time_s, None)
+                    if n:  # a SYNC with its COMMANDs: one kernel call, the answers out as they are
+                        t = self.arm.time_s
+                        i = handle(rows, n, 0, t, q, qd, q, I, F, False)
+                        if i < n:
+                            kernel(n, t, None, i)
+                        else:
+                            send_out(t)
                         continue
                     if not bus.pending_frames:  # type: ignore[attr-defined]
                         continue  # nothing, or a datagram refused: look again
