@@ -80,8 +80,9 @@ recorder:
 # best effort: refused settings are reported as warnings, the run goes on. The loop thread runs
 # SCHED_FIFO 80 and the arm process (the drives' firmware) 81, both blocking once a cycle, both on
 # CPU 1 with their other threads (a stalled vCPU then stops both, not one: docs/profiles.md,
-# "realtime"); the recorder stays at normal priority, unpinned
-realtime: {sched_fifo: true, priority: 80, mlockall: true, cpu_affinity: [1]}
+# "realtime"); the recorder stays at normal priority, unpinned. Idle CPUs poll while the run holds
+# its CPU wake-up latency request at 0 (a halted vCPU wakes late: SYNC-to-feedback p99 0.78x, measured)
+realtime: {sched_fifo: true, priority: 80, mlockall: true, cpu_affinity: [1], cpu_latency_us: 0}
 
 sim:
   mass_scale: 1.0

@@ -10,7 +10,9 @@ It is a drive emulator, not a driver shortcut: the host reaches it only through 
 - Realtime (``run_realtime(stop)``, its own process on the kernel-socket or Zenoh bus): physics
   at its timestep paced by absolute deadlines on the monotonic clock, and between them every
   frame handled as it arrives (a SYNC is answered at once, not after the physics' next step), in
-  one thread.
+  one thread. On the kernel-socket bus, with no frame or position fault, a datagram lands in the
+  firmware kernel's rows as it is (``struct can_frame``) and the answers leave as one datagram: no
+  message object on the feedback path. Frame faults keep the per-frame path (they see every frame).
 
 Both run the same firmware kernels (``hilctl_sim.firmware``): one compiled call per received batch
 (COMMANDs and SYNC: decoded, latched, sampled, FEEDBACK encoded) and one per physics step.
