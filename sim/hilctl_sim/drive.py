@@ -161,12 +161,7 @@ class DriveBank:
         if not n:
             return []
         self.cnt[fw.CNT_OUT] = 0
-        o0, lo, hi, d, ln = fw.OUT0 * fw.ROW, fw.ID_LO, fw.ID_HI, fw.DATA, fw.LEN
-        raw = self._raw[o0 : o0 + n * fw.ROW]
-        return [
-            DataFrame(raw[o + lo] | (raw[o + hi] << 8), raw[o + d : o + d + raw[o + ln]])
-            for o in range(0, n * fw.ROW, fw.ROW)
-        ]
+        return [DataFrame(i, data[:k]) for i, k, data in CLASSIC_FRAME.iter_unpack(self._out_view[: n * fw.ROW])]
 
     def states(self) -> tuple[DriveState, ...]:
         """Every drive's state, in node order."""
