@@ -18,6 +18,7 @@ zero. The hot path allocates only a few small arrays.
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from operator import le, sub
@@ -133,6 +134,10 @@ class Watchdogs:
         # a torque the joint checks left non-finite (a plugin's NaN) trips as non_finite's own cause
         self._fire_non_finite = self._firer(checks.get("non_finite"), "trip")
         self._lower, self._upper, self._slew = _quiet_region(chain, self._limit)
+        # the quiet region within +-sane: a cycle inside it is finite and its sum cannot overflow
+        sane = sys.float_info.max / (len(self._lower) + 1)
+        self._quiet_lower = [max(lo, -sane) for lo in self._lower]
+        self._quiet_upper = [min(hi, sane) for hi in self._upper]
         self._enabled = (DriveState.ENABLED,) * self.n
         self.reset()
 
@@ -208,9 +213,12 @@ class Watchdogs:
         self._messages = None
         self._flags = 0
         qs, vs, es, out = _floats(q), _floats(qdot_est), _floats(error), _floats(tau_cmd)
-        if not len(qs) == len(vs) == len(es) == len(out) == n or not math.isfinite(
-            sum(qs) + sum(vs) + sum(es) + sum(out)
-        ):
+        prev = self._prev
+        x = [*qs, *vs, *es, *out, *map(sub, out, prev)] if self._slew else [*qs, *vs, *es, *out]
+        sized = len(qs) == len(vs) == len(es) == len(out) == n
+        # the quiet cycle: one test says finite (no sum to take) and within every bound
+        quiet = sized and all(map(le, self._quiet_lower, x)) and all(map(le, x, self._quiet_upper))
+        if not quiet and (not sized or not math.isfinite(sum(qs) + sum(vs) + sum(es) + sum(out))):
             for guard in self._guards:
                 guard.explain(q, qdot_est, error, tau_cmd)
             return self._finish([0.0] * n)
@@ -225,9 +233,7 @@ class Watchdogs:
                 sticky |= whole(sample, overruns_in_a_row)
             self._sticky = sticky
 
-        prev = self._prev
-        x = [*qs, *vs, *es, *out, *map(sub, out, prev)] if self._slew else [*qs, *vs, *es, *out]
-        if all(map(le, self._lower, x)) and all(map(le, x, self._upper)):
+        if quiet or (all(map(le, self._lower, x)) and all(map(le, x, self._upper))):
             return self._finish(out)  # within every bound (the final saturation's too): nothing fires
         limit, chain = self._limit, self._chain_calls
         for i in sorted({k % n for k, (lo, v, hi) in enumerate(zip(self._lower, x, self._upper)) if not lo <= v <= hi}):

@@ -46,6 +46,10 @@ class DriverState(enum.Enum):
     FAULT = "fault"
 
 
+#: the states in which the bus is open (``sync``/``collect`` allowed)
+_OPEN = (DriverState.INACTIVE, DriverState.ACTIVE, DriverState.FAULT)
+
+
 @dataclass(frozen=True)
 class JointInfo:
     """One joint as the driver knows it (radians, Nm)."""
@@ -172,13 +176,15 @@ class ArmDriver(ABC):
 
         The drives answer while the host does other work: ``collect()`` then takes the answers.
         """
-        self._require(DriverState.INACTIVE, DriverState.ACTIVE, DriverState.FAULT)
+        if self._state not in _OPEN:
+            self._require(*_OPEN)
         self.counts.syncs += 1
         self._sync()
 
     def collect(self) -> JointSample:
         """This SYNC's feedback, waiting at most the feedback timeout (realtime)."""
-        self._require(DriverState.INACTIVE, DriverState.ACTIVE, DriverState.FAULT)
+        if self._state not in _OPEN:
+            self._require(*_OPEN)
         sample = self._collect(self._timeout_s)
         self.counts.not_fresh_feedback += sample.fresh.tolist().count(False)  # a third of np.count_nonzero's cost
         return sample
@@ -193,7 +199,8 @@ class ArmDriver(ABC):
 
         Last line of defence: |tau| <= each joint's limit on the wire's grid, non-finite -> 0 (counted).
         """
-        self._require(DriverState.ACTIVE)
+        if self._state is not DriverState.ACTIVE:
+            self._require(DriverState.ACTIVE)
         limits, out = self._limits, self._tau_out
         if len(tau_nm) != len(limits):
             raise ValueError(f"tau_nm needs {len(limits)} values, got {len(tau_nm)}")
@@ -201,7 +208,9 @@ class ArmDriver(ABC):
         values = tau_nm.tolist() if isinstance(tau_nm, np.ndarray) else tau_nm  # floats: no numpy per element
         for i, lim in enumerate(limits):
             v = float(values[i])
-            if v != v or v in (math.inf, -math.inf):
+            if -lim <= v <= lim:  # the hot path (NaN fails it too)
+                pass
+            elif v != v or v in (math.inf, -math.inf):
                 self.counts.non_finite_commands += 1
                 v, changed = 0.0, True
             elif v > lim:

@@ -42,7 +42,7 @@ from __future__ import annotations
 import secrets
 import time
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, cast
 
 import can
 import numpy as np
@@ -86,12 +86,21 @@ from hilctl_drivers.supervision import (
 #: frames one collect() handles at most, per joint (a cycle brings a few: feedback, EMCY, STATUS)
 MAX_FRAMES_PER_JOINT = 32
 _NOT_ENABLED_RECOVERABLE = (DriveState.FAULT, DriveState.TORQUE_OFF, DriveState.SAFE_HOLD)
+_ENABLED = DriveState.ENABLED
 #: ids only a host sends: hearing one means another commander is on the bus
 _HOST_IDS = frozenset({ESTOP_ID, SYNC_ID, *(COMMAND_BASE + n for n in NODE_IDS), *(SESSION_BASE + n for n in NODE_IDS)})
 #: an applied torque this close to the one sent is the same command (both grids' rounding)
 APPLIED_TOLERANCE_NM = FEEDBACK_TORQUE_NM_PER_LSB / 2 + TORQUE_NM_PER_LSB / 2 + 1e-6
 _SENT_RING = MAX_CANDIDATE_AGE + 1  # torques sent, per joint, by command count mod this
 _HALF_WINDOW_RAD = POSITION_WINDOW_RAD / 2
+
+
+def _show(values: list[bool], shown: list[bool], out: NDArray[np.bool_]) -> None:
+    """Copy ``values`` into the sample's array ``out`` where they differ from ``shown``, what it holds
+    (per element: cheaper than numpy from a list at these sizes; a quiet cycle writes nothing)."""
+    if values != shown:
+        for i, v in enumerate(values):
+            out[i] = shown[i] = v
 
 
 class CanArmDriver(ArmDriver):
@@ -145,6 +154,8 @@ class CanArmDriver(ArmDriver):
         self._states = [DriveState.DISABLED] * n
         self._fresh = [False] * n
         self._heard = [False] * n  # any answer since the last SYNC, late ones included
+        self._none = [False] * n  # what ``fresh`` and ``heard`` start each SYNC as
+        self._answered_twice = False  # a joint answered again after its fresh answer of this SYNC
         self._echoes = [EchoTracker() for _ in range(n)]
         self._anchor: list[float | None] = [None] * n  # a POSITION waiting for its FEEDBACK
         self._anchored = [False] * n  # the position has been anchored on a POSITION frame
@@ -168,11 +179,13 @@ class CanArmDriver(ArmDriver):
         self._stuck = [False] * n
         self._want_enabled = [False] * n  # the host asked for ENABLED (enable() until disable/ESTOP)
         self._seen_off = [False] * n  # seen out of ENABLED since the host stopped asking for it
-        # the loop's sample, refilled in place by every collect() (read() hands out copies)
-        self._heard_out = np.zeros(n, dtype=bool)  # the sample's ``heard``, refilled each collect()
+        # the loop's sample, refilled in place by every collect() (read() hands out copies); its
+        # ``fresh`` and ``heard`` arrays are written only where they change (``_shown``: what they hold)
+        self._heard_out = np.zeros(n, dtype=bool)
         self._sample = JointSample(
             0, 0, self._q, self._qd, self._tau, tuple(self._states), np.zeros(n, dtype=bool), heard=self._heard_out
         )
+        self._fresh_shown, self._heard_shown = [False] * n, [False] * n
         self.status: list[Status | None] = [None] * n
         self.late_feedback = 0
         self.reordered_feedback = 0
@@ -215,24 +228,29 @@ class CanArmDriver(ArmDriver):
             self.status[self._index[frame.node]] = frame
 
     def _on_feedback(self, i: int, state: DriveState, echo: int, q: float, qd: float, tau: float) -> None:
+        if self._fresh[i]:
+            self._answered_twice = True
         self._heard[i] = self._enable_heard[i] = True
         # answers come in order: each one is the newest, even a second one in this cycle
         tracker, cmds = self._echoes[i], self._cmds
         echoed = tracker.answer(echo, cmds)
-        late = tracker.reordered
-        if tracker.foreign and state is DriveState.ENABLED:
-            ours = self._sent_with(i, echo, cmds, tau)
-            if ours is not None:  # its torque is one we sent with those bits: ours, late, not foreign
-                echoed, late = ours, True
-        if late:  # older than what the host has: counted, never used
-            self.reordered_feedback += 1
-            if not self._reordered[i]:
-                self._reordered[i] = True
-                self._supervisor.event(ReorderedFeedback(self._nodes[i], cmds - echoed, self._sync_t_ns))
-            return
-        self._reordered[i] = False
-        if tracker.foreign:
+        foreign = tracker.foreign
+        if tracker.reordered or foreign:
+            late = tracker.reordered
+            if foreign and state is _ENABLED:
+                ours = self._sent_with(i, echo, cmds, tau)
+                if ours is not None:  # its torque is one we sent with those bits: ours, late, not foreign
+                    echoed, late = ours, True
+            if late:  # older than what the host has: counted, never used
+                self.reordered_feedback += 1
+                if not self._reordered[i]:
+                    self._reordered[i] = True
+                    self._supervisor.event(ReorderedFeedback(self._nodes[i], cmds - echoed, self._sync_t_ns))
+                return
             self._supervisor.foreign(ForeignCommand(self._nodes[i], echo, cmds & ECHO_MASK, self._sync_t_ns))
+        reordered = self._reordered
+        if reordered[i]:
+            reordered[i] = False
         last = self._q_last[i]
         if self._anchor[i] is None and self._anchored[i]:  # the hot path: unwrap against the last value
             if not -_HALF_WINDOW_RAD < last - q < _HALF_WINDOW_RAD:
@@ -242,7 +260,7 @@ class CanArmDriver(ArmDriver):
         self._q_last[i] = q
         if not self._want_enabled[i]:
             self._unasked(i, state)
-        if state is DriveState.ENABLED and not tracker.foreign:
+        if state is _ENABLED and not foreign:
             if not tracker.certain and self._collecting:
                 proved = self._sent_with(i, tracker.echoed & ECHO_MASK, cmds, tau)
                 if proved is not None:
@@ -335,9 +353,8 @@ class CanArmDriver(ArmDriver):
     def _sync(self) -> None:
         t_ns = self._sync_t_ns = self._clock_ns()
         self._drain(t_ns)
-        fresh = self._fresh
-        for i in range(len(fresh)):
-            fresh[i] = False
+        self._fresh[:] = self._none
+        self._answered_twice = False
         self._collecting = True
         self._sync_counter = (self._sync_counter + 1) & 0xFF
         sync = sync_message(self._sync_counter)
@@ -352,32 +369,35 @@ class CanArmDriver(ArmDriver):
         t_ns = self._sync_t_ns
         fresh, heard = self._fresh, self._heard
         try:
-            deadline = time.monotonic() + timeout_s
-            recv = self._bus.recv
+            monotonic, recv, handle = time.monotonic, self._bus.recv, self._handle
+            deadline = monotonic() + timeout_s
             # what has arrived is always taken, even past the deadline (a descheduled host must not
             # turn answers that are there into late ones); a flood cannot hold the loop
             for _ in range(self._max_frames):
                 if all(fresh):
                     break
-                msg = recv(max(deadline - time.monotonic(), 0.0))
+                msg = recv(max(deadline - monotonic(), 0.0))
                 if msg is None:
                     break
-                self._handle(msg, t_ns)
-            lag, stuck = self._lag, self._stuck
-            for i, e in enumerate(self._echoes):
-                lag[i], stuck[i] = self._cmds - e.echoed, e.stuck
-            events: list[object] = list(self._supervisor.end_cycle(fresh, heard, lag, stuck, t_ns))
+                handle(msg, t_ns)
+            # the quiet cycle: every joint's one answer named the newest command (no data lag)
+            ended = self._supervisor.end_fresh_cycle(t_ns) if all(fresh) and not self._answered_twice else None
+            if ended is None:
+                lag, stuck, cmds = self._lag, self._stuck, self._cmds
+                for i, e in enumerate(self._echoes):
+                    lag[i], stuck[i] = cmds - e.echoed, e.stuck
+                ended = self._supervisor.end_cycle(fresh, heard, lag, stuck, t_ns)
+            events = cast("list[object]", ended)  # the sample's events: values of any type
             if self._carried:  # events seen during enable()/disable() are not lost
                 events, self._carried = [*self._carried, *events], []
         finally:
             self._collecting = False
-            heard_out = self._heard_out
-            for i in range(len(heard)):  # per element: cheaper than numpy from a list at these sizes
-                heard_out[i], heard[i] = heard[i], False
+            _show(heard, self._heard_shown, self._heard_out)
+            heard[:] = self._none
+        _show(fresh, self._fresh_shown, self._sample.fresh)
         sample = self._sample
         sample.t_ns, sample.seq, sample.events = t_ns, self._sync_counter, events
         sample.states = tuple(self._states)
-        sample.fresh[:] = fresh
         return sample
 
     def _write(self, tau_nm: list[float]) -> None:

@@ -438,14 +438,15 @@ class CommandEncoder:
         self, torques_nm: Sequence[float], enable: Sequence[bool], fault_reset: Sequence[bool], seq: int
     ) -> list[can.Message]:
         """One message per node, in node order: torque, enable and fault-reset flags, one seq."""
-        pack, seq = _COMMAND.pack, seq & 0xFF
+        pack, seq, lsb, hi, lo = _COMMAND.pack, seq & 0xFF, TORQUE_NM_PER_LSB, _I16_MAX, -_I16_MAX - 1
+        p7, p6, p5 = _P7, _P6, _P5
+        seq_crc = _P2[seq]
         out: list[can.Message] = []
-        p7, p6, p5, p2 = _POW[7], _POW[6], _POW[5], _POW[2]
-        seq_crc = p2[seq]
-        for i, arb in enumerate(self._ids):
-            flags = (FLAG_ENABLE if enable[i] else 0) | (FLAG_FAULT_RESET if fault_reset[i] else 0)
-            t = _q(torques_nm[i], TORQUE_NM_PER_LSB, _I16_MAX)
-            crc = self._crc_id[i] ^ p7[t & 0xFF] ^ p6[(t >> 8) & 0xFF] ^ p5[flags] ^ seq_crc
+        for arb, crc_id, tau, en, reset in zip(self._ids, self._crc_id, torques_nm, enable, fault_reset):
+            flags = (FLAG_ENABLE if en else 0) | (FLAG_FAULT_RESET if reset else 0)
+            t = round(tau / lsb)  # ``_q`` inlined: the nearest count, saturated
+            t = hi if t > hi else (lo if t < lo else t)
+            crc = crc_id ^ p7[t & 0xFF] ^ p6[(t >> 8) & 0xFF] ^ p5[flags] ^ seq_crc
             out.append(DataFrame(arb, pack(t, flags, 0, seq, 0, crc)))
         return out
 
@@ -540,30 +541,33 @@ class Decoder:
 
     def feedback(self, arbitration_id: int, data: bytes | bytearray) -> FeedbackValues | None:
         """A FEEDBACK frame's fields (state, seq echo, rad within the window, rad/s, Nm) without
-        building a frame: the host's hot path, for an id it knows is a FEEDBACK of one of its nodes."""
+        building a frame: the host's hot path, for an id it knows is a FEEDBACK of one of its nodes.
+
+        The bytes are taken apart once into locals: the CRC's table powers and the fields are read
+        from them (the same integers as ``_FEEDBACK``'s layout gives, at half a ``struct`` call's cost).
+        """
         if len(data) != _FEEDBACK.size:
             self._reject(RejectReason.WRONG_LENGTH)
             return None
-        values = self._feedback(arbitration_id, data)
-        if values is not None:
-            self.accepted += 1
-        return values
-
-    def _feedback(self, arbitration_id: int, data: bytes | bytearray) -> FeedbackValues | None:
-        if self._crc_term(arbitration_id) ^ _crc_bytes(data) != data[7]:
+        b0, b1, b2, b3, b4, b5, b6, crc = data
+        term = self._crc_terms.get(arbitration_id)
+        if term is None:
+            term = self._crc_term(arbitration_id)
+        if term ^ _P7[b0] ^ _P6[b1] ^ _P5[b2] ^ _P4[b3] ^ _P3[b4] ^ _P2[b5] ^ _P1[b6] != crc:
             self._reject(RejectReason.BAD_CRC)
             return None
-        head, w_lo, w_hi, _crc = _FEEDBACK.unpack(data)
-        state = _STATES[head & STATE_MASK]
+        state = _STATES[b0 & STATE_MASK]
         if state is None:
             self._reject(RejectReason.BAD_VALUE)
             return None
-        vel = w_lo & 0xFFF
-        tau = (w_lo >> 12) | (w_hi << 4)
+        self.accepted += 1
+        pos = b1 | (b2 << 8) | (b3 << 16)  # bytes 1-3: the position, signed 24 bits
+        vel = b4 | ((b5 & 0x0F) << 8)  # 12 bits each, two's complement
+        tau = (b5 >> 4) | (b6 << 4)
         return (
             state,
-            (head >> 3) & SEQ_ECHO_MASK,
-            (head >> 8) * POSITION_RAD_PER_LSB,
+            b0 >> 3,
+            (pos - ((pos & 0x800000) << 1)) * POSITION_RAD_PER_LSB,
             (vel - ((vel & 0x800) << 1)) * VELOCITY_RAD_S_PER_LSB,
             (tau - ((tau & 0x800) << 1)) * FEEDBACK_TORQUE_NM_PER_LSB,
         )
@@ -612,6 +616,9 @@ class Decoder:
             self._reject(RejectReason.UNKNOWN_ID)
             return None
         kind, node, length = entry
+        if kind is _Kind.FEEDBACK:  # counts what it accepts or rejects itself
+            values = self.feedback(arbitration_id, data)
+            return None if values is None else Feedback(node, *values)
         if len(data) != length:
             self._reject(RejectReason.WRONG_LENGTH)
             return None
@@ -621,9 +628,6 @@ class Decoder:
         return frame
 
     def _decode(self, kind: _Kind, node: int, arbitration_id: int, data: bytes) -> Frame | None:
-        if kind is _Kind.FEEDBACK:
-            values = self._feedback(arbitration_id, data)
-            return None if values is None else Feedback(node, *values)
         if kind is _Kind.SESSION or kind is _Kind.POSITION:
             return self._crc_framed(kind, node, arbitration_id, data)
         if kind is _Kind.COMMAND:

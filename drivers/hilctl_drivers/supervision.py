@@ -37,6 +37,8 @@ from hilctl_drivers.base import DriveState
 from hilctl_drivers.codec import Emcy, EmcyCode
 from hilctl_drivers.echo import MAX_ECHO_AGE
 
+_NEVER_NS = 1 << 62  # a heartbeat deadline no clock reaches (every heartbeat already lost)
+
 
 @dataclass(frozen=True, slots=True)
 class CommLoss:
@@ -225,6 +227,10 @@ class LinkSupervisor:
         self._hb_last_ns: list[int | None] = [None] * n
         self._hb_lost = [False] * n
         self._listened_ns: int | None = None
+        # the quiet cycle (``end_fresh_cycle``): no joint silent, lost, late or gapped, every
+        # heartbeat age known, and the first time (ns) one of them may expire
+        self._clear = False
+        self._hb_due_ns = 0
         self.events: list[LinkEvent] = []
 
     def emcy(self, frame: Emcy, t_ns: int) -> None:
@@ -248,6 +254,17 @@ class LinkSupervisor:
     def heartbeat(self, index: int, t_ns: int) -> None:
         self._hb_last_ns[index] = t_ns
         self._hb_lost[index] = False
+        self._hb_due_ns = self._next_hb_due_ns()
+
+    def _next_hb_due_ns(self) -> int:
+        """The first time a heartbeat that is not already lost expires (a watched age: none unknown)."""
+        due = _NEVER_NS
+        for last, lost in zip(self._hb_last_ns, self._hb_lost):
+            if last is None:
+                return -1  # an unknown age starts at the next end_cycle
+            if not lost:
+                due = min(due, last + self._hb_timeout_ns)
+        return due
 
     def listen(self, t_ns: int) -> None:
         """The host reads the bus now; after a pause longer than the heartbeat timeout, restart the
@@ -255,6 +272,16 @@ class LinkSupervisor:
         last, self._listened_ns = self._listened_ns, t_ns
         if last is not None and t_ns - last > self._hb_timeout_ns:
             self._hb_last_ns = [t_ns if h is not None else None for h in self._hb_last_ns]
+            self._hb_due_ns = self._next_hb_due_ns()
+
+    def end_fresh_cycle(self, t_ns: int) -> list[LinkEvent] | None:
+        """``end_cycle`` for a SYNC every joint answered (fresh: no data lag) when nothing would
+        move: no joint silent, lost, late or gapped before it and no heartbeat expiring. Returns
+        (and clears) the events since the previous call, or None when ``end_cycle`` must run."""
+        if not self._clear or t_ns > self._hb_due_ns:
+            return None
+        events, self.events = self.events, []
+        return events
 
     def end_cycle(
         self, fresh: list[bool], heard: list[bool], data_lag: list[int], stuck: list[bool], t_ns: int
@@ -292,5 +319,7 @@ class LinkSupervisor:
             elif not self._hb_lost[i] and t_ns - last > self._hb_timeout_ns:
                 self._hb_lost[i] = True
                 self.events.append(HeartbeatLost(node, (t_ns - last) / 1e9, t_ns))
+        self._clear = not (any(self._silent) or any(self._lost) or any(self._late) or any(self._gap))
+        self._hb_due_ns = self._next_hb_due_ns()
         events, self.events = self.events, []
         return events
