@@ -205,6 +205,7 @@ def sync_to_feedback(cycles: int, bus: str) -> dict[str, float]:
     host running as the daemon's loop does (its realtime settings, its timer)."""
     from hilctl.config.loader import load_profile
     from hilctl.daemon.deployment import joints_of
+    from hilctl_drivers.base import DriveState
     from hilctl_drivers.can_driver import CanArmDriver
     from hilctl_drivers.link import LinkContext
     from hilctl_drivers.realtime import realtime_section
@@ -216,9 +217,11 @@ def sync_to_feedback(cycles: int, bus: str) -> dict[str, float]:
         try:
             driver = CanArmDriver(link.bus, joints_of(profile), feedback_timeout_s=0.0007, coalesce_commands=True)
             driver.open()
-            driver.enable()
-            timer, rtt, fresh = link.timer(1e-3), [], 0
+            timer, rtt, fresh, enabled = link.timer(1e-3), [], 0, 0
             with realtime_section(profile.realtime):
+                # enable last, as the daemon does: the drives' watchdogs expect a command every cycle
+                # from here on, and entering the realtime section (locking memory) outlasts theirs
+                driver.enable()
                 timer.start()
                 for _ in range(cycles):
                     t0 = time.perf_counter()
@@ -226,12 +229,18 @@ def sync_to_feedback(cycles: int, bus: str) -> dict[str, float]:
                     sample = driver.collect()
                     rtt.append(time.perf_counter() - t0)
                     fresh += int(all(sample.fresh))
+                    enabled += all(s is DriveState.ENABLED for s in sample.states)
                     driver.write([0.0, 0.0])
                     timer.wait()
             driver.close()
         finally:
             link.close()
-    return {"p50_us": _us(np.median(rtt)), "p99_us": _us(np.percentile(rtt, 99)), "fresh": fresh / cycles}
+    return {
+        "p50_us": _us(np.median(rtt)),
+        "p99_us": _us(np.percentile(rtt, 99)),
+        "fresh": fresh / cycles,
+        "enabled": enabled / cycles,  # drives that fell out of ENABLED answer a different cycle
+    }
 
 
 def _steal_ticks() -> dict[str, int]:
@@ -369,7 +378,8 @@ def main() -> None:
                         f"{np.median([p['p50_us'] for p in parts]):.0f} us, p99 "
                         f"{np.median([p['p99_us'] for p in parts]):.0f} us (medians of {rounds} interleaved rounds: "
                         f"p50 {[p['p50_us'] for p in parts]}, p99 {[p['p99_us'] for p in parts]}; fresh "
-                        f"{min(p['fresh'] for p in parts):.3f}); {_load_avg()}"
+                        f"{min(p['fresh'] for p in parts):.3f}, enabled {min(p['enabled'] for p in parts):.3f}); "
+                        f"{_load_avg()}"
                     )
             if a.realtime_s > 0:
                 for name, py in trees.items():

@@ -96,11 +96,10 @@ _HALF_WINDOW_RAD = POSITION_WINDOW_RAD / 2
 
 
 def _show(values: list[bool], shown: list[bool], out: NDArray[np.bool_]) -> None:
-    """Copy ``values`` into the sample's array ``out`` where they differ from ``shown``, what it holds
-    (per element: cheaper than numpy from a list at these sizes; a quiet cycle writes nothing)."""
-    if values != shown:
-        for i, v in enumerate(values):
-            out[i] = shown[i] = v
+    """Copy ``values`` into the sample's array ``out`` and into ``shown``, what it holds (per
+    element: cheaper than numpy from a list at these sizes)."""
+    for i, v in enumerate(values):
+        out[i] = shown[i] = v
 
 
 class CanArmDriver(ArmDriver):
@@ -392,9 +391,11 @@ class CanArmDriver(ArmDriver):
                 events, self._carried = [*self._carried, *events], []
         finally:
             self._collecting = False
-            _show(heard, self._heard_shown, self._heard_out)
+            if heard != self._heard_shown:  # a quiet cycle writes nothing
+                _show(heard, self._heard_shown, self._heard_out)
             heard[:] = self._none
-        _show(fresh, self._fresh_shown, self._sample.fresh)
+        if fresh != self._fresh_shown:
+            _show(fresh, self._fresh_shown, self._sample.fresh)
         sample = self._sample
         sample.t_ns, sample.seq, sample.events = t_ns, self._sync_counter, events
         sample.states = tuple(self._states)
