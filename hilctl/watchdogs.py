@@ -2,8 +2,9 @@
 
 The checks are the registered ones (``hilctl.checks``): at construction every check whose policy
 is not ``off`` builds its evaluator, and ``check`` runs them in one pass. On a cycle within every
-joint check's bounds and the final saturation's (one test over all inputs laid end to end) the
-torque goes out as computed; only a joint outside some bound walks the joint checks, in order, each
+joint check's bounds and the final saturation's (one test over all inputs laid end to end, on
+bounds clipped to where no sum of them can overflow: it proves them finite too) the torque goes out
+as computed; only a joint outside some bound walks the joint checks, in order, each
 seeing the torque the one before left.
 
 Each check has a policy: ``off`` (not evaluated), ``warn`` (its bit is set), ``clamp``

@@ -27,6 +27,10 @@ answer echoes, unwrapped from the 5-bit echo; one command per cycle in the loop)
   the one sent with the seq it echoes, a drive refusing a reset or claim (EMCY 0xFF01) (see
   docs/safety.md, "One commander"). Each is reported as it is seen, with what proves it.
 Each other event fires once on its transition, and again only after the condition has cleared.
+
+A quiet SYNC (every joint answered once, naming the newest command, none of them silent, lost,
+late or gapped before, no heartbeat due) moves no counter: ``end_fresh_cycle`` ends it without the
+per-joint pass, and ``end_cycle`` runs for every other one.
 """
 
 from __future__ import annotations

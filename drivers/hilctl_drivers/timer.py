@@ -25,6 +25,7 @@ from abc import ABC, abstractmethod
 from collections.abc import Callable
 
 _NS = 1_000_000_000
+_perf_counter_ns = time.perf_counter_ns  # sections are timed six times a cycle: one global lookup each
 
 #: the parts of one cycle, in order; the record has a ``<name>_s`` field for each
 SECTIONS = ("sync", "advance", "collect", "compute", "write", "record")
@@ -51,11 +52,11 @@ class CycleTimer(ABC):
 
     def begin(self) -> None:
         """Start timing the cycle's first section."""
-        self._mark_ns = time.perf_counter_ns()
+        self._mark_ns = _perf_counter_ns()
 
     def section(self, index: int) -> None:
         """The section ``index`` (of ``SECTIONS``) ends now; the next one starts."""
-        now = time.perf_counter_ns()
+        now = _perf_counter_ns()
         self.section_s[index] = (now - self._mark_ns) * 1e-9
         self._mark_ns = now
 

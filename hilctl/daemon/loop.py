@@ -159,7 +159,8 @@ def run_loop(
         recorder.record(buf)
         if sample.events:
             events.link(sample.events, cycle, t)
-        events.watchdog(verdict, cycle, t)
+        if verdict.flags or events.episodes:  # else nothing to log: the quiet cycle skips the call
+            events.watchdog(verdict, cycle, t)
         cycle += 1
         if cycle % PROGRESS_EVERY == 0:
             if not recorder.alive():  # never run an arm unrecorded
@@ -167,7 +168,7 @@ def run_loop(
                 break
             if progress is not None:
                 progress(cycle, t, float(np.max(np.abs(tel.e))))
-        if verdict.tripped:
+        if verdict.trip is not None:
             reason, fault = f"fault: {verdict.cause}", True
             break
         timer.wait()

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
 from hilctl_drivers.supervision import CommLoss, CommRestored, HeartbeatLost, LateFeedback, LinkSupervisor, SeqGap
 
 MS = 1_000_000
@@ -46,3 +49,31 @@ def test_a_stuck_echo_is_a_sequence_gap_once_it_lags_beyond_the_limit() -> None:
     sup = LinkSupervisor((1,), seq_lag_limit=2)
     events = [e for k in range(1, 6) for e in _cycle(sup, k * MS, fresh=False, lag=k, stuck=True)]
     assert events == [LateFeedback(1, 1, 1 * MS), SeqGap(1, 3, 3 * MS)]
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(
+        st.tuples(st.booleans(), st.booleans(), st.integers(0, 12), st.booleans(), st.integers(0, 400), st.booleans()),
+        min_size=1,
+        max_size=60,
+    )
+)
+def test_the_quiet_cycle_ends_as_end_cycle_would(steps: list[tuple[bool, bool, int, bool, int, bool]]) -> None:
+    """``end_fresh_cycle`` (taken when it applies) and ``end_cycle`` alone give the same events."""
+    both = [LinkSupervisor((1, 2), heartbeat_timeout_s=0.35) for _ in range(2)]
+    t_ns = 0
+    for fresh, heard, lag, stuck, step_ms, beat in steps:
+        t_ns += step_ms * MS
+        fresh_all, heard_all = [fresh, True], [heard or fresh, True]
+        lags = [0 if fresh else lag, 0]
+        got = []
+        for k, sup in enumerate(both):
+            sup.listen(t_ns)
+            if beat:
+                sup.heartbeat(1, t_ns)
+            ended = sup.end_fresh_cycle(t_ns) if k == 1 and all(fresh_all) else None
+            if ended is None:
+                ended = sup.end_cycle(fresh_all, heard_all, lags, [stuck, False], t_ns)
+            got.append(ended)
+        assert got[0] == got[1]

@@ -284,3 +284,14 @@ def test_a_trip_names_the_joint_of_the_node_its_message_names() -> None:
         states=(DriveState.ENABLED, DriveState.FAULT),
     )
     assert v.trip is not None and "node 2" in v.trip.detail and v.trip.joint == 1
+
+
+def test_huge_finite_inputs_pass_as_before_and_an_overflowing_sum_trips() -> None:
+    # the quiet test runs on bounds clipped to +-max/(k+1): a value beyond them takes the full path,
+    # which lets a finite cycle through (no check bounds q here) and trips one whose sum overflows
+    w = dogs()
+    big = np.array([1e308, -1e308])  # beyond the clipped bounds, and its sum is 0
+    v = w.check(big, Z, Z, Z)
+    assert not v.tripped and v.flags == 0 and v.tau_nm.tolist() == [0.0, 0.0]
+    v = w.check(np.array([1.7e308, 1.7e308]), Z, Z, Z)
+    assert v.tripped and v.trip is not None and v.trip.detail == "values overflow"
