@@ -48,6 +48,8 @@ DISK_FULL_BYTES = 1 << 20  # a log folder with less free space than this is repo
 FEEDBACK_WAIT_FRACTION = 0.7  # of the period: the longest read() waits for a joint's feedback
 
 Progress = Callable[[int, float, float, float], None]
+PROGRESS_S = 0.25  # the status thread's wake-up: at most this often a progress line
+STATUS_EVERY = 4  # of those wake-ups: the status file is rewritten about once a second
 
 
 @dataclass(frozen=True)
@@ -78,11 +80,17 @@ def torque_limit_value(joints: tuple[JointInfo, ...]) -> float | list[float]:
 
 
 class _StatusPublisher:
-    """Rewrites this deployment's status file about once a second from a side thread."""
+    """Rewrites this deployment's status file about once a second, and shows the run's progress
+    (at most every ``PROGRESS_S``), from a side thread: the loop only hands its numbers over
+    (``update``). A console line costs the interpreter about 0.4 ms, and a terminal that stops
+    reading would block its writer: neither may land in a control cycle."""
 
-    def __init__(self, status: registry.DeploymentStatus) -> None:
+    def __init__(self, status: registry.DeploymentStatus, progress: Progress | None = None, duration_s: float = 0.0):
         self.status = status
         self.cycles = 0
+        self._progress = progress
+        self._duration_s = duration_s
+        self._latest: tuple[int, float, float] | None = None  # cycles, t_s, worst |e| since the last line
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="hilctl-status", daemon=True)
 
@@ -90,10 +98,22 @@ class _StatusPublisher:
         registry.write_status(self.status)
         self._thread.start()
 
+    def update(self, cycles: int, t_s: float, worst_error_rad: float) -> None:
+        """The loop's progress (every ``PROGRESS_EVERY`` cycles): two stores, nothing else."""
+        self.cycles = cycles
+        self._latest = (cycles, t_s, worst_error_rad)
+
     def _run(self) -> None:
-        while not self._stop.wait(1.0):
-            self.status.cycles = self.cycles
-            registry.write_status(self.status)
+        wakes = 0
+        while not self._stop.wait(PROGRESS_S):
+            latest, self._latest = self._latest, None
+            if latest is not None and self._progress is not None:
+                cycles, t_s, worst = latest
+                self._progress(cycles, t_s, self._duration_s, worst)
+            wakes += 1
+            if wakes % STATUS_EVERY == 0:
+                self.status.cycles = self.cycles
+                registry.write_status(self.status)
 
     def finish(self, state: str, exit_code: int, reason: str) -> None:
         self._stop.set()
@@ -173,14 +193,16 @@ def _run_claimed(loaded: LoadedProfile, dep_id: str, progress: Progress | None) 
     publisher = _StatusPublisher(
         registry.DeploymentStatus(
             id=dep_id, profile=loaded.name, state="running", pid=os.getpid(), log=str(recorder.log_path)
-        )
+        ),
+        progress,
+        profile.deployment.duration_s,
     )
     stop = threading.Event()
     exit_code, reason = EXIT_ERROR, "error: did not start"
     publisher.start()
     try:
         with stop_on_signals(stop):
-            exit_code, reason = _run(loaded, dep_id, out_dir, recorder, publisher, stop, progress)
+            exit_code, reason = _run(loaded, dep_id, out_dir, recorder, publisher, stop)
             summary, failure = _finish_and_summarise(recorder)
             if failure is not None and exit_code == EXIT_OK:  # the log of a clean run is incomplete
                 exit_code, reason = EXIT_FAULT, f"fault: {failure}"
@@ -238,7 +260,6 @@ def _run(
     recorder: Recorder,
     publisher: _StatusPublisher,
     stop: threading.Event,
-    progress: Progress | None,
 ) -> tuple[int, str]:
     """Build, enable and run; every exit path leaves the drives disabled or ESTOPped and watched."""
     profile = loaded.profile
@@ -287,11 +308,6 @@ def _run(
             recorder.wait_ready()  # a writer that died or hangs ends the run here, before the drives move
             driver.open()
 
-            def on_cycle(cycles: int, t_s: float, worst_error_rad: float) -> None:
-                publisher.cycles = cycles
-                if progress is not None:
-                    progress(cycles, t_s, dep.duration_s, worst_error_rad)
-
             # a simulated arm never sleeps: realtime priority or locked memory would only starve the host
             with realtime_section(profile.realtime, enabled=not link.simulated) as warnings:
                 for w in warnings:
@@ -308,7 +324,7 @@ def _run(
                     round(dep.duration_s * dep.rate_hz),
                     stop,
                     truth=link.truth,
-                    progress=on_cycle,
+                    progress=publisher.update,
                 )
                 # at once, still on the loop's cadence: the drive watchdogs expect a command every cycle
                 if result.fault and not recorder.alive():  # saved by ``Recorder.finish``'s rescue
