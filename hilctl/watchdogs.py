@@ -213,7 +213,11 @@ class Watchdogs:
         n = self.n
         self._messages = None
         self._flags = 0
-        qs, vs, es, out = _floats(q), _floats(qdot_est), _floats(error), _floats(tau_cmd)
+        array = np.ndarray
+        if type(q) is array and type(qdot_est) is array and type(error) is array and type(tau_cmd) is array:
+            qs, vs, es, out = q.tolist(), qdot_est.tolist(), error.tolist(), tau_cmd.tolist()  # the loop's case
+        else:
+            qs, vs, es, out = _floats(q), _floats(qdot_est), _floats(error), _floats(tau_cmd)
         prev = self._prev
         x = [*qs, *vs, *es, *out, *map(sub, out, prev)] if self._slew else [*qs, *vs, *es, *out]
         sized = len(qs) == len(vs) == len(es) == len(out) == n

@@ -197,9 +197,10 @@ class CanArmDriver(ArmDriver):
     # ------------------------------------------------------------------ frames in
 
     def _handle(self, msg: can.Message, t_ns: int) -> None:
-        i = self._feedback_index.get(msg.arbitration_id)
+        arbitration_id = msg.arbitration_id
+        i = self._feedback_index.get(arbitration_id)
         if i is not None and not msg.is_extended_id:  # the hot path: no frame object
-            values = self._decoder.feedback(msg.arbitration_id, msg.data)
+            values = self._decoder.feedback(arbitration_id, msg.data)
             if values is not None:
                 self._on_feedback(i, *values)
             return
