@@ -59,7 +59,7 @@ from can.util import CAN_FD_DLC
 
 from hilctl_drivers.codec import DataFrame
 
-__all__ = ["CLASSIC_FRAME", "ForeignDatagram", "UnixCanBus", "can_id", "pack", "unpack"]
+__all__ = ["CLASSIC_FRAME", "ForeignDatagram", "UnixCanBus", "can_id", "pack", "unpack", "unpack_classic"]
 
 #: largest datagram read at once: a batch of FD frames
 MAX_DATAGRAM = 64 * CANFD_MTU
@@ -161,13 +161,14 @@ def unpack(datagram: bytes | memoryview, channel: str, timestamp: float) -> list
     if len(datagram) % layout.size:
         return None
     if not fd:
-        return _unpack_classic(datagram, channel, timestamp)
+        return unpack_classic(datagram, channel, timestamp)
     return _unpack_frames(datagram, fd, channel, timestamp)
 
 
-def _unpack_classic(datagram: bytes | memoryview, channel: str, timestamp: float) -> list[can.Message]:
+def unpack_classic(datagram: bytes | memoryview, channel: str, timestamp: float) -> list[can.Message]:
     """Classic frames: a standard-id data frame (every frame of the protocol) as a ``DataFrame``,
-    at a third of ``can.Message``'s keyword construction; any other kind through the full path."""
+    at a third of ``can.Message``'s keyword construction; any other kind through the full path
+    (its pad bytes are not read: a set bit there is no FD flag)."""
     out: list[can.Message] = []
     for can_id, length, data in CLASSIC_FRAME.iter_unpack(datagram):
         if can_id > _SFF_MASK or length > CAN_MAX_DLEN:  # an extended, remote or error frame, or garbage
@@ -241,9 +242,13 @@ class UnixCanBus(can.BusABC):
         self._fd = self._sock.fileno()
         self.channel = str(self._dir)
         self._peers: list[str] = []
+        self._names: list[str] = []  # the other members' socket names, at the last listing
+        self._direct = False  # members addressed by the channel's path (else through the descriptor)
         self._dir_mtime_ns = -1
         self._rescan_at = 0.0
-        self._trusted: dict[str, int] = {}  # sender address -> its pid, once checked
+        # sender address -> the pid and uid bytes of its credentials, once checked; emptied when the
+        # directory changes (a member that left may have its pid reused by a stranger)
+        self._trusted: dict[str, bytes] = {}
         self._pending: list[can.Message] = []
         self._foreign: deque[ForeignDatagram] = deque(maxlen=FOREIGN_KEPT)
         self.overruns = 0  # frames dropped at a full peer queue (per peer)
@@ -255,22 +260,38 @@ class UnixCanBus(can.BusABC):
 
     def _members_now(self) -> list[str]:
         """The other members' socket paths; the directory is looked at again every ``RESCAN_S`` (a
-        stat, and a listing only when it changed), not at every send."""
+        stat of the directory and of its path, and a listing only when it changed), not at every send."""
         now = time.monotonic()
         if now >= self._rescan_at:
             self._rescan_at = now + RESCAN_S
-            mtime = os.stat(self._dir).st_mtime_ns
-            if mtime != self._dir_mtime_ns:
-                self._dir_mtime_ns = mtime
-                with os.scandir(self._dir) as entries:
-                    names = [e.name for e in entries if e.name.endswith(".sock") and e.name != self._name]
-                self._peers = [self._peer_path(n) for n in names]
+            held = os.fstat(self._dir_fd)  # the directory bound at start, wherever its path now leads
+            direct = self._path_leads_to(held)
+            if held.st_mtime_ns != self._dir_mtime_ns:
+                self._dir_mtime_ns = held.st_mtime_ns
+                self._trusted.clear()
+                with os.scandir(self._via) as entries:
+                    self._names = [e.name for e in entries if e.name.endswith(".sock") and e.name != self._name]
+            elif direct == self._direct:
+                return self._peers
+            self._direct = direct
+            self._peers = [self._peer_path(n) for n in self._names]
         return self._peers
 
+    def _path_leads_to(self, held: os.stat_result) -> bool:
+        """Whether the channel's path still names the directory bound at start (not renamed away, no
+        symlink put in its place): only then are members addressed by it."""
+        try:
+            st = os.lstat(self._dir)
+        except OSError:
+            return False
+        return stat.S_ISDIR(st.st_mode) and (st.st_dev, st.st_ino) == (held.st_dev, held.st_ino)
+
     def _peer_path(self, name: str) -> str:
-        """A member's socket by the directory's path when it fits ``sun_path``, else by its descriptor."""
+        """A member's socket by the directory's path when it fits ``sun_path`` and still names the
+        bound directory (checked at each rescan: a send through it costs half of one through
+        ``/proc/self/fd``, 3.1 vs 5.9 us here), else by the directory's descriptor."""
         direct = f"{self._dir}/{name}"
-        return direct if len(os.fsencode(direct)) < _SUN_PATH else self._via + name
+        return direct if self._direct and len(os.fsencode(direct)) < _SUN_PATH else self._via + name
 
     def _refusal(self, address: str, pid: int, uid: int) -> str | None:
         """Why a sender is not a member (None: it is)."""
@@ -319,15 +340,15 @@ class UnixCanBus(can.BusABC):
         if sock is None:
             raise can.CanOperationError(f"{self.channel_info} is shut down")
         try:
-            datagram, ancillary, _, address = sock.recvmsg(MAX_DATAGRAM, _ANCILLARY)
+            datagram, ancillary, flags, address = sock.recvmsg(MAX_DATAGRAM, _ANCILLARY)
         except BlockingIOError:
             if timeout == 0 or not select.select((self._fd,), (), (), timeout)[0]:
                 return None, False
             try:
-                datagram, ancillary, _, address = sock.recvmsg(MAX_DATAGRAM, _ANCILLARY)
+                datagram, ancillary, flags, address = sock.recvmsg(MAX_DATAGRAM, _ANCILLARY)
             except BlockingIOError:
                 return None, False  # python-can's recv() waits again for the time left
-        if not self._from_member(ancillary, address, datagram):
+        if not self._from_member(ancillary, address, datagram, flags):
             return None, False
         if not self._queue(datagram):
             return None, False
@@ -343,24 +364,37 @@ class UnixCanBus(can.BusABC):
         self._pending.extend(frames)
         return True
 
-    def _from_member(self, ancillary: list[tuple[int, int, bytes]], address: str | None, datagram: Any) -> bool:
-        """Whether the datagram's sender (the kernel's credentials) is a member; a refused one is
-        counted and kept. A sender once accepted is cached by its address and pid."""
+    def _from_member(
+        self, ancillary: list[tuple[int, int, bytes]], address: str | bytes | None, datagram: Any, flags: int
+    ) -> bool:
+        """Whether the datagram comes whole from a member (the kernel's credentials); a refused one is
+        counted and kept, a cut one (longer than the buffer) counted in ``bad_datagrams``. A sender
+        once accepted is cached by its address with its credentials' pid and uid."""
         cred = ancillary[0] if ancillary else _NO_CRED  # a sender accepted before: one lookup
-        if (cred[0], cred[1]) == _SCM_CRED and self._trusted.get(address) == _CRED.unpack_from(cred[2])[0]:  # type: ignore[arg-type]
-            return True
+        if (cred[0], cred[1]) == _SCM_CRED and self._trusted.get(address) == cred[2][:8]:  # type: ignore[arg-type]
+            return self._whole(flags)
         pid = uid = -1
+        ids = b""
         for level, kind, data in ancillary:
             if level == socket.SOL_SOCKET and kind == socket.SCM_CREDENTIALS:
                 pid, uid, _ = _CRED.unpack_from(data)
-        address = address or ""
-        if self._trusted.get(address) == pid:
-            return True
-        reason = self._refusal(address, pid, uid)
-        if reason is not None:
-            self._refuse(bytes(datagram), address, pid, uid, reason)
+                ids = data[:8]
+        if isinstance(address, bytes):  # an abstract socket (one the kernel autobound, too)
+            reason = f"abstract socket {address!r} is not in the bus directory"
+            self._refuse(bytes(datagram), repr(address), pid, uid, reason)
             return False
-        self._trusted[address] = pid
+        address = address or ""
+        refusal = self._refusal(address, pid, uid)
+        if refusal is not None:
+            self._refuse(bytes(datagram), address, pid, uid, refusal)
+            return False
+        self._trusted[address] = ids
+        return self._whole(flags)
+
+    def _whole(self, flags: int) -> bool:
+        if flags & socket.MSG_TRUNC:  # longer than any datagram of whole frames: it was cut
+            self.bad_datagrams += 1
+            return False
         return True
 
     def recv_rows(self, buf: memoryview, timeout: float | None) -> int:
@@ -369,7 +403,11 @@ class UnixCanBus(can.BusABC):
         refused or bad (counted as by ``recv``), or it holds frames of another kind, or frames that
         an earlier ``recv`` left are still waiting: those are read with ``recv()``, in order.
 
-        :param buf: writable, at least ``MAX_DATAGRAM`` bytes (no datagram is cut short).
+        :param buf: writable, at least ``MAX_DATAGRAM`` bytes (one read takes at most that much: a longer
+            datagram is cut, counted in ``bad_datagrams`` and dropped, as by ``recv``).
+        The bus's ``can_filters`` do not apply here (the caller takes every row, as drive firmware
+        reads every frame on its bus).
+
         :raises can.CanOperationError: the bus is shut down.
         """
         if self._pending:
@@ -384,10 +422,10 @@ class UnixCanBus(can.BusABC):
         if timeout != 0 and not select.select((self._fd,), (), (), timeout)[0]:
             return 0
         try:
-            size, ancillary, _, address = sock.recvmsg_into((buf,), _ANCILLARY)
+            size, ancillary, flags, address = sock.recvmsg_into((buf[:MAX_DATAGRAM],), _ANCILLARY)
         except BlockingIOError:
             return 0
-        if not self._from_member(ancillary, address, buf[:size]):
+        if not self._from_member(ancillary, address, buf[:size], flags):
             return 0
         if size and not size % CLASSIC_FRAME.size and not buf[_FD_FLAG_OFFSET] & CANFD_FDF:
             return size // CLASSIC_FRAME.size
@@ -402,6 +440,8 @@ class UnixCanBus(can.BusABC):
     def send_rows(self, rows: memoryview, frames: int) -> None:
         """``frames`` classic frames, already ``struct can_frame`` rows in ``rows``, as one datagram to
         every other member (never blocks: a full peer queue drops and counts them, as ``send``)."""
+        if len(rows) != frames * CLASSIC_FRAME.size:
+            raise ValueError(f"send_rows: {len(rows)} bytes are not {frames} frames of {CLASSIC_FRAME.size}")
         self._send_datagram(rows, frames)
 
     def _refuse(self, datagram: bytes, address: str, pid: int, uid: int, reason: str) -> None:

@@ -40,7 +40,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from hilctl_drivers.base import DriveState
 from hilctl_drivers.codec import POSITION_LIMIT_RAD, DataFrame, EmcyCode
-from hilctl_drivers.unix_bus import CLASSIC_FRAME, can_id, unpack
+from hilctl_drivers.unix_bus import CLASSIC_FRAME, can_id, unpack_classic
 from hilctl_sim import firmware as fw
 
 FAULT_BIT = {
@@ -147,7 +147,7 @@ class DriveBank:
         can_id_, n = _ROW_HEAD.unpack_from(self._raw, i * fw.ROW)
         if can_id_ <= 0x7FF and n <= 8:
             return DataFrame(can_id_, self._raw[i * fw.ROW + fw.DATA : i * fw.ROW + fw.DATA + n])
-        return unpack(self.rows_view[i * fw.ROW : (i + 1) * fw.ROW], "", t_s)[0]  # type: ignore[index]
+        return unpack_classic(self.rows_view[i * fw.ROW : (i + 1) * fw.ROW], "", t_s)[0]  # pad bytes unread
 
     def out_rows(self) -> tuple[memoryview, int]:
         """The out rows the kernels queued (``struct can_frame`` bytes) and how many; emptied."""

@@ -133,6 +133,9 @@ class VirtualArmConfig(_Model):
         )
 
 
+#: frames the realtime per-frame path (frame faults on) takes before it looks at the step's deadline
+#: again: a flood cannot hold the physics (the raw path takes one datagram at a time)
+DRAIN_FRAMES = 64
 #: the kernel's reject counters, as the codec's ``Decoder`` names them
 _REJECT_SLOTS = (
     (fw.CNT_BAD_CRC, RejectReason.BAD_CRC),
@@ -244,7 +247,8 @@ class VirtualArm:
             send_all(self._bus, out)
 
     def _send_rows(self, t_s: float) -> None:
-        """The out rows as they are, one datagram (the raw path: no frame faults, a bus with ``send_rows``)."""
+        """The out rows as they are, one datagram (the raw path: no frame faults, a bus with ``send_rows``;
+        ``t_s`` unused: the signature of ``_flush``, which it stands in for)."""
         rows, n = self._bank.out_rows()
         if n:
             self._bus.send_rows(rows, n)  # type: ignore[attr-defined]
@@ -420,7 +424,7 @@ class VirtualArm:
                 if msg is None:
                     continue  # the deadline came (or an early wake-up: look again)
                 msgs = [msg]  # and the rest of its datagram; bounded, so a flood cannot stop the physics
-                while len(msgs) < fw.IN_ROWS and (more := recv(0.0)) is not None:
+                while len(msgs) < DRAIN_FRAMES and (more := recv(0.0)) is not None:
                     msgs.append(more)
                 self._receive(msgs, self.arm.time_s)
             t = self.arm.time_s

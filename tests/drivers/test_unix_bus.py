@@ -22,7 +22,7 @@ import pytest
 from hilctl_drivers.base import JointInfo
 from hilctl_drivers.can_driver import CanArmDriver
 from hilctl_drivers.supervision import ForeignFrame
-from hilctl_drivers.unix_bus import MAX_DATAGRAM, UnixCanBus, pack
+from hilctl_drivers.unix_bus import MAX_DATAGRAM, RESCAN_S, UnixCanBus, pack
 
 SYNC = can.Message(arbitration_id=0x080, data=b"\x07", is_extended_id=False)
 NOBODY = 65534
@@ -333,3 +333,64 @@ def test_send_rows_never_blocks_a_full_peer_queue_drops_and_counts(pair: tuple[c
     while b.recv(0.0) is not None:
         received += 1
     assert a.overruns > 0 and received + a.overruns == 300
+
+
+def test_a_sender_on_an_abstract_socket_is_refused_not_a_crash(channel: Path) -> None:
+    """An unbound sender that asks for credentials is autobound by the kernel to an abstract name
+    (bytes, not a path): refused and counted by both receive paths."""
+    bus = UnixCanBus(str(channel))
+    frame = _raw_frame(0x080, bytes([7]))
+    code = textwrap.dedent(
+        f"""
+        import socket
+        s = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_PASSCRED, 1)
+        s.sendto({frame!r}, {bus.socket_path!r})
+        """
+    )
+    try:
+        for receive in (lambda: bus.recv(1.0), lambda: bus.recv_rows(memoryview(bytearray(MAX_DATAGRAM)), 1.0)):
+            subprocess.run([sys.executable, "-c", code], check=True, timeout=30)
+            assert not receive()
+        refused = bus.take_foreign()
+        assert bus.foreign_dropped == 2 and all("abstract socket" in r.reason for r in refused)
+    finally:
+        bus.shutdown()
+
+
+def test_a_datagram_longer_than_a_read_is_counted_and_dropped(pair: tuple[can.BusABC, can.BusABC]) -> None:
+    """Cut to the buffer, 289.5 frames would look like 288 whole ones: the kernel's MSG_TRUNC says otherwise."""
+    a, b = pair
+    assert isinstance(a, UnixCanBus) and isinstance(b, UnixCanBus)
+    too_long = _raw_frame(0x201, bytes(8)) * 289 + b"\xaa" * 8
+    a._send_datagram(too_long, 289)
+    assert b.recv_rows(memoryview(bytearray(MAX_DATAGRAM)), 1.0) == 0 and b.bad_datagrams == 1
+    a._send_datagram(too_long, 289)
+    a.send(SYNC)
+    rx = b.recv(1.0)
+    assert rx is not None and rx.arbitration_id == 0x080 and b.bad_datagrams == 2
+
+
+def test_frames_never_follow_a_channel_path_that_was_swapped(channel: Path, tmp_path: Path) -> None:
+    """Members are addressed by the channel's path only while it names the directory bound at start:
+    renamed away and replaced by a symlink elsewhere, sends keep reaching the real peers."""
+    a, b = UnixCanBus(str(channel)), UnixCanBus(str(channel))
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    spy = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    try:
+        a.send(SYNC)
+        assert b.recv(1.0) is not None
+        channel.rename(tmp_path / "moved")
+        channel.symlink_to(elsewhere)
+        spy.bind(str(elsewhere / os.path.basename(b.socket_path)))
+        spy.setblocking(False)
+        time.sleep(2 * RESCAN_S)
+        a.send(SYNC)
+        assert b.recv(1.0) is not None
+        with pytest.raises(BlockingIOError):
+            spy.recv(64)
+    finally:
+        spy.close()
+        a.shutdown()
+        b.shutdown()

@@ -8,6 +8,9 @@ very same frames and count the same rejections.
 
 from __future__ import annotations
 
+import struct
+import threading
+import time
 from pathlib import Path
 
 import can
@@ -71,3 +74,37 @@ def test_the_raw_path_sends_what_the_per_frame_path_sends(tmp_path: Path) -> Non
     finally:
         for bus in (host, arm_bus, twin_host, twin_bus):
             bus.shutdown()
+
+
+def test_the_realtime_raw_loop_leaves_odd_rows_to_python_and_answers(tmp_path: Path) -> None:
+    """A member's datagram with a SYNC, then an extended frame whose pad byte is set (no FD flag in a
+    classic row): the arm's realtime loop counts the frame it does not know, answers the SYNC and runs on."""
+    channel = str(tmp_path / "can")
+    host, arm_bus = UnixCanBus(channel), UnixCanBus(channel)
+    arm = VirtualArm(VirtualArmConfig(node_ids=NODES), arm_bus)
+    stop, errors = threading.Event(), []
+    loop = threading.Thread(target=lambda: _run(arm, stop, errors), daemon=True)
+    loop.start()
+    try:
+        odd = struct.pack("=IBBBB8s", 0x1ABCDEF | 0x80000000, 1, 0x04, 0, 0, b"\x01")
+        host._send_datagram(struct.pack("=IBBBB8s", codec.SYNC_ID, 1, 0, 0, 0, b"\x07") + odd, 2)
+        answered, deadline = set(), time.monotonic() + 5.0
+        while not {codec.FEEDBACK_BASE + n for n in NODES} <= answered and time.monotonic() < deadline:
+            m = host.recv(0.1)
+            if m is not None:
+                answered.add(m.arbitration_id)
+        assert {codec.FEEDBACK_BASE + n for n in NODES} <= answered
+        assert loop.is_alive() and not errors
+        assert arm.decoder.rejected[codec.RejectReason.UNKNOWN_ID] == 1
+    finally:
+        stop.set()
+        loop.join(5.0)
+        host.shutdown()
+        arm_bus.shutdown()
+
+
+def _run(arm: VirtualArm, stop: threading.Event, errors: list[BaseException]) -> None:
+    try:
+        arm.run_realtime(stop)
+    except BaseException as e:  # the test asserts the loop never dies
+        errors.append(e)
