@@ -159,8 +159,7 @@ def run_loop(
         recorder.record(buf)
         if sample.events:
             events.link(sample.events, cycle, t)
-        if verdict.flags or events.episodes:  # else nothing to log: the quiet cycle skips the call
-            events.watchdog(verdict, cycle, t)
+        events.watchdog(verdict, cycle, t)
         cycle += 1
         if cycle % PROGRESS_EVERY == 0:
             if not recorder.alive():  # never run an arm unrecorded

@@ -31,7 +31,6 @@ is one drive's view of them, what tests and reports read.
 from __future__ import annotations
 
 import math
-import struct
 from collections.abc import Sequence
 
 import can
@@ -54,7 +53,6 @@ SENSOR_FAULT_BIT = FAULT_BIT[EmcyCode.SENSOR]
 NOISE_BLOCK = 1024
 #: DriveState by value (an enum call costs a microsecond: states are read every step)
 STATE_OF = tuple(sorted(DriveState, key=int))
-_ROW_HEAD = struct.Struct("=IB")  # a row's can_id and len (struct can_frame)
 
 
 class DriveConfig(BaseModel):
@@ -144,9 +142,6 @@ class DriveBank:
 
     def row_message(self, i: int, t_s: float) -> can.Message:
         """Input row ``i`` as a message (a frame the kernel left to Python, received as a row)."""
-        can_id_, n = _ROW_HEAD.unpack_from(self._raw, i * fw.ROW)
-        if can_id_ <= 0x7FF and n <= 8:
-            return DataFrame(can_id_, self._raw[i * fw.ROW + fw.DATA : i * fw.ROW + fw.DATA + n])
         return unpack_classic(self.rows_view[i * fw.ROW : (i + 1) * fw.ROW], "", t_s)[0]  # pad bytes unread
 
     def out_rows(self) -> tuple[memoryview, int]:

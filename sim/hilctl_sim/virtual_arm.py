@@ -358,12 +358,6 @@ class VirtualArm:
 
     def handle_frames(self) -> None:
         """Lock-step: handle every frame that has arrived, at the current simulated time."""
-        recv_all = self._recv_all
-        if recv_all is not None and self._no_frame_faults:  # the common case, without the layers
-            msgs = recv_all()
-            if msgs:
-                self._handle(msgs, self.arm.time_s)
-            return
         self._drain(self.arm.time_s)
 
     def advance(self) -> None:
