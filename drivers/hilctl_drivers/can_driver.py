@@ -40,6 +40,7 @@ the first ``recv``, so nothing waits). Supervision and stamps read ``clock_ns``,
 from __future__ import annotations
 
 import secrets
+import sys
 import time
 from collections.abc import Callable, Sequence
 from typing import Any, cast
@@ -82,6 +83,7 @@ from hilctl_drivers.supervision import (
     LinkSupervisor,
     ReorderedFeedback,
 )
+from hilctl_drivers.unix_bus import CLASSIC_FRAME, MAX_DATAGRAM, unpack_classic
 
 #: frames one collect() handles at most, per joint (a cycle brings a few: feedback, EMCY, STATUS)
 MAX_FRAMES_PER_JOINT = 32
@@ -93,6 +95,11 @@ _HOST_IDS = frozenset({ESTOP_ID, SYNC_ID, *(COMMAND_BASE + n for n in NODE_IDS),
 APPLIED_TOLERANCE_NM = FEEDBACK_TORQUE_NM_PER_LSB / 2 + TORQUE_NM_PER_LSB / 2 + 1e-6
 _SENT_RING = MAX_CANDIDATE_AGE + 1  # torques sent, per joint, by command count mod this
 _HALF_WINDOW_RAD = POSITION_WINDOW_RAD / 2
+#: a SocketCAN row (``struct can_frame``): its bytes, and where its data starts
+_ROW, _DATA = CLASSIC_FRAME.size, 8
+_SYNC_ROW = CLASSIC_FRAME.pack(SYNC_ID, 1, b"")  # its counter goes in at ``_DATA``
+#: command sets a row buffer holds before the SYNC that latches them (more are sent ahead)
+_TX_SETS = 4
 
 
 def _show(values: list[bool], shown: list[bool], out: NDArray[np.bool_]) -> None:
@@ -119,6 +126,7 @@ class CanArmDriver(ArmDriver):
         heartbeat_timeout_s: float = 0.35,
         own_bus: bool = False,
         coalesce_commands: bool = False,
+        rows: bool = True,
     ) -> None:
         super().__init__(joints, feedback_timeout_s=feedback_timeout_s, torque_lsb_nm=TORQUE_NM_PER_LSB)
         nodes = tuple(j.node_id for j in joints)
@@ -134,6 +142,10 @@ class CanArmDriver(ArmDriver):
         self._own_bus = own_bus
         self._coalesce = coalesce_commands
         self._unsent: list[can.Message] = []  # COMMANDs waiting for the next SYNC (coalesce_commands)
+        # the row path, on a bus that takes and gives SocketCAN rows (``send_rows``/``recv_rows``: the
+        # unix and in-process buses): a cycle's frames are encoded into ``_tx`` and sent in one call,
+        # answers land in ``_rx`` and FEEDBACK rows are decoded from it, with no message object
+        self._rows = rows and hasattr(bus, "send_rows") and hasattr(bus, "recv_rows")
         self._nodes = nodes
         self._index = {n: i for i, n in enumerate(nodes)}
         self._decoder = Decoder(nodes)
@@ -188,6 +200,14 @@ class CanArmDriver(ArmDriver):
         self.status: list[Status | None] = [None] * n
         self.late_feedback = 0
         self.reordered_feedback = 0
+        self._tx = bytearray(_ROW * (_TX_SETS * n + 1))
+        self._tx_view = memoryview(self._tx)
+        self._tx_rows = 0  # COMMAND rows waiting in ``_tx`` for the next SYNC
+        self._cmd_heads = [CLASSIC_FRAME.pack(arb, 8, b"")[:_DATA] for arb in self._encoder.ids]
+        self._rx = bytearray(MAX_DATAGRAM)  # a unix-bus datagram's worth
+        self._rx_view = memoryview(self._rx)
+        self._rx_at = self._rx_n = 0  # rows received, and handled so far (the rest wait for the next drain)
+        self._take = self._take_rows if self._rows else self._take_messages
 
     @property
     def decoder(self) -> Decoder:
@@ -335,9 +355,72 @@ class CanArmDriver(ArmDriver):
             for f in self._take_refused():
                 node = f.arbitration_id - COMMAND_BASE if COMMAND_BASE < f.arbitration_id <= COMMAND_BASE + 7 else 0
                 self._supervisor.foreign(ForeignFrame(node, f.arbitration_id, f.data.hex(), t_ns))
-        recv = self._bus.recv
-        while (msg := recv(0.0)) is not None:
-            self._handle(msg, t_ns)
+        if self._rows and self._rx_at == self._rx_n:  # the quiet cycle: one call finds the bus empty
+            n = self._bus.recv_rows(self._rx_view, 0.0)  # type: ignore[attr-defined]
+            if not n and not self._bus.pending_frames:  # type: ignore[attr-defined]
+                return
+            self._rx_at, self._rx_n = 0, n
+        self._take(t_ns, 0.0, sys.maxsize, False)
+
+    def _take_messages(self, t_ns: int, timeout_s: float, frames: int, until_fresh: bool) -> None:
+        """Frames from the bus, each through ``_handle``: at most ``frames``, until nothing comes within
+        ``timeout_s`` (what has arrived is always taken, even past it: a descheduled host must not
+        turn answers that are there into late ones) or, with ``until_fresh``, every joint is fresh."""
+        fresh, monotonic, recv, handle = self._fresh, time.monotonic, self._bus.recv, self._handle
+        deadline = monotonic() + timeout_s
+        for _ in range(frames):
+            if until_fresh and all(fresh):
+                break
+            msg = recv(max(deadline - monotonic(), 0.0))
+            if msg is None:
+                break
+            handle(msg, t_ns)
+
+    def _take_rows(self, t_ns: int, timeout_s: float, frames: int, until_fresh: bool) -> None:
+        """``_take_messages`` on the row path: rows received into ``_rx`` are handled one by one, in
+        order (a FEEDBACK row of a node goes to ``_on_feedback`` from its bytes, any other row as the
+        message it is through ``_handle``); rows left when every joint is fresh wait for the next call,
+        as frames left on the bus do. A frame no row holds (a datagram of CAN FD frames) comes as a
+        message. An empty bus costs one ``recv_rows``."""
+        fresh, bus, rx, view = self._fresh, self._bus, self._rx, self._rx_view
+        unpack_from, index, feedback, on_feedback = (
+            CLASSIC_FRAME.unpack_from,
+            self._feedback_index,
+            self._decoder.feedback,
+            self._on_feedback,
+        )
+        monotonic = time.monotonic
+        deadline = monotonic() + timeout_s
+        at, n = self._rx_at, self._rx_n
+        try:
+            for _ in range(frames):
+                if until_fresh and all(fresh):
+                    break
+                if at == n:
+                    at, n = 0, bus.recv_rows(view, max(deadline - monotonic(), 0.0))  # type: ignore[attr-defined]
+                    if not n:
+                        if bus.pending_frames:  # type: ignore[attr-defined]
+                            msg = bus.recv(0.0)
+                        elif (left := deadline - monotonic()) > 0:
+                            msg = bus.recv(left)  # a datagram the bus refused: wait on for the time left
+                        else:
+                            break
+                        if msg is None:
+                            break
+                        self._handle(msg, t_ns)
+                        continue
+                o = at * _ROW
+                at += 1
+                arbitration_id, length, data = unpack_from(rx, o)
+                i = index.get(arbitration_id)  # a standard id: the flag bits make any other no key
+                if i is not None and length == 8:  # the hot path: no frame object
+                    values = feedback(arbitration_id, data)
+                    if values is not None:
+                        on_feedback(i, *values)
+                else:
+                    self._handle(unpack_classic(view[o : o + _ROW], "", 0.0)[0], t_ns)
+        finally:
+            self._rx_at, self._rx_n = at, n
 
     # ------------------------------------------------------------------ hooks
 
@@ -357,6 +440,14 @@ class CanArmDriver(ArmDriver):
         self._answered_twice = False
         self._collecting = True
         self._sync_counter = (self._sync_counter + 1) & 0xFF
+        if self._rows:  # the cycle's COMMAND rows, then the SYNC that latches them: one call
+            k, self._tx_rows = self._tx_rows, 0
+            o = k * _ROW
+            tx = self._tx
+            tx[o : o + _ROW] = _SYNC_ROW
+            tx[o + _DATA] = self._sync_counter
+            self._bus.send_rows(self._tx_view[: o + _ROW], k + 1)  # type: ignore[attr-defined]
+            return
         sync = sync_message(self._sync_counter)
         if self._unsent:  # the cycle's COMMANDs, then the SYNC that latches them: one write
             frames, self._unsent = self._unsent, []
@@ -369,17 +460,7 @@ class CanArmDriver(ArmDriver):
         t_ns = self._sync_t_ns
         fresh, heard = self._fresh, self._heard
         try:
-            monotonic, recv, handle = time.monotonic, self._bus.recv, self._handle
-            deadline = monotonic() + timeout_s
-            # what has arrived is always taken, even past the deadline (a descheduled host must not
-            # turn answers that are there into late ones); a flood cannot hold the loop
-            for _ in range(self._max_frames):
-                if all(fresh):
-                    break
-                msg = recv(max(deadline - monotonic(), 0.0))
-                if msg is None:
-                    break
-                handle(msg, t_ns)
+            self._take(t_ns, timeout_s, self._max_frames, True)  # a flood cannot hold the loop
             # the quiet cycle: every joint's one answer named the newest command (no data lag)
             ended = self._supervisor.end_fresh_cycle(t_ns) if all(fresh) and not self._answered_twice else None
             if ended is None:
@@ -433,11 +514,32 @@ class CanArmDriver(ArmDriver):
         slot = self._cmds % _SENT_RING
         for i, t in enumerate(torques):
             self._sent_nm[i][slot] = t
+        if self._rows:
+            self._command_rows(torques, enable)
+            return
         frames = self._encoder.encode(torques, enable, self._no_reset, self._cmds)  # resets go by SESSION
         if self._coalesce:
             self._unsent += frames
         else:
             send_all(self._bus, frames)
+
+    def _command_rows(self, torques: list[float], enable: list[bool]) -> None:
+        """``_send_commands`` on the row path: the COMMANDs as rows in ``_tx``, behind any still waiting
+        for the SYNC (sent now without ``coalesce_commands``)."""
+        tx, n, k = self._tx, len(self._nodes), self._tx_rows
+        if k + n > _TX_SETS * n:  # no room: the waiting ones go ahead (the drives latch the newest)
+            self._bus.send_rows(self._tx_view[: k * _ROW], k)  # type: ignore[attr-defined]
+            k = 0
+        o = k * _ROW
+        for head in self._cmd_heads:
+            tx[o : o + _DATA] = head
+            o += _ROW
+        self._encoder.encode_into(tx, k * _ROW + _DATA, _ROW, torques, enable, self._no_reset, self._cmds)
+        k += n
+        if self._coalesce:
+            self._tx_rows = k
+        else:
+            self._bus.send_rows(self._tx_view[: k * _ROW], k)  # type: ignore[attr-defined]
 
     def _enable(self) -> None:
         """Reset latched drives with the session that claimed them, claim every drive not enabled
@@ -494,7 +596,7 @@ class CanArmDriver(ArmDriver):
 
     def _estop(self, reason: int) -> None:
         self._stop_asking()
-        self._unsent = []  # no torque goes out after an ESTOP
+        self._unsent, self._tx_rows = [], 0  # no torque goes out after an ESTOP
         self._bus.send(message(Estop(reason)))
 
     def _stop_asking(self) -> None:

@@ -433,22 +433,44 @@ class CommandEncoder:
     def __init__(self, nodes: Sequence[int]) -> None:
         self._ids = [COMMAND_BASE + n for n in nodes]
         self._crc_id = [_crc_id_term(_crc_after_id(i)) for i in self._ids]
+        self._bodies = bytearray(_COMMAND.size * len(self._ids))  # ``encode``'s frames before they are messages
 
-    def encode(
-        self, torques_nm: Sequence[float], enable: Sequence[bool], fault_reset: Sequence[bool], seq: int
-    ) -> list[can.Message]:
-        """One message per node, in node order: torque, enable and fault-reset flags, one seq."""
-        pack, seq, lsb, hi, lo = _COMMAND.pack, seq & 0xFF, TORQUE_NM_PER_LSB, _I16_MAX, -_I16_MAX - 1
+    @property
+    def ids(self) -> list[int]:
+        """The COMMAND id of each node, in node order."""
+        return self._ids
+
+    def encode_into(
+        self,
+        buf: bytearray,
+        offset: int,
+        stride: int,
+        torques_nm: Sequence[float],
+        enable: Sequence[bool],
+        fault_reset: Sequence[bool],
+        seq: int,
+    ) -> None:
+        """Each node's 8 COMMAND bytes into ``buf`` at ``offset + k * stride`` (node ``k``, in node
+        order): torque, enable and fault-reset flags, one seq. A row buffer (``stride`` 16, ``offset``
+        at the rows' data) gets the frames as SocketCAN rows, with no message object."""
+        pack, seq, lsb, hi, lo = _COMMAND.pack_into, seq & 0xFF, TORQUE_NM_PER_LSB, _I16_MAX, -_I16_MAX - 1
         p7, p6, p5 = _P7, _P6, _P5
         seq_crc = _P2[seq]
-        out: list[can.Message] = []
-        for arb, crc_id, tau, en, reset in zip(self._ids, self._crc_id, torques_nm, enable, fault_reset):
+        for crc_id, tau, en, reset in zip(self._crc_id, torques_nm, enable, fault_reset):
             flags = (FLAG_ENABLE if en else 0) | (FLAG_FAULT_RESET if reset else 0)
             t = round(tau / lsb)  # ``_q`` inlined: the nearest count, saturated
             t = hi if t > hi else (lo if t < lo else t)
             crc = crc_id ^ p7[t & 0xFF] ^ p6[(t >> 8) & 0xFF] ^ p5[flags] ^ seq_crc
-            out.append(DataFrame(arb, pack(t, flags, 0, seq, 0, crc)))
-        return out
+            pack(buf, offset, t, flags, 0, seq, 0, crc)
+            offset += stride
+
+    def encode(
+        self, torques_nm: Sequence[float], enable: Sequence[bool], fault_reset: Sequence[bool], seq: int
+    ) -> list[can.Message]:
+        """One message per node, in node order (``encode_into``'s bytes)."""
+        size, bodies = _COMMAND.size, self._bodies
+        self.encode_into(bodies, 0, size, torques_nm, enable, fault_reset, seq)
+        return [DataFrame(arb, bodies[k * size : (k + 1) * size]) for k, arb in enumerate(self._ids)]
 
 
 class FeedbackEncoder:

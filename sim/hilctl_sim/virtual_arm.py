@@ -175,11 +175,15 @@ class VirtualArm:
         #: the disturbance's start (inf: none) and its normal draw's parameters, read once
         self._dist_start_s = dist.start_s if dist is not None and dist.active else math.inf
         self._dist_draw = (0.0, 0.0, 0.0) if dist is None else (dist.mean_nm, math.sqrt(dist.variance_nm2), dist.factor)
-        self._raw_out = False  # the realtime arm's frames leave as rows (``_send_rows``)
         self._recv_all: Callable[[], list[can.Message]] | None = getattr(bus, "recv_all", None)
         faults = self.faults
         #: no fault sees frames or positions: frames go to the kernel in batches (rows, when raw)
         self._no_frame_faults = not (faults.touches_rx or faults.touches_tx or faults.touches_position)
+        #: the lock-step arm's inbox as rows, on a bus that offers them with no frame fault to pass
+        self._recv_rows: Callable[[memoryview, float], int] | None = (
+            getattr(bus, "recv_rows", None) if self._no_frame_faults and hasattr(bus, "send_rows") else None
+        )
+        self._raw_out = self._recv_rows is not None  # the frames leave as rows (``_send_rows``)
         self.overruns = 0
         # the plant's state at the last SYNC: what that SYNC's feedback reports (ground truth)
         self.sampled_q_rad = self._bank.F[:, fw.F_TRUE_Q]  # views: the kernel writes them
@@ -317,7 +321,22 @@ class VirtualArm:
                 self._handle([passed], t_s)
 
     def _drain(self, t_s: float) -> None:
-        """Every frame that has arrived, handled at ``t_s`` (a bus with ``recv_all`` hands them over at once)."""
+        """Every frame that has arrived, handled at ``t_s``: as rows straight into the kernel's input
+        rows where the bus offers them (answers leave as rows), else as messages (a bus with
+        ``recv_all`` hands them over at once)."""
+        recv_rows = self._recv_rows
+        if recv_rows is not None:
+            view, bus = self._bank.rows_view, self._bus
+            while True:
+                n = recv_rows(view, 0.0)
+                if n:
+                    self._kernel(n, t_s, None)
+                elif bus.pending_frames:  # type: ignore[attr-defined]
+                    msg = bus.recv(0.0)  # a frame no row holds (CAN FD)
+                    if msg is not None:
+                        self._receive([msg], t_s)
+                else:
+                    return
         recv_all = self._recv_all
         if recv_all is not None:
             msgs = recv_all()
