@@ -12,11 +12,13 @@ Each round, for each tree (its own ``TREE/.venv/bin/python``), one after the oth
 - SYNC-to-feedback p50/p99 against the arm process on the unix bus (``bench_daemon.py``'s bus part:
   the host as the daemon's loop runs it);
 - the arm's side of a lock-step cycle on its own: ``VirtualArm.handle_frames`` (a cycle's COMMANDs
-  and SYNC in, the FEEDBACK out, on the in-process bus) and ``advance`` (one period of physics and
-  firmware), p50 in us, the host's frames made once per cycle by the codec.
+  and SYNC in, the FEEDBACK out, on the in-process bus: as rows where the bus carries them, as the
+  host's driver sends them, else as messages) and ``advance`` (one period of physics and firmware),
+  p50 in us, the host's frames made once per cycle by the codec.
 
-Then the medians over rounds, and this tree's over the other's per round (neighbours in time), with the
-load average. Prints figures; asserts nothing.
+Then the medians over rounds (the cycle, its sync/collect/write sections: the host driver's, and the
+rest), and this tree's over the other's per round (neighbours in time), with the load average. Prints
+figures; asserts nothing.
 """
 
 from __future__ import annotations
@@ -35,6 +37,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from bench_daemon import _load_avg, bare_mujoco_step_s, bus_part, lockstep  # a sibling script
 
+#: the cycle's sections the medians show: the host driver's (the rest are the loop's and the controller's)
+SECTIONS = ("sync", "collect", "write")
+
 
 def arm_part(cycles: int) -> dict[str, float]:
     """The arm's side of ``cycles`` lock-step cycles, timed in this process (the first tenth left out)."""
@@ -42,22 +47,32 @@ def arm_part(cycles: int) -> dict[str, float]:
 
     from hilctl_drivers.codec import CommandEncoder, Session, SessionAction, message, sync_message
     from hilctl_drivers.inproc_bus import InProcessBus
+    from hilctl_drivers.unix_bus import pack
     from hilctl_sim.virtual_arm import VirtualArm, VirtualArmConfig
 
     cfg = VirtualArmConfig()
     host, bus = InProcessBus.pair()
     arm = VirtualArm(cfg, bus)
     enc, clock = CommandEncoder(cfg.node_ids), time.perf_counter_ns
+    rows = hasattr(host, "send_rows")  # a tree whose driver sends rows (else messages)
+    rx = memoryview(bytearray(4608))
     host.send_batch([message(Session(n, 7, SessionAction.CLAIM)) for n in cfg.node_ids])
     handle, advance = [], []
     for k in range(1, cycles + 1):
-        host.send_batch([*enc.encode([0.5, -0.5], [True, True], [False, False], k), sync_message(k)])
+        frames = [*enc.encode([0.5, -0.5], [True, True], [False, False], k), sync_message(k)]
+        if rows:
+            host.send_rows(pack(frames), len(frames))  # type: ignore[attr-defined]
+        else:
+            host.send_batch(frames)
         t0 = clock()
         arm.handle_frames()
         t1 = clock()
         arm.advance()
         handle.append(t1 - t0)
         advance.append(clock() - t1)
+        if rows:
+            while host.recv_rows(rx, 0.0):  # type: ignore[attr-defined]
+                pass
         while host.recv(0.0) is not None:
             pass
     host.shutdown()
@@ -82,6 +97,7 @@ def _round(python: str, out: Path, duration_s: float, rtt_cycles: int, arm_cycle
             cycle_p50_us=ls["cycle_p50_us"],
             mj_steps=ls["cycle_p50_us"] * 1e-6 / step_s,
             sections_p50_us=ls["sections_p50_us"],
+            **{f"{k}_us": ls["sections_p50_us"][k] for k in SECTIONS},
         )
     if arm_cycles > 0:
         row.update(_arm_part(python, arm_cycles))
@@ -127,7 +143,7 @@ def main() -> None:
             for name, python in trees.items():
                 got[name].append(_round(python, Path(tmp), a.duration, a.rtt_cycles, a.arm_cycles))
                 print(f"[{i}] {_line(name, got[name][-1])}", flush=True)
-    keys = ["cycle_p50_us", "mj_steps"] if a.duration > 0 else []
+    keys = ["cycle_p50_us", "mj_steps", *(f"{k}_us" for k in SECTIONS)] if a.duration > 0 else []
     keys += ["handle_us", "advance_us"] if a.arm_cycles > 0 else []
     keys += ["rtt_p50_us", "rtt_p99_us"] if a.rtt_cycles > 0 else []
     for name, rows in got.items():

@@ -382,43 +382,45 @@ class CanArmDriver(ArmDriver):
         message it is through ``_handle``); rows left when every joint is fresh wait for the next call,
         as frames left on the bus do. A frame no row holds (a datagram of CAN FD frames) comes as a
         message. An empty bus costs one ``recv_rows``."""
-        fresh, bus, rx, view = self._fresh, self._bus, self._rx, self._rx_view
-        unpack_from, index, feedback, on_feedback = (
-            CLASSIC_FRAME.unpack_from,
-            self._feedback_index,
-            self._decoder.feedback,
-            self._on_feedback,
-        )
-        monotonic = time.monotonic
-        deadline = monotonic() + timeout_s
+        fresh = self._fresh
+        if until_fresh and all(fresh):
+            return
+        bus, view, index = self._bus, self._rx_view, self._feedback_index
+        feedback, on_feedback, rows = self._decoder.feedback, self._on_feedback, CLASSIC_FRAME.iter_unpack
+        deadline = time.monotonic() + timeout_s
         at, n = self._rx_at, self._rx_n
         try:
-            for _ in range(frames):
-                if until_fresh and all(fresh):
-                    break
+            while frames > 0:
                 if at == n:
-                    at, n = 0, bus.recv_rows(view, max(deadline - monotonic(), 0.0))  # type: ignore[attr-defined]
+                    at, n = 0, bus.recv_rows(view, max(deadline - time.monotonic(), 0.0))  # type: ignore[attr-defined]
                     if not n:
                         if bus.pending_frames:  # type: ignore[attr-defined]
                             msg = bus.recv(0.0)
-                        elif (left := deadline - monotonic()) > 0:
+                        elif (left := deadline - time.monotonic()) > 0:
                             msg = bus.recv(left)  # a datagram the bus refused: wait on for the time left
                         else:
-                            break
+                            return
                         if msg is None:
-                            break
+                            return
                         self._handle(msg, t_ns)
+                        frames -= 1
+                        if until_fresh and all(fresh):
+                            return
                         continue
-                o = at * _ROW
-                at += 1
-                arbitration_id, length, data = unpack_from(rx, o)
-                i = index.get(arbitration_id)  # a standard id: the flag bits make any other no key
-                if i is not None and length == 8:  # the hot path: no frame object
-                    values = feedback(arbitration_id, data)
-                    if values is not None:
-                        on_feedback(i, *values)
-                else:
-                    self._handle(unpack_classic(view[o : o + _ROW], "", 0.0)[0], t_ns)
+                for arbitration_id, length, data in rows(view[at * _ROW : n * _ROW]):
+                    at += 1
+                    frames -= 1
+                    i = index.get(arbitration_id)  # a standard id: the flag bits make any other no key
+                    if i is not None and length == 8:  # the hot path: no frame object
+                        values = feedback(arbitration_id, data)
+                        if values is not None:
+                            on_feedback(i, *values)
+                            if until_fresh and all(fresh):  # only a FEEDBACK makes a joint fresh
+                                return
+                    else:
+                        self._handle(unpack_classic(view[(at - 1) * _ROW : at * _ROW], "", 0.0)[0], t_ns)
+                    if not frames:
+                        return
         finally:
             self._rx_at, self._rx_n = at, n
 

@@ -119,7 +119,11 @@ class InProcessBus(can.BusABC):
         """The frames that have arrived, in order, as ``struct can_frame`` rows into ``buf`` (as many as
         it holds); how many. Stops before a frame no row holds (left for ``recv()``: see
         ``pending_frames``); the pump runs as for ``recv`` and ``timeout`` is never waited."""
-        inbox = self._pumped()
+        inbox = self._inbox
+        if not inbox:
+            if self.pump is None:
+                return 0
+            self.pump()
         room, n = len(buf) // _ROW, 0
         while inbox and n < room:
             item = inbox[0]
