@@ -4,8 +4,9 @@ python-can's ``virtual`` bus deep-copies every frame for every receiver and take
 frame (a third of a lock-step cycle). Here a frame is handed to the one peer by reference: the
 sender built it for this send only, and receivers never mutate frames. The host side has a
 ``pump``: when its inbox is empty, a receive lets the peer handle what it was sent (a SYNC is
-answered with FEEDBACK at once), so a lock-step exchange needs no thread and no wait, and the
-host's driver, codec and supervision run exactly as over any other bus.
+answered with FEEDBACK at once; with ``pump_idle`` off, only when it was sent something), so a
+lock-step exchange needs no thread and no wait, and the host's driver, codec and supervision run
+exactly as over any other bus.
 
 Two ways in and out, mixed freely, every frame reaching the peer in the order it was sent:
 
@@ -44,6 +45,9 @@ class InProcessBus(can.BusABC):
         self._inbox: deque[can.Message | bytes] = deque()
         self._peer: InProcessBus | None = None
         self.pump = pump
+        #: run the pump even when the peer was sent nothing (it may have frames of its own due, e.g.
+        #: delayed ones); False: an empty peer inbox means there is nothing for it to do
+        self.pump_idle = True
         self.channel_info = f"in-process bus {channel!r}"
         self.sent = 0
         super().__init__(channel=channel, **kwargs)
@@ -83,9 +87,14 @@ class InProcessBus(can.BusABC):
     def _pumped(self) -> deque[can.Message | bytes]:
         """The inbox, after the pump ran if it was empty (nothing can arrive later that it cannot produce now)."""
         inbox = self._inbox
-        if not inbox and self.pump is not None:
-            self.pump()
+        if not inbox:
+            self._pump()
         return inbox
+
+    def _pump(self) -> None:
+        pump, peer = self.pump, self._peer
+        if pump is not None and (self.pump_idle or (peer is not None and peer._inbox)):
+            pump()
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
         """The next frame, or None at once (``timeout`` is never waited: see ``_pumped``)."""
@@ -121,9 +130,7 @@ class InProcessBus(can.BusABC):
         ``pending_frames``); the pump runs as for ``recv`` and ``timeout`` is never waited."""
         inbox = self._inbox
         if not inbox:
-            if self.pump is None:
-                return 0
-            self.pump()
+            self._pump()
         room, n = len(buf) // _ROW, 0
         while inbox and n < room:
             item = inbox[0]

@@ -81,6 +81,7 @@ class InProcessSimLink(BusLink):
         self._arm_bus = arm_bus
         self.arm = VirtualArm(arm_config, arm_bus)
         host.pump = self.arm.handle_frames
+        host.pump_idle = not self.arm.idle_without_frames  # a quiet cycle's drain then costs no call
         self._truth = Truth(self.arm.sampled_q_rad, self.arm.sampled_qdot_rad_s)
 
     @classmethod

@@ -375,6 +375,11 @@ class VirtualArm:
 
     # ------------------------------------------------------------------ clocks
 
+    @property
+    def idle_without_frames(self) -> bool:
+        """Whether ``handle_frames`` does nothing while no frame has arrived (no frame fault holds any back)."""
+        return self._no_frame_faults
+
     def handle_frames(self) -> None:
         """Lock-step: handle every frame that has arrived, at the current simulated time."""
         self._drain(self.arm.time_s)

@@ -128,6 +128,7 @@ FAULTS = (
     {},
     {"frames": [{"action": "delay", "direction": "tx", "frame": "feedback", "rate": 0.3, "delay_s": 0.0025}]},
     {"frames": [{"action": "drop", "direction": "rx", "frame": "command", "rate": 0.2}]},
+    {"frames": [{"action": "delay", "direction": "rx", "frame": "sync", "rate": 0.3, "delay_s": 0.002}]},
     {"silent": [{"node": 2, "start_s": 0.01, "duration_s": 0.01}], "drive_faults": [{"node": 1, "at_s": 0.02}]},
 )
 
@@ -248,3 +249,22 @@ def test_the_in_process_bus_keeps_order_across_rows_and_messages() -> None:
     assert [m.arbitration_id for m in iter(lambda: arm.recv(0.0), None)] == [m.arbitration_id for m in msgs]
     host.shutdown()
     arm.shutdown()
+
+
+def test_the_pump_skips_an_idle_arm_only_when_nothing_can_be_due() -> None:
+    """A quiet arm is pumped only when it was sent something; one whose frame faults hold frames back
+    is pumped on every empty receive (a delayed frame falls due without a new one)."""
+    quiet = InProcessSimLink(VirtualArmConfig())
+    held = InProcessSimLink(
+        VirtualArmConfig(faults={"frames": [{"action": "delay", "frame": "sync", "delay_s": 0.002}]})
+    )
+    try:
+        assert not quiet.bus.pump_idle and held.bus.pump_idle
+        calls: list[str] = []
+        quiet.bus.pump = lambda: calls.append("pumped")
+        assert quiet.bus.recv(0.0) is None and not calls
+        quiet.bus.send(codec.sync_message(1))
+        assert quiet.bus.recv(0.0) is None and calls == ["pumped"]
+    finally:
+        quiet.close()
+        held.close()
