@@ -14,6 +14,11 @@ zero until ``reset()``; the first cause is kept). Whatever the policies, the tor
 finite and within each joint's ``torque_limit_nm``: the final saturation is unconditional. Non-finite
 state or torque, or a torque a joint check left non-finite, always trips ``non_finite`` and sends
 zero. The hot path allocates only a few small arrays.
+
+The quiet test is also offered as arrays (``quiet_region``), for a caller that runs it fused with
+the control law (the compiled controllers' bound compute): a cycle it finds quiet goes through
+``check_quiet``, which runs only what a quiet cycle of ``check`` runs (the arm checks) and returns
+the same verdict.
 """
 
 from __future__ import annotations
@@ -140,6 +145,7 @@ class Watchdogs:
         self._quiet_lower = [max(lo, -sane) for lo in self._lower]
         self._quiet_upper = [min(hi, sane) for hi in self._upper]
         self._enabled = (DriveState.ENABLED,) * self.n
+        self._prev_nm = np.zeros(self.n)  # _prev as an array: the fused quiet test's slew base
         self.reset()
 
     @classmethod
@@ -177,6 +183,14 @@ class Watchdogs:
         if len(prev) != self.n or not all(math.isfinite(v) for v in prev):
             raise ValueError(f"reset torque needs {self.n} finite values")
         self._prev: list[float] = prev
+        self._prev_nm[:] = prev
+
+    def quiet_region(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``check``'s quiet test as arrays: (2, m) lower and upper bounds over q, qdot_est, e, tau laid
+        end to end, then tau - prev when a check bounds the slew (m = 5n, else 4n); and prev, the
+        torque of the last verdict, an array this object keeps current. Inputs all within them are
+        finite, fire no joint check and need no saturation: ``check_quiet`` takes such a cycle."""
+        return np.array([self._quiet_lower, self._quiet_upper]), self._prev_nm
 
     def _firer(self, kind: CheckKind[Any], policy: str) -> Fire:
         """The ``fire`` callback of one check: its bit, its first message this cycle, a latched trip."""
@@ -228,16 +242,7 @@ class Watchdogs:
                 guard.explain(q, qdot_est, error, tau_cmd)
             return self._finish([0.0] * n)
 
-        if (
-            overruns_in_a_row
-            or self._sticky
-            or (sample is not None and (sample.events or sample.states != self._enabled))
-        ):
-            sticky = False
-            for whole in self._whole:
-                sticky |= whole(sample, overruns_in_a_row)
-            self._sticky = sticky
-
+        self._judge_arm(sample, overruns_in_a_row)
         if quiet or (all(map(le, self._lower, x)) and all(map(le, x, self._upper))):
             return self._finish(out)  # within every bound (the final saturation's too): nothing fires
         limit, chain = self._limit, self._chain_calls
@@ -255,10 +260,33 @@ class Watchdogs:
             out[i] = t
         return self._finish(out)
 
+    def check_quiet(self, tau_cmd: Vec, *, sample: JointSample | None = None, overruns_in_a_row: int = 0) -> Verdict:
+        """``check`` of a cycle whose inputs the caller found within ``quiet_region()`` (the bounds
+        and the prev it returns, as they stand now): no joint check can fire and the torque is
+        within its limits, so only the arm checks run. The caller's test is the safety case here:
+        give this nothing else."""
+        self._messages = None
+        self._flags = 0
+        self._judge_arm(sample, overruns_in_a_row)
+        return self._finish(tau_cmd.tolist())
+
+    def _judge_arm(self, sample: JointSample | None, overruns_in_a_row: int) -> None:
+        """The arm checks, on a cycle where something happened or one of them holds a condition."""
+        if (
+            overruns_in_a_row
+            or self._sticky
+            or (sample is not None and (sample.events or sample.states != self._enabled))
+        ):
+            sticky = False
+            for whole in self._whole:
+                sticky |= whole(sample, overruns_in_a_row)
+            self._sticky = sticky
+
     def _finish(self, out: list[float]) -> Verdict:
         if self._trip is not None:
             out = [0.0] * self.n
         self._prev = out
+        self._prev_nm[:] = out
         self._cycle += 1
         flags = self._flags
         if not flags:

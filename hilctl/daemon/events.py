@@ -31,7 +31,9 @@ class LoopEvents:
     def __init__(self, recorder: Recorder, watchdogs: Watchdogs) -> None:
         self._recorder = recorder
         self._watchdogs = watchdogs
-        self._active: dict[str, tuple[int, float, float]] = {}  # check key -> (cycles, start t, last summary t)
+        #: the checks firing now: key -> (cycles, start t, last summary t); the loop skips ``watchdog``
+        #: on a cycle with no flag while this is empty
+        self.episodes: dict[str, tuple[int, float, float]] = {}
         self.link_events = 0
 
     def link(self, events: Sequence[object], cycle: int, t_s: float) -> None:
@@ -53,13 +55,13 @@ class LoopEvents:
     def watchdog(self, verdict: Verdict, cycle: int, t_s: float) -> None:
         """Start, summarise and clear each check's episodes; log the trip."""
         flags = verdict.flags
-        if not flags and not self._active:
+        if not flags and not self.episodes:
             return
         for check, bit in self._watchdogs.bits:
             fired = bool(flags & bit)
-            episode = self._active.get(check)
+            episode = self.episodes.get(check)
             if fired and episode is None:
-                self._active[check] = (1, t_s, t_s)
+                self.episodes[check] = (1, t_s, t_s)
                 self._emit(check, "fired", cycle, t_s, 1, verdict.messages.get(check, ""))
             elif fired and episode is not None:
                 cycles, start, last = episode
@@ -67,9 +69,9 @@ class LoopEvents:
                 if t_s - last >= EPISODE_SUMMARY_S:
                     self._emit(check, "firing", cycle, t_s, cycles, verdict.messages.get(check, ""), since_s=start)
                     last = t_s
-                self._active[check] = (cycles, start, last)
+                self.episodes[check] = (cycles, start, last)
             elif episode is not None:
-                del self._active[check]
+                del self.episodes[check]
                 self._emit(check, "cleared", cycle, t_s, episode[0], "", since_s=episode[1])
         if verdict.trip is not None:
             self._recorder.event(

@@ -5,9 +5,12 @@
   time that really passed (more than one period after skipped deadlines) with the torque the drives
   held: the bus round trip is the loop's idle time, and compute after the feedback is only the law.
 - **collect**: this SYNC's feedback (and every link event since the last one).
-- **compute**: the torque law, then the host watchdogs (check, clamp, trip).
+- **compute**: the torque law, then the host watchdogs (check, clamp, trip). The controller is bound
+  to the record buffer once: its compute writes the telemetry fields there itself and, compiled,
+  tests the watchdogs' quiet region in the same kernel call; a cycle it proves quiet only runs the
+  arm checks (``Watchdogs.check_quiet``), any other the full ``check``.
 - **write**: the command, clamped once more on the wire's grid by the driver.
-- **record**: one fixed-size record (a reusable buffer, field views bound once) to the recorder,
+- **record**: the rest of one fixed-size record (a reusable buffer, field views bound once) to the recorder,
   which never blocks (a full ring drops and counts); link events and watchdog episodes to the log.
 - **wait**: the link's timer (a lock-step timer advances the simulated arm here).
 
@@ -24,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hilctl.control.base import Controller
+from hilctl.control.base import RECORD_FIELDS, Controller, RecordSlots
 from hilctl.daemon.events import LoopEvents
 from hilctl.recorder.process import Recorder
 from hilctl.recorder.record import field_packer
@@ -49,16 +52,26 @@ class LoopResult:
 
 class CycleRecord:
     """The reusable record buffer: array field views bound once, the scalar runs packed in one call
-    each (``head``: t_ns .. t_s; ``tail``: nn_norm .. record_s)."""
+    each (``head``: t_ns .. t_s; ``tail``: lateness_s .. record_s), and the controller's fields as
+    float64 words (``slots``)."""
 
-    def __init__(self, recorder: Recorder) -> None:
-        self.buf = recorder.record_buffer()
+    def __init__(self, buf: np.ndarray) -> None:
+        self.buf = buf  # ``Recorder.record_buffer()``
         self.view = {name: self.buf[name] for name in self.buf.dtype.names or ()}
         self.view["q_true"][...] = math.nan
         self.view["qdot_true"][...] = math.nan
         self.raw = self.buf.data  # the record's memory, for pack_into
         self.head_at, self.head = field_packer(self.buf.dtype, "t_ns", "t_s")
-        self.tail_at, self.tail = field_packer(self.buf.dtype, "nn_norm", "record_s")
+        self.tail_at, self.tail = field_packer(self.buf.dtype, "lateness_s", "record_s")
+        self.words = np.frombuffer(self.raw, np.float64)  # the same memory, as float64 words
+        fields = self.buf.dtype.fields
+        assert fields is not None
+        self.at = np.array([fields[name][1] // 8 for name in RECORD_FIELDS], np.int64)
+
+    def slots(self, watchdogs: Watchdogs) -> RecordSlots:
+        """Where a bound controller writes, with the watchdogs' quiet region to test."""
+        bounds, prev = watchdogs.quiet_region()
+        return RecordSlots(self.words, self.at, bounds, prev)
 
 
 def run_loop(
@@ -76,15 +89,16 @@ def run_loop(
     """Run until the timer's grid reaches ``n_cycles`` periods (the run's duration by deadlines: skipped
     deadlines count, so a run that fell behind still ends on time); return at once on a trip,
     leaving the safe state to the caller."""
-    rec = CycleRecord(recorder)
+    rec = CycleRecord(recorder.record_buffer())
     buf, v, raw = rec.buf, rec.view, rec.raw
     head, head_at, tail, tail_at = rec.head.pack_into, rec.head_at, rec.tail.pack_into, rec.tail_at
-    q_v, q_filt_v, q_d_v, qdot_d_v, e_v, r_v, chi_v = (v[k] for k in ("q", "q_filt", "q_d", "qdot_d", "e", "r", "chi"))
-    tau_cmd_v, tau_applied_v, tau_meas_v = v["tau_cmd"], v["tau_applied"], v["tau_meas"]
+    e_v, tau_applied_v, tau_meas_v = v["e"], v["tau_applied"], v["tau_meas"]
     q_true_v, qdot_true_v = v["q_true"], v["qdot_true"]
-    xhat_v = v["xhat"].reshape(-1, 3)  # joint-major: row j is x1, x2, x3 of joint j (tel.xhat's shape)
+    law = controller.bind_record(rec.slots(watchdogs))  # compute + the record's controller fields
+    check, check_quiet = watchdogs.check, watchdogs.check_quiet
     clock = recorder.clock
     events = LoopEvents(recorder, watchdogs)
+    episodes = events.episodes
     sections = timer.section_s
     cycle = 0
     held: np.ndarray | None = None  # the torque the drives held since the last sample
@@ -108,31 +122,25 @@ def run_loop(
         q = sample.q_rad
         if held is None:
             controller.reset(t, q)
-        tau_cmd = controller.compute(t, q)
-        tel = controller.telemetry()
-        verdict = watchdogs.check(
-            q=q,
-            tau_cmd=tau_cmd,
-            qdot_est=tel.qdot_est,
-            error=tel.e,
-            sample=sample,
-            overruns_in_a_row=timer.overruns_in_a_row,
-        )
+        tau_cmd, quiet = law(t, q)
+        if quiet:
+            verdict = check_quiet(tau_cmd, sample=sample, overruns_in_a_row=timer.overruns_in_a_row)
+        else:
+            tel = controller.telemetry()
+            verdict = check(
+                q=q,
+                tau_cmd=tau_cmd,
+                qdot_est=tel.qdot_est,
+                error=tel.e,
+                sample=sample,
+                overruns_in_a_row=timer.overruns_in_a_row,
+            )
         timer.section(COMPUTE)
         driver.write(verdict.tau_nm)
         timer.section(WRITE)
 
         wall_ns = clock.wall_ns()
         head(raw, head_at, clock.from_source_ns(sample.t_ns), cycle, t)
-        q_v[...] = q
-        q_filt_v[...] = tel.q_filt
-        xhat_v[...] = tel.xhat
-        q_d_v[...] = tel.q_d
-        qdot_d_v[...] = tel.qdot_d
-        e_v[...] = tel.e
-        r_v[...] = tel.r
-        chi_v[...] = tel.chi
-        tau_cmd_v[...] = tau_cmd
         tau_applied_v[...] = verdict.tau_nm
         tau_meas_v[...] = sample.tau_nm
         known = truth()
@@ -143,7 +151,6 @@ def run_loop(
         tail(
             raw,
             tail_at,
-            tel.nn_norm,
             timer.lateness_s,
             sections[COMPUTE],
             1 if timer.overruns_in_a_row else 0,
@@ -159,14 +166,15 @@ def run_loop(
         recorder.record(buf)
         if sample.events:
             events.link(sample.events, cycle, t)
-        events.watchdog(verdict, cycle, t)
+        if verdict.flags or episodes:
+            events.watchdog(verdict, cycle, t)
         cycle += 1
         if cycle % PROGRESS_EVERY == 0:
             if not recorder.alive():  # never run an arm unrecorded
                 reason, fault = "fault: recorder writer died", True
                 break
             if progress is not None:
-                progress(cycle, t, float(np.max(np.abs(tel.e))))
+                progress(cycle, t, float(np.max(np.abs(e_v))))
         if verdict.trip is not None:
             reason, fault = f"fault: {verdict.cause}", True
             break

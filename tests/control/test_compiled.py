@@ -250,8 +250,9 @@ def test_warm_up_reports_and_forbids_compiling_in_the_loop() -> None:
     ctrl = build_controller(PidParams(), TwoLinkModel(), PAPER_REF, 1e-3, OFF)
     assert isinstance(ctrl, CompiledPidController)
     q32: Any = np.zeros(2, dtype=np.float32)
+    b = ctrl._slots
     with pytest.raises(TypeError):  # a new signature would compile: refused
-        K.pid_compute(0.0, q32, ctrl.p, ctrl.pj, ctrl.kg, ctrl.x, ctrl.s, ctrl.work, ctrl.tau)
+        K.pid_compute(0.0, q32, ctrl.p, ctrl.pj, ctrl.kg, ctrl.x, ctrl.s, ctrl.work, ctrl.tau, *vars(b).values())
 
 
 def _python(code: str, **env: str) -> subprocess.CompletedProcess[str]:

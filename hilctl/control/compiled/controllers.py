@@ -7,7 +7,9 @@ moves into ``kernels``, which run the reference's own ``@jitable`` math. Per cyc
 copies q into its buffer and makes one kernel call (Kalman filter included), ``advance`` one more
 (every RK4 sub-step inside). Nothing is allocated per cycle: ``compute`` returns the same torque
 buffer every time and ``telemetry`` views of the work rows, both valid until the next ``compute``
-(the daemon and the harness copy them at once).
+(the daemon and the harness copy them at once). Once bound to a record (``bind_record``), the same
+compute kernel also writes the record's fields and tests the watchdogs' quiet region: the daemon's
+cycle makes no telemetry call and no copy of its own.
 
 The first instance of each class compiles its kernels (or loads them from numba's cache) by running
 one cycle on itself, then forbids further compilation: a call with other argument types raises
@@ -24,7 +26,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from hilctl.control import registry
-from hilctl.control.base import Controller, ControlTelemetry, Vec
+from hilctl.control.base import RECORD_FIELDS, Controller, ControlTelemetry, Recorded, RecordSlots, Vec
 from hilctl.control.compiled import kernels as K
 from hilctl.control.eso import FalEso
 from hilctl.control.eso_rbf import check_dimensions, cycle_substeps, rbf_matrix, rk4_weights
@@ -113,6 +115,8 @@ class CompiledController(Controller):
             nn_norm=0.0,
             qdot_est=w[K.W_XH + 1],
         )
+        # the bound record (``bind_record``); unbound: no field written, no quiet region
+        self._slots = RecordSlots(np.zeros(0), np.full(len(RECORD_FIELDS), -1, np.int64), np.zeros((2, 0)), np.zeros(n))
         self._pending = False
         self._dt = -1.0
 
@@ -146,10 +150,30 @@ class CompiledController(Controller):
         self._pending = False
 
     def compute(self, t: float, q: Vec) -> Vec:
+        return self._recorded(t, q)[0]
+
+    def bind_record(self, slots: RecordSlots) -> Recorded:
+        """From now on every compute writes ``slots``' fields in its kernel and tests their quiet region."""
+        n = self._n
+        arrays = (slots.words, slots.at, slots.quiet, slots.prev)
+        kinds = (np.float64, np.int64, np.float64, np.float64)
+        if any(a.dtype != k or not a.flags.c_contiguous or not a.flags.writeable for a, k in zip(arrays, kinds)):
+            raise TypeError("RecordSlots: writable C-contiguous arrays, float64 words, quiet and prev, int64 at")
+        if slots.words.ndim != 1 or slots.at.shape != (len(RECORD_FIELDS),) or slots.prev.shape != (n,):
+            raise ValueError(f"RecordSlots: 1-D words, {len(RECORD_FIELDS)} offsets and {n} prev values expected")
+        sizes = [3 * n if f == "xhat" else 1 if f == "nn_norm" else n for f in RECORD_FIELDS]
+        if any(a < 0 or a + size > slots.words.size for a, size in zip(slots.at.tolist(), sizes)):
+            raise ValueError("RecordSlots: a field's words lie outside the record")
+        if slots.quiet.ndim != 2 or slots.quiet.shape[0] != 2:
+            raise ValueError(f"RecordSlots: quiet must be (2, m), got {slots.quiet.shape}")
+        self._slots = slots
+        return self._recorded
+
+    def _recorded(self, t: float, q: Vec) -> tuple[Vec, bool]:
         self._q[:] = q
-        self._compute(float(t))
+        quiet = self._compute(float(t))
         self._pending = True
-        return self.tau
+        return self.tau, quiet
 
     def advance(self, tau_applied: Vec, dt: float) -> None:
         if not self._pending:
@@ -172,8 +196,8 @@ class CompiledController(Controller):
         """Sample-length dependent constants (sub-steps, weights)."""
 
     @abstractmethod
-    def _compute(self, t: float) -> None:
-        """The compute kernel on this instance's arrays (q is in ``_q``)."""
+    def _compute(self, t: float) -> bool:
+        """The compute kernel on this instance's arrays (q is in ``_q``) and the bound record."""
 
     @abstractmethod
     def _advance(self, dt: float) -> None:
@@ -230,8 +254,12 @@ class CompiledEsoRbfController(CompiledController):
         self.p[K.P_NSUB], self.p[K.P_DECAY] = nsub, decay
         self.p[K.P_BW : K.P_BW + 4] = bw
 
-    def _compute(self, t: float) -> None:
-        K.eso_rbf_compute(t, self._q, self.p, self.pj, self.kg, self.x, self.s, self.W, self.rbf, self.work, self.tau)
+    def _compute(self, t: float) -> bool:
+        b = self._slots
+        return K.eso_rbf_compute(
+            t, self._q, self.p, self.pj, self.kg, self.x, self.s, self.W, self.rbf, self.work, self.tau,
+            b.words, b.at, b.quiet, b.prev,
+        )  # fmt: skip
 
     def _advance(self, dt: float) -> None:
         K.eso_rbf_advance(self._tau_a, dt, self.p, self.pj, self.x, self.s, self.W, self.rbf, self.work)
@@ -271,8 +299,12 @@ class CompiledRobustAdaptiveController(CompiledController):
     def _set_dt(self, dt: float) -> None:
         self.p[K.P_NSUB] = cycle_substeps(self.params, dt)
 
-    def _compute(self, t: float) -> None:
-        K.robust_compute(t, self._q, self.p, self.pj, self.kg, self.x, self.s, self.y, self.work, self.tau)
+    def _compute(self, t: float) -> bool:
+        b = self._slots
+        return K.robust_compute(
+            t, self._q, self.p, self.pj, self.kg, self.x, self.s, self.y, self.work, self.tau,
+            b.words, b.at, b.quiet, b.prev,
+        )  # fmt: skip
 
     def _advance(self, dt: float) -> None:
         K.robust_advance(self._tau_a, dt, self.p, self.x, self.s, self.y, self.scratch, self.work)
@@ -296,8 +328,11 @@ class CompiledPidController(CompiledController):
         self.reset(0.0, np.zeros(self._n))
         self._ensure_compiled()
 
-    def _compute(self, t: float) -> None:
-        K.pid_compute(t, self._q, self.p, self.pj, self.kg, self.x, self.s, self.work, self.tau)
+    def _compute(self, t: float) -> bool:
+        b = self._slots
+        return K.pid_compute(
+            t, self._q, self.p, self.pj, self.kg, self.x, self.s, self.work, self.tau, b.words, b.at, b.quiet, b.prev
+        )
 
     def _advance(self, dt: float) -> None:
         K.pid_advance(self._tau_a, dt, self.p, self.x, self.s, self.work)

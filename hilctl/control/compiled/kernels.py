@@ -11,6 +11,11 @@ BLAS summation order, about 1e-15). The arrays' slots, named below as blocks of 
 * ``x`` per-joint states (rows, n): the Kalman front end's rows ``K*``, then the controller's;
 * ``s`` scalar states (1-D): the filter's step count, last-q flag and dt, the NN norm, ...;
 * ``work`` per-cycle values (rows, n): the first ``W_TEL`` rows are what ``telemetry()`` views.
+
+Each ``*_compute`` also takes the bound record (``base.RecordSlots``: ``rec`` words, ``at`` offsets,
+the quiet region ``qz`` and the watchdogs' last torque ``prev``): it writes the record's fields
+and returns whether the cycle lies inside the quiet region (``_bound_cycle``); unbound, ``at[0]``
+is -1 and ``qz`` has no columns.
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from hilctl.control.base import RECORD_FIELDS
 from hilctl.control.compiled.jit import inline, kernel, to_fixed_tuple
 from hilctl.control.eso import EsoConstants, eso_rescale, solve2
 from hilctl.control.eso_rbf import RK4_B, RK4_C, filtered_error, h_hat, projected_forcing, rk4_joint
@@ -41,6 +47,7 @@ from hilctl.control.robust_adaptive import sliding as ra_sliding
 from hilctl.control.trajectory import sinusoid
 
 Arr = NDArray[np.float64]
+Ints = NDArray[np.int64]
 
 #: sizes of the blocks that hold another module's constants, in that module's order
 MODEL_LEN = len(Coefficients._fields)
@@ -83,6 +90,9 @@ THETA_LEN = Y_BETA - Y_TH  # the stand-in's theta-hat
 #: B_f, to scale x3 to the disturbance estimate in the telemetry's xhat
 P_BF = P_ESO + EsoConstants._fields.index("b_f")
 
+# the bound record's fields: index into ``at`` (``base.RECORD_FIELDS``' order)
+R_Q, R_QF, R_XH, R_QD, R_VD, R_E, R_R, R_CHI, R_TAU, R_NN = (RECORD_FIELDS.index(f) for f in RECORD_FIELDS)
+
 
 # ---------------------------------------------------------------- shared pieces
 
@@ -109,6 +119,52 @@ def _pair(row: Arr) -> tuple[float, float]:
 def _gains(p: Arr) -> tuple[float, ...]:
     """The robust stand-in's gains block of p as the tuple ``RobustGains`` is."""
     return to_fixed_tuple(p[P_GAINS : P_GAINS + GAINS_LEN], GAINS_LEN)
+
+
+@inline
+def _bound_cycle(q: Arr, work: Arr, tau: Arr, nn: float, rec: Arr, at: Ints, qz: Arr, prev: Arr) -> bool:
+    """The record's fields from this compute (the telemetry's rows, as ``telemetry()`` views them);
+    then True when q, qdot_est, e, tau (and tau - prev) are all within ``qz`` (NaN is not).
+
+    The test is ``Watchdogs.check``'s quiet test on the same values, element for element.
+    """
+    n = q.shape[0]
+    if at[0] >= 0:
+        for i in range(n):
+            rec[at[R_Q] + i] = q[i]
+            rec[at[R_QF] + i] = work[W_QF, i]
+            rec[at[R_XH] + 3 * i] = work[W_XH, i]
+            rec[at[R_XH] + 3 * i + 1] = work[W_XH + 1, i]
+            rec[at[R_XH] + 3 * i + 2] = work[W_XH + 2, i]
+            rec[at[R_QD] + i] = work[W_QD, i]
+            rec[at[R_VD] + i] = work[W_VD, i]
+            rec[at[R_E] + i] = work[W_E, i]
+            rec[at[R_R] + i] = work[W_R, i]
+            rec[at[R_CHI] + i] = work[W_CHI, i]
+            rec[at[R_TAU] + i] = tau[i]
+        rec[at[R_NN]] = nn
+    m = qz.shape[1]
+    slew = m == 5 * n
+    if not (slew or m == 4 * n):
+        return False
+    for i in range(n):
+        v = q[i]
+        if not (qz[0, i] <= v and v <= qz[1, i]):
+            return False
+        v = work[W_XH + 1, i]
+        if not (qz[0, n + i] <= v and v <= qz[1, n + i]):
+            return False
+        v = work[W_E, i]
+        if not (qz[0, 2 * n + i] <= v and v <= qz[1, 2 * n + i]):
+            return False
+        v = tau[i]
+        if not (qz[0, 3 * n + i] <= v and v <= qz[1, 3 * n + i]):
+            return False
+        if slew:
+            v = tau[i] - prev[i]
+            if not (qz[0, 4 * n + i] <= v and v <= qz[1, 4 * n + i]):
+                return False
+    return True
 
 
 @kernel
@@ -175,8 +231,22 @@ def _sigma(rbf: Arr, row: int, zsum: float, zsq: float) -> None:
 
 @kernel
 def eso_rbf_compute(
-    t: float, q: Arr, p: Arr, pj: Arr, kg: Arr, x: Arr, s: Arr, W: Arr, rbf: Arr, work: Arr, tau: Arr
-) -> None:
+    t: float,
+    q: Arr,
+    p: Arr,
+    pj: Arr,
+    kg: Arr,
+    x: Arr,
+    s: Arr,
+    W: Arr,
+    rbf: Arr,
+    work: Arr,
+    tau: Arr,
+    rec: Arr,
+    at: Ints,
+    qz: Arr,
+    prev: Arr,
+) -> bool:
     """EsoRbfController.compute (+ the Kalman filter's posterior) into tau and the work rows."""
     n = q.shape[0]
     _kalman_filter(q, p, kg, x, s)
@@ -219,6 +289,7 @@ def eso_rbf_compute(
         work[W_NN, i] = y
         tau[i] = pj[J_K1, i] * x[X_CHI, i] - h_hat(Mo[i], Co[i], vm, vc, Fo[i], Go[i]) - y
     s[S_NN] = math.sqrt(nn2)
+    return _bound_cycle(q, work, tau, s[S_NN], rec, at, qz, prev)
 
 
 @kernel
@@ -294,7 +365,22 @@ def eso_rbf_advance(tau_a: Arr, dt: float, p: Arr, pj: Arr, x: Arr, s: Arr, W: A
 
 
 @kernel
-def robust_compute(t: float, q: Arr, p: Arr, pj: Arr, kg: Arr, x: Arr, s: Arr, y: Arr, work: Arr, tau: Arr) -> None:
+def robust_compute(
+    t: float,
+    q: Arr,
+    p: Arr,
+    pj: Arr,
+    kg: Arr,
+    x: Arr,
+    s: Arr,
+    y: Arr,
+    work: Arr,
+    tau: Arr,
+    rec: Arr,
+    at: Ints,
+    qz: Arr,
+    prev: Arr,
+) -> bool:
     """RobustAdaptiveController.compute (+ the Kalman filter's posterior)."""
     _kalman_filter(q, p, kg, x, s)
     _reference(t, pj, work)
@@ -312,6 +398,7 @@ def robust_compute(t: float, q: Arr, p: Arr, pj: Arr, kg: Arr, x: Arr, s: Arr, y
         work[W_XH, i], work[W_XH + 1, i], work[W_XH + 2, i] = y[Y_X1 + i], v[i], p[P_BF] * y[Y_X3 + i]
         work[W_R, i] = sl[i]
         work[W_CHI, i] = 0.0
+    return _bound_cycle(q, work, tau, s[S_NN], rec, at, qz, prev)
 
 
 @kernel
@@ -348,7 +435,21 @@ def robust_advance(tau_a: Arr, dt: float, p: Arr, x: Arr, s: Arr, y: Arr, scratc
 
 
 @kernel
-def pid_compute(t: float, q: Arr, p: Arr, pj: Arr, kg: Arr, x: Arr, s: Arr, work: Arr, tau: Arr) -> None:
+def pid_compute(
+    t: float,
+    q: Arr,
+    p: Arr,
+    pj: Arr,
+    kg: Arr,
+    x: Arr,
+    s: Arr,
+    work: Arr,
+    tau: Arr,
+    rec: Arr,
+    at: Ints,
+    qz: Arr,
+    prev: Arr,
+) -> bool:
     """PidController.compute (+ the Kalman filter's posterior)."""
     _kalman_filter(q, p, kg, x, s)
     _reference(t, pj, work)
@@ -367,6 +468,7 @@ def pid_compute(t: float, q: Arr, p: Arr, pj: Arr, kg: Arr, x: Arr, s: Arr, work
         work[W_XH, i], work[W_XH + 1, i], work[W_XH + 2, i] = qf, vf, 0.0
         work[W_R, i] = 0.0
         work[W_CHI, i] = 0.0
+    return _bound_cycle(q, work, tau, s[S_NN], rec, at, qz, prev)
 
 
 @kernel
