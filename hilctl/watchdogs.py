@@ -145,7 +145,7 @@ class Watchdogs:
         self._quiet_lower = [max(lo, -sane) for lo in self._lower]
         self._quiet_upper = [min(hi, sane) for hi in self._upper]
         self._enabled = (DriveState.ENABLED,) * self.n
-        self._prev_nm = np.zeros(self.n)  # _prev as an array: the fused quiet test's slew base
+        self._prev_nm = np.zeros(self.n)  # the last verdict's torque (the slew's base), kept in place
         self.reset()
 
     @classmethod
@@ -182,7 +182,6 @@ class Watchdogs:
         prev = [0.0] * self.n if tau_nm is None else _floats(tau_nm)
         if len(prev) != self.n or not all(math.isfinite(v) for v in prev):
             raise ValueError(f"reset torque needs {self.n} finite values")
-        self._prev: list[float] = prev
         self._prev_nm[:] = prev
 
     def quiet_region(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -232,7 +231,7 @@ class Watchdogs:
             qs, vs, es, out = q.tolist(), qdot_est.tolist(), error.tolist(), tau_cmd.tolist()  # the loop's case
         else:
             qs, vs, es, out = _floats(q), _floats(qdot_est), _floats(error), _floats(tau_cmd)
-        prev = self._prev
+        prev = self._prev_nm.tolist()
         x = [*qs, *vs, *es, *out, *map(sub, out, prev)] if self._slew else [*qs, *vs, *es, *out]
         sized = len(qs) == len(vs) == len(es) == len(out) == n
         # the quiet cycle: one test says finite (no sum to take) and within every bound
@@ -240,11 +239,11 @@ class Watchdogs:
         if not quiet and (not sized or not math.isfinite(sum(qs) + sum(vs) + sum(es) + sum(out))):
             for guard in self._guards:
                 guard.explain(q, qdot_est, error, tau_cmd)
-            return self._finish([0.0] * n)
+            return self._finish(np.zeros(n))
 
         self._judge_arm(sample, overruns_in_a_row)
         if quiet or (all(map(le, self._lower, x)) and all(map(le, x, self._upper))):
-            return self._finish(out)  # within every bound (the final saturation's too): nothing fires
+            return self._finish(np.array(out))  # within every bound (the final saturation's too): nothing fires
         limit, chain = self._limit, self._chain_calls
         for i in sorted({k % n for k, (lo, v, hi) in enumerate(zip(self._lower, x, self._upper)) if not lo <= v <= hi}):
             t = out[i]
@@ -258,7 +257,7 @@ class Watchdogs:
                     self._fire_non_finite(i, t, math.inf, "torque is not finite after the joint checks")
                     t = 0.0
             out[i] = t
-        return self._finish(out)
+        return self._finish(np.array(out))
 
     def check_quiet(self, tau_cmd: Vec, *, sample: JointSample | None = None, overruns_in_a_row: int = 0) -> Verdict:
         """``check`` of a cycle whose inputs the caller found within ``quiet_region()`` (the bounds
@@ -268,7 +267,7 @@ class Watchdogs:
         self._messages = None
         self._flags = 0
         self._judge_arm(sample, overruns_in_a_row)
-        return self._finish(tau_cmd.tolist())
+        return self._finish(tau_cmd.copy())
 
     def _judge_arm(self, sample: JointSample | None, overruns_in_a_row: int) -> None:
         """The arm checks, on a cycle where something happened or one of them holds a condition."""
@@ -282,20 +281,20 @@ class Watchdogs:
                 sticky |= whole(sample, overruns_in_a_row)
             self._sticky = sticky
 
-    def _finish(self, out: list[float]) -> Verdict:
+    def _finish(self, tau: Vec) -> Verdict:
+        """The verdict on ``tau``, a new array it keeps (zeroed once tripped)."""
         if self._trip is not None:
-            out = [0.0] * self.n
-        self._prev = out
-        self._prev_nm[:] = out
+            tau[:] = 0.0
+        np.copyto(self._prev_nm, tau)
         self._cycle += 1
         flags = self._flags
         if not flags:
-            return Verdict(np.array(out), flags, self._trip)
+            return Verdict(tau, flags, self._trip)
         counts = self.counts
         for key, bit in self.bits:
             if flags & bit:
                 counts[key] += 1
-        return Verdict(np.array(out), flags, self._trip, self._messages or _NO_MESSAGES)
+        return Verdict(tau, flags, self._trip, self._messages or _NO_MESSAGES)
 
 
 _INPUTS: tuple[Input, ...] = ("q", "qdot", "e", "tau", "slew")

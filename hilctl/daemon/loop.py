@@ -100,23 +100,27 @@ def run_loop(
     events = LoopEvents(recorder, watchdogs)
     episodes = events.episodes
     sections = timer.section_s
+    # the methods a cycle calls, looked up once
+    begin, section, wait, stopped = timer.begin, timer.section, timer.wait, stop.is_set
+    sync, collect, write = driver.sync, driver.collect, driver.write
+    advance, record = controller.advance, recorder.record
     cycle = 0
     held: np.ndarray | None = None  # the torque the drives held since the last sample
     dt_s = 0.0
     reason, fault = "completed", False
     timer.start()
     while timer.cycle < n_cycles:
-        if stop.is_set():
+        if stopped():
             reason = "stopped"
             break
-        timer.begin()
-        driver.sync()
-        timer.section(SYNC)
+        begin()
+        sync()
+        section(SYNC)
         if held is not None:
-            controller.advance(held, dt_s)
-        timer.section(ADVANCE)
-        sample: JointSample = driver.collect()
-        timer.section(COLLECT)
+            advance(held, dt_s)
+        section(ADVANCE)
+        sample: JointSample = collect()
+        section(COLLECT)
         t_ns = timer.t_ns
         t = t_ns * 1e-9
         q = sample.q_rad
@@ -135,19 +139,20 @@ def run_loop(
                 sample=sample,
                 overruns_in_a_row=timer.overruns_in_a_row,
             )
-        timer.section(COMPUTE)
-        driver.write(verdict.tau_nm)
-        timer.section(WRITE)
+        section(COMPUTE)
+        tau = verdict.tau_nm
+        write(tau)
+        section(WRITE)
 
         wall_ns = clock.wall_ns()
         head(raw, head_at, clock.from_source_ns(sample.t_ns), cycle, t)
-        tau_applied_v[...] = verdict.tau_nm
+        tau_applied_v[...] = tau
         tau_meas_v[...] = sample.tau_nm
         known = truth()
         if known is not None:
             q_true_v[...] = known.q_rad
             qdot_true_v[...] = known.qdot_rad_s
-        timer.section(RECORD)
+        section(RECORD)
         tail(
             raw,
             tail_at,
@@ -163,7 +168,7 @@ def run_loop(
             sections[WRITE],
             sections[RECORD],
         )
-        recorder.record(buf)
+        record(buf)
         if sample.events:
             events.link(sample.events, cycle, t)
         if verdict.flags or episodes:
@@ -178,7 +183,7 @@ def run_loop(
         if verdict.trip is not None:
             reason, fault = f"fault: {verdict.cause}", True
             break
-        timer.wait()
+        wait()
         # integer ns: every period gives the same dt, so the controller's step constants are reused
-        held, dt_s = verdict.tau_nm, (timer.t_ns - t_ns) * 1e-9
+        held, dt_s = tau, (timer.t_ns - t_ns) * 1e-9
     return LoopResult(cycle, reason, fault)
