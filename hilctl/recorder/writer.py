@@ -29,6 +29,7 @@ from mcap.writer import CompressionType, Writer
 import hilctl
 from hilctl.lifetime import die_with_parent
 from hilctl.recorder import native, ros2, tf
+from hilctl.recorder.appender import MessageAppender
 from hilctl.recorder.live import decimate, open_live
 from hilctl.recorder.msgdefs import full_text
 from hilctl.recorder.options import RecorderOptions
@@ -92,12 +93,13 @@ Encoded = list[tuple[str, list[bool] | None, list[bytes]]]
 
 @dataclass
 class _Segment:
-    """One open MCAP file and its channel ids by topic."""
+    """One open MCAP file, its channel ids by topic and its message appender (the records' path)."""
 
     path: Path
     stream: IO[bytes]
     mcap: Writer
     channels: dict[str, int]
+    append: MessageAppender
     first_t_ns: int | None = None
 
 
@@ -190,7 +192,7 @@ class _SegmentWriter:
             w.add_message(channels[native.ROBOT_DESCRIPTION_TOPIC], log_time=t0, data=data, publish_time=t0)
         w.flush()  # type: ignore[no-untyped-call]
         self.state.segments.append(path)
-        return _Segment(path, stream, w, channels)
+        return _Segment(path, stream, w, channels, MessageAppender(w))
 
     def _maybe_rotate(self, t_ns: int) -> None:
         seg = self.seg
@@ -229,15 +231,15 @@ class _SegmentWriter:
         tf_rows, self._tf_bin = decimate(recs["t_ns"], self._tf_period_ns, self._tf_bin)
         derived = [(topic, rows, iter(payloads)) for topic, rows, payloads in self.encode_cycles(recs, tf_rows)]
         rotating = self.opts.rotating
-        add, chs = self.seg.mcap.add_message, self.seg.channels
+        add, chs = self.seg.append.add, self.seg.channels
         seqs = (recs["cycle"] & 0xFFFFFFFF).tolist()
         for i, (t_ns, seq) in enumerate(zip(recs["t_ns"].tolist(), seqs)):
             if rotating and self._append_to is None:
                 self._maybe_rotate(t_ns)
-                add, chs = self.seg.mcap.add_message, self.seg.channels
+                add, chs = self.seg.append.add, self.seg.channels
             for topic, rows, payloads in derived:
                 if rows is None or rows[i]:
-                    add(chs[topic], log_time=t_ns, data=next(payloads), publish_time=t_ns, sequence=seq)
+                    add(chs[topic], t_ns, next(payloads), t_ns, seq)
         self.state.cycles += len(recs)
 
     def write_events(self, evs: np.ndarray) -> list[tuple[int, bytes]]:
@@ -269,14 +271,14 @@ class _SegmentWriter:
         fd = frames["is_fd"] != 0
         classic = frames[~fd]
         payloads = iter(ros2.can_frame_layout().encode_many(len(classic), ros2.can_frame_columns(classic)))
-        add, chs = self.seg.mcap.add_message, self.seg.channels
+        add, chs = self.seg.append.add, self.seg.channels
         for seq, (frame, is_fd) in enumerate(zip(frames, fd.tolist()), self.state.frames):
             t_ns = int(frame["t_ns"])
             if is_fd:
                 ch, data = chs[CAN_FD_TOPIC], ros2.encode_fd_frame(frame)
             else:
                 ch, data = chs[CAN_TOPIC], next(payloads)
-            add(ch, log_time=t_ns, data=data, publish_time=t_ns, sequence=seq & 0xFFFFFFFF)
+            add(ch, t_ns, data, t_ns, seq & 0xFFFFFFFF)
         self.state.frames += len(frames)
 
     def flush(self) -> None:
