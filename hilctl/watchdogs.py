@@ -14,6 +14,11 @@ zero until ``reset()``; the first cause is kept). Whatever the policies, the tor
 finite and within each joint's ``torque_limit_nm``: the final saturation is unconditional. Non-finite
 state or torque, or a torque a joint check left non-finite, always trips ``non_finite`` and sends
 zero. The hot path allocates only a few small arrays.
+
+The quiet test is also offered as arrays (``quiet_region``), for a caller that runs it fused with
+the control law (the compiled controllers' bound compute): a cycle it finds quiet goes through
+``check_quiet``, which runs only what a quiet cycle of ``check`` runs (the arm checks) and returns
+the same verdict.
 """
 
 from __future__ import annotations
@@ -140,6 +145,7 @@ class Watchdogs:
         self._quiet_lower = [max(lo, -sane) for lo in self._lower]
         self._quiet_upper = [min(hi, sane) for hi in self._upper]
         self._enabled = (DriveState.ENABLED,) * self.n
+        self._prev_nm = np.zeros(self.n)  # the last verdict's torque (the slew's base), kept in place
         self.reset()
 
     @classmethod
@@ -176,7 +182,14 @@ class Watchdogs:
         prev = [0.0] * self.n if tau_nm is None else _floats(tau_nm)
         if len(prev) != self.n or not all(math.isfinite(v) for v in prev):
             raise ValueError(f"reset torque needs {self.n} finite values")
-        self._prev: list[float] = prev
+        self._prev_nm[:] = prev
+
+    def quiet_region(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``check``'s quiet test as arrays: (2, m) lower and upper bounds over q, qdot_est, e, tau laid
+        end to end, then tau - prev when a check bounds the slew (m = 5n, else 4n); and prev, the
+        torque of the last verdict, an array this object keeps current. Inputs all within them are
+        finite, fire no joint check and need no saturation: ``check_quiet`` takes such a cycle."""
+        return np.array([self._quiet_lower, self._quiet_upper]), self._prev_nm
 
     def _firer(self, kind: CheckKind[Any], policy: str) -> Fire:
         """The ``fire`` callback of one check: its bit, its first message this cycle, a latched trip."""
@@ -218,7 +231,7 @@ class Watchdogs:
             qs, vs, es, out = q.tolist(), qdot_est.tolist(), error.tolist(), tau_cmd.tolist()  # the loop's case
         else:
             qs, vs, es, out = _floats(q), _floats(qdot_est), _floats(error), _floats(tau_cmd)
-        prev = self._prev
+        prev = self._prev_nm.tolist()
         x = [*qs, *vs, *es, *out, *map(sub, out, prev)] if self._slew else [*qs, *vs, *es, *out]
         sized = len(qs) == len(vs) == len(es) == len(out) == n
         # the quiet cycle: one test says finite (no sum to take) and within every bound
@@ -226,20 +239,11 @@ class Watchdogs:
         if not quiet and (not sized or not math.isfinite(sum(qs) + sum(vs) + sum(es) + sum(out))):
             for guard in self._guards:
                 guard.explain(q, qdot_est, error, tau_cmd)
-            return self._finish([0.0] * n)
+            return self._finish(np.zeros(n))
 
-        if (
-            overruns_in_a_row
-            or self._sticky
-            or (sample is not None and (sample.events or sample.states != self._enabled))
-        ):
-            sticky = False
-            for whole in self._whole:
-                sticky |= whole(sample, overruns_in_a_row)
-            self._sticky = sticky
-
+        self._judge_arm(sample, overruns_in_a_row)
         if quiet or (all(map(le, self._lower, x)) and all(map(le, x, self._upper))):
-            return self._finish(out)  # within every bound (the final saturation's too): nothing fires
+            return self._finish(np.array(out))  # within every bound (the final saturation's too): nothing fires
         limit, chain = self._limit, self._chain_calls
         for i in sorted({k % n for k, (lo, v, hi) in enumerate(zip(self._lower, x, self._upper)) if not lo <= v <= hi}):
             t = out[i]
@@ -253,21 +257,44 @@ class Watchdogs:
                     self._fire_non_finite(i, t, math.inf, "torque is not finite after the joint checks")
                     t = 0.0
             out[i] = t
-        return self._finish(out)
+        return self._finish(np.array(out))
 
-    def _finish(self, out: list[float]) -> Verdict:
+    def check_quiet(self, tau_cmd: Vec, *, sample: JointSample | None = None, overruns_in_a_row: int = 0) -> Verdict:
+        """``check`` of a cycle whose inputs the caller found within ``quiet_region()`` (the bounds
+        and the prev it returns, as they stand now): no joint check can fire and the torque is
+        within its limits, so only the arm checks run. The caller's test is the safety case here:
+        give this nothing else."""
+        self._messages = None
+        self._flags = 0
+        self._judge_arm(sample, overruns_in_a_row)
+        return self._finish(tau_cmd.copy())
+
+    def _judge_arm(self, sample: JointSample | None, overruns_in_a_row: int) -> None:
+        """The arm checks, on a cycle where something happened or one of them holds a condition."""
+        if (
+            overruns_in_a_row
+            or self._sticky
+            or (sample is not None and (sample.events or sample.states != self._enabled))
+        ):
+            sticky = False
+            for whole in self._whole:
+                sticky |= whole(sample, overruns_in_a_row)
+            self._sticky = sticky
+
+    def _finish(self, tau: Vec) -> Verdict:
+        """The verdict on ``tau``, a new array it keeps (zeroed once tripped)."""
         if self._trip is not None:
-            out = [0.0] * self.n
-        self._prev = out
+            tau[:] = 0.0
+        np.copyto(self._prev_nm, tau)
         self._cycle += 1
         flags = self._flags
         if not flags:
-            return Verdict(np.array(out), flags, self._trip)
+            return Verdict(tau, flags, self._trip)
         counts = self.counts
         for key, bit in self.bits:
             if flags & bit:
                 counts[key] += 1
-        return Verdict(np.array(out), flags, self._trip, self._messages or _NO_MESSAGES)
+        return Verdict(tau, flags, self._trip, self._messages or _NO_MESSAGES)
 
 
 _INPUTS: tuple[Input, ...] = ("q", "qdot", "e", "tau", "slew")
