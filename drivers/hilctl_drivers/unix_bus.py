@@ -35,6 +35,15 @@ microseconds; the Zenoh bus takes hundreds, through its runtime's threads).
   the caller's buffer (``recvmsg_into``, no message objects) and ``send_rows`` sends a block of
   rows as one datagram, under the same credential checks, counters and non-blocking sends. A
   datagram of CAN FD frames is left for ``recv()``, as messages.
+- **A port for a compiled reader** (``row_port``: the realtime arm reads, handles and answers a
+  datagram in one compiled call, ``hilctl_sim.firmware.serve_rows``): the socket, the other
+  members' addresses as raw ``sockaddr_un`` rows, and the senders already accepted as raw rows of
+  their address and credentials' pid and uid. The reader takes a datagram without Python only
+  when it comes whole (no ``msg_flags``) from a sender in that table; any other one it hands to
+  ``admit_port_datagram``, which runs every check above on it (a refusal counted and kept, a cut
+  datagram counted) and adds an accepted sender to the table. The table is emptied with the cache
+  when the directory changes; the reader counts a full peer queue in ``io[IO_OVERRUNS]`` (part of
+  ``overruns``) and marks a peer gone in ``io[IO_GONE]`` (forgotten at ``refresh_port``).
 """
 
 from __future__ import annotations
@@ -54,12 +63,24 @@ from pathlib import Path
 from typing import Any
 
 import can
+import numpy as np
 from can.interfaces.socketcan.constants import CAN_MAX_DLEN, CANFD_FDF, CANFD_MAX_DLEN, CANFD_MTU
 from can.util import CAN_FD_DLC
+from numpy.typing import NDArray
 
 from hilctl_drivers.codec import DataFrame
 
-__all__ = ["CLASSIC_FRAME", "ForeignDatagram", "UnixCanBus", "can_id", "pack", "unpack", "unpack_classic"]
+__all__ = [
+    "CLASSIC_FRAME",
+    "ForeignDatagram",
+    "RowPort",
+    "UnixCanBus",
+    "can_id",
+    "pack",
+    "port_error",
+    "unpack",
+    "unpack_classic",
+]
 
 #: largest datagram read at once: a batch of FD frames
 MAX_DATAGRAM = 64 * CANFD_MTU
@@ -81,9 +102,38 @@ _BRS, _ESI = 0x01, 0x02
 CLASSIC_FRAME = struct.Struct(f"=IB3x{CAN_MAX_DLEN}s")
 _FD_FRAME = struct.Struct(f"=IBB2x{CANFD_MAX_DLEN}s")
 _FD_LENGTHS = tuple(CAN_FD_DLC)
-_FD_FLAG_OFFSET = 5  # the flags byte of canfd_frame (can_frame's __pad, always 0)
 _NUMBER = itertools.count()
 _NONE: tuple[()] = ()
+#: the row port's layout (``RowPort``): a raw ``sockaddr_un`` row (family, path, NUL), a trusted
+#: sender's row (its address, then its credentials' pid and uid as the kernel lays them out), and
+#: the ``io`` slots a compiled reader fills for ``admit_port_datagram`` or counts in
+ADDR_BYTES = 112  # sizeof(struct sockaddr_un) is 110
+TRUSTED_IDS = ADDR_BYTES  # the pid and uid bytes of a trusted row
+TRUSTED_ROW = ADDR_BYTES + 8
+TRUSTED_KEPT = 8  # trusted rows (a bus has a member or two; a full table only costs Python a check)
+CONTROL_BYTES = 64  # room for SCM_CREDENTIALS (socket.CMSG_SPACE(12) = 32)
+IO_SIZE, IO_NAMELEN, IO_CONTROLLEN, IO_FLAGS, IO_OVERRUNS, IO_GONE, IO_ERRNO = range(7)
+IO_READER = 7  # io slots from here on are the reader's own
+IO_WIDTH = 10
+FD_FLAGS_BYTE = 5  # canfd_frame's flags byte (can_frame's __pad, always 0): CANFD_FDF marks FD frames
+_AF_UNIX = struct.pack("=H", socket.AF_UNIX)
+_CMSG_HDR = struct.Struct("=Qii")  # struct cmsghdr: cmsg_len (size_t), cmsg_level, cmsg_type
+
+
+@dataclass(slots=True)
+class RowPort:
+    """What a compiled reader of the bus needs (see the module docstring): the socket's descriptor,
+    scratch for a received sender's address and control data, the trusted senders' rows (a row's
+    length 0: empty) and the other members' raw addresses, all refreshed by ``refresh_port``."""
+
+    fd: int
+    name: NDArray[np.uint8]
+    control: NDArray[np.uint8]
+    trusted: NDArray[np.uint8]
+    trusted_len: NDArray[np.int64]
+    peers: NDArray[np.uint8]
+    peer_len: NDArray[np.int64]
+    io: NDArray[np.int64]
 
 
 @dataclass(frozen=True, slots=True)
@@ -115,6 +165,35 @@ def check_channel_dir(path: Path) -> None:
         raise can.CanInitializationError(
             f"the bus directory {path} is mode {stat.S_IMODE(st.st_mode):o}: only its user may enter it (0700)"
         )
+
+
+def _ancillary(control: bytes) -> list[tuple[int, int, bytes]]:
+    """Control data as ``socket.recvmsg`` hands it out: ``(level, type, data)`` per message."""
+    out, at = [], 0
+    while at + _CMSG_HDR.size <= len(control):
+        length, level, kind = _CMSG_HDR.unpack_from(control, at)
+        if length < _CMSG_HDR.size:
+            break
+        out.append((level, kind, control[at + _CMSG_HDR.size : at + length]))
+        at += (length + 7) & ~7
+    return out
+
+
+def _address(raw: bytes) -> str | bytes | None:
+    """A sender's ``sockaddr_un`` as ``socket.recvmsg`` decodes it: None (no address), the abstract
+    name as bytes, or the path as str."""
+    if not raw:
+        return None
+    path = raw[len(_AF_UNIX) :]
+    if path[:1] == b"\0":
+        return path
+    return os.fsdecode(path.split(b"\0", 1)[0])
+
+
+def port_error(io: NDArray[np.int64]) -> OSError:
+    """The error a compiled reader met (``io[IO_ERRNO]``), as Python raises it."""
+    code = int(io[IO_ERRNO])
+    return OSError(code, os.strerror(code))
 
 
 def can_id(m: can.Message) -> int:
@@ -156,7 +235,7 @@ def unpack(datagram: bytes | memoryview, channel: str, timestamp: float) -> list
     """One datagram back to frames; None when its length is no whole number of one kind of frame."""
     if not datagram:
         return None
-    fd = bool(datagram[_FD_FLAG_OFFSET] & CANFD_FDF)
+    fd = bool(datagram[FD_FLAGS_BYTE] & CANFD_FDF)
     layout = _FD_FRAME if fd else CLASSIC_FRAME
     if len(datagram) % layout.size:
         return None
@@ -251,7 +330,10 @@ class UnixCanBus(can.BusABC):
         self._trusted: dict[str, bytes] = {}
         self._pending: list[can.Message] = []
         self._foreign: deque[ForeignDatagram] = deque(maxlen=FOREIGN_KEPT)
-        self.overruns = 0  # frames dropped at a full peer queue (per peer)
+        self._overruns = 0  # frames dropped at a full peer queue (per peer), by this object's sends
+        self._port: RowPort | None = None
+        self._port_peers: list[str] = []  # the peers the port's rows address
+        self._next_trusted = 0  # the trusted row a new sender takes when the table is full
         self.foreign_dropped = 0  # datagrams refused for their sender
         self.bad_datagrams = 0  # datagrams that were no whole frames
         super().__init__(channel=str(self._dir), **kwargs)
@@ -269,6 +351,8 @@ class UnixCanBus(can.BusABC):
             if held.st_mtime_ns != self._dir_mtime_ns:
                 self._dir_mtime_ns = held.st_mtime_ns
                 self._trusted.clear()
+                if self._port is not None:
+                    self._port.trusted_len[:] = 0
                 with os.scandir(self._via) as entries:
                     self._names = [e.name for e in entries if e.name.endswith(".sock") and e.name != self._name]
             elif direct == self._direct:
@@ -427,10 +511,92 @@ class UnixCanBus(can.BusABC):
             return 0
         if not self._from_member(ancillary, address, buf[:size], flags):
             return 0
-        if size and not size % CLASSIC_FRAME.size and not buf[_FD_FLAG_OFFSET] & CANFD_FDF:
+        return self._rows_or_queue(buf, size)
+
+    def _rows_or_queue(self, buf: memoryview, size: int) -> int:
+        """An accepted datagram in ``buf``: how many classic rows it holds, or 0 when it was queued
+        as messages (frames of another kind) or dropped as no whole frames."""
+        if size and not size % CLASSIC_FRAME.size and not buf[FD_FLAGS_BYTE] & CANFD_FDF:
             return size // CLASSIC_FRAME.size
         self._queue(buf[:size])
         return 0
+
+    # ------------------------------------------------------------------ the row port
+
+    def row_port(self) -> RowPort:
+        """The port a compiled reader uses (the same one on every call), its peers up to date."""
+        if self._sock is None:
+            raise can.CanOperationError(f"{self.channel_info} is shut down")
+        if self._port is None:
+            self._port = RowPort(
+                self._fd,
+                np.zeros(ADDR_BYTES, np.uint8),
+                np.zeros(CONTROL_BYTES, np.uint8),
+                np.zeros((TRUSTED_KEPT, TRUSTED_ROW), np.uint8),
+                np.zeros(TRUSTED_KEPT, np.int64),
+                np.zeros((0, ADDR_BYTES), np.uint8),
+                np.zeros(0, np.int64),
+                np.zeros(IO_WIDTH, np.int64),
+            )
+        self.refresh_port()
+        return self._port
+
+    def refresh_port(self) -> None:
+        """Peers the compiled reader marked gone forgotten, the members looked up again when due
+        (``RESCAN_S``, as before a send) and the port's peer rows rebuilt when they changed. Called
+        by the reader's owner before each compiled call."""
+        port = self._port
+        if port is None:
+            return
+        gone = int(port.io[IO_GONE])
+        if gone:
+            port.io[IO_GONE] = 0
+            for i, peer in enumerate(self._port_peers):
+                if gone >> i & 1 and peer in self._peers:
+                    self._peers.remove(peer)
+        peers = self._members_now()
+        if peers == self._port_peers:
+            return
+        self._port_peers = list(peers)
+        port.peers = np.zeros((len(peers), ADDR_BYTES), np.uint8)
+        port.peer_len = np.zeros(len(peers), np.int64)
+        for i, peer in enumerate(peers):
+            raw = _AF_UNIX + os.fsencode(peer) + b"\0"
+            port.peers[i, : len(raw)] = np.frombuffer(raw, np.uint8)
+            port.peer_len[i] = len(raw)
+
+    def admit_port_datagram(self, buf: memoryview) -> int:
+        """A datagram the compiled reader received into ``buf`` and left to Python (a sender not in
+        the trusted table, ``msg_flags`` set, or no whole classic frames): checked as ``recv_rows``
+        checks one, with the same outcome (rows it holds, or 0); an accepted sender joins the table."""
+        port = self._port
+        if port is None:
+            raise RuntimeError("admit_port_datagram: no row port (row_port() makes it)")
+        io = port.io
+        size, namelen, controllen = int(io[IO_SIZE]), int(io[IO_NAMELEN]), int(io[IO_CONTROLLEN])
+        ancillary = _ancillary(port.control.tobytes()[:controllen])
+        address = _address(port.name.tobytes()[:namelen])
+        if not self._from_member(ancillary, address, buf[:size], int(io[IO_FLAGS])):
+            return 0
+        cred = ancillary[0] if ancillary else _NO_CRED
+        if (cred[0], cred[1]) == _SCM_CRED and namelen:
+            self._trust_row(port, port.name[:namelen], cred[2][:8])
+        return self._rows_or_queue(buf, size)
+
+    def _trust_row(self, port: RowPort, name: NDArray[np.uint8], ids: bytes) -> None:
+        """A sender's raw address and ids into the trusted table (a free row, else the oldest's)."""
+        free = np.flatnonzero(port.trusted_len == 0)
+        at = int(free[0]) if len(free) else self._next_trusted
+        self._next_trusted = (at + 1) % TRUSTED_KEPT
+        port.trusted[at] = 0
+        port.trusted[at, : len(name)] = name
+        port.trusted[at, TRUSTED_IDS:] = np.frombuffer(ids, np.uint8)
+        port.trusted_len[at] = len(name)
+
+    @property
+    def overruns(self) -> int:
+        """Frames dropped at a full peer queue (per peer), by this object's sends and its port's reader."""
+        return self._overruns + (int(self._port.io[IO_OVERRUNS]) if self._port is not None else 0)
 
     @property
     def pending_frames(self) -> int:
@@ -486,7 +652,7 @@ class UnixCanBus(can.BusABC):
             try:
                 send(datagram, peer)
             except BlockingIOError:  # that peer's queue is full: its frames are lost, as on an overrun
-                self.overruns += frames
+                self._overruns += frames
             except (ConnectionRefusedError, FileNotFoundError, PermissionError):  # a member that left
                 gone = [*(gone or ()), peer]
         for peer in gone or ():

@@ -18,13 +18,22 @@ anything else (an extended, remote, error or longer frame, another kind or node)
 needs Python (a noise draw, a position fault, room in the out rows), saying why in
 ``cnt[CNT_STOP]``.
 
+The realtime arm on the kernel-socket bus goes one step further: ``serve_rows`` waits for a
+datagram (``ppoll``), receives it into the input rows with its sender's credentials
+(``recvmsg``), checks the sender against the bus's trusted table (``hilctl_drivers.unix_bus``'s
+``RowPort``), runs ``handle_frames`` and sends the answers to every member (``sendto``), until the
+next physics deadline, returning to Python only for what the bus's Python must judge. libc is
+reached through ``numba.types.ExternalFunction`` (symbols resolved by name, so the kernels stay
+cacheable: a ctypes function would be a pointer constant numba cannot cache).
+
 The protocol itself is documented by ``hilctl_drivers.codec`` (the frames, in Python, the host's
 codec) and ``hilctl_sim.drive`` (the state machine). The byte layouts here repeat the codec's:
 ``tests/sim/test_firmware.py`` holds them equal frame by frame, and runs a lock-step deployment
 with these kernels interpreted (``NUMBA_DISABLE_JIT=1``) against the compiled ones, record by record.
 Each kernel and its helpers sit in this one file (numba's cache of a kernel is invalidated by its own
 file's timestamp only). The protocol constants are read from the codec when a kernel compiles: a
-change of them in ``codec.py`` alone needs the cache cleared (the equality tests catch a stale one).
+change of them in ``codec.py`` alone needs the cache cleared (the equality tests catch a stale one),
+as does a change of the row port's layout constants in ``unix_bus.py``.
 """
 
 from __future__ import annotations
@@ -36,14 +45,16 @@ from collections.abc import Callable
 from typing import Any, TypeVar, cast
 
 import numpy as np
+from can.interfaces.socketcan.constants import CANFD_FDF
 from numpy.typing import NDArray
 
 from hilctl.control.compiled.lean_numba import import_numba
-from hilctl_drivers import codec
+from hilctl_drivers import codec, unix_bus
 from hilctl_drivers.base import DriveState
 
 F = TypeVar("F", bound=Callable[..., Any])
-_njit = import_numba().njit
+_numba = import_numba()
+_njit = _numba.njit
 
 
 def _jit(fn: F) -> F:
@@ -540,6 +551,165 @@ def step_torques(t_s: float, qvel: F64, I: I64, Fl: F64, rows: U8, tau: F64) -> 
     return int(I[I.shape[0] - 1, CNT_OUT])
 
 
+# ---------------------------------------------------------------- the realtime arm's bus, in one call
+
+# libc, resolved by name when a kernel is linked (a ctypes pointer would make it uncacheable);
+# pointers pass as integers (``array.ctypes.data``), the same register on LP64
+_t = _numba.types
+_ppoll = _t.ExternalFunction("ppoll", _t.int32(_t.uintp, _t.uintp, _t.uintp, _t.uintp))
+_recvmsg = _t.ExternalFunction("recvmsg", _t.intp(_t.int32, _t.uintp, _t.int32))
+_sendto = _t.ExternalFunction("sendto", _t.intp(_t.int32, _t.uintp, _t.uintp, _t.int32, _t.uintp, _t.uint32))
+_clock_gettime = _t.ExternalFunction("clock_gettime", _t.int32(_t.int32, _t.uintp))
+_errno_location = _t.ExternalFunction("__errno_location", _t.CPointer(_t.int32)())
+_CLOCK_MONOTONIC, _POLLIN, _MSG_DONTWAIT = 1, 1, 0x40
+_EINTR, _EAGAIN = 4, 11
+_SOL_SOCKET, _SCM_CREDENTIALS = 1, 2
+_FD_FLAGS_BYTE = unix_bus.FD_FLAGS_BYTE
+#: scratch words (int64) of ``serve_rows``: struct msghdr (7 words), iovec (2), pollfd (1), timespec (2)
+_MSG, _IOV, _POLLFD, _TS = 0, 7, 9, 10
+SCRATCH_WORDS = 12
+#: ``serve_rows``'s answer: the deadline came; a datagram waits for ``admit_port_datagram``; the
+#: kernel stopped at row ``io[IO_AT]`` of ``io[IO_ROWS]``; a signal came; a receive error
+#: (``io[IO_ERRNO]``)
+SERVE_DEADLINE, SERVE_ADMIT, SERVE_KERNEL, SERVE_SIGNAL, SERVE_ERROR = 0, 1, 2, 3, 4
+IO_ROWS, IO_AT = unix_bus.IO_READER, unix_bus.IO_READER + 1  # the io slots of serve_rows's own
+_IO_SIZE, _IO_NAMELEN, _IO_CONTROLLEN, _IO_FLAGS = (
+    unix_bus.IO_SIZE,
+    unix_bus.IO_NAMELEN,
+    unix_bus.IO_CONTROLLEN,
+    unix_bus.IO_FLAGS,
+)
+_IO_OVERRUNS, _IO_GONE, _IO_ERRNO = unix_bus.IO_OVERRUNS, unix_bus.IO_GONE, unix_bus.IO_ERRNO
+_TRUSTED_IDS = unix_bus.TRUSTED_IDS
+
+
+@_jit
+def _now_ns(w: I64) -> int:
+    _clock_gettime(_CLOCK_MONOTONIC, w[_TS:].ctypes.data)
+    return int(w[_TS] * 1_000_000_000 + w[_TS + 1])
+
+
+@_jit
+def _trusted(name: U8, namelen: int, control: U8, controllen: int, trusted: U8, trusted_len: I64) -> bool:
+    """Whether the sender is in the trusted table: its address and its credentials' pid and uid
+    (the first control message, SCM_CREDENTIALS, as every datagram of a SO_PASSCRED socket has)."""
+    if controllen < 16 + 12 or namelen <= 0:
+        return False
+    level = int(control[8]) | (int(control[9]) << 8) | (int(control[10]) << 16) | (int(control[11]) << 24)
+    kind = int(control[12]) | (int(control[13]) << 8) | (int(control[14]) << 16) | (int(control[15]) << 24)
+    if level != _SOL_SOCKET or kind != _SCM_CREDENTIALS:  # (read little-endian: elsewhere Python checks)
+        return False
+    for e in range(trusted_len.shape[0]):
+        if trusted_len[e] != namelen:
+            continue
+        row = trusted[e]
+        same = True
+        for j in range(namelen):
+            if row[j] != name[j]:
+                same = False
+                break
+        for j in range(8):
+            if row[_TRUSTED_IDS + j] != control[16 + j]:
+                same = False
+                break
+        if same:
+            return True
+    return False
+
+
+@_jit
+def _send_out(fd: int, rows: U8, I: I64, peers: U8, peer_len: I64, io: I64) -> None:
+    """The out rows as one datagram to every peer, never blocking: a full queue counts the frames in
+    ``io[IO_OVERRUNS]``, any other refusal marks the peer gone (``io[IO_GONE]``, a bit per peer)."""
+    cnt = I[I.shape[0] - 1]
+    n = cnt[CNT_OUT]
+    cnt[CNT_OUT] = 0
+    if n == 0:
+        return
+    data = rows[OUT0:].ctypes.data
+    for p in range(peer_len.shape[0]):
+        if _sendto(fd, data, n * ROW, _MSG_DONTWAIT, peers[p].ctypes.data, peer_len[p]) < 0:
+            if _errno_location()[0] == _EAGAIN:
+                io[_IO_OVERRUNS] += n
+            elif p < 63:
+                io[_IO_GONE] |= 1 << p
+
+
+@_jit
+def serve_rows(
+    fd: int,
+    deadline_ns: int,
+    w: I64,
+    name: U8,
+    control: U8,
+    trusted: U8,
+    trusted_len: I64,
+    peers: U8,
+    peer_len: I64,
+    io: I64,
+    rows: U8,
+    t_s: float,
+    qpos: F64,
+    qvel: F64,
+    I: I64,
+    Fl: F64,
+) -> int:
+    """The realtime arm until ``deadline_ns`` (CLOCK_MONOTONIC): each datagram of a trusted member
+    (a ``hilctl_drivers.unix_bus.RowPort``) received into the input rows, handled by
+    ``handle_frames`` at ``t_s`` and answered, with no Python; blocks in ``ppoll`` between them.
+
+    Returns for anything else (``SERVE_*``): the deadline, a datagram for Python to check
+    (``admit_port_datagram``: a sender not in the table, ``msg_flags`` set, no whole classic
+    frames), a kernel stop (Python finishes the rows), a signal (Python's handlers run), an error."""
+    nbytes = IN_ROWS * ROW
+    while True:
+        left = deadline_ns - _now_ns(w)
+        if left <= 0:
+            return SERVE_DEADLINE
+        w[_TS] = left // 1_000_000_000
+        w[_TS + 1] = left % 1_000_000_000
+        w[_POLLFD] = fd | (_POLLIN << 32)  # struct pollfd: fd, events, revents (0)
+        got = _ppoll(w[_POLLFD:].ctypes.data, 1, w[_TS:].ctypes.data, 0)
+        if got < 0:
+            e = _errno_location()[0]
+            if e == _EINTR:
+                return SERVE_SIGNAL
+            io[_IO_ERRNO] = e
+            return SERVE_ERROR
+        if got == 0:
+            continue  # the deadline came: the clock says so above
+        w[_IOV] = rows.ctypes.data
+        w[_IOV + 1] = nbytes
+        w[_MSG] = name.ctypes.data
+        w[_MSG + 1] = name.shape[0]  # msg_namelen (its padding word zeroed)
+        w[_MSG + 2] = w[_IOV:].ctypes.data
+        w[_MSG + 3] = 1
+        w[_MSG + 4] = control.ctypes.data
+        w[_MSG + 5] = control.shape[0]
+        w[_MSG + 6] = 0  # msg_flags
+        size = _recvmsg(fd, w.ctypes.data, _MSG_DONTWAIT)
+        if size < 0:
+            e = _errno_location()[0]
+            if e == _EAGAIN:
+                continue
+            if e == _EINTR:
+                return SERVE_SIGNAL
+            io[_IO_ERRNO] = e
+            return SERVE_ERROR
+        namelen, controllen, flags = w[_MSG + 1] & 0xFFFFFFFF, w[_MSG + 5], w[_MSG + 6] & 0xFFFFFFFF
+        io[_IO_SIZE], io[_IO_NAMELEN], io[_IO_CONTROLLEN], io[_IO_FLAGS] = size, namelen, controllen, flags
+        if flags or not _trusted(name, namelen, control, controllen, trusted, trusted_len):
+            return SERVE_ADMIT
+        if size == 0 or size % ROW or rows[0, _FD_FLAGS_BYTE] & CANFD_FDF:
+            return SERVE_ADMIT  # frames of another kind (or none): Python queues them as messages
+        n = size // ROW
+        i = handle_frames(rows, n, 0, t_s, qpos, qvel, qpos, I, Fl, False)
+        if i < n:
+            io[IO_ROWS], io[IO_AT] = n, i
+            return SERVE_KERNEL
+        _send_out(fd, rows, I, peers, peer_len, io)
+
+
 _warm_s: list[float] = []
 
 
@@ -557,5 +727,8 @@ def warm_up() -> float:
         handle_frames(rows, 0, 0, 0.0, q, q, q, I, Fl, False)
         step_torques(0.0, q, I, Fl, rows, q)
         inject_fault(I, rows, 0, _OVERCURRENT, 0.0)
+        w, io, z = np.zeros(SCRATCH_WORDS, np.int64), np.zeros(unix_bus.IO_WIDTH, np.int64), np.zeros(0, np.uint8)
+        b = np.zeros((1, unix_bus.ADDR_BYTES), np.uint8)
+        serve_rows(-1, 0, w, z, z, rows, io, b, io, io, rows, 0.0, q, q, I, Fl)  # deadline passed: no I/O
         _warm_s.append(time.perf_counter() - t0)
     return _warm_s[0]

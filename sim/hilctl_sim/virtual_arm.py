@@ -10,9 +10,10 @@ It is a drive emulator, not a driver shortcut: the host reaches it only through 
 - Realtime (``run_realtime(stop)``, its own process on the kernel-socket or Zenoh bus): physics
   at its timestep paced by absolute deadlines on the monotonic clock, and between them every
   frame handled as it arrives (a SYNC is answered at once, not after the physics' next step), in
-  one thread. On the kernel-socket bus, with no frame or position fault, a datagram lands in the
-  firmware kernel's rows as it is (``struct can_frame``) and the answers leave as one datagram: no
-  message object on the feedback path. Frame faults keep the per-frame path (they see every frame).
+  one thread. On the kernel-socket bus, with no frame or position fault, a member's datagram is
+  received into the firmware kernel's rows as it is (``struct can_frame``), handled and answered
+  as one datagram within one compiled call (``firmware.serve_rows``): no Python on the feedback
+  path. Frame faults keep the per-frame path (they see every frame).
 
 Both run the same firmware kernels (``hilctl_sim.firmware``): one compiled call per received batch
 (COMMANDs and SYNC: decoded, latched, sampled, FEEDBACK encoded) and one per physics step.
@@ -39,6 +40,7 @@ from hilctl.control.model import TwoLinkParams
 from hilctl_drivers.base import DriveState, JointInfo
 from hilctl_drivers.bus import send_all
 from hilctl_drivers.codec import Decoder, RejectReason
+from hilctl_drivers.unix_bus import RowPort, port_error
 from hilctl_sim import firmware as fw
 from hilctl_sim.drive import DriveBank, DriveConfig
 from hilctl_sim.faults import FaultConfig, FaultInjector, frame_kind
@@ -186,6 +188,7 @@ class VirtualArm:
         self.sampled_qdot_rad_s = self._bank.F[:, fw.F_TRUE_QD]
         self.sampled_q_rad[:] = config.q0_rad
         self._qs = np.zeros(len(self.drives))  # the positions the encoders report under position faults
+        self._scratch = np.zeros(fw.SCRATCH_WORDS, np.int64)  # serve_rows's system-call structures
 
     # ------------------------------------------------------------------ time and truth
 
@@ -383,44 +386,26 @@ class VirtualArm:
         with the host's commands of that time all handled before it, so a drive watchdog would see
         the host silent for the whole stall and trip on the simulator's hiccup.
 
-        On a bus with the raw row path (``recv_rows``/``send_rows``: the kernel-socket bus) and no
-        frame or position fault, a datagram lands in the kernel's input rows and its answers leave
-        as the out rows, with no message objects; frames of another kind still come as messages.
+        On a bus with a row port (the kernel-socket bus's ``row_port``) and no frame or position
+        fault, the wait, the receive, the sender's check, the firmware kernel and the answer are
+        one compiled call until the deadline (``firmware.serve_rows``): no Python between a SYNC's
+        arrival and its FEEDBACK. Python takes what it leaves: a sender not yet checked, a cut
+        datagram, frames of another kind (as messages), rows the kernel stops at.
         """
-        dt, max_lag = self.config.timestep_s, self.config.lag_limit_s
+        dt, max_lag = round(self.config.timestep_s * 1e9), round(self.config.lag_limit_s * 1e9)
         q0 = np.array(self.config.q0_rad, dtype=np.float64)
         zero = np.zeros_like(q0)
-        recv, now, cnt = self._bus.recv, time.monotonic, self._bank.cnt
-        recv_rows = getattr(self._bus, "recv_rows", None) if self._no_frame_faults else None  # else: one by one
-        self._raw_out = recv_rows is not None
-        bank, bus, kernel = self._bank, self._bus, self._kernel
-        rows_view, rows, I, F, q, qd = bank.rows_view, bank.rows, bank.I, bank.F, self._qpos, self._qvel
-        handle, send_out = fw.handle_frames, self._send_rows
+        now, cnt = time.monotonic_ns, self._bank.cnt
+        row_port = getattr(self._bus, "row_port", None) if self._no_frame_faults else None  # else: one by one
+        port = row_port() if row_port is not None else None
+        self._raw_out = port is not None
         deadline = now()
         while not stop.is_set():
             deadline += dt
-            while (delay := deadline - now()) > 0:
-                if recv_rows is not None:
-                    n = recv_rows(rows_view, delay)
-                    if n:  # a SYNC with its COMMANDs: one kernel call, the answers out as they are
-                        t = self.arm.time_s
-                        i = handle(rows, n, 0, t, q, qd, q, I, F, False)
-                        if i < n:
-                            kernel(n, t, None, i)
-                        else:
-                            send_out(t)
-                        continue
-                    if not bus.pending_frames:  # type: ignore[attr-defined]
-                        continue  # nothing, or a datagram refused: look again
-                    msg = recv(0.0)  # frames of another kind, left as messages
-                else:
-                    msg = recv(delay)
-                if msg is None:
-                    continue  # the deadline came (or an early wake-up: look again)
-                msgs = [msg]  # and the rest of its datagram; bounded, so a flood cannot stop the physics
-                while len(msgs) < DRAIN_FRAMES and (more := recv(0.0)) is not None:
-                    msgs.append(more)
-                self._receive(msgs, self.arm.time_s)
+            if port is not None:
+                self._serve_port(port, deadline)
+            else:
+                self._receive_until(deadline)
             t = self.arm.time_s
             if self.faults.touches_rx:
                 for delayed in self.faults.due("rx", t):
@@ -431,6 +416,55 @@ class VirtualArm:
             if now() - deadline > max_lag:
                 self.overruns += 1
                 deadline = now()
+
+    def _serve_port(self, port: RowPort, deadline_ns: int) -> None:
+        """Until ``deadline_ns``: the compiled loop (``firmware.serve_rows``) receives each member's
+        datagram, handles it and answers, in one call; Python takes only what it leaves (a sender
+        to check, a kernel stop, frames of another kind, a signal, an error)."""
+        bus, bank, q, qd = self._bus, self._bank, self._qpos, self._qvel
+        rows, I, F, io, scratch = bank.rows, bank.I, bank.F, port.io, self._scratch
+        serve, refresh, t = fw.serve_rows, bus.refresh_port, self.arm.time_s  # type: ignore[attr-defined]
+        while True:
+            refresh()
+            status = serve(
+                port.fd, deadline_ns, scratch, port.name, port.control, port.trusted, port.trusted_len,
+                port.peers, port.peer_len, io, rows, t, q, qd, I, F,
+            )  # fmt: skip
+            if status == fw.SERVE_DEADLINE:
+                return
+            if status == fw.SERVE_KERNEL:
+                self._kernel(int(io[fw.IO_ROWS]), t, None, int(io[fw.IO_AT]))
+            elif status == fw.SERVE_ADMIT:
+                n = bus.admit_port_datagram(bank.rows_view)  # type: ignore[attr-defined]
+                if n:
+                    self._kernel(n, t, None)
+                elif bus.pending_frames:  # type: ignore[attr-defined]
+                    self._drain_pending(t)
+            elif status == fw.SERVE_ERROR:
+                raise port_error(io)
+            # SERVE_SIGNAL: the signal's Python handler ran on the way back here; look again
+
+    def _drain_pending(self, t_s: float) -> None:
+        """Frames waiting as messages (and what arrives behind them), at most ``DRAIN_FRAMES``: a
+        flood cannot hold the physics."""
+        recv = self._bus.recv
+        msgs: list[can.Message] = []
+        while len(msgs) < DRAIN_FRAMES and (msg := recv(0.0)) is not None:
+            msgs.append(msg)
+        self._receive(msgs, t_s)
+
+    def _receive_until(self, deadline_ns: int) -> None:
+        """Until ``deadline_ns``: every frame handled as it arrives, as messages (the per-frame path:
+        frame faults, or a bus without a row port)."""
+        recv, now = self._bus.recv, time.monotonic_ns
+        while (delay := deadline_ns - now()) > 0:
+            msg = recv(delay * 1e-9)
+            if msg is None:
+                continue  # the deadline came (or an early wake-up: look again)
+            msgs = [msg]  # and the rest of its datagram; bounded, so a flood cannot stop the physics
+            while len(msgs) < DRAIN_FRAMES and (more := recv(0.0)) is not None:
+                msgs.append(more)
+            self._receive(msgs, self.arm.time_s)
 
     def close(self) -> None:
         """Save the ground truth if asked (idempotent); the bus stays the caller's."""
