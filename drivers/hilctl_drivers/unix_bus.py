@@ -114,7 +114,7 @@ TRUSTED_KEPT = 8  # trusted rows (a bus has a member or two; a full table only c
 CONTROL_BYTES = 64  # room for SCM_CREDENTIALS (socket.CMSG_SPACE(12) = 32)
 IO_SIZE, IO_NAMELEN, IO_CONTROLLEN, IO_FLAGS, IO_OVERRUNS, IO_GONE, IO_ERRNO = range(7)
 IO_READER = 7  # io slots from here on are the reader's own
-IO_WIDTH = 10
+IO_WIDTH = 12
 FD_FLAGS_BYTE = 5  # canfd_frame's flags byte (can_frame's __pad, always 0): CANFD_FDF marks FD frames
 _AF_UNIX = struct.pack("=H", socket.AF_UNIX)
 _CMSG_HDR = struct.Struct("=Qii")  # struct cmsghdr: cmsg_len (size_t), cmsg_level, cmsg_type

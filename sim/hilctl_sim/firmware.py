@@ -572,7 +572,9 @@ SCRATCH_WORDS = 12
 #: kernel stopped at row ``io[IO_AT]`` of ``io[IO_ROWS]``; a signal came; a receive error
 #: (``io[IO_ERRNO]``)
 SERVE_DEADLINE, SERVE_ADMIT, SERVE_KERNEL, SERVE_SIGNAL, SERVE_ERROR = 0, 1, 2, 3, 4
-IO_ROWS, IO_AT = unix_bus.IO_READER, unix_bus.IO_READER + 1  # the io slots of serve_rows's own
+#: the io slots of serve_rows's own: the rows of a kernel stop and where it stopped, when the last
+#: datagram woke the loop and when the last one with a SYNC did (CLOCK_MONOTONIC ns)
+IO_ROWS, IO_AT, IO_WOKE_NS, IO_SYNC_NS = range(unix_bus.IO_READER, unix_bus.IO_READER + 4)
 _IO_SIZE, _IO_NAMELEN, _IO_CONTROLLEN, _IO_FLAGS = (
     unix_bus.IO_SIZE,
     unix_bus.IO_NAMELEN,
@@ -678,6 +680,7 @@ def serve_rows(
             return SERVE_ERROR
         if got == 0:
             continue  # the deadline came: the clock says so above
+        woke = _now_ns(w)
         w[_IOV] = rows.ctypes.data
         w[_IOV + 1] = nbytes
         w[_MSG] = name.ctypes.data
@@ -698,12 +701,16 @@ def serve_rows(
             return SERVE_ERROR
         namelen, controllen, flags = w[_MSG + 1] & 0xFFFFFFFF, w[_MSG + 5], w[_MSG + 6] & 0xFFFFFFFF
         io[_IO_SIZE], io[_IO_NAMELEN], io[_IO_CONTROLLEN], io[_IO_FLAGS] = size, namelen, controllen, flags
+        io[IO_WOKE_NS] = woke
         if flags or not _trusted(name, namelen, control, controllen, trusted, trusted_len):
             return SERVE_ADMIT
         if size == 0 or size % ROW or rows[0, _FD_FLAGS_BYTE] & CANFD_FDF:
             return SERVE_ADMIT  # frames of another kind (or none): Python queues them as messages
         n = size // ROW
+        syncs = I[I.shape[0] - 1, CNT_SYNCS]
         i = handle_frames(rows, n, 0, t_s, qpos, qvel, qpos, I, Fl, False)
+        if I[I.shape[0] - 1, CNT_SYNCS] != syncs:
+            io[IO_SYNC_NS] = woke
         if i < n:
             io[IO_ROWS], io[IO_AT] = n, i
             return SERVE_KERNEL

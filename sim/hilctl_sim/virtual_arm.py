@@ -138,6 +138,12 @@ class VirtualArmConfig(_Model):
 #: frames the realtime per-frame path (frame faults on) takes before it looks at the step's deadline
 #: again: a flood cannot hold the physics (the raw path takes one datagram at a time)
 DRAIN_FRAMES = 64
+#: a physics step due this soon before the host's next SYNC is expected, or this soon after it, waits
+#: until the after-window is over: the arm shares the host's CPU (pinned together) at a higher
+#: priority, so a step then would hold the SYNC's answer or the host's reading of it
+SYNC_QUIET_BEFORE_NS, SYNC_QUIET_AFTER_NS = 100_000, 200_000
+#: the host's SYNCs are expected only while the last came within this many of its periods
+SYNC_EXPECTED_PERIODS = 4
 #: the kernel's reject counters, as the codec's ``Decoder`` names them
 _REJECT_SLOTS = (
     (fw.CNT_BAD_CRC, RejectReason.BAD_CRC),
@@ -169,6 +175,7 @@ class VirtualArm:
         self._tau_dist = np.zeros(len(self.drives))
         self._tau_plant = np.zeros(len(self.drives))
         self._steps = config.steps_per_period
+        self._period_ns = round(config.period_s * 1e9)
         self._qvel = self.arm.data.qvel  # views of MjData's buffers, bound once
         self._qpos = self.arm.data.qpos
         self._recorder = TruthRecorder(len(self.drives)) if config.record_path else None
@@ -374,7 +381,10 @@ class VirtualArm:
         One thread does both, as drive firmware does: until the next step's deadline it blocks on
         the bus and handles each batch of frames as it lands (a SYNC latches, samples and replies at
         once, with no hand-off to another thread), then steps physics at the deadline. A SYNC waits
-        at most for one step in progress (a few microseconds).
+        at most for one step in progress (a few microseconds), and on the row-port path not even
+        that: a step due beside the host's next SYNC (expected a period after the last) runs just
+        after the window in which the host sends it and reads its answer (``SYNC_QUIET_*``), since
+        the arm shares the host's CPU at a higher priority; simulated time keeps its grid.
 
         The joints are held at ``q0_rad`` until the first SYNC, so the arm does not fall under
         gravity while the host is still connecting (a real arm sits on its brakes); the drives'
@@ -403,7 +413,7 @@ class VirtualArm:
         while not stop.is_set():
             deadline += dt
             if port is not None:
-                self._serve_port(port, deadline)
+                self._serve_port(port, self._clear_of_sync(deadline, int(port.io[fw.IO_SYNC_NS])))
             else:
                 self._receive_until(deadline)
             t = self.arm.time_s
@@ -416,6 +426,19 @@ class VirtualArm:
             if now() - deadline > max_lag:
                 self.overruns += 1
                 deadline = now()
+
+    def _clear_of_sync(self, deadline_ns: int, last_sync_ns: int) -> int:
+        """When to step for ``deadline_ns``: the deadline, or just after the quiet window around the
+        host's next SYNC (expected a period after the last) when the deadline falls inside it. The
+        simulated clock keeps its grid; only the wall time of a step moves, by at most the window."""
+        period = self._period_ns
+        if not last_sync_ns or deadline_ns - last_sync_ns > SYNC_EXPECTED_PERIODS * period:
+            return deadline_ns  # no host SYNCing: nothing to keep clear of
+        k = max(1, -(-(deadline_ns - SYNC_QUIET_AFTER_NS - last_sync_ns) // period))  # the first not yet past
+        expected = last_sync_ns + k * period
+        if expected - SYNC_QUIET_BEFORE_NS <= deadline_ns < expected + SYNC_QUIET_AFTER_NS:
+            return expected + SYNC_QUIET_AFTER_NS
+        return deadline_ns
 
     def _serve_port(self, port: RowPort, deadline_ns: int) -> None:
         """Until ``deadline_ns``: the compiled loop (``firmware.serve_rows``) receives each member's
@@ -432,6 +455,7 @@ class VirtualArm:
             )  # fmt: skip
             if status == fw.SERVE_DEADLINE:
                 return
+            syncs = bank.cnt[fw.CNT_SYNCS]
             if status == fw.SERVE_KERNEL:
                 self._kernel(int(io[fw.IO_ROWS]), t, None, int(io[fw.IO_AT]))
             elif status == fw.SERVE_ADMIT:
@@ -442,6 +466,8 @@ class VirtualArm:
                     self._drain_pending(t)
             elif status == fw.SERVE_ERROR:
                 raise port_error(io)
+            if bank.cnt[fw.CNT_SYNCS] != syncs:  # a SYNC Python handled: when the host sent it, as serve_rows notes
+                io[fw.IO_SYNC_NS] = io[fw.IO_WOKE_NS]
             # SERVE_SIGNAL: the signal's Python handler ran on the way back here; look again
 
     def _drain_pending(self, t_s: float) -> None:

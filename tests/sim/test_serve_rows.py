@@ -25,7 +25,13 @@ import pytest
 from hilctl_drivers import codec
 from hilctl_drivers.unix_bus import IO_NAMELEN, RESCAN_S, TRUSTED_IDS, UnixCanBus
 from hilctl_sim import firmware as fw
-from hilctl_sim.virtual_arm import VirtualArm, VirtualArmConfig
+from hilctl_sim.virtual_arm import (
+    SYNC_EXPECTED_PERIODS,
+    SYNC_QUIET_AFTER_NS,
+    SYNC_QUIET_BEFORE_NS,
+    VirtualArm,
+    VirtualArmConfig,
+)
 
 NODES = (1, 2)
 NOBODY = 65534
@@ -304,4 +310,24 @@ def test_the_compiled_check_wants_the_address_and_the_credentials_of_a_trusted_r
     finally:
         sender.stdin.close()
         sender.wait(10)
+        bus.shutdown()
+
+
+def test_a_step_due_beside_the_hosts_next_sync_waits_until_the_sync_was_read(channel: Path) -> None:
+    """The arm shares the host's CPU above its priority: a step right before an expected SYNC would
+    hold its answer, one right after it the host's reading of it. Such a step moves past the quiet
+    window (by at most the window); any other deadline, or one while the host is silent, stays."""
+    bus = UnixCanBus(str(channel))
+    try:
+        arm = VirtualArm(VirtualArmConfig(node_ids=NODES), bus)
+        period, last = 1_000_000, 10_000_000_000
+        expected = last + period
+        for deadline in (expected - SYNC_QUIET_BEFORE_NS, expected, expected + SYNC_QUIET_AFTER_NS - 1):
+            assert arm._clear_of_sync(deadline, last) == expected + SYNC_QUIET_AFTER_NS
+        for deadline in (expected - SYNC_QUIET_BEFORE_NS - 1, expected + SYNC_QUIET_AFTER_NS, expected + period // 2):
+            assert arm._clear_of_sync(deadline, last) == deadline
+        assert arm._clear_of_sync(expected + 2 * period, last) == expected + 2 * period + SYNC_QUIET_AFTER_NS
+        silent = last + (SYNC_EXPECTED_PERIODS + 1) * period
+        assert arm._clear_of_sync(silent, last) == silent and arm._clear_of_sync(expected, 0) == expected
+    finally:
         bus.shutdown()
