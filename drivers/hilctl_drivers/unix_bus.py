@@ -501,14 +501,18 @@ class UnixCanBus(can.BusABC):
             raise can.CanOperationError(f"{self.channel_info} is shut down")
         if len(buf) < MAX_DATAGRAM:
             raise ValueError(f"recv_rows: buf holds {len(buf)} bytes, a datagram may hold {MAX_DATAGRAM}")
-        # wait first: the arm calls this right after each answer, when nothing is there yet (a
-        # failed read would raise, which costs more than this select when something is)
-        if timeout != 0 and not select.select((self._fd,), (), (), timeout)[0]:
-            return 0
+        # read first: a host's answer is there already when it looks (the arm, above it on its CPU,
+        # answers before the host's send returns), and a select before the read costs 2 us
+        into = (buf[:MAX_DATAGRAM],)
         try:
-            size, ancillary, flags, address = sock.recvmsg_into((buf[:MAX_DATAGRAM],), _ANCILLARY)
+            size, ancillary, flags, address = sock.recvmsg_into(into, _ANCILLARY)
         except BlockingIOError:
-            return 0
+            if timeout == 0 or not select.select((self._fd,), (), (), timeout)[0]:
+                return 0
+            try:
+                size, ancillary, flags, address = sock.recvmsg_into(into, _ANCILLARY)
+            except BlockingIOError:
+                return 0
         if not self._from_member(ancillary, address, buf[:size], flags):
             return 0
         return self._rows_or_queue(buf, size)
