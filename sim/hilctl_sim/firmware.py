@@ -57,13 +57,22 @@ _numba = import_numba()
 _njit = _numba.njit
 
 
-def _jit(fn: F) -> F:
+def _jit(fn: F, nogil: bool = False) -> F:
     """``njit(cache=True)``, or compiled per process where no cache location is writable."""
     try:
-        return cast(F, _njit(cache=True)(fn))
+        return cast(F, _njit(cache=True, nogil=nogil)(fn))
     except RuntimeError as exc:
         warnings.warn(f"numba cache unavailable ({exc}); firmware kernels compile in every process", stacklevel=2)
-        return cast(F, _njit(fn))
+        return cast(F, _njit(nogil=nogil)(fn))
+
+
+def _jit_nogil(fn: F) -> F:
+    """``_jit`` for a kernel that blocks: the GIL is released for the call, so the process's other
+    threads (the host watch, the duration timer) run while it waits. Holding it, they would starve:
+    below the arm's FIFO priority on its CPU, they never take the GIL in the instants the arm's
+    thread lets it go (MuJoCo's step), and CPython asks a holder to drop it only when no one took
+    it for a whole switch interval."""
+    return _jit(fn, nogil=True)
 
 
 # I: integer slots of a drive (int64)
@@ -637,7 +646,7 @@ def _send_out(fd: int, rows: U8, I: I64, peers: U8, peer_len: I64, io: I64) -> N
                 io[_IO_GONE] |= 1 << p
 
 
-@_jit
+@_jit_nogil
 def serve_rows(
     fd: int,
     deadline_ns: int,
