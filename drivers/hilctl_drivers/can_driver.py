@@ -417,8 +417,10 @@ class CanArmDriver(ArmDriver):
                             on_feedback(i, *values)
                             if until_fresh and all(fresh):  # only a FEEDBACK makes a joint fresh
                                 return
-                    else:
+                    else:  # a FEEDBACK can come this way too (an error-flagged one, a length byte over 8)
                         self._handle(unpack_classic(view[(at - 1) * _ROW : at * _ROW], "", 0.0)[0], t_ns)
+                        if until_fresh and all(fresh):
+                            return
                     if not frames:
                         return
         finally:

@@ -1,4 +1,4 @@
-"""A copy-free in-process CAN bus pair for a simulated arm that answers in the caller's thread.
+"""A lock-free in-process CAN bus pair for a simulated arm that answers in the caller's thread.
 
 python-can's ``virtual`` bus deep-copies every frame for every receiver and takes a queue lock per
 frame (a third of a lock-step cycle). Here a frame is handed to the one peer by reference: the
@@ -18,7 +18,8 @@ Two ways in and out, mixed freely, every frame reaching the peer in the order it
 
 A block of rows received as messages becomes ``DataFrame``s (``unpack_classic``), a message received
 as rows a row (``pack``). ``recv_rows`` leaves a frame no row holds (CAN FD, a payload over 8 bytes)
-for ``recv()``: it stops before it, as the unix bus leaves such a datagram (``pending_frames``).
+for ``recv()``: it stops before it, as the unix bus leaves such a datagram (``pending_frames``); so
+does a message a row would change (``_row_exact``), which reaches the receiver as it was sent.
 
 Receive filters are not supported (the joint protocol's drivers take every frame).
 """
@@ -30,11 +31,23 @@ from collections.abc import Callable
 from typing import Any
 
 import can
-from can.interfaces.socketcan.constants import CAN_MAX_DLEN
+from can.interfaces.socketcan.constants import CAN_MAX_DLEN, STD_ACCEPTANCE_MASK_ALL_BITS
 
 from hilctl_drivers.unix_bus import CLASSIC_FRAME, pack, unpack_classic
 
 _ROW = CLASSIC_FRAME.size
+
+
+def _row_exact(msg: can.Message) -> bool:
+    """Whether a row carries ``msg`` as it is: not CAN FD, at most 8 bytes, a DLC that is its length
+    and, standard, an id of 11 bits (a row masks a wider one to another frame's id)."""
+    data = msg.data
+    return (
+        not msg.is_fd
+        and len(data) <= CAN_MAX_DLEN
+        and msg.dlc == len(data)
+        and (msg.is_extended_id or msg.arbitration_id <= STD_ACCEPTANCE_MASK_ALL_BITS)
+    )
 
 
 class InProcessBus(can.BusABC):
@@ -145,7 +158,7 @@ class InProcessBus(can.BusABC):
                 buf[n * _ROW : (n + k) * _ROW] = item
                 n += k
                 continue
-            if item.is_fd or len(item.data) > CAN_MAX_DLEN:  # type: ignore[union-attr]
+            if not _row_exact(item):  # type: ignore[arg-type]
                 break
             inbox.popleft()
             buf[n * _ROW : (n + 1) * _ROW] = pack((item,))  # type: ignore[arg-type]

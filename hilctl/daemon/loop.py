@@ -66,7 +66,10 @@ class CycleRecord:
         self.words = np.frombuffer(self.raw, np.float64)  # the same memory, as float64 words
         fields = self.buf.dtype.fields
         assert fields is not None
-        self.at = np.array([fields[name][1] // 8 for name in RECORD_FIELDS], np.int64)
+        offsets = [fields[name][1] for name in RECORD_FIELDS]
+        if any(o % 8 or fields[name][0].base != np.float64 for o, name in zip(offsets, RECORD_FIELDS)):
+            raise ValueError(f"the record's controller fields {RECORD_FIELDS} must be float64 on 8-byte offsets")
+        self.at = np.array([o // 8 for o in offsets], np.int64)
 
     def slots(self, watchdogs: Watchdogs) -> RecordSlots:
         """Where a bound controller writes, with the watchdogs' quiet region to test."""

@@ -8,17 +8,20 @@ two cores (and in the control process itself with ``writer: thread``). ``Message
 keeps the same books and writes the record with one pack, so the file is byte for byte what
 ``add_message`` writes (``tests/recorder/test_rec_appender.py``). It reaches into the writer's
 private state, so it looks for that state once and uses ``add_message`` where it is not there
-(another mcap version, or a writer without chunks).
+(another mcap release than ``MCAP_VERSION``, or a writer without chunks).
 """
 
 from __future__ import annotations
 
 import struct
+from importlib.metadata import version
 from typing import Any
 
 from mcap.records import MessageIndex
 from mcap.writer import Writer
 
+#: the mcap release whose private writer state ``_add`` follows step for step (constraints.txt pins it)
+MCAP_VERSION = "1.6.0"
 #: a Message record's opcode, length and fixed fields (channel id, sequence, log and publish time)
 _HEADER = struct.Struct("<BQHIQQ")
 _OPCODE_MESSAGE = 0x05
@@ -34,7 +37,8 @@ class MessageAppender:
         self._chunk_size: int = getattr(writer, "_Writer__chunk_size", 0)
         self._finalize: Any = getattr(writer, "_Writer__finalize_chunk", None)
         known = (
-            self._chunk is not None
+            version("mcap") == MCAP_VERSION
+            and self._chunk is not None
             and self._stats is not None
             and self._finalize is not None
             and hasattr(self._chunk, "record_writer")

@@ -23,7 +23,7 @@ from hilctl_drivers.can_driver import CanArmDriver
 from hilctl_drivers.codec import Feedback, RejectReason
 from hilctl_drivers.inproc_bus import InProcessBus
 from hilctl_drivers.supervision import ForeignFrame
-from hilctl_drivers.unix_bus import pack
+from hilctl_drivers.unix_bus import CLASSIC_FRAME, pack, unpack_classic
 from hilctl_sim import firmware as fw
 from hilctl_sim.link import InProcessSimLink
 from hilctl_sim.virtual_arm import VirtualArmConfig
@@ -54,6 +54,12 @@ def _frames(kind: str, sample: JointSample, cmds: int) -> list[can.Message]:
         return [codec.DataFrame(0x555, b"\x01\x02")]
     if kind == "fd":
         return [can.Message(arbitration_id=0x182, data=bytes(12), is_fd=True, is_extended_id=False)]
+    if kind == "error_feedback":  # an error frame with a FEEDBACK id and valid bytes
+        return [can.Message(arbitration_id=0x181, data=fb, is_error_frame=True, is_extended_id=False)]
+    if kind == "wide_standard":  # standard-flagged, bit 11 set: no row holds its id
+        return [codec.DataFrame(0x800 | (codec.FEEDBACK_BASE + 1), fb)]
+    if kind == "dlc_not_length":
+        return [can.Message(arbitration_id=0x181, data=fb[:5], dlc=8, is_extended_id=False)]
     raise AssertionError(kind)
 
 
@@ -69,6 +75,9 @@ KINDS = (
     "remote",
     "unknown",
     "fd",
+    "error_feedback",
+    "wide_standard",
+    "dlc_not_length",
 )
 
 
@@ -268,3 +277,51 @@ def test_the_pump_skips_an_idle_arm_only_when_nothing_can_be_due() -> None:
     finally:
         quiet.close()
         held.close()
+
+
+def _answers_with_a_long_length_byte(t: Twin) -> None:
+    """The arm's answers as one block, node 2's FEEDBACK with a length byte of 9 (it leaves the hot
+    path but still decodes as a FEEDBACK), node 1's answer again behind it."""
+    host, answer = t.driver._bus, t.driver._bus.pump
+    assert isinstance(host, InProcessBus) and answer is not None
+
+    def pump() -> None:
+        answer()
+        rows = []
+        while host._inbox:
+            item = host._inbox.popleft()
+            items = [item] if type(item) is not bytes else unpack_classic(item, "", 0.0)
+            rows += [[m.arbitration_id, len(m.data), bytes(m.data).ljust(8, b"\0")] for m in items]
+        rows += [list(r) for r in rows if r[0] == codec.FEEDBACK_BASE + 1]
+        for r in rows:
+            if r[0] == codec.FEEDBACK_BASE + 2:
+                r[1] = 9
+        host._inbox.append(b"".join(CLASSIC_FRAME.pack(*r) for r in rows))
+
+    host.pump = pump
+
+
+def test_collect_stops_when_a_feedback_off_the_hot_path_makes_every_joint_fresh() -> None:
+    """Rows behind the cycle's last fresh answer wait for the next drain on both paths (a second
+    answer then counts late in both), whichever way that answer was decoded."""
+    twins = [_twin(True, {}), _twin(False, {})]
+    try:
+        for t in twins:
+            t.driver.open()
+            t.driver.enable()
+            t.driver.read()
+            _answers_with_a_long_length_byte(t)
+        seen: list[list[tuple[Any, ...]]] = [[], []]
+        for _ in range(4):
+            for i, t in enumerate(twins):
+                t.driver.sync()
+                seen[i].append(_seen(t.driver.collect()))
+                t.driver.write([1.0, -1.0])
+                t.link.timer(1e-3).wait()
+        assert seen[0] == seen[1]
+        assert twins[0].driver.counters()["late_feedback"] > 0
+        assert _finish(twins[0]) == _finish(twins[1])
+    finally:
+        for t in twins:
+            t.driver.close()
+            t.link.close()

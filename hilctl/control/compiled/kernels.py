@@ -91,7 +91,9 @@ THETA_LEN = Y_BETA - Y_TH  # the stand-in's theta-hat
 P_BF = P_ESO + EsoConstants._fields.index("b_f")
 
 # the bound record's fields: index into ``at`` (``base.RECORD_FIELDS``' order)
-R_Q, R_QF, R_XH, R_QD, R_VD, R_E, R_R, R_CHI, R_TAU, R_NN = (RECORD_FIELDS.index(f) for f in RECORD_FIELDS)
+R_Q, R_QF, R_XH, R_QD, R_VD, R_E, R_R, R_CHI, R_TAU, R_NN = (
+    RECORD_FIELDS.index(f) for f in ("q", "q_filt", "xhat", "q_d", "qdot_d", "e", "r", "chi", "tau_cmd", "nn_norm")
+)
 
 
 # ---------------------------------------------------------------- shared pieces
