@@ -54,6 +54,7 @@ import select
 import socket
 import stat
 import struct
+import sys
 import time
 from collections import deque
 from collections.abc import Iterable, Sequence
@@ -111,7 +112,9 @@ ADDR_BYTES = 112  # sizeof(struct sockaddr_un) is 110
 TRUSTED_IDS = ADDR_BYTES  # the pid and uid bytes of a trusted row
 TRUSTED_ROW = ADDR_BYTES + 8
 TRUSTED_KEPT = 8  # trusted rows (a bus has a member or two; a full table only costs Python a check)
-CONTROL_BYTES = 64  # room for SCM_CREDENTIALS (socket.CMSG_SPACE(12) = 32)
+#: the row port's C layouts are LP64 little-endian Linux's
+PORT_LAYOUT_HOLDS = sys.platform == "linux" and sys.byteorder == "little" and struct.calcsize("P") == 8
+CONTROL_BYTES = _ANCILLARY  # SCM_CREDENTIALS and no more: the kernel installs no fds a sender passes
 IO_SIZE, IO_NAMELEN, IO_CONTROLLEN, IO_FLAGS, IO_OVERRUNS, IO_GONE, IO_ERRNO = range(7)
 IO_READER = 7  # io slots from here on are the reader's own
 IO_WIDTH = 12
@@ -527,10 +530,14 @@ class UnixCanBus(can.BusABC):
 
     # ------------------------------------------------------------------ the row port
 
-    def row_port(self) -> RowPort:
-        """The port a compiled reader uses (the same one on every call), its peers up to date."""
+    def row_port(self) -> RowPort | None:
+        """The port a compiled reader uses (the same one on every call), its peers up to date; None
+        where its C layouts (LP64, little-endian Linux: ``msghdr``, ``cmsghdr``, ``ucred``, ``pollfd``)
+        are not the host's, and the reader takes the bus's Python path."""
         if self._sock is None:
             raise can.CanOperationError(f"{self.channel_info} is shut down")
+        if not PORT_LAYOUT_HOLDS:
+            return None
         if self._port is None:
             self._port = RowPort(
                 self._fd,

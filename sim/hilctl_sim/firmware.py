@@ -38,6 +38,7 @@ as does a change of the row port's layout constants in ``unix_bus.py``.
 
 from __future__ import annotations
 
+import errno
 import sys
 import time
 import warnings
@@ -571,7 +572,10 @@ _sendto = _t.ExternalFunction("sendto", _t.intp(_t.int32, _t.uintp, _t.uintp, _t
 _clock_gettime = _t.ExternalFunction("clock_gettime", _t.int32(_t.int32, _t.uintp))
 _errno_location = _t.ExternalFunction("__errno_location", _t.CPointer(_t.int32)())
 _CLOCK_MONOTONIC, _POLLIN, _MSG_DONTWAIT = 1, 1, 0x40
-_EINTR, _EAGAIN = 4, 11
+_EINTR, _EAGAIN = errno.EINTR, errno.EAGAIN
+#: a send refused for good: the member left (its socket gone or refusing); any other error is a
+#: frame dropped and counted, as a queue that is full
+_GONE = (errno.ECONNREFUSED, errno.ENOENT, errno.EACCES, errno.EPERM)
 _SOL_SOCKET, _SCM_CREDENTIALS = 1, 2
 _FD_FLAGS_BYTE = unix_bus.FD_FLAGS_BYTE
 #: scratch words (int64) of ``serve_rows``: struct msghdr (7 words), iovec (2), pollfd (1), timespec (2)
@@ -630,8 +634,9 @@ def _trusted(name: U8, namelen: int, control: U8, controllen: int, trusted: U8, 
 
 @_jit
 def _send_out(fd: int, rows: U8, I: I64, peers: U8, peer_len: I64, io: I64) -> None:
-    """The out rows as one datagram to every peer, never blocking: a full queue counts the frames in
-    ``io[IO_OVERRUNS]``, any other refusal marks the peer gone (``io[IO_GONE]``, a bit per peer)."""
+    """The out rows as one datagram to every peer, never blocking: a peer that left (refused, no
+    socket) is marked gone (``io[IO_GONE]``, a bit per peer); any other failure, a full queue first,
+    counts the frames in ``io[IO_OVERRUNS]``."""
     cnt = I[I.shape[0] - 1]
     n = cnt[CNT_OUT]
     cnt[CNT_OUT] = 0
@@ -640,10 +645,11 @@ def _send_out(fd: int, rows: U8, I: I64, peers: U8, peer_len: I64, io: I64) -> N
     data = rows[OUT0:].ctypes.data
     for p in range(peer_len.shape[0]):
         if _sendto(fd, data, n * ROW, _MSG_DONTWAIT, peers[p].ctypes.data, peer_len[p]) < 0:
-            if _errno_location()[0] == _EAGAIN:
-                io[_IO_OVERRUNS] += n
-            elif p < 63:
+            e = _errno_location()[0]
+            if e in _GONE and p < 63:
                 io[_IO_GONE] |= 1 << p
+            else:
+                io[_IO_OVERRUNS] += n
 
 
 @_jit_nogil

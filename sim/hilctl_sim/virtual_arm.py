@@ -436,10 +436,12 @@ class VirtualArm:
         deadline = now()
         while not stop.is_set():
             deadline += dt
+            # the step's wall time: the deadline, or just after the window around the host's SYNC
+            due = deadline if port is None else self._clear_of_sync(deadline, int(port.io[fw.IO_SYNC_NS]))
             if port is not None:
-                self._serve_port(port, self._clear_of_sync(deadline, int(port.io[fw.IO_SYNC_NS])))
+                self._serve_port(port, due)
             else:
-                self._receive_until(deadline)
+                self._receive_until(due)
             t = self.arm.time_s
             if self.faults.touches_rx:
                 for delayed in self.faults.due("rx", t):
@@ -447,7 +449,7 @@ class VirtualArm:
             self._step()
             if not cnt[fw.CNT_SYNCS]:  # brakes on until the host's first SYNC: no fall while it connects
                 self.arm.set_state(q0, zero)
-            if now() - deadline > max_lag:
+            if now() - due > max_lag:  # late against when it was due, a moved step included
                 self.overruns += 1
                 deadline = now()
 
@@ -495,12 +497,10 @@ class VirtualArm:
             # SERVE_SIGNAL: the signal's Python handler ran on the way back here; look again
 
     def _drain_pending(self, t_s: float) -> None:
-        """Frames waiting as messages (and what arrives behind them), at most ``DRAIN_FRAMES``: a
-        flood cannot hold the physics."""
-        recv = self._bus.recv
-        msgs: list[can.Message] = []
-        while len(msgs) < DRAIN_FRAMES and (msg := recv(0.0)) is not None:
-            msgs.append(msg)
+        """The frames a datagram left as messages (``pending_frames``: one datagram's, bounded) and
+        nothing behind them, so ``serve_rows`` never answers a newer datagram before them."""
+        recv, bus = self._bus.recv, self._bus
+        msgs = [m for _ in range(bus.pending_frames) if (m := recv(0.0)) is not None]  # type: ignore[attr-defined]
         self._receive(msgs, t_s)
 
     def _receive_until(self, deadline_ns: int) -> None:

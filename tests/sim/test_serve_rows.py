@@ -9,7 +9,9 @@ real processes (``tests/drivers/test_unix_bus.py`` holds the same checks on the 
 
 from __future__ import annotations
 
+import array
 import os
+import socket
 import struct
 import subprocess
 import sys
@@ -19,11 +21,12 @@ import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
+import can
 import numpy as np
 import pytest
 
 from hilctl_drivers import codec
-from hilctl_drivers.unix_bus import IO_NAMELEN, RESCAN_S, TRUSTED_IDS, UnixCanBus
+from hilctl_drivers.unix_bus import IO_NAMELEN, RESCAN_S, TRUSTED_IDS, UnixCanBus, pack
 from hilctl_sim import firmware as fw
 from hilctl_sim.virtual_arm import (
     SYNC_EXPECTED_PERIODS,
@@ -331,3 +334,46 @@ def test_a_step_due_beside_the_hosts_next_sync_waits_until_the_sync_was_read(cha
         assert arm._clear_of_sync(silent, last) == silent and arm._clear_of_sync(expected, 0) == expected
     finally:
         bus.shutdown()
+
+
+def _open_fds() -> int:
+    return len(os.listdir("/proc/self/fd"))
+
+
+def test_descriptors_passed_with_a_datagram_never_land_in_the_arm(arm: Arm, channel: Path) -> None:
+    """SCM_RIGHTS from a member (answered) or from a stranger (refused): the receive has room for
+    the credentials only, so the kernel installs none of the passed descriptors in the arm."""
+    host = _member(channel)
+    stranger = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    passed = [os.open(os.devnull, os.O_RDONLY) for _ in range(4)]
+    try:
+        host._send_datagram(SYNC, 1)
+        assert _answered(host) >= FEEDBACK  # the member is trusted: its next datagrams go compiled
+        before = _open_fds()
+        rights = [(socket.SOL_SOCKET, socket.SCM_RIGHTS, array.array("i", passed))]
+        for i in range(1, 11):
+            host._sock.sendmsg([SYNC], rights, 0, arm.bus.socket_path)  # type: ignore[union-attr]
+            stranger.sendmsg([SYNC], rights, 0, arm.bus.socket_path)
+            assert _wait(lambda i=i: arm.bus.foreign_dropped >= i and arm.arm.syncs > i)
+        assert _open_fds() == before
+    finally:
+        for fd in passed:
+            os.close(fd)
+        stranger.close()
+        host.shutdown()
+
+
+def test_frames_left_as_messages_are_handled_before_any_newer_datagram(arm: Arm, channel: Path) -> None:
+    """A datagram of CAN FD frames goes to Python as messages; the classic datagram behind it, a SYNC
+    its last row, is handled after them and at once, and nothing stays queued."""
+    host = _member(channel)
+    try:
+        host._send_datagram(SYNC, 1)
+        assert _answered(host) >= FEEDBACK
+        fd = pack([can.Message(arbitration_id=0x123, is_extended_id=False, is_fd=True, data=bytes(12))])
+        host._sock.sendmsg([fd], [], 0, arm.bus.socket_path)  # type: ignore[union-attr]
+        host._sock.sendmsg([_row(0x123, b"\0") * 79 + SYNC], [], 0, arm.bus.socket_path)  # type: ignore[union-attr]
+        assert _wait(lambda: arm.arm.syncs == 2)
+        assert arm.bus.pending_frames == 0
+    finally:
+        host.shutdown()
