@@ -23,6 +23,7 @@ from hilctl_drivers.base import JointInfo
 from hilctl_drivers.can_driver import CanArmDriver
 from hilctl_drivers.supervision import ForeignFrame
 from hilctl_drivers.unix_bus import MAX_DATAGRAM, RESCAN_S, UnixCanBus, pack
+from tests.drivers.unix_peers import raw_frame, stranger
 
 SYNC = can.Message(arbitration_id=0x080, data=b"\x07", is_extended_id=False)
 NOBODY = 65534
@@ -42,29 +43,6 @@ def pair(channel: Path) -> Iterator[tuple[can.BusABC, can.BusABC]]:
     finally:
         a.shutdown()
         b.shutdown()
-
-
-def _stranger(target: str, *, bind: str | None = None, uid: int | None = None, payload: bytes) -> None:
-    """Another process sends ``payload`` to ``target``: from a socket bound at ``bind`` (or none),
-    connected first and then (as root) switched to ``uid``, so the kernel stamps that uid."""
-    code = textwrap.dedent(
-        f"""
-        import os, socket
-        s = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
-        if {bind!r} is not None:
-            s.bind({bind!r}.replace("PID", str(os.getpid())))
-        s.connect({target!r})
-        if {uid!r} is not None:
-            os.setuid({uid!r})
-        s.send({payload!r})
-        """
-    )
-    subprocess.run([sys.executable, "-c", code], check=True, timeout=30)
-
-
-def _raw_frame(can_id: int, data: bytes) -> bytes:
-    """``struct can_frame`` as the kernel lays it out: id, len, pad, res, len8_dlc, data[8]."""
-    return struct.pack("=IBBBB8s", can_id, len(data), 0, 0, 0, data)
 
 
 def test_registered_as_a_python_can_interface_and_frames_round_trip(pair: tuple[can.BusABC, can.BusABC]) -> None:
@@ -161,7 +139,7 @@ def test_the_channel_directory_is_private(tmp_path: Path) -> None:
 def test_a_frame_from_another_uid_is_dropped_counted_and_reported(channel: Path) -> None:
     bus = UnixCanBus(str(channel))
     try:
-        _stranger(bus.socket_path, bind=str(channel / "PID-0.sock"), uid=NOBODY, payload=_raw_frame(0x080, b"\x01"))
+        stranger(bus.socket_path, bind=str(channel / "PID-0.sock"), uid=NOBODY, payload=raw_frame(0x080, b"\x01"))
         assert bus.recv(0.2) is None
         assert bus.foreign_dropped == 1
         (refused,) = bus.take_foreign()
@@ -186,7 +164,7 @@ def test_a_process_that_is_not_a_member_is_refused(
     bus = UnixCanBus(str(channel))
     where = {None: None, "OUTSIDE": str(tmp_path / "PID-0.sock"), "1-0.sock": str(channel / "1-0.sock")}[bind]
     try:
-        _stranger(bus.socket_path, bind=where, payload=_raw_frame(0x201, bytes(8)))
+        stranger(bus.socket_path, bind=where, payload=raw_frame(0x201, bytes(8)))
         assert bus.recv(0.2) is None
         (refused,) = bus.take_foreign()
         assert reason in refused.reason and refused.arbitration_id == 0x201
@@ -244,7 +222,7 @@ def test_the_driver_reports_a_refused_sender_as_a_foreign_frame(channel: Path) -
     driver = CanArmDriver(bus, (JointInfo("j1", 1, 40.0, -3.0, 3.0),), feedback_timeout_s=0.001, own_bus=True)
     try:
         driver.open()
-        _stranger(bus.socket_path, bind=str(channel / "PID-0.sock"), uid=NOBODY, payload=_raw_frame(0x201, bytes(8)))
+        stranger(bus.socket_path, bind=str(channel / "PID-0.sock"), uid=NOBODY, payload=raw_frame(0x201, bytes(8)))
         deadline = time.monotonic() + 5
         events: list[object] = []
         while not events and time.monotonic() < deadline:
@@ -284,8 +262,8 @@ def test_the_raw_row_path_carries_classic_frames_as_struct_can_frame_rows(
     frames = [SYNC, can.Message(arbitration_id=0x201, data=bytes(range(8)), is_extended_id=False)]
     a.send_batch(frames)
     assert b.recv_rows(buf, 1.0) == 2
-    assert bytes(buf[:32]) == pack(frames) == _raw_frame(0x080, b"\x07") + _raw_frame(0x201, bytes(range(8)))
-    rows = memoryview(bytearray(_raw_frame(0x181, bytes(8)) + _raw_frame(0x1ABCDEF | 0x80000000, b"\x01")))
+    assert bytes(buf[:32]) == pack(frames) == raw_frame(0x080, b"\x07") + raw_frame(0x201, bytes(range(8)))
+    rows = memoryview(bytearray(raw_frame(0x181, bytes(8)) + raw_frame(0x1ABCDEF | 0x80000000, b"\x01")))
     b.send_rows(rows, 2)
     got = [a.recv(1.0), a.recv(1.0)]
     assert [(m.arbitration_id, m.is_extended_id, bytes(m.data)) for m in got if m is not None] == [
@@ -298,7 +276,7 @@ def test_the_raw_row_path_carries_classic_frames_as_struct_can_frame_rows(
     assert b.recv_rows(buf, 0.0) == 0  # ... and nothing is read past it
     fd = b.recv(0.0)
     assert fd is not None and fd.is_fd and len(fd.data) == 12
-    assert b.recv_rows(buf, 1.0) == 1 and bytes(buf[:16]) == _raw_frame(0x080, b"\x07")
+    assert b.recv_rows(buf, 1.0) == 1 and bytes(buf[:16]) == raw_frame(0x080, b"\x07")
     assert b.recv_rows(buf, 0.0) == 0 and b.recv(0.0) is None
 
 
@@ -307,7 +285,7 @@ def test_the_raw_row_path_checks_senders_and_lengths_as_recv_does(channel: Path)
     peer = UnixCanBus(str(channel))
     buf = _rows_buffer()
     try:
-        _stranger(bus.socket_path, bind=str(channel / "PID-0.sock"), uid=NOBODY, payload=_raw_frame(0x080, b"\x01"))
+        stranger(bus.socket_path, bind=str(channel / "PID-0.sock"), uid=NOBODY, payload=raw_frame(0x080, b"\x01"))
         assert bus.recv_rows(buf, 0.5) == 0 and bus.foreign_dropped == 1
         (refused,) = bus.take_foreign()
         assert f"uid {NOBODY}" in refused.reason and refused.arbitration_id == 0x080
@@ -326,7 +304,7 @@ def test_the_raw_row_path_checks_senders_and_lengths_as_recv_does(channel: Path)
 def test_send_rows_never_blocks_a_full_peer_queue_drops_and_counts(pair: tuple[can.BusABC, can.BusABC]) -> None:
     a, b = pair
     assert isinstance(a, UnixCanBus)
-    rows = memoryview(bytearray(_raw_frame(0x080, b"\x07") * 3))
+    rows = memoryview(bytearray(raw_frame(0x080, b"\x07") * 3))
     for _ in range(100):
         a.send_rows(rows, 3)
     received = 0
@@ -339,7 +317,7 @@ def test_a_sender_on_an_abstract_socket_is_refused_not_a_crash(channel: Path) ->
     """An unbound sender that asks for credentials is autobound by the kernel to an abstract name
     (bytes, not a path): refused and counted by both receive paths."""
     bus = UnixCanBus(str(channel))
-    frame = _raw_frame(0x080, bytes([7]))
+    frame = raw_frame(0x080, bytes([7]))
     code = textwrap.dedent(
         f"""
         import socket
@@ -362,7 +340,7 @@ def test_a_datagram_longer_than_a_read_is_counted_and_dropped(pair: tuple[can.Bu
     """Cut to the buffer, 289.5 frames would look like 288 whole ones: the kernel's MSG_TRUNC says otherwise."""
     a, b = pair
     assert isinstance(a, UnixCanBus) and isinstance(b, UnixCanBus)
-    too_long = _raw_frame(0x201, bytes(8)) * 289 + b"\xaa" * 8
+    too_long = raw_frame(0x201, bytes(8)) * 289 + b"\xaa" * 8
     a._send_datagram(too_long, 289)
     assert b.recv_rows(memoryview(bytearray(MAX_DATAGRAM)), 1.0) == 0 and b.bad_datagrams == 1
     a._send_datagram(too_long, 289)

@@ -35,17 +35,14 @@ from hilctl_sim.virtual_arm import (
     VirtualArm,
     VirtualArmConfig,
 )
+from tests.drivers.unix_peers import raw_frame, stranger
 
 NODES = (1, 2)
 NOBODY = 65534
 FEEDBACK = {codec.FEEDBACK_BASE + n for n in NODES}
 
 
-def _row(can_id: int, data: bytes) -> bytes:
-    return struct.pack("=IBBBB8s", can_id, len(data), 0, 0, 0, data)
-
-
-SYNC = _row(codec.SYNC_ID, b"\x07")
+SYNC = raw_frame(codec.SYNC_ID, b"\x07")
 
 
 class Arm:
@@ -111,25 +108,6 @@ def _wait(cond: Callable[[], bool], within_s: float = 2.0) -> bool:
     return cond()
 
 
-def _stranger(target: str, *, bind: str | None = None, uid: int | None = None, payload: bytes) -> None:
-    """Another process sends ``payload`` to ``target`` from a socket bound at ``bind`` (PID: its pid),
-    connected first and then (as root) switched to ``uid``, so the kernel stamps that uid."""
-    code = textwrap.dedent(
-        f"""
-        import os, socket
-        s = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
-        s.setsockopt(socket.SOL_SOCKET, socket.SO_PASSCRED, 1)
-        if {bind!r} is not None:
-            s.bind({bind!r}.replace("PID", str(os.getpid())))
-        s.connect({target!r})
-        if {uid!r} is not None:
-            os.setuid({uid!r})
-        s.send({payload!r})
-        """
-    )
-    subprocess.run([sys.executable, "-c", code], check=True, timeout=30)
-
-
 def test_a_member_is_checked_once_and_then_answered_without_python(arm: Arm, channel: Path) -> None:
     host = _member(channel)
     try:
@@ -172,7 +150,7 @@ def test_a_sender_of_another_uid_is_refused_counted_and_kept_never_answered(arm:
     try:
         host._send_datagram(SYNC, 1)  # a member first: the compiled loop trusts it from here on
         assert _answered(host) >= FEEDBACK
-        _stranger(arm.bus.socket_path, bind=str(channel / "PID-0.sock"), uid=NOBODY, payload=SYNC)
+        stranger(arm.bus.socket_path, bind=str(channel / "PID-0.sock"), uid=NOBODY, payload=SYNC, autobind=True)
         assert _wait(lambda: arm.bus.foreign_dropped == 1)
         (refused,) = arm.bus.take_foreign()
         assert refused.uid == NOBODY and f"uid {NOBODY}" in refused.reason and refused.arbitration_id == codec.SYNC_ID
@@ -196,7 +174,7 @@ def test_a_sender_that_is_no_member_is_refused_by_the_compiled_loop(
     arm: Arm, channel: Path, tmp_path: Path, bind: str | None, reason: str
 ) -> None:
     where = {None: None, "OUTSIDE": str(tmp_path / "PID-0.sock"), "1-0.sock": str(channel / "1-0.sock")}[bind]
-    _stranger(arm.bus.socket_path, bind=where, payload=SYNC)
+    stranger(arm.bus.socket_path, bind=where, payload=SYNC, autobind=True)
     assert _wait(lambda: arm.bus.foreign_dropped == 1)
     (refused,) = arm.bus.take_foreign()
     assert reason in refused.reason and arm.arm.syncs == 0
@@ -261,7 +239,7 @@ def test_a_member_gone_without_cleaning_up_is_forgotten(arm: Arm, channel: Path)
         gone.shutdown()
 
 
-def test_the_compiled_check_wants_the_address_and_the_credentials_of_a_trusted_row(channel: Path) -> None:
+def test_the_compiled_check_wants_the_address_and_the_credentials_of_a_trustedraw_frame(channel: Path) -> None:
     """A trusted row with the sender's address but another pid (a pid reused at a member's path) is
     no match: the datagram goes to Python. With its pid and uid it is handled and answered at once."""
     bus = UnixCanBus(str(channel))
@@ -372,7 +350,7 @@ def test_frames_left_as_messages_are_handled_before_any_newer_datagram(arm: Arm,
         assert _answered(host) >= FEEDBACK
         fd = pack([can.Message(arbitration_id=0x123, is_extended_id=False, is_fd=True, data=bytes(12))])
         host._sock.sendmsg([fd], [], 0, arm.bus.socket_path)  # type: ignore[union-attr]
-        host._sock.sendmsg([_row(0x123, b"\0") * 79 + SYNC], [], 0, arm.bus.socket_path)  # type: ignore[union-attr]
+        host._sock.sendmsg([raw_frame(0x123, b"\0") * 79 + SYNC], [], 0, arm.bus.socket_path)  # type: ignore[union-attr]
         assert _wait(lambda: arm.arm.syncs == 2)
         assert arm.bus.pending_frames == 0
     finally:
